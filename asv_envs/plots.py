@@ -221,6 +221,20 @@ def _radii(radii: Mapping[str, float] | None) -> dict[str, float]:
     return out
 
 
+def _obstacles(traj: Mapping) -> np.ndarray:
+    """Obstacle table of a trajectory without padding slots.
+
+    Args:
+        traj: trajectory mapping; ``obstacles`` (K, 3) x, y, radius may be absent.
+
+    Returns:
+        (K', 3) array of the finite rows with radius > 0 (radius 0 marks an
+        unused slot in the simulator's padded tables).
+    """
+    obs = np.asarray(traj.get("obstacles", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+    return obs[np.all(np.isfinite(obs), axis=1) & (obs[:, 2] > 0)]
+
+
 def _threshold(ax, value: float, label: str, hard: bool) -> None:
     """Draw a labelled horizontal threshold line.
 
@@ -312,7 +326,7 @@ def _fig3_trajectories(traj: Mapping, rad: dict, path: pathlib.Path) -> pathlib.
     eta = _finite(traj["eta"])
     eta_des = _finite(traj["eta_des"])
     edges = np.asarray(traj.get("edges", np.zeros((0, 2))), dtype=int).reshape(-1, 2)
-    obstacles = np.asarray(traj.get("obstacles", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+    obstacles = _obstacles(traj)
     n_t, n = eta.shape[:2]
     colors = _ship_colors(n)
 
@@ -388,8 +402,9 @@ def _fig3_trajectories(traj: Mapping, rad: dict, path: pathlib.Path) -> pathlib.
     extra = [
         Line2D([], [], color="k", lw=1.5, label="ship path"),
         Line2D([], [], color="k", lw=0.8, ls="--", label=r"target $\eta_{id}$"),
-        Line2D([], [], color="0.45", lw=0.9, label="graph edge"),
     ]
+    if segs:
+        extra.append(Line2D([], [], color="0.45", lw=0.9, label="graph edge"))
     if len(obstacles):
         extra += [
             Line2D([], [], marker="o", ls="none", ms=9, mfc="0.55", mec="0.25", label="obstacle"),
@@ -538,8 +553,10 @@ def _fig7_distances(traj: Mapping, rad: dict, path: pathlib.Path) -> pathlib.Pat
     """Figure 7: collision, connectivity and obstacle distances.
 
     (a) every pair |p_i - p_j| with R and R_bar; (b) every graph edge with
-    R_m and R_bar_m; (c) every ship-to-obstacle-centre distance with R_o and
-    R_bar_o. Each panel notes its extreme value (min for a/c, max for b).
+    R_m and R_bar_m; (c) every ship-to-obstacle-centre distance with lines at
+    the obstacle radius (R_o) and radius + (R_bar_o - R_o) -- with obstacles of
+    different radii, the clearance to each disc edge instead. Each panel notes
+    its extreme value (min for a/c, max for b).
 
     Args:
         traj: trajectory arrays (needs t, eta; edges, obstacles optional).
@@ -553,7 +570,7 @@ def _fig7_distances(traj: Mapping, rad: dict, path: pathlib.Path) -> pathlib.Pat
     p = _finite(traj["eta"])[..., :2]
     n = p.shape[1]
     edges = np.asarray(traj.get("edges", np.zeros((0, 2))), dtype=int).reshape(-1, 2)
-    obstacles = np.asarray(traj.get("obstacles", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+    obstacles = _obstacles(traj)
     colors = _ship_colors(n)
 
     fig = _new_figure(9.0, 10.5)
@@ -594,22 +611,36 @@ def _fig7_distances(traj: Mapping, rad: dict, path: pathlib.Path) -> pathlib.Pat
     _max_note(ax, d_edges, t, "(b) communication-graph edge lengths")
     ax.legend(fontsize="x-small", ncol=3, loc="lower right", framealpha=0.85)
 
-    # (c) obstacles
+    # (c) obstacles. R_o is each obstacle's own radius and the avoidance band
+    # ends at radius + (R_bar_o - R_o); with one common radius the distance
+    # to the centre is drawn, with mixed radii the clearance to the disc edge.
     ax = axes[2]
     styles = ["-", "--", ":", "-."]
+    margin = rad["R_bar_o"] - rad["R_o"]
+    mixed = len(obstacles) > 1 and np.ptp(obstacles[:, 2]) > 1e-9
+    r_o = float(obstacles[0, 2]) if len(obstacles) else rad["R_o"]
     d_obs = []
-    for k, (ox, oy, _orad) in enumerate(obstacles):
-        d = np.linalg.norm(p - np.array([ox, oy]), axis=2)
+    for k, (ox, oy, orad) in enumerate(obstacles):
+        d = np.linalg.norm(p - np.array([ox, oy]), axis=2) - (orad if mixed else 0.0)
         d_obs.append(d)
         for i in range(n):
             ax.plot(t, d[:, i], lw=1.1, color=colors[i], ls=styles[k % len(styles)])
     d_obs_arr = np.concatenate(d_obs, axis=1) if d_obs else np.zeros((len(t), 0))
-    _threshold(ax, rad["R_o"], f"$R_o$ = {rad['R_o']:g} m (obstacle)", hard=True)
-    _threshold(ax, rad["R_bar_o"], rf"$\bar R_o$ = {rad['R_bar_o']:g} m", hard=False)
-    ax.set_ylabel("distance to obstacle centre (m)")
-    ax.set_ylim(bottom=0)
-    _shade_forbidden(ax, 0.0, rad["R_o"])
-    _min_note(ax, d_obs_arr, t, "(c) ship–obstacle distances")
+    if mixed:
+        _threshold(ax, 0.0, "obstacle edge ($R_o$)", hard=True)
+        _threshold(ax, margin, rf"$\bar R_o - R_o$ = {margin:g} m", hard=False)
+        ax.set_ylabel("clearance to obstacle edge (m)")
+        ax.set_ylim(bottom=min(0.0, float(np.nanmin(d_obs_arr)) if np.any(np.isfinite(d_obs_arr))
+                               else 0.0) - 0.5)
+        _shade_forbidden(ax, ax.get_ylim()[0], 0.0)
+    else:
+        _threshold(ax, r_o, f"$R_o$ = {r_o:g} m (obstacle)", hard=True)
+        _threshold(ax, r_o + margin, rf"$\bar R_o$ = {r_o + margin:g} m", hard=False)
+        ax.set_ylabel("distance to obstacle centre (m)")
+        ax.set_ylim(bottom=0)
+        _shade_forbidden(ax, 0.0, r_o)
+    _min_note(ax, d_obs_arr, t, "(c) ship–obstacle clearances" if mixed
+              else "(c) ship–obstacle-centre distances")
     handles = [Line2D([], [], color=c, lw=1.3, label=f"ASV {i + 1}") for i, c in enumerate(colors)]
     handles += [Line2D([], [], color="k", lw=1.1, ls=styles[k % len(styles)], label=f"obstacle {k + 1}")
                 for k in range(len(obstacles))]

@@ -87,7 +87,10 @@ class FrameRenderer:
     """Draw the fleet, targets, graph, obstacles and path into an RGB array.
 
     The figure and its artists are created once and updated in place; a new
-    vessel or obstacle count is handled transparently.
+    vessel or obstacle count is handled transparently. The frame has no axis
+    ticks (too slow): a white metre grid at a 1-2-5 spacing and a labelled
+    scale bar (bottom right) give the scale; time and theta are printed top
+    left, the optional title top centre, ship numbers beside the hulls.
 
     Args:
         width: frame width in pixels.
@@ -175,8 +178,7 @@ class FrameRenderer:
             half = 0.5 * MIN_VIEW
         lo, hi = centre - half, centre + half
         if len(obstacles):
-            ok = np.all(np.isfinite(obstacles), axis=1)
-            for ox, oy, r in obstacles[ok]:
+            for ox, oy, r in obstacles:
                 gap = max(abs(ox - centre[0]), abs(oy - centre[1])) - r - half
                 if gap < OBSTACLE_NEAR * 2.0 * half:
                     lo = np.minimum(lo, [ox - r - 1.0, oy - r - 1.0])
@@ -197,7 +199,8 @@ class FrameRenderer:
             eta_des: (N, 3) formation targets (drawn as hollow circles, with a
                 dotted line from each ship to its target).
             path_xy: (P, 2) polyline of the leader path (dashed); P may be 0.
-            obstacles: (K, 3) x, y, radius (filled discs); K may be 0.
+            obstacles: (K, 3) x, y, radius (filled discs); K may be 0; rows
+                with radius <= 0 (padding slots) are ignored.
             edges: (E, 2) 0-based vessel index pairs (thin lines); E may be 0.
             t: simulation time (s).
             theta: path parameter.
@@ -214,6 +217,8 @@ class FrameRenderer:
                              dtype=float).reshape(-1, 2)
         obstacles = np.asarray(obstacles if obstacles is not None else np.zeros((0, 3)),
                                dtype=float).reshape(-1, 3)
+        # drop padding slots (radius 0) and non-finite rows
+        obstacles = obstacles[np.all(np.isfinite(obstacles), axis=1) & (obstacles[:, 2] > 0)]
         edges = np.asarray(edges if edges is not None else np.zeros((0, 2)),
                            dtype=int).reshape(-1, 2)
         n = eta.shape[0]
@@ -246,7 +251,8 @@ class FrameRenderer:
             widths = np.full(n, 0.7)
         else:
             lead = np.asarray(leader, dtype=bool).reshape(-1)
-            lead = np.resize(lead, n) if lead.size != n else lead
+            if lead.size != n:
+                raise ValueError(f"leader has {lead.size} entries for {n} vessels")
             edge_cols = np.where(lead[:, None], np.array(to_rgba(LEADER_EDGE)),
                                  np.array([0.0, 0.0, 0.0, 1.0]))
             widths = np.where(lead, 1.5, 0.7)
@@ -363,7 +369,13 @@ def show_human(frame) -> None:
             _HUMAN["fig"] = fig
             plt.show(block=False)
         else:
-            _HUMAN["image"].set_data(frame)
+            image = _HUMAN["image"]
+            if image.get_array().shape[:2] != frame.shape[:2]:
+                h, w = frame.shape[:2]
+                image.set_extent((-0.5, w - 0.5, h - 0.5, -0.5))
+                image.axes.set_xlim(-0.5, w - 0.5)
+                image.axes.set_ylim(h - 0.5, -0.5)
+            image.set_data(frame)
         plt.pause(0.001)
     except Exception as exc:
         _HUMAN["fig"] = _HUMAN["image"] = None

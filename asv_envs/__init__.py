@@ -1,0 +1,24 @@
+"""asv-envs: multi-vessel CyberShip II formation control for RL and marine control.
+
+    import gymnasium as gym, asv_envs
+    env = gym.make("ASVFormation-v0")            # whole fleet, joint action
+    penv = asv_envs.parallel_env(residual=True)   # PettingZoo, one agent per vessel
+"""
+
+from gymnasium.envs.registration import register, registry
+
+__version__ = "0.1.0"
+
+for _id, _kwargs in (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True})):
+    if _id not in registry:
+        register(id=_id, entry_point="asv_envs.envs:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False)
+
+
+def parallel_env(**kwargs):
+    """PettingZoo ParallelEnv of the formation task (see `asv_envs.envs.ASVFormationParallelEnv`)."""
+    from .envs import ASVFormationParallelEnv
+
+    return ASVFormationParallelEnv(**kwargs)
+
+
+__all__ = ["parallel_env", "__version__"]

@@ -1,0 +1,189 @@
+"""Reproduction of the simulation of Peng et al. (2020), section V (spec section 5)."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time
+
+import numpy as np
+
+from .dynamics import body_accel
+from .fleet import FleetSim
+from .scenarios import make_scenario
+
+PHASES = ((0.0, 30.0, "convergence"), (30.0, 100.0, "connectivity"), (100.0, 130.0, "cruise"),
+          (130.0, 180.0, "obstacles"), (180.0, 210.0, "reshaping"), (210.0, math.inf, "static line"))
+
+
+def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_dt=0.005, sample_dt=0.05,
+             control_params=None, progress=True, seed=0):
+    """Run the reference law on a scenario and record the trajectory.
+
+    The law runs at control_dt inside the residual simulator with a zero
+    residual, i.e. exactly the sampled-data loop of the spec's section 5;
+    states are recorded every sample_dt.
+
+    Args:
+        scenario: preset name or Scenario.
+        actuator_limits: None for no limit, or (3,) [N, N, N m].
+        duration: [s], default the scenario's.
+        control_params: ControlParams (default: the paper's gains).
+    Returns:
+        (traj dict of arrays as in trajectory.npz, wall time [s] of the simulation loop).
+    """
+    sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
+    if duration is not None:
+        if not duration > 0:
+            raise ValueError(f"duration must be positive, got {duration}")
+        sc = sc.replace(duration=float(duration))
+    limits = "none" if actuator_limits is None else tuple(actuator_limits)
+    sim = FleetSim([sc], dt=sample_dt, control_dt=control_dt, actuator_limits=limits, residual=True,
+                   control_params=control_params, parallel=False)
+    rng = np.random.default_rng(seed)
+    n_steps = int(round(sc.duration / sample_dt))
+    N = sc.n_vessels
+    rec = {k: np.zeros((n_steps + 1, N, 3)) for k in ("eta", "nu", "nu_hat", "zeta_hat", "zeta", "tau", "eta_des")}
+    t_rec, th_rec = np.zeros(n_steps + 1), np.zeros(n_steps + 1)
+    min_pair, max_edge, min_clear = np.full(n_steps + 1, np.inf), np.zeros(n_steps + 1), np.full(n_steps + 1, np.inf)
+    sim.reset(rng)
+    zero = np.zeros((1, N, 3))
+
+    def record(k):
+        t_rec[k], th_rec[k] = sim.t[0], sim.theta[0]
+        rec["eta"][k], rec["nu"][k], rec["tau"][k] = sim.eta[0], sim.nu[0], sim.tau[0]
+        rec["nu_hat"][k], rec["zeta_hat"][k], rec["eta_des"][k] = sim.cs[0, :, 3:6], sim.cs[0, :, 6:9], sim.eta_des[0]
+
+    record(0)
+    p = sim.eta[0, :, :2]
+    d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+    min_pair[0] = d[np.triu_indices(N, 1)].min()
+    max_edge[0] = max(d[i, j] for i, j in sc.edges)
+    if len(sc.obstacles):
+        min_clear[0] = np.min(np.hypot(p[:, None, 0] - sc.obstacles[:, 0], p[:, None, 1] - sc.obstacles[:, 1]) - sc.obstacles[:, 2])
+    bar = _progress(n_steps, progress, f"{sc.name} ({sc.duration:g} s)")
+    t0 = time.perf_counter()
+    for k in range(1, n_steps + 1):
+        _, _, term, trunc, _ = sim.step(zero, rng)
+        record(k)
+        min_pair[k] = sim.stats[0, :, 0].min()
+        max_edge[k] = sim.stats[0, :, 2].max()
+        min_clear[k] = sim.stats[0, :, 1].min()
+        if bar is not None and k % 100 == 0:
+            bar.update(100)
+        if term[0]:
+            n_steps = k
+            break
+    wall = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    sl = slice(0, n_steps + 1)
+    traj = {k: v[sl] for k, v in rec.items()}
+    traj["t"], traj["theta"] = t_rec[sl], th_rec[sl]
+    # the true lumped term zeta = M^-1 (w - C nu - D nu) of the plant at the sample instants
+    from .disturbances import sinusoid
+
+    w = sinusoid(traj["t"], sim.dist[0, 1]) if sim.dist[0, 0] == 1.0 else np.zeros((len(traj["t"]), 3))
+    plant = sim.plant[0]
+    for k in range(len(traj["t"])):
+        for i in range(N):
+            f = w[k] + sim.bias[0, i]
+            traj["zeta"][k, i] = body_accel(*traj["nu"][k, i], *f, plant[i])
+    traj["edges"] = np.array(sc.edges, dtype=np.int64).reshape(-1, 2)
+    traj["obstacles"] = np.array(sc.obstacles).reshape(-1, 3)
+    traj["min_pair"], traj["max_edge"], traj["min_obstacle_clearance"] = min_pair[sl], max_edge[sl], min_clear[sl]
+    traj["diverged"] = np.array(bool(sim.diverged[0]))
+    return traj, wall, sc
+
+
+def _progress(total, enabled, desc):
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # tqdm is a core dependency; stay usable without it
+        return None
+    return tqdm(total=total, desc=desc, unit="step", leave=False)
+
+
+def metrics(traj, sc, wall) -> dict:
+    """Safety, formation, observer and force figures of a recorded run (spec section 5)."""
+    t = traj["t"]
+    err = np.linalg.norm(traj["eta"][..., :2] - traj["eta_des"][..., :2], axis=-1).max(axis=1)
+    after5 = t >= 5.0
+    ev = traj["nu"][after5] - traj["nu_hat"][after5]
+    ez = traj["zeta"][after5] - traj["zeta_hat"][after5]
+    phases = {}
+    for a, b, name in PHASES:
+        m = (t >= a) & (t < b)
+        if m.any():
+            phases[name] = {"from_s": a, "to_s": min(b, float(t[-1])), "max_m": float(err[m].max()),
+                            "rms_m": float(np.sqrt(np.mean(err[m] ** 2)))}
+    i30 = int(np.searchsorted(t, 30.0))
+    obst = traj["obstacles"]
+    out = {
+        "scenario": sc.name,
+        "duration_s": float(t[-1]),
+        "completed": bool(t[-1] >= sc.duration - 1e-6),
+        "diverged": bool(traj["diverged"]),
+        "closest_pair_m": float(traj["min_pair"].min()),
+        "collision_radius_R_m": sc.radii.R,
+        "longest_edge_m": float(traj["max_edge"].max()),
+        "connectivity_bound_R_bar_m_m": sc.radii.R_bar_m,
+        "closest_obstacle_clearance_m": float(traj["min_obstacle_clearance"].min()) if len(obst) else None,
+        "closest_obstacle_centre_distance_m": (float(traj["min_obstacle_clearance"].min() + obst[0, 2])
+                                               if len(obst) and np.all(obst[:, 2] == obst[0, 2]) else None),
+        "formation_error_at_30s_m": float(err[i30]) if i30 < len(err) else None,
+        "formation_error_max_after_210s_m": float(err[t >= 210.0].max()) if np.any(t >= 210.0) else None,
+        "formation_error_by_phase": phases,
+        "observer_velocity_error_rms_after_5s": [float(x) for x in np.sqrt(np.mean(ev**2, axis=(0, 1)))],
+        "observer_velocity_error_rms_after_5s_total": float(np.sqrt(np.mean(ev**2))),
+        "disturbance_estimate_error_rms_after_5s": [float(x) for x in np.sqrt(np.mean(ez**2, axis=(0, 1)))],
+        "peak_forces": [float(x) for x in np.abs(traj["tau"]).max(axis=(0, 1))],
+        "actuator_limits": list(sc.actuator_limits) if sc.actuator_limits else None,
+        "wall_time_s": wall,
+    }
+    return out
+
+
+def check_claims(m: dict) -> dict:
+    """The paper's claims (spec section 5) as pass/fail."""
+    checks = {
+        "no pair closer than R": m["closest_pair_m"] > m["collision_radius_R_m"],
+        "every edge shorter than R_bar_m": m["longest_edge_m"] < m["connectivity_bound_R_bar_m_m"],
+        "every ship outside the obstacles": m["closest_obstacle_clearance_m"] is None or m["closest_obstacle_clearance_m"] > 0,
+        "completed without divergence": m["completed"] and not m["diverged"],
+    }
+    if m["formation_error_at_30s_m"] is not None:
+        checks["formation error < 0.01 m at 30 s"] = m["formation_error_at_30s_m"] < 0.01
+    if m["formation_error_max_after_210s_m"] is not None:
+        checks["formation error < 0.01 m after 210 s"] = m["formation_error_max_after_210s_m"] < 0.01
+    checks["observer velocity error RMS < 1e-3 m/s after 5 s"] = m["observer_velocity_error_rms_after_5s_total"] < 1e-3
+    return checks
+
+
+def reproduce(out_dir, scenario="peng2020", actuator_limits=None, duration=None, progress=True, figures=True):
+    """Run, write trajectory.npz, metrics.json and the paper's Figures 3-8 to out_dir.
+
+    Returns:
+        the metrics dict (with a "claims" entry of pass/fail checks).
+    """
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    traj, wall, sc = simulate(scenario, actuator_limits=actuator_limits, duration=duration, progress=progress)
+    if actuator_limits is not None:
+        sc = sc.replace(actuator_limits=tuple(actuator_limits))
+    np.savez_compressed(out / "trajectory.npz", **traj)
+    m = metrics(traj, sc, wall)
+    m["claims"] = check_claims(m)
+    (out / "metrics.json").write_text(json.dumps(m, indent=2))
+    if figures:
+        from .plots import write_paper_figures
+
+        r = sc.radii
+        m["figures"] = [str(p) for p in write_paper_figures(traj, out, {
+            "R": r.R, "R_bar": r.R_bar, "R_m": r.R_m, "R_bar_m": r.R_bar_m,
+            "R_o": float(sc.obstacles[0, 2]) if len(sc.obstacles) else 6.0,
+            "R_bar_o": float(sc.obstacles[0, 2] + r.obstacle_margin) if len(sc.obstacles) else 7.0})]
+    return m
