@@ -501,7 +501,7 @@ class FleetSim:
         self.tau_ref[fleets] = 0.0
         self.diverged[fleets] = False
         self.done[fleets] = False
-        self.stats[fleets] = 0.0
+        self._initial_stats(fleets)
         g = fleets[self.gm_on[fleets]]
         self.bias[fleets] = 0.0
         if len(g):  # stationary start of the Gauss-Markov forces
@@ -514,6 +514,20 @@ class FleetSim:
             self._reference_preview(fleets)
         self._observe()
         return self.obs
+
+    def _initial_stats(self, fleets):
+        """Safety figures of the reset poses (later steps accumulate them in the kernel)."""
+        for b in fleets:
+            p = self.eta[b, :, :2]
+            d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+            np.fill_diagonal(d, np.inf)
+            self.stats[b, :, 0] = d.min(axis=1)
+            ob = self.obst[b][self.obst[b, :, 2] > 0]
+            self.stats[b, :, 1] = (np.min(np.hypot(p[:, None, 0] - ob[:, 0], p[:, None, 1] - ob[:, 1]) - ob[:, 2], axis=1)
+                                   if len(ob) else np.inf)
+            np.fill_diagonal(d, 0.0)
+            self.stats[b, :, 2] = np.max(np.where(self.adj[b] > 0, d, 0.0), axis=1)
+            self.stats[b, :, 3:] = 0.0
 
     def _reference_preview(self, fleets):
         from .control import control_law
