@@ -17,7 +17,8 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .fleet import OBS_CLIP, FleetSim, observation_layout
-from .scenarios import PRESET_NAMES, Scenario, make_scenario, path_eval, random_scenario
+from .scenarios import (PRESET_NAMES, Disturbance, Mismatch, Scenario, Sensor, make_scenario, path_eval,
+                        random_scenario)
 
 RENDER_MODES = ("human", "rgb_array")
 
@@ -26,16 +27,39 @@ class EpisodeEndedError(ValueError):
     """step() was called after the episode ended; call reset() first."""
 
 
+def _json_overrides(sensor_noise, sensor_period, disturbance, mismatch) -> dict:
+    """Scenario overrides from plain (JSON-serialisable) keyword arguments."""
+    out = {}
+    if sensor_noise is not None or sensor_period is not None:
+        pos, head = (0.0, 0.0) if sensor_noise is None else sensor_noise
+        out["sensor"] = Sensor(position_noise=float(pos), heading_noise=float(head), period=sensor_period)
+    if disturbance is not None:
+        if isinstance(disturbance, str):
+            out["disturbance"] = Disturbance(kind=disturbance)
+        elif isinstance(disturbance, dict):
+            out["disturbance"] = Disturbance(**disturbance)
+        elif isinstance(disturbance, Disturbance):
+            out["disturbance"] = disturbance
+        else:
+            raise ValueError(f"disturbance must be a kind name, a dict of Disturbance fields or a Disturbance, got {disturbance!r}")
+    if mismatch is not None:
+        ms, ds = mismatch
+        out["mismatch"] = Mismatch(mass_scale=float(ms), damping_scale=float(ds))
+    return out
+
+
 class _FleetTask:
     """Keyword handling, reset and infos shared by the Gymnasium and PettingZoo envs."""
 
     def _setup(self, scenario="peng2020", dt=0.1, control_dt=0.005, actuator_limits=None, render_mode=None,
                residual=False, residual_scale=0.5, control_params=None, max_vessels=8, max_obstacles=4,
-               reward_weights=None, n_vessels=None, scenario_overrides=None):
+               reward_weights=None, n_vessels=None, scenario_overrides=None, sensor_noise=None, sensor_period=None,
+               disturbance=None, mismatch=None):
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
         self.render_mode = render_mode
         overrides = dict(scenario_overrides or {})
+        overrides.update(_json_overrides(sensor_noise, sensor_period, disturbance, mismatch))
         self._random = isinstance(scenario, str) and scenario == "random"
         if self._random:
             self._n_vessels = 5 if n_vessels is None else int(n_vessels)
@@ -178,6 +202,10 @@ _ARGS_DOC = """
     | reward_weights | defaults | `asv_envs.fleet.RewardWeights` |
     | n_vessels | 5 | fleet size for scenario="random" (a new scenario is drawn at every reset) |
     | scenario_overrides | None | dict of Scenario fields to replace, e.g. {"sensor": Sensor(position_noise=0.01)} |
+    | sensor_noise | None | (position std [m], heading std [rad]) of the pose measurements |
+    | sensor_period | None | seconds between pose measurements (sample and hold); None: every control_dt |
+    | disturbance | None | "none", "sinusoid", "gauss_markov" or a dict of `Disturbance` fields |
+    | mismatch | None | (mass scale, damping scale) of the plant; controllers keep the nominal model |
 """
 
 _SPACES_DOC = """
