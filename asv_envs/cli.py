@@ -47,6 +47,8 @@ def _print_summary(m):
     print(f"  peak |tau|: {', '.join(f'{x:.2f}' for x in m['peak_forces'])} (N, N, N m)")
     for claim, ok in m["claims"].items():
         print(f"  [{'PASS' if ok else 'FAIL'}] {claim}")
+    for claim, ok in m.get("informational", {}).items():
+        print(f"  [{'yes' if ok else 'no '}] {claim} (informational: the paper claims it without actuator limits)")
 
 
 def _cmd_bench(args):

@@ -147,8 +147,14 @@ def metrics(traj, sc, wall) -> dict:
     return out
 
 
-def check_claims(m: dict) -> dict:
-    """The paper's claims (spec section 5) as pass/fail."""
+def check_claims(m: dict) -> tuple[dict, dict]:
+    """The paper's claims (spec section 5) as pass/fail.
+
+    Returns:
+        (claims, informational): with actuator limits the paper makes only the
+        safety claims (the issue asks for the same safety results), so the
+        formation-timing and observer checks are reported as informational.
+    """
     checks = {
         "no pair closer than R": m["closest_pair_m"] > m["collision_radius_R_m"],
         "every edge shorter than R_bar_m": m["longest_edge_m"] < m["connectivity_bound_R_bar_m_m"],
@@ -160,7 +166,11 @@ def check_claims(m: dict) -> dict:
     if m["formation_error_max_after_210s_m"] is not None:
         checks["formation error < 0.01 m after 210 s"] = m["formation_error_max_after_210s_m"] < 0.01
     checks["observer velocity error RMS < 1e-3 m/s after 5 s"] = m["observer_velocity_error_rms_after_5s_total"] < 1e-3
-    return checks
+    safety = ("no pair closer than R", "every edge shorter than R_bar_m", "every ship outside the obstacles",
+              "completed without divergence")
+    if m["actuator_limits"] is None:
+        return checks, {}
+    return {k: checks[k] for k in safety}, {k: v for k, v in checks.items() if k not in safety}
 
 
 def reproduce(out_dir, scenario="peng2020", actuator_limits=None, duration=None, progress=True, figures=True):
@@ -173,10 +183,10 @@ def reproduce(out_dir, scenario="peng2020", actuator_limits=None, duration=None,
     out.mkdir(parents=True, exist_ok=True)
     traj, wall, sc = simulate(scenario, actuator_limits=actuator_limits, duration=duration, progress=progress)
     if actuator_limits is not None:
-        sc = sc.replace(actuator_limits=tuple(actuator_limits))
+        sc = sc.replace(actuator_limits=tuple(actuator_limits), name=f"{sc.name} (limits {','.join(f'{x:g}' for x in actuator_limits)})")
     np.savez_compressed(out / "trajectory.npz", **traj)
     m = metrics(traj, sc, wall)
-    m["claims"] = check_claims(m)
+    m["claims"], m["informational"] = check_claims(m)
     (out / "metrics.json").write_text(json.dumps(m, indent=2))
     if figures:
         from .plots import write_paper_figures
