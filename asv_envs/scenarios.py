@@ -191,8 +191,15 @@ class Disturbance:
     def __post_init__(self):
         if self.kind not in ("none", "sinusoid", "gauss_markov"):
             raise ValueError(f"unknown disturbance kind {self.kind!r}; known: none, sinusoid, gauss_markov")
-        if len(self.sigma) != 3 or len(self.bias) != 3 or self.tau_c <= 0 or min(self.sigma) < 0:
+        try:
+            object.__setattr__(self, "sigma", tuple(float(x) for x in self.sigma))
+            object.__setattr__(self, "bias", tuple(float(x) for x in self.bias))
+        except (TypeError, ValueError):
+            raise ValueError("Disturbance.sigma and Disturbance.bias must be 3-vectors of numbers") from None
+        if len(self.sigma) != 3 or len(self.bias) != 3 or not self.tau_c > 0 or min(self.sigma) < 0:
             raise ValueError("Disturbance: sigma and bias are 3-vectors, sigma >= 0, tau_c > 0")
+        if not all(math.isfinite(x) for x in (*self.sigma, *self.bias, self.scale, self.tau_c)):
+            raise ValueError("Disturbance parameters must be finite")
 
 
 @dataclasses.dataclass(frozen=True)
