@@ -71,7 +71,7 @@ class ControlParams:
 
 @njit(cache=True, inline="always")
 def wrap(a):
-    """Angle to (-pi, pi]."""
+    """Angle to [-pi, pi)."""
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 

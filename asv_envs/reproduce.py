@@ -31,14 +31,20 @@ def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_d
         duration: [s], default the scenario's.
         control_params: ControlParams (default: the paper's gains).
     Returns:
-        (traj dict of arrays as in trajectory.npz, wall time [s] of the simulation loop).
+        (traj dict of arrays as in trajectory.npz, wall time [s] of the simulation loop,
+        the Scenario that was run, with the limits that were applied).
     """
     sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
     if duration is not None:
         if not duration > 0:
             raise ValueError(f"duration must be positive, got {duration}")
         sc = sc.replace(duration=float(duration))
-    limits = "none" if actuator_limits is None else tuple(actuator_limits)
+    if actuator_limits is None:
+        actuator_limits = sc.actuator_limits  # the scenario's own limits (None for peng2020)
+    else:
+        actuator_limits = tuple(float(x) for x in actuator_limits)
+        sc = sc.replace(actuator_limits=actuator_limits)
+    limits = "none" if actuator_limits is None else actuator_limits
     sim = FleetSim([sc], dt=sample_dt, control_dt=control_dt, actuator_limits=limits, residual=True,
                    control_params=control_params, parallel=False)
     rng = np.random.default_rng(seed)
@@ -182,8 +188,8 @@ def reproduce(out_dir, scenario="peng2020", actuator_limits=None, duration=None,
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     traj, wall, sc = simulate(scenario, actuator_limits=actuator_limits, duration=duration, progress=progress)
-    if actuator_limits is not None:
-        sc = sc.replace(actuator_limits=tuple(actuator_limits), name=f"{sc.name} (limits {','.join(f'{x:g}' for x in actuator_limits)})")
+    if actuator_limits is not None and sc.name == "peng2020":
+        sc = sc.replace(name=f"{sc.name} (limits {','.join(f'{x:g}' for x in actuator_limits)})")
     np.savez_compressed(out / "trajectory.npz", **traj)
     m = metrics(traj, sc, wall)
     m["claims"], m["informational"] = check_claims(m)
