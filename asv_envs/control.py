@@ -243,13 +243,17 @@ def control_step(eta_m, t, theta, u_s, adj, a0, pp, base, fs, obst, radii, gains
                  residual, lim, dt, z1, q, nu_c, tau_ref, tau):
     """One sampled-data control instant for one fleet: law, clip, observer/TD update.
 
-    tau = clip(tau_ref + residual, -lim, lim) is the applied force (N, 3); the
-    observer is advanced with it.
+    tau = clip(clip(tau_ref) + residual) within +-lim is the applied force (N, 3);
+    the observer is advanced with it. The residual acts on the force the law
+    can actually apply: under saturation the raw law output is often hundreds of
+    newtons, and a residual added before the clip would have no authority at all.
+    With a zero residual this is exactly the reference law.
     """
     control_law(eta_m, t, theta, u_s, adj, a0, pp, base, fs, obst, radii, gains, pnom, cs, initialised, z1, q, nu_c, tau_ref)
     for i in range(eta_m.shape[0]):
         for d in range(3):
-            tau[i, d] = min(max(tau_ref[i, d] + residual[i, d], -lim[d]), lim[d])
+            ref = min(max(tau_ref[i, d], -lim[d]), lim[d])
+            tau[i, d] = min(max(ref + residual[i, d], -lim[d]), lim[d])
     control_update(eta_m, tau, nu_c, cs, gains, pnom, dt)
 
 

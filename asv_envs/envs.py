@@ -16,6 +16,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from .control import ControlParams
 from .fleet import OBS_CLIP, FleetSim, observation_layout
 from .scenarios import (PRESET_NAMES, Disturbance, Mismatch, Scenario, Sensor, make_scenario, path_eval,
                         random_scenario)
@@ -74,6 +75,8 @@ class _FleetTask:
                 raise ValueError(f"scenario must be a preset name or a Scenario, got {type(scenario).__name__}")
             sc = make_scenario(scenario, **overrides)
         self.scenario = sc
+        if isinstance(control_params, dict):  # JSON form, e.g. from a saved policy's env_kwargs
+            control_params = ControlParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in control_params.items()})
         self.sim = FleetSim([sc], dt=dt, control_dt=control_dt,
                             actuator_limits="scenario" if actuator_limits is None else actuator_limits,
                             residual=residual, residual_scale=residual_scale, control_params=control_params,
@@ -101,36 +104,48 @@ class _FleetTask:
         return self._np_random
 
     def _reset_task(self, seed, options):
-        if seed is not None:
-            self._np_random, _ = seeding.np_random(seed)
-        rng = self._rng()
+        """Reset; a rejected reset (ValueError) leaves the state and the RNG stream untouched."""
+        old_rng = self._np_random
+        old_state = None if old_rng is None else old_rng.bit_generator.state
+        try:
+            self._reset_checked(seed, options)
+        except Exception:
+            self._np_random = old_rng
+            if old_rng is not None:
+                old_rng.bit_generator.state = old_state
+            raise
+
+    def _reset_checked(self, seed, options):
+        rng = seeding.np_random(seed)[0] if seed is not None else self._rng()
         options = dict(options or {})
         unknown = set(options) - {"eta", "nu", "scenario"}
         if unknown:  # a warning, not an error: PettingZoo's parallel_api_test passes {"options": 1}
             gym.logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: eta, nu, scenario")
-        sc = options.get("scenario")
-        if sc is None and self._random:
-            sc = random_scenario(n_vessels=self._n_vessels, rng=rng)
-            if self._overrides:
-                sc = sc.replace(**self._overrides)
-        elif sc is not None and not isinstance(sc, Scenario):
-            raise ValueError("options['scenario'] must be a Scenario")
-        sc = sc if sc is not None else self.scenario
+        n = self.n_vessels
         eta = options.get("eta")
         nu = options.get("nu")
-        n = self.n_vessels
         if eta is not None:
             eta = np.array(eta, dtype=np.float64)
             if eta.shape != (n, 3) or not np.all(np.isfinite(eta)):
                 raise ValueError(f"options['eta'] must be a finite array of shape ({n}, 3), got shape {eta.shape}")
-            sc.check_pose_feasible(eta)
         if nu is not None:
             nu = np.array(nu, dtype=np.float64)
             if nu.shape != (n, 3) or not np.all(np.isfinite(nu)):
                 raise ValueError(f"options['nu'] must be a finite array of shape ({n}, 3), got shape {nu.shape}")
+        sc = options.get("scenario")
+        if sc is not None and not isinstance(sc, Scenario):
+            raise ValueError("options['scenario'] must be a Scenario")
+        if sc is None and self._random:
+            sc = random_scenario(n_vessels=self._n_vessels, rng=rng)
+            if self._overrides:
+                sc = sc.replace(**self._overrides)
+        sc = sc if sc is not None else self.scenario
+        if eta is not None:
+            sc.check_pose_feasible(eta)
         if sc is not self.sim.scenarios[0]:
             self.sim.set_scenario(0, sc)
             self.scenario = sc
+        self._np_random = rng
         self.sim.reset(rng, eta=eta, nu=nu)
         self._terms = None
         self._ended = False
@@ -138,8 +153,7 @@ class _FleetTask:
     def _step_task(self, action):
         if self._ended:
             raise EpisodeEndedError("step() called after the episode ended (terminated or truncated); call reset()")
-        a = self.sim.check_action(action[None])
-        obs, reward, term, trunc, terms = self.sim.step(a, self._rng())
+        obs, reward, term, trunc, terms = self.sim.step(action[None], self._rng())  # validates the action
         self._terms = terms
         self._ended = bool(term[0] or trunc[0])
         return obs[0], reward[0], bool(term[0]), bool(trunc[0])
@@ -197,7 +211,7 @@ _ARGS_DOC = """
     | render_mode | None | "rgb_array" or "human" |
     | residual | False | act as a correction on top of the reference law (see Action Space) |
     | residual_scale | 0.5 | per-DOF residual authority as a fraction of the actuator limits (one or three numbers) |
-    | control_params | paper's | `asv_envs.control.ControlParams` of the internal reference law |
+    | control_params | paper's | `asv_envs.control.ControlParams` (or a dict of its fields) of the internal reference law |
     | max_vessels, max_obstacles | 8, 4 | observation slots (fleet sizes up to 8 share one policy) |
     | reward_weights | defaults | `asv_envs.fleet.RewardWeights` |
     | n_vessels | 5 | fleet size for scenario="random" (a new scenario is drawn at every reset) |
@@ -273,8 +287,10 @@ class ASVFormationEnv(gym.Env, _FleetTask):
     actuator limits, vessel-major; also accepted as (N, 3). Held over the agent
     step. Finite out-of-range values are clipped; NaN/inf raise ValueError. In
     residual mode (`ASVFormationResidual-v0`) the action is a correction: tau =
-    clip(tau_ref + residual_scale * limits * a, limits), with tau_ref the
-    reference law run at control_dt inside the step.
+    clip(clip(tau_ref) + residual_scale * limits * a), clipped to the limits,
+    with tau_ref the reference law run at control_dt inside the step (the
+    residual acts on the force the law can apply, so it keeps its authority
+    when the law saturates).
 
     The joint observation is the N per-vessel vectors below, concatenated.
     """
@@ -306,10 +322,9 @@ class ASVFormationEnv(gym.Env, _FleetTask):
         self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
 
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
+        self._reset_task(seed=seed, options=options)
         if seed is not None:
-            self._np_random = self.np_random
-        self._reset_task(seed=None, options=options)
+            self._np_random_seed = seed
         return self._obs(), self._fleet_info()
 
     @property

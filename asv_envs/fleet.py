@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -30,7 +32,27 @@ from .disturbances import gauss_markov_step, sinusoid_force
 from .dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS, rk4_vessel
 from .scenarios import PATH_LEN, SCALE_LEN, Scenario, formation_scale, path_eval
 
+def _prefer_workqueue():
+    """Use numba's workqueue threading layer unless the user chose one.
+
+    With the default OpenMP layer, the parallel fleet kernel switches the
+    process-wide OpenMP thread count that torch also uses, and torch's CPU ops
+    then run about 50x slower (measured: tanh on 4096x64 from 0.1 ms to 8 ms).
+    The workqueue layer has no such interaction. It can only be chosen before
+    the first parallel launch; later it is left alone.
+    """
+    if "NUMBA_THREADING_LAYER" in os.environ:
+        return
+    try:
+        numba.threading_layer()  # raises ValueError while no layer is initialised
+    except ValueError:
+        numba.config.THREADING_LAYER = "workqueue"
+
+
+_prefer_workqueue()
+
 N_STATS = 5  # per vessel: min distance to another vessel, min obstacle clearance, max incident edge, effort, saturation
+VARTHETA_BOUND = 5.0  # |vartheta| <= 5 u_s: theta_dot stays within [-4 u_s, 6 u_s]
 DIVERGENCE_SPEED = 100.0  # [m/s] or [rad/s]: a state beyond this is numerically diverged
 
 
@@ -41,8 +63,9 @@ class RewardWeights:
     formation: float = 1.0  # per metre of position error to eta_des
     path: float = 0.1  # per unit of |theta_dot - u_s| / u_s
     effort: float = 0.01  # per unit of mean (tau / scale)^2
-    collision: float = 10.0  # when closer than R to another vessel
-    obstacle: float = 10.0  # when inside an obstacle
+    # terminal penalties: large enough that ending the episode never beats the formation cost it avoids
+    collision: float = 500.0  # when closer than R to another vessel
+    obstacle: float = 500.0  # when inside an obstacle
     edge: float = 5.0  # per incident graph edge longer than R_bar_m
 
     def __post_init__(self):
@@ -90,7 +113,10 @@ def _advance_one(b, n_inner, dt, residual_mode, action, eta, nu, eta_m, noise, m
                 rqy = s * q[b, i, 0] + c * q[b, i, 1]
                 acc += a0[b, i] * (xt * rqx + yt * rqy + pt * q[b, i, 2])
         vt = vartheta[b]
-        vartheta[b] = vt + dt * (-pgains[b, 0] * (vt + pgains[b, 1] * acc))
+        vt1 = vt + dt * (-pgains[b, 0] * (vt + pgains[b, 1] * acc))
+        # numerical safeguard, inactive in the paper's runs (|vartheta| <= 3.3 there): near R the
+        # collision potential is singular and, under an RL policy, would send theta to -1e7
+        vartheta[b] = min(max(vt1, -VARTHETA_BOUND * u_s[b]), VARTHETA_BOUND * u_s[b])
         theta[b] = theta[b] + dt * (u_s[b] - vt)
         # 3. plant, RK4 with tau and w held
         w0, w1, w2 = 0.0, 0.0, 0.0
@@ -170,6 +196,79 @@ def _targets_one(b, t, theta, pp, base, fs, eta_des):
         eta_des[b, i, 0] = x0 + base[b, i, 0] * a
         eta_des[b, i, 1] = y0 + base[b, i, 1] * a
         eta_des[b, i, 2] = psi0 + base[b, i, 2] * a
+
+
+@njit(cache=True)
+def _fleet_figures(b, eta, eta_des, adj, rbm, err, broken):
+    """Ground-truth figures of fleet b at its current poses.
+
+    Fills err[b] (N,) with the position error to eta_des [m] and broken[b] (N,)
+    with the number of incident graph edges longer than rbm [m]; returns
+    (closest pair distance, longest graph edge) [m] (inf / 0 when there is none).
+    """
+    n = eta.shape[1]
+    closest = np.inf
+    longest = 0.0
+    for i in range(n):
+        dx = eta[b, i, 0] - eta_des[b, i, 0]
+        dy = eta[b, i, 1] - eta_des[b, i, 1]
+        err[b, i] = math.sqrt(dx * dx + dy * dy)
+        nb = 0
+        for j in range(n):
+            dx = eta[b, i, 0] - eta[b, j, 0]
+            dy = eta[b, i, 1] - eta[b, j, 1]
+            d = math.sqrt(dx * dx + dy * dy)
+            if adj[b, i, j] > 0.0:
+                if d > rbm:
+                    nb += 1
+                if j > i:
+                    longest = max(longest, d)
+            if j > i:
+                closest = min(closest, d)
+        broken[b, i] = nb
+    return closest, longest
+
+
+@njit(cache=True)
+def _rewards_kernel(active, div, dt, theta0, theta, u_s, t, duration, eta, eta_des, stats, radii, adj, w,
+                    reward, terms, flags, broken, terminated, truncated, done):
+    """Per-vessel reward terms (see `RewardWeights`), termination and truncation of every fleet.
+
+    terms (7, B, N): formation, path, effort, collision, obstacle, edge, formation_error;
+    flags (2, B, N): collision, obstacle; broken (B, N) int64; w: the six weights in that order.
+    """
+    B, n = eta.shape[0], eta.shape[1]
+    err = terms[6]
+    for b in range(B):
+        _fleet_figures(b, eta, eta_des, adj, radii[b, 3], err, broken)
+        path_err = abs((theta[b] - theta0[b]) / dt - u_s[b]) / u_s[b]
+        path_err = 10.0 if path_err > 10.0 else path_err
+        hit = div[b]
+        for i in range(n):
+            col = stats[b, i, 0] < radii[b, 0]
+            obs = stats[b, i, 1] < 0.0
+            # an edge broken during the step but not at its end still counts once
+            nb = broken[b, i]
+            if nb == 0 and stats[b, i, 2] > radii[b, 3]:
+                nb = 1
+            broken[b, i] = nb
+            e = err[b, i]
+            terms[0, b, i] = -w[0] * (20.0 if e > 20.0 else e)
+            terms[1, b, i] = -w[1] * path_err
+            terms[2, b, i] = -w[2] * stats[b, i, 3]
+            terms[3, b, i] = -w[3] * (1.0 if col else 0.0)
+            terms[4, b, i] = -w[4] * (1.0 if obs else 0.0)
+            terms[5, b, i] = -w[5] * nb
+            flags[0, b, i] = col
+            flags[1, b, i] = obs
+            hit = hit or col or obs
+            r = 0.0
+            for k in range(6):
+                r += terms[k, b, i]
+            reward[b, i] = r if active[b] else 0.0
+        terminated[b] = active[b] and hit
+        truncated[b] = active[b] and not terminated[b] and t[b] >= duration[b] - 1e-9
+        done[b] = done[b] or terminated[b] or truncated[b]
 
 
 # ----------------------------------------------------------------------------- observations
@@ -440,6 +539,7 @@ class FleetSim:
         for b, s in enumerate(scenarios):
             self.set_scenario(b, s)
         self._no_noise = np.zeros((0, B, N, 3))
+        self._w_src, self._w = None, None  # reward weights as the kernel's vector, rebuilt if reward_weights changes
 
     # -- scenario and reset ---------------------------------------------------------
     def set_scenario(self, b: int, sc: Scenario):
@@ -549,10 +649,10 @@ class FleetSim:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self.B, self.N, 3):
             raise ValueError(f"action must have shape {(self.B, self.N, 3)} (fleets, vessels, 3), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"action contains NaN or infinite values (first at index {tuple(int(x) for x in bad)})")
-        return np.clip(a, -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)
 
     def step(self, action, rng: np.random.Generator, active=None):
         """Advance every active fleet by one agent step.
@@ -574,7 +674,7 @@ class FleetSim:
         if len(g):
             self.bias[g] = self.gm_mean[g, None] + gauss_markov_step(
                 self.bias[g] - self.gm_mean[g, None], self.gm_sigma[g, None], self.gm_tau[g, None], self.dt, rng)
-        noisy = active & np.any(self.noise_std > 0, axis=1)
+        noisy = active & (self.noise_std > 0).any(axis=1)
         if noisy.any():
             noise = rng.standard_normal((self.n_inner, self.B, self.N, 3)) * self.noise_std[None, :, None, :]
         else:
@@ -595,43 +695,28 @@ class FleetSim:
 
     def _rewards(self, active, theta0, div):
         w = self.reward_weights
-        R = self.radii[:, 0][:, None]
-        Rbm = self.radii[:, 3][:, None]
-        err = np.linalg.norm(self.eta[..., :2] - self.eta_des[..., :2], axis=-1)
-        theta_dot = (self.theta - theta0) / self.dt
-        path_err = np.abs(theta_dot - self.u_s) / self.u_s
-        collision = self.stats[..., 0] < R
-        obstacle = self.stats[..., 1] < 0.0
-        # broken incident edges, counted per agent
-        d = np.linalg.norm(self.eta[:, :, None, :2] - self.eta[:, None, :, :2], axis=-1)
-        broken = ((d > Rbm[..., None]) & (self.adj > 0)).sum(axis=2)
-        broken = np.maximum(broken, ((self.stats[..., 2] > Rbm) & (broken == 0)).astype(np.int64))
-        terms = {
-            "formation": -w.formation * np.minimum(err, 20.0),
-            "path": -w.path * np.broadcast_to(np.minimum(path_err, 10.0)[:, None], err.shape),
-            "effort": -w.effort * self.stats[..., 3],
-            "collision": -w.collision * collision,
-            "obstacle": -w.obstacle * obstacle,
-            "edge": -w.edge * broken,
-        }
-        reward = sum(terms.values())
-        reward = np.where(active[:, None], reward, 0.0)
-        terminated = active & (collision.any(axis=1) | obstacle.any(axis=1) | div)
-        truncated = active & ~terminated & (self.t >= self.duration - 1e-9)
-        self.done |= terminated | truncated
-        terms["formation_error"] = err
-        terms["collision_flag"], terms["obstacle_flag"], terms["broken_edges"] = collision, obstacle, broken
-        return reward, terminated, truncated, terms
+        if self._w_src is not w:
+            self._w_src = w
+            self._w = np.array([w.formation, w.path, w.effort, w.collision, w.obstacle, w.edge], dtype=np.float64)
+        B, N = self.B, self.N
+        reward, terms = np.empty((B, N)), np.empty((7, B, N))
+        flags, broken = np.empty((2, B, N), dtype=np.bool_), np.empty((B, N), dtype=np.int64)
+        terminated, truncated = np.empty(B, dtype=np.bool_), np.empty(B, dtype=np.bool_)
+        _rewards_kernel(active, div, self.dt, theta0, self.theta, self.u_s, self.t, self.duration, self.eta,
+                        self.eta_des, self.stats, self.radii, self.adj, self._w, reward, terms, flags, broken,
+                        terminated, truncated, self.done)
+        names = ("formation", "path", "effort", "collision", "obstacle", "edge", "formation_error")
+        out = dict(zip(names, terms))
+        out["collision_flag"], out["obstacle_flag"], out["broken_edges"] = flags[0], flags[1], broken
+        return reward, terminated, truncated, out
 
     # -- ground truth -----------------------------------------------------------------
     def fleet_info(self, b: int) -> dict:
         """Ground truth of fleet b for evaluation (never part of observations)."""
         st = self.stats[b]
-        n = self.N
-        iu = np.triu_indices(n, 1)
-        p = self.eta[b, :, :2]
-        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-        edges = [d[i, j] for i, j in self.scenarios[b].edges]
+        err, broken = np.empty((1, self.N)), np.empty((1, self.N), dtype=np.int64)
+        sl = slice(b, b + 1)
+        closest, longest = _fleet_figures(0, self.eta[sl], self.eta_des[sl], self.adj[sl], self.radii[b, 3], err, broken)
         return {
             "t": float(self.t[b]),
             "theta": float(self.theta[b]),
@@ -640,10 +725,10 @@ class FleetSim:
             "tau": self.tau[b].copy(),
             "eta_meas": self.eta_m[b].copy(),
             "eta_des": self.eta_des[b].copy(),
-            "formation_error": np.linalg.norm(self.eta[b, :, :2] - self.eta_des[b, :, :2], axis=-1),
-            "closest_vessel": float(d[iu].min()) if n > 1 else math.inf,
+            "formation_error": err[0],
+            "closest_vessel": closest,
             "closest_obstacle": float(st[:, 1].min()) if len(self.scenarios[b].obstacles) else math.inf,
-            "longest_edge": float(max(edges)) if edges else 0.0,
+            "longest_edge": longest,
             "min_pair_step": st[:, 0].copy(),
             "min_obstacle_clearance_step": st[:, 1].copy(),
             "max_edge_step": st[:, 2].copy(),

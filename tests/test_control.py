@@ -241,8 +241,10 @@ def test_control_step_clips_and_advances_observer_and_td_as_the_spec(spec, gains
     control_step(cfg["eta"], 37.0, 20.0, 2.0, k["adj"], k["a0"], k["pp"], k["base"], k["fs"], k["obst"], k["radii"],
                  k["gains"], PNOM, k["cs"], True, residual, lim, DT, z1, q, nu_c, tau_ref, tau)
     np.testing.assert_allclose(tau_ref, rtau, rtol=1e-11, atol=1e-10)
-    applied = np.clip(rtau + residual, -lim, lim)
-    assert np.any(np.abs(rtau + residual) > lim) and np.any(np.abs(rtau + residual) < lim)  # both cases occur
+    # the residual acts on the force the law can apply: clip(clip(tau_ref) + residual)
+    applied = np.clip(np.clip(rtau, -lim, lim) + residual, -lim, lim)
+    assert np.any(np.abs(rtau) > lim) and np.any(np.abs(rtau) < lim)  # both cases occur
+    assert np.any(np.abs(applied) < lim - 1e-9) and np.any(np.abs(applied) >= lim)
     np.testing.assert_allclose(tau, applied, rtol=1e-12, atol=1e-12)
     ref = spec_observer_td(spec, cfg["eta"], applied, rnu_c, cfg["eta_hat"], cfg["nu_hat"], cfg["zeta_hat"],
                            cfg["x1"], cfg["x2"], params, DT)
@@ -394,7 +396,7 @@ def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual):
         spec, eta, t0, theta0, 2.0, A, a0, path, spec.offsets_unit, spec.a(t0), spec.a_dot(t0), spec.obstacles,
         (1.0, 2.0, 5.0, 6.0, 1.0), params, est[0], est[1], est[3])
     if residual:
-        tau = np.clip(tau_ref + 0.5 * lim * action[0], -lim, lim)
+        tau = np.clip(np.clip(tau_ref, -lim, lim) + 0.5 * lim * action[0], -lim, lim)
         ref = spec_observer_td(spec, eta, tau, nu_c, cs0[:, 0:3], *est, params, DT)
         np.testing.assert_allclose(sim.cs[0], np.concatenate(ref, axis=1), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(sim.tau_ref[0], tau_ref, rtol=1e-11, atol=1e-10)

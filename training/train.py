@@ -1,0 +1,346 @@
+"""Train a formation-control policy with Stable-Baselines3 and write a self-contained policy file.
+
+Parameter sharing by default: every vessel of every fleet is one sub-env of
+`asv_envs.vec_env.FleetVecEnv` and one policy acts for all of them. With
+--centralised the whole fleet is one agent (Gymnasium `ASVFormation-v0` in
+SB3's DummyVecEnv).
+
+Examples:
+    python training/train.py --algo ppo --residual --scenario peng2020-saturated \\
+        --sensor-noise 0.01,0.005 --total-timesteps 2000000 --out baselines/models/x.zip
+    python training/train.py --config my.json --seed 3      # flags override the file
+
+Settings are merged in this order (later wins): built-in defaults, the preset of
+a wrapper script (train_residual.py), --config JSON, command-line flags. The
+policy file records the merged settings and the exact command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pathlib
+import shlex
+import sys
+import time
+
+import numpy as np
+
+DEFAULTS = {
+    "algo": "ppo",
+    "residual": False,
+    "centralised": False,
+    "scenario": "peng2020-saturated",
+    "n_vessels": None,
+    "sensor_noise": None,  # [pos m, heading rad]
+    "actuator_limits": None,  # None: the scenario's; "none"; or [u, v, r]
+    "residual_scale": 0.3,
+    "dt": 0.1,
+    "control_dt": 0.005,
+    "control_params": None,  # dict of ControlParams fields for the internal reference law (residual mode)
+    "reward_weights": None,  # dict of RewardWeights fields for the training env only (e.g. {"collision": 500})
+    "train_duration": None,  # [s] shorter training episodes; evaluation env keeps the scenario's
+    "total_timesteps": 1_000_000,
+    "n_fleets": 32,
+    "seed": 0,
+    "out": None,
+    # algorithm
+    "learning_rate": 3e-4,
+    "n_steps": 256,
+    "batch_size": 4096,
+    "n_epochs": 5,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+    "clip_range": 0.2,
+    "ent_coef": 0.0,
+    "log_std_init": -1.0,
+    "net_arch": [64, 64],
+    "normalize": True,
+    "buffer_size": 200_000,  # SAC
+    "learning_starts": 5_000,  # SAC
+    "log_interval": 5,  # rollouts between summary lines
+    "quiet": False,
+}
+
+
+def _pair(text):
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected POS,HEAD like 0.01,0.005, got {text!r}") from None
+    if len(vals) != 2 or min(vals) < 0:
+        raise argparse.ArgumentTypeError(f"expected two non-negative numbers POS,HEAD, got {text!r}")
+    return vals
+
+
+def _limits(text):
+    if text.lower() in ("none", "scenario"):
+        return None if text.lower() == "scenario" else "none"
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected U,V,R like 2,2,1.5, 'none' or 'scenario', got {text!r}") from None
+    if len(vals) != 3 or min(vals) <= 0:
+        raise argparse.ArgumentTypeError(f"expected three positive numbers U,V,R, got {text!r}")
+    return vals
+
+
+def _ints(text):
+    return [int(x) for x in text.split(",") if x]
+
+
+def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
+    preset = preset or {}
+    d = {**DEFAULTS, **preset}
+    p = argparse.ArgumentParser(description=description or __doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    a = p.add_argument
+    S = argparse.SUPPRESS  # unset flags stay out of the namespace, so --config values are not overridden
+    a("--config", type=pathlib.Path, default=None, help="JSON file of settings (keys as the flags, with underscores)")
+    a("--algo", choices=["ppo", "sac"], default=S, help=f"algorithm (default {d['algo']})")
+    a("--residual", action=argparse.BooleanOptionalAction, default=S,
+      help=f"residual on top of the reference law (default {d['residual']})")
+    a("--centralised", action=argparse.BooleanOptionalAction, default=S,
+      help="one agent for the whole fleet (ASVFormation-v0 in DummyVecEnv) instead of parameter sharing")
+    a("--scenario", default=S, help=f"peng2020, peng2020-saturated or random (default {d['scenario']})")
+    a("--n-vessels", type=int, default=S, help="fleet size for --scenario random (default 5)")
+    a("--sensor-noise", type=_pair, default=S, metavar="POS,HEAD",
+      help=f"pose-measurement noise std [m, rad] (default {d['sensor_noise']}: the scenario's)")
+    a("--actuator-limits", type=_limits, default=S, metavar="U,V,R",
+      help="actuator limits [N,N,N m], 'none' or 'scenario' (default: the scenario's)")
+    a("--residual-scale", type=float, default=S, help=f"residual authority / limits (default {d['residual_scale']})")
+    a("--control-params", type=json.loads, default=S, metavar="JSON",
+      help='gains of the internal reference law as JSON, e.g. \'{"omega": 5, "K2": [20, 20, 2]}\' (default: the paper\'s)')
+    a("--reward-weights", type=json.loads, default=S, metavar="JSON",
+      help="training-env reward weights as JSON, e.g. '{\"collision\": 500, \"obstacle\": 500}' (default: the env's)")
+    a("--dt", type=float, default=S, help=f"agent step [s] (default {d['dt']})")
+    a("--control-dt", type=float, default=S, help=f"inner control step [s] (default {d['control_dt']})")
+    a("--train-duration", type=float, default=S,
+      help="training episode length [s] (default: the scenario's); the saved env keeps the scenario's")
+    a("--total-timesteps", type=int, default=S, help=f"vessel steps (default {d['total_timesteps']})")
+    a("--n-fleets", type=int, default=S, help=f"fleets simulated in parallel (default {d['n_fleets']})")
+    a("--seed", type=int, default=S, help=f"seed (default {d['seed']}); fleet b uses seed + b")
+    a("--out", type=pathlib.Path, default=S, help="policy file to write (.zip)")
+    a("--learning-rate", type=float, default=S)
+    a("--n-steps", type=int, default=S, help="PPO rollout length per sub-env")
+    a("--batch-size", type=int, default=S)
+    a("--n-epochs", type=int, default=S)
+    a("--gamma", type=float, default=S)
+    a("--gae-lambda", type=float, default=S)
+    a("--clip-range", type=float, default=S)
+    a("--ent-coef", type=float, default=S)
+    a("--log-std-init", type=float, default=S)
+    a("--net-arch", type=_ints, default=S, metavar="64,64")
+    a("--normalize", action=argparse.BooleanOptionalAction, default=S, help="VecNormalize observations and rewards")
+    a("--buffer-size", type=int, default=S, help="SAC replay buffer")
+    a("--learning-starts", type=int, default=S, help="SAC")
+    a("--log-interval", type=int, default=S, help="rollouts (PPO) between summary lines")
+    a("--quiet", action=argparse.BooleanOptionalAction, default=S, help="no progress bar or summaries")
+    return p
+
+
+def resolve(argv=None, preset=None, description=None) -> dict:
+    """Merged settings: DEFAULTS < preset < --config < flags."""
+    args = vars(build_parser(description, preset).parse_args(argv))
+    cfg = {**DEFAULTS, **(preset or {})}
+    path = args.pop("config", None)
+    if path is not None:
+        loaded = json.loads(pathlib.Path(path).read_text())
+        unknown = sorted(set(loaded) - set(DEFAULTS))
+        if unknown:
+            raise SystemExit(f"unknown key(s) in {path}: {unknown}; known: {sorted(DEFAULTS)}")
+        cfg.update(loaded)
+    cfg.update(args)
+    if cfg["out"] is None:
+        raise SystemExit("--out is required (the policy file to write)")
+    if cfg["algo"] == "sac" and not cfg["centralised"] and cfg["n_fleets"] > 16:
+        print(f"note: SAC with {cfg['n_fleets']} fleets is slow; consider --n-fleets 4", file=sys.stderr)
+    return cfg
+
+
+def env_kwargs_for(cfg: dict, training: bool) -> dict:
+    """JSON kwargs of the env (for gym.make and FleetVecEnv); training=True adds the training duration."""
+    kw = {"scenario": cfg["scenario"], "dt": cfg["dt"], "control_dt": cfg["control_dt"]}
+    if cfg["scenario"] == "random":
+        kw["n_vessels"] = 5 if cfg["n_vessels"] is None else int(cfg["n_vessels"])
+    if cfg["actuator_limits"] is not None:
+        kw["actuator_limits"] = cfg["actuator_limits"]
+    if cfg["sensor_noise"] is not None:
+        kw["sensor_noise"] = list(cfg["sensor_noise"])
+    if cfg["residual"]:
+        kw["residual_scale"] = cfg["residual_scale"]
+    if cfg["control_params"]:
+        kw["control_params"] = dict(cfg["control_params"])
+    if training and cfg["train_duration"] is not None:
+        kw["scenario_overrides"] = {"duration": float(cfg["train_duration"])}
+    if training and cfg["reward_weights"]:
+        kw["reward_weights"] = dict(cfg["reward_weights"])
+    return kw
+
+
+def env_id_for(cfg) -> str:
+    return "ASVFormationResidual-v0" if cfg["residual"] else "ASVFormation-v0"
+
+
+def make_training_env(cfg):
+    """(VecEnv possibly wrapped in VecNormalize, the unwrapped env)."""
+    kw = env_kwargs_for(cfg, training=True)
+    if cfg["centralised"]:
+        import asv_envs  # noqa: F401
+        from stable_baselines3.common.env_util import make_vec_env
+
+        from asv_envs.vec_env import control_params_from
+
+        if "control_params" in kw:
+            kw["control_params"] = control_params_from(kw["control_params"])
+        if "reward_weights" in kw:
+            from asv_envs.fleet import RewardWeights
+
+            kw["reward_weights"] = RewardWeights(**kw["reward_weights"])
+        venv = make_vec_env(env_id_for(cfg), n_envs=cfg["n_fleets"], seed=cfg["seed"], env_kwargs=kw)
+    else:
+        from asv_envs.vec_env import FleetVecEnv
+
+        venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True, **kw)
+    base = venv
+    if cfg["normalize"]:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg["gamma"])
+    return venv, base
+
+
+def make_model(cfg, venv):
+    import torch
+
+    if cfg["algo"] == "ppo":
+        from stable_baselines3 import PPO
+
+        n_envs = venv.num_envs
+        batch = min(cfg["batch_size"], cfg["n_steps"] * n_envs)
+        return PPO("MlpPolicy", venv, learning_rate=cfg["learning_rate"], n_steps=cfg["n_steps"], batch_size=batch,
+                   n_epochs=cfg["n_epochs"], gamma=cfg["gamma"], gae_lambda=cfg["gae_lambda"],
+                   clip_range=cfg["clip_range"], ent_coef=cfg["ent_coef"], seed=cfg["seed"], device="cpu", verbose=0,
+                   policy_kwargs={"net_arch": dict(pi=list(cfg["net_arch"]), vf=list(cfg["net_arch"])),
+                                  "log_std_init": cfg["log_std_init"], "activation_fn": torch.nn.Tanh})
+    from stable_baselines3 import SAC
+
+    return SAC("MlpPolicy", venv, learning_rate=cfg["learning_rate"], buffer_size=cfg["buffer_size"],
+               learning_starts=cfg["learning_starts"], batch_size=min(cfg["batch_size"], 1024), gamma=cfg["gamma"],
+               train_freq=1, gradient_steps=1, seed=cfg["seed"], device="cpu", verbose=0,
+               policy_kwargs={"net_arch": list(cfg["net_arch"])})
+
+
+def progress_callback(cfg, base_env):
+    """tqdm bar over timesteps and one summary line every log_interval rollouts (no TensorBoard)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Progress(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.bar = None
+            self.rollouts = 0
+            self.ep_fe = []
+            self.err_sum = 0.0
+            self.err_n = 0
+            self.t0 = time.time()
+
+        def _on_training_start(self):
+            if not cfg["quiet"]:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=cfg["total_timesteps"], unit="step", unit_scale=True, smoothing=0.05,
+                                dynamic_ncols=True, file=sys.stderr)
+
+        def _on_step(self):
+            if self.bar is not None:
+                self.bar.update(self.training_env.num_envs)
+            infos = self.locals.get("infos", ())
+            dones = self.locals.get("dones")
+            if dones is not None and np.any(dones):
+                for k in np.flatnonzero(dones):
+                    st = infos[k].get("episode_stats")
+                    if st is not None and not math.isnan(st["formation_error_rms_after_20s"]):
+                        self.ep_fe.append(st["formation_error_rms_after_20s"])
+            if cfg["centralised"]:  # Gymnasium infos carry the per-vessel errors
+                for info in infos:
+                    if "formation_error" in info:
+                        self.err_sum += float(np.mean(info["formation_error"]))
+                        self.err_n += 1
+            return True
+
+        def _on_rollout_end(self):
+            self.rollouts += 1
+            if cfg["quiet"] or self.rollouts % cfg["log_interval"]:
+                return
+            if hasattr(base_env, "pop_step_stats"):
+                st = base_env.pop_step_stats()
+                fe, rew = st["formation_error"], st["reward"]
+            else:
+                fe, rew = self.err_sum / max(self.err_n, 1), float("nan")
+                self.err_sum, self.err_n = 0.0, 0
+            buf = self.model.ep_info_buffer
+            ep_r = np.mean([e["r"] for e in buf]) if buf else float("nan")
+            ep_fe = np.mean(self.ep_fe[-200:]) if self.ep_fe else float("nan")
+            msg = (f"[{time.time() - self.t0:7.1f} s] steps {self.num_timesteps:>10,d}  step reward {rew:8.4f}  "
+                   f"formation error {fe:6.3f} m  episodes: return {ep_r:9.2f}, error RMS after 20 s {ep_fe:6.3f} m")
+            (self.bar.write if self.bar is not None else print)(msg)
+
+        def _on_training_end(self):
+            if self.bar is not None:
+                self.bar.close()
+
+    return Progress()
+
+
+def train(cfg: dict, command: str | None = None) -> dict:
+    """Train with the merged settings and write cfg["out"]; returns the saved metadata."""
+    import torch
+
+    torch.set_num_threads(1)
+    from asv_envs.rl import save_policy
+
+    t0 = time.time()
+    venv, base = make_training_env(cfg)
+    model = make_model(cfg, venv)
+    model.learn(total_timesteps=cfg["total_timesteps"], callback=progress_callback(cfg, base))
+    wall = time.time() - t0
+    obs_rms = venv.obs_rms if cfg["normalize"] else None
+    import stable_baselines3
+
+    settings = {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in cfg.items()}
+    meta = save_policy(
+        cfg["out"], model, env_id=env_id_for(cfg), env_kwargs=env_kwargs_for(cfg, training=False), obs_rms=obs_rms,
+        clip_obs=10.0, epsilon=1e-8,
+        train_env_kwargs=env_kwargs_for(cfg, training=True),
+        parameter_sharing=not cfg["centralised"],
+        command=command,
+        seed=cfg["seed"],
+        total_timesteps=int(model.num_timesteps),
+        wall_time_s=round(wall, 1),
+        settings=settings,
+        versions={"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+                  "numpy": np.__version__},
+    )
+    venv.close()
+    size = os.path.getsize(cfg["out"])
+    print(f"wrote {cfg['out']} ({size / 1024:.0f} kB): {meta['algo']} on {meta['env_id']} {json.dumps(meta['env_kwargs'])}, "
+          f"{meta['total_timesteps']:,} steps in {wall:.0f} s")
+    return meta
+
+
+def command_line(script: str, argv) -> str:
+    return "python " + " ".join(shlex.quote(x) for x in [script, *argv])
+
+
+def main(argv=None, preset=None, description=None, script="training/train.py"):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    cfg = resolve(argv, preset, description)
+    train(cfg, command=command_line(script, argv))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
