@@ -49,6 +49,24 @@ def _json_overrides(sensor_noise, sensor_period, disturbance, mismatch) -> dict:
     return out
 
 
+def resolve_scenario(scenario, n_vessels, overrides):
+    """The envs' `scenario` / `n_vessels` kwargs -> (first Scenario, is_random, n_vessels).
+
+    For "random" the returned scenario only fixes the spaces; a new one is drawn at every reset.
+    """
+    if isinstance(scenario, str) and scenario == "random":
+        n = 5 if n_vessels is None else int(n_vessels)
+        return make_scenario("random", seed=0, n_vessels=n, **overrides), True, n
+    if n_vessels is not None:
+        raise ValueError("n_vessels applies only to scenario='random'")
+    if isinstance(scenario, str) and scenario not in PRESET_NAMES:
+        raise ValueError(f"unknown scenario {scenario!r}; known: {list(PRESET_NAMES)} or a Scenario object")
+    if not isinstance(scenario, (str, Scenario)):
+        raise ValueError(f"scenario must be a preset name or a Scenario, got {type(scenario).__name__}")
+    sc = make_scenario(scenario, **overrides)
+    return sc, False, sc.n_vessels
+
+
 class _FleetTask:
     """Keyword handling, reset and infos shared by the Gymnasium and PettingZoo envs."""
 
@@ -61,19 +79,8 @@ class _FleetTask:
         self.render_mode = render_mode
         overrides = dict(scenario_overrides or {})
         overrides.update(_json_overrides(sensor_noise, sensor_period, disturbance, mismatch))
-        self._random = isinstance(scenario, str) and scenario == "random"
-        if self._random:
-            self._n_vessels = 5 if n_vessels is None else int(n_vessels)
-            self._overrides = overrides
-            sc = make_scenario("random", seed=0, n_vessels=self._n_vessels, **overrides)
-        else:
-            if n_vessels is not None:
-                raise ValueError("n_vessels applies only to scenario='random'")
-            if isinstance(scenario, str) and scenario not in PRESET_NAMES:
-                raise ValueError(f"unknown scenario {scenario!r}; known: {list(PRESET_NAMES)} or a Scenario object")
-            if not isinstance(scenario, (str, Scenario)):
-                raise ValueError(f"scenario must be a preset name or a Scenario, got {type(scenario).__name__}")
-            sc = make_scenario(scenario, **overrides)
+        sc, self._random, self._n_vessels = resolve_scenario(scenario, n_vessels, overrides)
+        self._overrides = overrides
         self.scenario = sc
         if isinstance(control_params, dict):  # JSON form, e.g. from a saved policy's env_kwargs
             control_params = ControlParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in control_params.items()})

@@ -17,19 +17,17 @@ Example:
 
 from __future__ import annotations
 
-import os
 import time
 
-import numba
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .control import ControlParams
-from .envs import _json_overrides
+from .envs import _json_overrides, resolve_scenario
 from .fleet import OBS_CLIP, FleetSim, RewardWeights, observation_layout
-from .scenarios import PRESET_NAMES, Scenario, make_scenario, random_scenario
+from .scenarios import random_scenario
 
 
 
@@ -102,19 +100,8 @@ class FleetVecEnv(VecEnv):
             raise ValueError(f"n_fleets must be a positive integer, got {n_fleets!r}")
         overrides = dict(scenario_overrides or {})
         overrides.update(_json_overrides(sensor_noise, sensor_period, disturbance, mismatch))
-        self._random = isinstance(scenario, str) and scenario == "random"
-        if self._random:
-            self._n_vessels = 5 if n_vessels is None else int(n_vessels)
-            self._overrides = overrides
-            sc0 = make_scenario("random", seed=0, n_vessels=self._n_vessels, **overrides)
-        else:
-            if n_vessels is not None:
-                raise ValueError("n_vessels applies only to scenario='random'")
-            if isinstance(scenario, str) and scenario not in PRESET_NAMES:
-                raise ValueError(f"unknown scenario {scenario!r}; known: {list(PRESET_NAMES)} or a Scenario object")
-            if not isinstance(scenario, (str, Scenario)):
-                raise ValueError(f"scenario must be a preset name or a Scenario, got {type(scenario).__name__}")
-            sc0 = make_scenario(scenario, **overrides)
+        sc0, self._random, self._n_vessels = resolve_scenario(scenario, n_vessels, overrides)
+        self._overrides = overrides
         self.n_fleets = int(n_fleets)
         self.sim = FleetSim([sc0] * self.n_fleets, dt=dt, control_dt=control_dt,
                             actuator_limits="scenario" if actuator_limits is None else actuator_limits,
