@@ -9,6 +9,8 @@ Examples:
     python training/train.py --algo ppo --residual --scenario peng2020-saturated \\
         --sensor-noise 0.01,0.005 --total-timesteps 2000000 --out baselines/models/x.zip
     python training/train.py --config my.json --seed 3      # flags override the file
+    python training/train_residual.py --total-timesteps 8000000 --checkpoint-every 500000 \\
+        --checkpoint-dir /tmp/ck --out /tmp/final.zip          # also a policy file every 0.5 M steps
 
 Settings are merged in this order (later wins): built-in defaults, the preset of
 a wrapper script (train_residual.py), --config JSON, command-line flags. The
@@ -61,6 +63,8 @@ DEFAULTS = {
     "buffer_size": 200_000,  # SAC
     "learning_starts": 5_000,  # SAC
     "log_interval": 5,  # rollouts between summary lines
+    "checkpoint_every": None,  # vessel steps between checkpoints (None: only the final model)
+    "checkpoint_dir": None,  # where checkpoints go (default: <out without .zip>_checkpoints/)
     "quiet": False,
 }
 
@@ -138,6 +142,11 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
     a("--learning-starts", type=int, default=S, help="SAC")
     a("--log-interval", type=int, default=S, help="rollouts (PPO) between summary lines")
     a("--quiet", action=argparse.BooleanOptionalAction, default=S, help="no progress bar or summaries")
+    a("--checkpoint-every", type=int, default=S, metavar="STEPS",
+      help="also write a full policy file (same format as --out) every STEPS vessel steps, at the first "
+           "update boundary at or after each multiple (default: only the final model)")
+    a("--checkpoint-dir", type=pathlib.Path, default=S, metavar="DIR",
+      help="directory of the checkpoints, named <out stem>_step<N>.zip (default: <out without .zip>_checkpoints)")
     return p
 
 
@@ -155,6 +164,8 @@ def resolve(argv=None, preset=None, description=None) -> dict:
     cfg.update(args)
     if cfg["out"] is None:
         raise SystemExit("--out is required (the policy file to write)")
+    if cfg["checkpoint_every"] is not None and cfg["checkpoint_every"] <= 0:
+        raise SystemExit("--checkpoint-every must be positive")
     if cfg["algo"] == "sac" and not cfg["centralised"] and cfg["n_fleets"] > 16:
         print(f"note: SAC with {cfg['n_fleets']} fleets is slow; consider --n-fleets 4", file=sys.stderr)
     return cfg
@@ -233,6 +244,47 @@ def make_model(cfg, venv):
                policy_kwargs={"net_arch": list(cfg["net_arch"])})
 
 
+def checkpoint_path(cfg, steps: int) -> pathlib.Path:
+    out = pathlib.Path(cfg["out"])
+    d = cfg["checkpoint_dir"]
+    d = pathlib.Path(d) if d is not None else out.with_name(out.stem + "_checkpoints")
+    return d / f"{out.stem}_step{int(steps):09d}.zip"
+
+
+def checkpoint_callback(cfg, save):
+    """Calls save(path) every cfg["checkpoint_every"] vessel steps.
+
+    PPO: at the start of a rollout, i.e. right after the policy update of the previous one, so a
+    checkpoint at N steps is the model a run with --total-timesteps N would have saved as final.
+    SAC (no rollouts of its own length): at the first step at or after each multiple.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    every = int(cfg["checkpoint_every"])
+
+    class Checkpoint(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.next = every
+
+        def _maybe_save(self):
+            if self.num_timesteps >= self.next:
+                save(checkpoint_path(cfg, self.num_timesteps))
+                while self.next <= self.num_timesteps:
+                    self.next += every
+
+        def _on_rollout_start(self):
+            if cfg["algo"] == "ppo":
+                self._maybe_save()
+
+        def _on_step(self):
+            if cfg["algo"] != "ppo":
+                self._maybe_save()
+            return True
+
+    return Checkpoint()
+
+
 def progress_callback(cfg, base_env):
     """tqdm bar over timesteps and one summary line every log_interval rollouts (no TensorBoard)."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -296,34 +348,59 @@ def progress_callback(cfg, base_env):
 
 
 def train(cfg: dict, command: str | None = None) -> dict:
-    """Train with the merged settings and write cfg["out"]; returns the saved metadata."""
+    """Train with the merged settings and write cfg["out"]; returns the saved metadata.
+
+    With cfg["checkpoint_every"], also writes checkpoints (same format, see `checkpoint_callback`).
+    """
     import torch
 
     torch.set_num_threads(1)
+    import stable_baselines3
+
     from asv_envs.rl import save_policy
 
     t0 = time.time()
     venv, base = make_training_env(cfg)
     model = make_model(cfg, venv)
-    model.learn(total_timesteps=cfg["total_timesteps"], callback=progress_callback(cfg, base))
-    wall = time.time() - t0
-    obs_rms = venv.obs_rms if cfg["normalize"] else None
-    import stable_baselines3
-
     settings = {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in cfg.items()}
-    meta = save_policy(
-        cfg["out"], model, env_id=env_id_for(cfg), env_kwargs=env_kwargs_for(cfg, training=False), obs_rms=obs_rms,
-        clip_obs=10.0, epsilon=1e-8,
-        train_env_kwargs=env_kwargs_for(cfg, training=True),
-        parameter_sharing=not cfg["centralised"],
-        command=command,
-        seed=cfg["seed"],
-        total_timesteps=int(model.num_timesteps),
-        wall_time_s=round(wall, 1),
-        settings=settings,
-        versions={"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-                  "numpy": np.__version__},
-    )
+
+    def save(path, wall, **extra):
+        obs_rms = venv.obs_rms if cfg["normalize"] else None
+        return save_policy(
+            path, model, env_id=env_id_for(cfg), env_kwargs=env_kwargs_for(cfg, training=False), obs_rms=obs_rms,
+            clip_obs=10.0, epsilon=1e-8,
+            train_env_kwargs=env_kwargs_for(cfg, training=True),
+            parameter_sharing=not cfg["centralised"],
+            command=command,
+            seed=cfg["seed"],
+            total_timesteps=int(model.num_timesteps),
+            wall_time_s=round(wall, 1),
+            settings=settings,
+            versions={"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+                      "numpy": np.__version__},
+            **extra,
+        )
+
+    callbacks = [progress_callback(cfg, base)]
+    if cfg["checkpoint_every"]:
+        from stable_baselines3.common.callbacks import CallbackList
+
+        def save_checkpoint(path):
+            save(path, time.time() - t0, checkpoint=True)
+            if not cfg["quiet"]:
+                print(f"checkpoint {path} ({model.num_timesteps:,} steps)", file=sys.stderr)
+
+        callbacks.append(checkpoint_callback(cfg, save_checkpoint))
+        callbacks = CallbackList(callbacks)
+    else:
+        callbacks = callbacks[0]
+    model.learn(total_timesteps=cfg["total_timesteps"], callback=callbacks)
+    wall = time.time() - t0
+    meta = save(cfg["out"], wall)
+    if cfg["checkpoint_every"]:  # the final model is the last checkpoint too
+        final = checkpoint_path(cfg, model.num_timesteps)
+        if not final.exists():
+            save(final, wall, checkpoint=True)
     venv.close()
     size = os.path.getsize(cfg["out"])
     print(f"wrote {cfg['out']} ({size / 1024:.0f} kB): {meta['algo']} on {meta['env_id']} {json.dumps(meta['env_kwargs'])}, "
