@@ -1,0 +1,685 @@
+"""Controller benchmark: every controller on every held-out case of `suite.py`.
+
+    python baselines/benchmark.py --suite default --episodes 20 --seed 10000 --out baselines/results
+
+Controllers (same episodes, same seeds for each):
+
+- ``reference-paper``: the Peng et al. (2020) observer-backstepping law with the
+  paper's gains, run at control_dt = 5 ms inside the residual env with a zero
+  residual (exactly the spec's section-5 sampled-data loop);
+- ``reference-tuned``: the same law with the gains chosen by `tune_gains.py`
+  (`TUNED_GAINS` below) for sensor noise and saturation;
+- ``zero-action``: the pure env with tau = 0 (the floor every controller should beat);
+- every policy file found in ``baselines/models/`` (loaded with
+  `asv_envs.rl.load_policy`; missing or unloadable ones are skipped with a message):
+  pure PPO, residual PPO, SAC, ... Each runs in the env it was trained in
+  (`policy.env_id`), with its own interface keywords (dt, control_dt,
+  residual_scale, observation slots) and the case's task keywords.
+
+Metrics per episode come from the ground truth in the env's infos (see
+`episode_metrics`); an episode that ends early (collision, obstacle entry,
+divergence) is a failure and its metrics up to the termination are reported.
+Outputs in --out: ``episodes.csv`` (one row per episode), ``summary.csv`` (per
+case x controller: mean, std, min, max of every metric), ``results.md`` (the
+tables), ``bars_<metric>.png``, ``trajectories_<case>.png``, ``run.json`` (command,
+wall time, machine, code commit) and, with --save-trajectories or --record-all,
+``trajectories.npz`` (the recorded example episodes).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):  # one thread per worker process
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import dataclasses  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import pathlib  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+HERE = pathlib.Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import suite as suite_mod  # noqa: E402
+from asv_envs.control import ControlParams  # noqa: E402
+from asv_envs.envs import ASVFormationEnv  # noqa: E402
+
+MODELS_DIR = HERE / "models"
+TRANSIENT = 20.0  # [s] formation metrics use t > TRANSIENT only
+
+# Gains of `reference-tuned`: the result of `python baselines/tune_gains.py` (see baselines/README.md).
+# Search: omega, K2 scale, K1 on the noise case, training seeds 0-2, safe also on nominal and saturated;
+# the paper's gains give 1.912 m RMS there, these 0.686 m.
+TUNED_GAINS = {"K1": (0.0881, 0.0881, 0.0881), "K2": (58.6407, 76.8239, 6.2732), "omega": 0.7539}
+
+# Keywords a policy brings from its training env (the rest comes from the case).
+INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "max_vessels", "max_obstacles", "control_params")
+# Policies the training issue promises; a missing one is reported, not an error.
+EXPECTED_POLICIES = {
+    "residual PPO, peng2020-saturated + noise": ("residual", "saturated", "noise"),
+    "residual PPO, random": ("residual", "random"),
+    "pure PPO, random": ("pure", "random"),
+    "SAC (optional)": ("sac",),
+}
+POLICY_SUFFIXES = (".zip", ".pt", ".pth", ".pkl")
+
+METRICS = {  # name: (label, unit, aggregate shown in the table)
+    "success": ("success", "-", "mean"),
+    "formation_rms": (f"formation error RMS, t > {TRANSIENT:g} s", "m", "mean"),
+    "formation_max": (f"formation error max, t > {TRANSIENT:g} s", "m", "mean"),
+    "path_speed_error": ("mean |theta_dot - u_s|", "1/s", "mean"),
+    "closest_pair": ("closest vessel pair", "m", "min"),
+    "closest_obstacle": ("closest obstacle clearance", "m", "min"),
+    "longest_edge": ("longest graph edge", "m", "max"),
+    "effort": ("control effort mean (tau/limit)^2", "-", "mean"),
+    "saturation": ("fraction of time saturated", "-", "mean"),
+}
+
+
+# ----------------------------------------------------------------------------- controllers
+
+
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """A controller of the benchmark.
+
+    kind: "zero" (zero action; with residual=True that is the reference law) or
+    "policy" (a file loaded by `asv_envs.rl.load_policy`). `interface` holds the
+    env keywords the controller needs (residual, dt, control_params, ...).
+    """
+
+    name: str
+    kind: str
+    interface: dict
+    path: str | None = None
+    description: str = ""
+
+    @property
+    def residual(self) -> bool:
+        return bool(self.interface.get("residual", False))
+
+
+def tuned_params() -> ControlParams:
+    return dataclasses.replace(ControlParams(), **{k: tuple(v) if isinstance(v, list) else v for k, v in TUNED_GAINS.items()})
+
+
+def builtin_controllers() -> list:
+    return [
+        Controller("reference-paper", "zero", {"residual": True}, description="Peng et al. 2020 law, paper's gains"),
+        Controller("reference-tuned", "zero", {"residual": True, "control_params": tuned_params()},
+                   description=f"Peng et al. 2020 law, gains from tune_gains.py ({_gains_text(tuned_params())})"),
+        Controller("zero-action", "zero", {"residual": False}, description="tau = 0 (floor)"),
+    ]
+
+
+def _policy_interface(policy) -> dict:
+    env_id = getattr(policy, "env_id", None)
+    if env_id not in ("ASVFormation-v0", "ASVFormationResidual-v0"):
+        raise ValueError(f"unknown env_id {env_id!r}")
+    kw = dict(getattr(policy, "env_kwargs", None) or {})
+    out = {k: kw[k] for k in INTERFACE_KEYS if k in kw}
+    if isinstance(out.get("control_params"), dict):
+        out["control_params"] = ControlParams(**{k: tuple(v) if isinstance(v, list) else v
+                                                 for k, v in out["control_params"].items()})
+    out["residual"] = bool(kw.get("residual", env_id == "ASVFormationResidual-v0"))
+    return out
+
+
+def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
+    """Controllers for every loadable policy in models_dir; reports what is missing or skipped."""
+    models_dir = pathlib.Path(models_dir)
+    found = []
+    if not models_dir.is_dir():
+        log(f"[policies] {models_dir} does not exist: no learned controllers, skipping them")
+    else:
+        try:
+            from asv_envs.rl import load_policy
+        except ImportError as err:
+            load_policy = None
+            log(f"[policies] asv_envs.rl.load_policy is not available ({err}): skipping every learned controller")
+        cands = sorted(p for p in models_dir.iterdir()
+                       if (p.is_file() and p.suffix in POLICY_SUFFIXES) or (p.is_dir() and not p.name.startswith(".")))
+        if not cands:
+            log(f"[policies] no policy files in {models_dir}")
+        for p in cands if load_policy is not None else ():
+            try:
+                pol = load_policy(str(p))
+                iface = _policy_interface(pol)
+            except Exception as err:  # a broken file must not stop the benchmark; say so
+                log(f"[policies] skipping {p.name}: could not load ({type(err).__name__}: {err})")
+                continue
+            name = p.stem if p.is_file() else p.name
+            sha = hashlib.sha256(p.read_bytes()).hexdigest()[:12] if p.is_file() else "dir"
+            meta = getattr(pol, "metadata", {}) or {}
+            found.append(Controller(name, "policy", iface, path=str(p),
+                                    description=f"{getattr(pol, 'env_id', '?')} policy `{p.name}` (sha256 {sha}, "
+                                                f"{meta.get('algo', '?')}, {meta.get('total_timesteps', '?')} steps; "
+                                                f"trained with `{meta.get('command', '?')}`)"))
+            log(f"[policies] loaded {p.name}: env {pol.env_id}, interface {_jsonable(iface)}")
+    for c in list(found):  # a residual policy on retuned gains: also run those gains alone, to separate the two
+        cp = c.interface.get("control_params")
+        if c.residual and cp is not None and cp != ControlParams():
+            found.append(Controller(f"zero-residual:{c.name}", "zero", dict(c.interface),
+                                    description=f"the reference law with the gains `{c.name}` was trained on "
+                                                f"({_gains_text(cp)}), zero residual"))
+    names = [c.name.lower() for c in found if c.kind == "policy"]
+    for what, keys in EXPECTED_POLICIES.items():
+        hit = [n for n in names if all(k in n for k in keys) or (keys[0] == "pure" and "residual" not in n
+                                                                  and all(k in n for k in keys[1:]) and "sac" not in n)]
+        if not hit:
+            log(f"[policies] expected policy missing ({what}): no file in {models_dir} whose name contains {'+'.join(keys)}")
+    return found
+
+
+def _gains_text(cp: ControlParams) -> str:
+    d, ref = dataclasses.asdict(cp), dataclasses.asdict(ControlParams())
+    return ", ".join(f"{k}={v}" for k, v in d.items() if v != ref[k]) or "paper's"
+
+
+_POLICY_CACHE: dict = {}
+
+
+def _get_policy(path):
+    if path not in _POLICY_CACHE:
+        from asv_envs.rl import load_policy  # numpy only: no torch in the workers
+
+        _POLICY_CACHE[path] = load_policy(path)
+    return _POLICY_CACHE[path]
+
+
+# ----------------------------------------------------------------------------- episodes
+
+
+def episode_env_kwargs(case, seed, ctrl: Controller):
+    """(env kwargs, reset options) of one episode of `case` for `ctrl`."""
+    kw, options = case.episode(seed)
+    kw.update(ctrl.interface)
+    return kw, options
+
+
+def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict:
+    """Run one episode and return its metrics (and, if `record`, the trajectory).
+
+    Returns:
+        dict with "metrics" (see `episode_metrics`) and, when recording, "traj":
+        t (T,), eta, eta_des (T, N, 3), formation_error (T, N), obstacles (K, 3), edges (E, 2).
+    """
+    kw, options = episode_env_kwargs(case, seed, ctrl)
+    t0 = time.perf_counter()
+    env = ASVFormationEnv(**kw)
+    obs, info = env.reset(seed=seed, options=options)
+    sc = env.unwrapped.scenario
+    n = env.unwrapped.n_vessels
+    d = env.unwrapped.obs_dim
+    policy = _get_policy(ctrl.path) if ctrl.kind == "policy" else None
+    zero = np.zeros((n, 3), dtype=np.float32)
+    w_effort = env.unwrapped.sim.reward_weights.effort
+    steps = [_step_record(info, None, w_effort, env)]
+    trajs = [(info["eta"], info["eta_des"])] if record else None
+    term = trunc = False
+    while not (term or trunc):
+        if policy is None:
+            act = zero
+        else:
+            per_vessel = getattr(policy, "obs_dim", d) == d  # else a centralised policy on the joint observation
+            act = policy.predict(obs.reshape(n, d) if per_vessel else obs, deterministic=True)
+            act = act[0] if isinstance(act, tuple) else act
+            act = np.asarray(act, dtype=np.float32).reshape(n, 3)
+        obs, _, term, trunc, info = env.step(act)
+        steps.append(_step_record(info, info.get("reward_terms"), w_effort, env))
+        if record:
+            trajs.append((info["eta"], info["eta_des"]))
+    wall = time.perf_counter() - t0
+    env.close()
+    m = episode_metrics(_stack(steps), sc, env.unwrapped.dt, terminated=term)
+    m.update({"case": case.name, "controller": ctrl.name, "seed": seed, "n_vessels": n, "wall_s": wall})
+    out = {"metrics": m}
+    if record:
+        st = _stack(steps)
+        out["traj"] = {"t": st["t"], "eta": np.array([e for e, _ in trajs]), "eta_des": np.array([e for _, e in trajs]),
+                       "formation_error": st["formation_error"], "obstacles": np.array(sc.obstacles).reshape(-1, 3),
+                       "edges": np.array(sc.edges, dtype=np.int64).reshape(-1, 2)}
+    return out
+
+
+def _step_record(info, terms, w_effort, env):
+    if terms is None:
+        effort = np.zeros(len(info["formation_error"]))
+    elif w_effort > 0:
+        effort = -np.asarray(terms["effort"], dtype=np.float64) / w_effort
+    else:  # weight 0: the kernel's figure is not in the reward; read it where the reward reads it
+        effort = env.unwrapped.sim.stats[0, :, 3].copy()
+    return {
+        "t": info["t"], "theta": info["theta"], "formation_error": np.asarray(info["formation_error"], dtype=np.float64),
+        "min_pair": float(np.min(info["min_pair_step"])), "min_clear": float(np.min(info["min_obstacle_clearance_step"])),
+        "max_edge": float(np.max(info["max_edge_step"])), "saturation": float(np.mean(info["saturation"])),
+        "effort": float(np.mean(effort)), "diverged": bool(info["diverged"]), "first": terms is None,
+    }
+
+
+def _stack(steps):
+    return {k: np.array([s[k] for s in steps]) for k in steps[0]}
+
+
+def episode_metrics(st: dict, sc, dt: float, terminated: bool) -> dict:
+    """Metrics of one episode from per-step ground truth.
+
+    Args:
+        st: per agent step (index 0 = the reset): t, theta, formation_error (T, N)
+            [m], min_pair, min_clear, max_edge (extrema over the step's inner
+            control steps, on the true state) [m], saturation and effort (fleet
+            mean over the step), diverged.
+        sc: the episode's Scenario (radii, u_s, obstacles, edges).
+        dt: agent step [s].
+    Returns:
+        dict: success (no collision: pair < R; no obstacle entry: clearance < 0; no
+        broken edge: edge > R_bar_m; no divergence; i.e. the episode ran to its
+        end without ever breaking a constraint), failure (reasons), formation_rms,
+        formation_max (over vessels and steps with t > TRANSIENT; NaN if the
+        episode ended before), path_speed_error (mean over steps of
+        |theta_dot - u_s|, theta_dot the step's finite difference), closest_pair,
+        closest_obstacle (min clearance to the discs; inf without obstacles),
+        longest_edge, effort (time and fleet mean of mean_d (tau_d / limit_d)^2,
+        over inner control steps), saturation (time mean fraction of saturated
+        DOF), duration reached, terminated.
+    """
+    t = st["t"]
+    after = t > TRANSIENT + 1e-6  # strictly after (t accumulates control_dt: 20 s may read 20.000000000004)
+    err = st["formation_error"]
+    closest_pair = float(np.min(st["min_pair"]))
+    closest_obst = float(np.min(st["min_clear"])) if len(sc.obstacles) else math.inf
+    longest = float(np.max(st["max_edge"])) if sc.edges else 0.0
+    diverged = bool(np.any(st["diverged"]))
+    reasons = []
+    if closest_pair < sc.radii.R:
+        reasons.append("collision")
+    if len(sc.obstacles) and closest_obst < 0.0:
+        reasons.append("obstacle")
+    if sc.edges and longest > sc.radii.R_bar_m:
+        reasons.append("edge")
+    if diverged:
+        reasons.append("diverged")
+    if terminated and not reasons:
+        reasons.append("terminated")
+    theta_dot = np.diff(st["theta"]) / dt
+    later = ~st["first"]
+    return {
+        "success": int(not reasons),
+        "failure": "+".join(reasons),
+        "duration": float(t[-1]),
+        "terminated": int(bool(terminated)),
+        "formation_rms": float(np.sqrt(np.mean(err[after] ** 2))) if after.any() else math.nan,
+        "formation_max": float(np.max(err[after])) if after.any() else math.nan,
+        "path_speed_error": float(np.mean(np.abs(theta_dot - sc.u_s))) if len(theta_dot) else math.nan,
+        "closest_pair": closest_pair,
+        "closest_obstacle": closest_obst,
+        "longest_edge": longest,
+        "effort": float(np.mean(st["effort"][later])) if later.any() else math.nan,
+        "saturation": float(np.mean(st["saturation"][later])) if later.any() else math.nan,
+    }
+
+
+def _task(args):
+    case, seed, ctrl, record = args
+    try:
+        return run_episode(case, seed, ctrl, record)
+    except Exception as err:  # report, never hide: a crashed episode is a row with the error
+        import traceback
+
+        return {"metrics": {"case": case.name, "controller": ctrl.name, "seed": seed, "success": 0,
+                            "failure": f"error: {type(err).__name__}: {err}", "traceback": traceback.format_exc()}}
+
+
+def _worker_init():
+    pass  # the thread limits are set through the environment at import time
+
+
+def run(cases, controllers, workers=2, record=None, progress=True):
+    """Run every (case, seed, controller) episode.
+
+    Args:
+        record: set of (case name, seed) whose episodes keep their trajectory.
+    Returns:
+        (list of metrics dicts in a fixed order, dict {(case, controller, seed): traj}).
+    """
+    record = set(record or ())
+    tasks = [(c, s, k, (c.name, s) in record) for c in cases for s in c.seeds for k in controllers]
+    # longest first for a better load balance
+    tasks.sort(key=lambda x: -x[0].duration * (1.5 if x[2].kind == "policy" else 1.0))
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        tqdm = None
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=not progress) if tqdm else None
+    results = []
+    if workers <= 1:
+        _worker_init()
+        for t in tasks:
+            results.append(_task(t))
+            if bar:
+                bar.update(1)
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")  # torch and numba are not fork-safe after use
+        with ctx.Pool(workers, initializer=_worker_init) as pool:
+            for r in pool.imap_unordered(_task, tasks, chunksize=1):
+                results.append(r)
+                if bar:
+                    bar.update(1)
+    if bar:
+        bar.close()
+    order = {(c.name, s, k.name): i for i, (c, s, k, _) in enumerate(
+        (c, s, k, None) for c in cases for s in c.seeds for k in controllers)}
+    results.sort(key=lambda r: order[(r["metrics"]["case"], r["metrics"]["seed"], r["metrics"]["controller"])])
+    trajs = {(r["metrics"]["case"], r["metrics"]["controller"], r["metrics"]["seed"]): r["traj"] for r in results if "traj" in r}
+    return [r["metrics"] for r in results], trajs
+
+
+# ----------------------------------------------------------------------------- outputs
+
+EPISODE_COLUMNS = ["case", "controller", "seed", "n_vessels", "success", "failure", "duration", "terminated",
+                   *[k for k in METRICS if k != "success"], "wall_s"]
+
+
+def write_episodes_csv(rows, path):
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=EPISODE_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: _fmt_csv(r.get(k, "")) for k in EPISODE_COLUMNS})
+
+
+def _fmt_csv(v):
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else str(v)
+    return v
+
+
+def summarise(rows, cases, controllers) -> list:
+    """Per case x controller: n, successes and mean/std/median/min/max of every metric (finite values only)."""
+    out = []
+    for c in cases:
+        for k in controllers:
+            sel = [r for r in rows if r["case"] == c.name and r["controller"] == k.name]
+            s = {"case": c.name, "controller": k.name, "episodes": len(sel),
+                 "successes": int(sum(r.get("success", 0) for r in sel)),
+                 "errors": sum(1 for r in sel if str(r.get("failure", "")).startswith("error")),
+                 "failures": ";".join(sorted({r["failure"] for r in sel if r.get("failure")}))}
+            for m in METRICS:
+                v = np.array([r.get(m, math.nan) for r in sel], dtype=np.float64)
+                fin = v[np.isfinite(v)]
+                s[f"{m}_n"] = int(fin.size)
+                for agg, fn in (("mean", np.mean), ("std", np.std), ("median", np.median), ("min", np.min), ("max", np.max)):
+                    s[f"{m}_{agg}"] = float(fn(fin)) if fin.size else (math.inf if m == "closest_obstacle" and v.size else math.nan)
+            out.append(s)
+    return out
+
+
+def write_summary_csv(summary, path):
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(summary[0]))
+        w.writeheader()
+        for s in summary:
+            w.writerow({k: _fmt_csv(v) for k, v in s.items()})
+
+
+def _f(x, nd=3):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    if isinstance(x, float) and math.isinf(x):
+        return "∞" if x > 0 else "-∞"
+    if abs(x) >= 1000:
+        return f"{x:.3g}"
+    return f"{x:.{nd}f}"
+
+
+def markdown_tables(summary, cases, controllers) -> str:
+    """The main table (per case x controller) and a compact pivot of success and formation RMS."""
+    lines = ["| case | controller | success | formation RMS [m] mean ± std (median) | formation max [m] mean | "
+             "path speed err [1/s] | closest pair [m] min | closest obstacle [m] min | longest edge [m] max | "
+             "effort mean | saturated | failures |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        rms = (f"{_f(s['formation_rms_mean'])} ± {_f(s['formation_rms_std'])} ({_f(s['formation_rms_median'])})"
+               + (f" (n={s['formation_rms_n']})" if s["formation_rms_n"] != s["episodes"] else ""))
+        lines.append(
+            f"| {s['case']} | {s['controller']} | {s['successes']}/{s['episodes']} | {rms} | {_f(s['formation_max_mean'])} | "
+            f"{_f(s['path_speed_error_mean'])} | {_f(s['closest_pair_min'])} | {_f(s['closest_obstacle_min'])} | "
+            f"{_f(s['longest_edge_max'])} | {_f(s['effort_mean'])} | {_f(s['saturation_mean'], 2)} | "
+            f"{s['failures'] or '–'} |")
+    by = {(s["case"], s["controller"]): s for s in summary}
+    piv = ["| case | " + " | ".join(k.name for k in controllers) + " |", "|---|" + "---|" * len(controllers)]
+    for c in cases:
+        cells = []
+        for k in controllers:
+            s = by[(c.name, k.name)]
+            cells.append(f"{s['successes']}/{s['episodes']}, {_f(s['formation_rms_mean'])} ({_f(s['formation_rms_median'])})")
+        piv.append(f"| {c.name} | " + " | ".join(cells) + " |")
+    return ("### Success and formation error RMS after 20 s [m]\n\nEach cell: successful episodes / episodes, "
+            "formation RMS mean over episodes (median). Failed episodes count in both; an episode that ends "
+            "before 20 s has no formation figure (n in the full table).\n\n" + "\n".join(piv)
+            + "\n\n### All metrics\n\n" + "\n".join(lines) + "\n")
+
+
+def plot_bars(summary, cases, controllers, out_dir) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by = {(s["case"], s["controller"]): s for s in summary}
+    files = []
+    x = np.arange(len(cases))
+    wdt = 0.8 / max(1, len(controllers))
+    colors = plt.get_cmap("tab10")
+    for m, (label, unit, agg) in METRICS.items():
+        fig, ax = plt.subplots(figsize=(max(7, 1.2 * len(cases)) + 2.2, 3.6))
+        for j, k in enumerate(controllers):
+            if m == "success":
+                vals = [by[(c.name, k.name)]["successes"] / max(1, by[(c.name, k.name)]["episodes"]) for c in cases]
+                errs = None
+            else:
+                vals = [by[(c.name, k.name)][f"{m}_{agg}"] for c in cases]
+                errs = [by[(c.name, k.name)][f"{m}_std"] for c in cases] if agg == "mean" else None
+            vals = [v if math.isfinite(v) else np.nan for v in vals]
+            ax.bar(x + (j - (len(controllers) - 1) / 2) * wdt, vals, wdt, yerr=errs, capsize=2, label=k.name,
+                   color=colors(j % 10))
+        if m in ("formation_rms", "formation_max", "effort"):
+            ax.set_yscale("log")
+        if m == "closest_pair":
+            ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        if m == "longest_edge":
+            ax.axhline(6.0, color="k", lw=0.8, ls="--")
+        if m == "closest_obstacle":
+            ax.axhline(0.0, color="k", lw=0.8, ls="--")
+        ax.set_xticks(x, [c.name for c in cases], rotation=20)
+        what = {"mean": "mean ± std over episodes", "min": "worst episode (min)", "max": "worst episode (max)"}[agg]
+        ax.set_title(f"{label} [{unit}]" + ("" if m == "success" else f" — {what}"), fontsize=10)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        ax.grid(axis="y", alpha=0.3)
+        fig.tight_layout()
+        f = pathlib.Path(out_dir) / f"bars_{m}.png"
+        fig.savefig(f, dpi=110)
+        plt.close(fig)
+        files.append(f.name)
+    return files
+
+
+def plot_trajectories(trajs, case_name, seed, controllers, out_dir):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sel = [(k, trajs[(case_name, k.name, seed)]) for k in controllers if (case_name, k.name, seed) in trajs]
+    if not sel:
+        return None
+    ncol = min(4, len(sel))
+    nrow = math.ceil(len(sel) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.6 * nrow), squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    for ax, (k, tr) in zip(axes.ravel(), sel):
+        eta, des = tr["eta"], tr["eta_des"]
+        for (ox, oy, r) in tr["obstacles"]:
+            ax.add_patch(plt.Circle((ox, oy), r, color="0.6", alpha=0.6))
+        lead = des.mean(axis=1)
+        ax.plot(lead[:, 0], lead[:, 1], color="0.3", lw=0.8, ls=":")
+        for i in range(eta.shape[1]):
+            ax.plot(eta[:, i, 0], eta[:, i, 1], color=cmap(i % 10), lw=0.9)
+            ax.plot(eta[-1, i, 0], eta[-1, i, 1], "o", color=cmap(i % 10), ms=3)
+            ax.plot(des[-1, i, 0], des[-1, i, 1], "x", color="k", ms=4)
+        for i, j in tr["edges"]:
+            ax.plot(eta[-1, [i, j], 0], eta[-1, [i, j], 1], color="k", lw=0.5)
+        rms = tr["formation_error"][tr["t"] > TRANSIENT + 1e-6]
+        rms = float(np.sqrt(np.mean(rms ** 2))) if rms.size else math.nan
+        ax.set_title(f"{k.name}\nRMS {rms:.3f} m, t_end {tr['t'][-1]:.0f} s", fontsize=8)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(sel):]:
+        ax.axis("off")
+    fig.suptitle(f"case {case_name}, seed {seed}: x-y [m] (dots: final poses, x: final targets, black lines: graph, dotted: target centroid)", fontsize=9)
+    fig.tight_layout()
+    f = pathlib.Path(out_dir) / f"trajectories_{case_name}.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    return f.name
+
+
+def save_trajectories(trajs, path):
+    flat = {}
+    for (case, ctrl, seed), tr in trajs.items():
+        for k, v in tr.items():
+            flat[f"{case}/{ctrl}/{seed}/{k}"] = v
+    np.savez_compressed(path, **flat)
+
+
+def _jsonable(x):
+    if isinstance(x, ControlParams):
+        return dataclasses.asdict(x)
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
+
+
+def code_version() -> dict:
+    """Git commit of the checkout and whether asv_envs/ differs from it (results depend on the env's semantics)."""
+    import subprocess
+
+    root = HERE.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "asv_envs"], cwd=root, capture_output=True, text=True,
+                               check=True).stdout.strip()
+        return {"commit": commit, "asv_envs_modified": bool(dirty)}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": "unknown (not a git checkout)", "asv_envs_modified": None}
+
+
+def machine_info() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--suite", default="default", choices=suite_mod.SUITES)
+    p.add_argument("--episodes", type=int, default=20, help="episodes per case (seeds seed .. seed+episodes-1)")
+    p.add_argument("--seed", type=int, default=suite_mod.EVAL_SEED_BASE, help=f"first seed (>= {suite_mod.EVAL_SEED_BASE})")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (1: run in this process)")
+    p.add_argument("--cases", nargs="*", default=None, help="only these cases")
+    p.add_argument("--controllers", nargs="*", default=None, help="only these controllers (names)")
+    p.add_argument("--models", default=str(MODELS_DIR), help="directory of policy files")
+    p.add_argument("--duration", type=float, default=None, help="override every case's duration [s]")
+    p.add_argument("--trajectory-case", default="noise", help="case whose first seed is recorded and plotted")
+    p.add_argument("--record-all", action="store_true", help="record and plot the first seed of every case (implies --save-trajectories)")
+    p.add_argument("--save-trajectories", action="store_true", help="write the recorded episodes to trajectories.npz")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+
+    t_start = time.perf_counter()
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = suite_mod.make_suite(args.suite, episodes=args.episodes, seed=args.seed, cases=args.cases,
+                                 duration=args.duration)
+    controllers = builtin_controllers() + discover_policies(args.models)
+    if args.controllers:
+        known = {k.name for k in controllers}
+        missing = sorted(set(args.controllers) - known)
+        if missing:
+            print(f"[controllers] not available, skipped: {missing}; available: {sorted(known)}")
+        controllers = [k for k in controllers if k.name in args.controllers]
+    if not controllers:
+        p.error("no controllers to run")
+    traj_case = args.trajectory_case if any(c.name == args.trajectory_case for c in cases) else cases[0].name
+    record = {(c.name, c.seeds[0]) for c in cases} if args.record_all else {(traj_case, next(c for c in cases if c.name == traj_case).seeds[0])}
+    n_ep = sum(len(c.seeds) for c in cases) * len(controllers)
+    print(f"{len(cases)} cases x {len(controllers)} controllers: {n_ep} episodes on {args.workers} worker(s); "
+          f"controllers: {', '.join(k.name for k in controllers)}")
+    rows, trajs = run(cases, controllers, workers=args.workers, record=record, progress=not args.quiet)
+    errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
+    for r in errors:
+        print(f"[error] {r['case']} / {r['controller']} / seed {r['seed']}: {r['failure']}\n{r.get('traceback', '')}")
+    write_episodes_csv(rows, out / "episodes.csv")
+    summary = summarise(rows, cases, controllers)
+    write_summary_csv(summary, out / "summary.csv")
+    tables = markdown_tables(summary, cases, controllers)
+    if args.save_trajectories or args.record_all:
+        save_trajectories(trajs, out / "trajectories.npz")
+    figures = []
+    if not args.no_plots:
+        figures = plot_bars(summary, cases, controllers, out)
+        f = plot_trajectories(trajs, traj_case, next(c for c in cases if c.name == traj_case).seeds[0], controllers, out)
+        figures += [f] if f else []
+        if args.record_all:
+            for c in cases:
+                if c.name != traj_case:
+                    f = plot_trajectories(trajs, c.name, c.seeds[0], controllers, out)
+                    figures += [f] if f else []
+    wall = time.perf_counter() - t_start
+    command = "python baselines/benchmark.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    version = code_version()
+    run_info = {"command": command, "wall_time_s": wall, "machine": machine_info(), "code": version, "episodes": len(rows),
+                "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],
+                "controllers": [{"name": k.name, "kind": k.kind,
+                                 "path": os.path.relpath(k.path, HERE.parent) if k.path else None, "interface": _jsonable(k.interface),
+                                 "description": k.description} for k in controllers],
+                "figures": figures}
+    (out / "run.json").write_text(json.dumps(_jsonable(run_info), indent=1, default=str))
+    m = machine_info()
+    header = (f"# Controller benchmark results\n\nCommand: `{command}`  \n"
+              f"Wall time: {wall:.0f} s on {m['cores']} cores ({m['cpu']}), {len(rows)} episodes, "
+              f"{len(errors)} errors. Code: commit {version['commit'][:12]}"
+              + (" with local changes in asv_envs/" if version["asv_envs_modified"] else "") + f".\n\nCases:\n\n{suite_mod.case_table(cases)}\n\nControllers:\n\n"
+              + "\n".join(f"- `{k.name}`: {k.description}" for k in controllers) + "\n\n")
+    (out / "results.md").write_text(header + tables + "\n" + "\n".join(f"![{f}]({f})" for f in figures) + "\n")
+    print(tables)
+    print(f"wrote {out}/episodes.csv, summary.csv, results.md, run.json, {len(figures)} figures; wall time {wall:.1f} s")
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,197 @@
+"""Smoke test of the controller benchmark (baselines/benchmark.py) and checks of its metrics.
+
+The harness runs end to end on the tiny "smoke" suite (2 cases, 1 episode,
+30 s); its CSV and Markdown must have one row per episode / per case x
+controller, and its metrics must agree with independent computations from a
+separately recorded rollout of the public env.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+
+BASELINES = pathlib.Path(__file__).resolve().parents[1] / "baselines"
+sys.path.insert(0, str(BASELINES))
+
+import benchmark as bench  # noqa: E402
+import suite as suite_mod  # noqa: E402
+from asv_envs.envs import ASVFormationEnv  # noqa: E402
+
+SEED = suite_mod.EVAL_SEED_BASE
+DURATION = 30.0
+
+
+ZERO_POLICY = "zero_residual_policy"
+
+
+def _write_zero_policy(path):
+    """A policy file in the asv_envs.rl format whose actor outputs 0: in the residual env it is the reference law."""
+    import io
+    import json
+    import zipfile
+
+    from asv_envs.fleet import observation_size
+
+    d = observation_size(8, 4, True)
+    meta = {"format_version": 1, "env_id": "ASVFormationResidual-v0", "algo": "ppo", "obs_norm": None,
+            "env_kwargs": {"scenario": "peng2020-saturated", "dt": 0.1, "control_dt": 0.005, "residual_scale": 0.3},
+            "actor": {"activations": ["identity"], "squash": False}}
+    buf = io.BytesIO()
+    np.savez(buf, W0=np.zeros((3, d)), b0=np.zeros(3), log_std=np.zeros(3))
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("metadata.json", json.dumps(meta))
+        z.writestr("actor.npz", buf.getvalue())
+
+
+def _controller_names():
+    names = [k.name for k in bench.builtin_controllers()]
+    return names + [ZERO_POLICY] if HAVE_RL else names
+
+
+try:
+    import asv_envs.rl  # noqa: F401
+
+    HAVE_RL = True
+except ImportError:
+    HAVE_RL = False
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    models = tmp_path_factory.mktemp("models")  # not baselines/models: a known set of controllers
+    (models / "broken_residual_policy.zip").write_bytes(b"not a policy")  # must be skipped, not fatal
+    if HAVE_RL:
+        _write_zero_policy(models / f"{ZERO_POLICY}.zip")
+    rc = bench.main(["--suite", "smoke", "--episodes", "1", "--seed", str(SEED), "--out", str(out), "--workers", "1",
+                     "--models", str(models), "--duration", str(DURATION), "--record-all", "--quiet"])
+    return out, rc
+
+
+def _read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_outputs_have_expected_rows(smoke_run):
+    out, rc = smoke_run
+    assert rc == 0
+    cases = suite_mod.make_suite("smoke", episodes=1, seed=SEED, duration=DURATION)
+    names = _controller_names()
+    rows = _read_csv(out / "episodes.csv")
+    assert len(rows) == len(cases) * len(names)
+    assert {(r["case"], r["controller"]) for r in rows} == {(c.name, k) for c in cases for k in names}
+    assert all(int(r["seed"]) == SEED for r in rows)
+    assert all(not r["failure"].startswith("error") for r in rows)
+    summary = _read_csv(out / "summary.csv")
+    assert len(summary) == len(cases) * len(names)
+    md = (out / "results.md").read_text()
+    for c in cases:
+        for k in names:
+            assert sum(1 for line in md.splitlines() if line.startswith(f"| {c.name} | {k} |")) == 1
+    for f in ("bars_formation_rms.png", "bars_success.png", f"trajectories_{cases[0].name}.png", "run.json"):
+        assert (out / f).stat().st_size > 0
+
+
+def test_formation_rms_matches_recorded_trajectory(smoke_run):
+    """formation_rms in the CSV equals sqrt(mean |p - p_des|^2) over t > 20 s of the recorded poses."""
+    out, _ = smoke_run
+    rows = {(r["case"], r["controller"]): r for r in _read_csv(out / "episodes.csv")}
+    npz = np.load(out / "trajectories.npz")
+    checked = 0
+    for (case, ctrl), r in rows.items():
+        key = f"{case}/{ctrl}/{SEED}"
+        t, eta, des = npz[f"{key}/t"], npz[f"{key}/eta"], npz[f"{key}/eta_des"]
+        e = np.hypot(eta[..., 0] - des[..., 0], eta[..., 1] - des[..., 1])[t > 20.0 + 1e-6]
+        assert float(r["formation_rms"]) == pytest.approx(np.sqrt(np.mean(e ** 2)), rel=1e-9)
+        assert float(r["formation_max"]) == pytest.approx(e.max(), rel=1e-9)
+        # the per-step extrema see every control step, the record only agent steps
+        p = eta[..., :2]
+        d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+        d[:, np.arange(d.shape[1]), np.arange(d.shape[1])] = np.inf
+        assert float(r["closest_pair"]) <= d.min() + 1e-9
+        assert float(r["closest_pair"]) > d.min() - 0.05
+        checked += 1
+    assert checked == len(rows)
+
+
+def test_metrics_match_independent_rollout(smoke_run):
+    """The reference law on the saturated case, rolled out here through the public env API."""
+    out, _ = smoke_run
+    row = next(r for r in _read_csv(out / "episodes.csv") if r["case"] == "saturated" and r["controller"] == "reference-paper")
+    eta0 = suite_mod.jittered_poses("peng2020-saturated", SEED)
+    env = ASVFormationEnv(scenario="peng2020-saturated", residual=True, scenario_overrides={"duration": DURATION})
+    obs, info = env.reset(seed=SEED, options={"eta": eta0})
+    ts, thetas, errs, pairs, sats = [info["t"]], [info["theta"]], [info["formation_error"]], [info["min_pair_step"].min()], []
+    done = False
+    while not done:
+        obs, _, term, trunc, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        done = term or trunc
+        ts.append(info["t"])
+        thetas.append(info["theta"])
+        errs.append(np.linalg.norm(info["eta"][:, :2] - info["eta_des"][:, :2], axis=1))
+        pairs.append(info["min_pair_step"].min())
+        sats.append(info["saturation"].mean())
+    ts, errs = np.array(ts), np.array(errs)
+    assert ts[-1] == pytest.approx(DURATION)
+    assert float(row["formation_rms"]) == pytest.approx(np.sqrt(np.mean(errs[ts > 20.0 + 1e-6] ** 2)), rel=1e-9)
+    u_s = env.unwrapped.scenario.u_s
+    assert float(row["path_speed_error"]) == pytest.approx(np.mean(np.abs(np.diff(thetas) / env.unwrapped.dt - u_s)), rel=1e-9)
+    assert float(row["saturation"]) == pytest.approx(np.mean(sats), rel=1e-9)
+    assert float(row["closest_pair"]) == pytest.approx(min(pairs), rel=1e-12)
+    assert int(row["success"]) == 1 and row["failure"] == ""
+
+
+@pytest.mark.skipif(not HAVE_RL, reason="asv_envs.rl (policy files) not available")
+def test_policy_path_zero_residual_equals_reference(smoke_run):
+    """A loaded residual policy that outputs 0 must reproduce the reference law's episode exactly."""
+    out, _ = smoke_run
+    rows = {(r["case"], r["controller"]): r for r in _read_csv(out / "episodes.csv")}
+    for case in ("saturated", "random"):
+        a, b = rows[(case, ZERO_POLICY)], rows[(case, "reference-paper")]
+        for m in ("formation_rms", "formation_max", "closest_pair", "longest_edge", "effort", "saturation"):
+            assert float(a[m]) == float(b[m]), (case, m)
+
+
+def test_failure_reasons_are_reported():
+    sc = ASVFormationEnv(scenario="peng2020-saturated").unwrapped.scenario
+    n, T = sc.n_vessels, 5
+    st = {"t": np.arange(T) * 10.0, "theta": np.arange(T) * 20.0, "formation_error": np.ones((T, n)),
+          "min_pair": np.array([3.0, 2.0, 0.9, 2.0, 2.0]), "min_clear": np.full(T, 5.0),
+          "max_edge": np.array([4.0, 4.0, 4.0, 6.5, 4.0]), "saturation": np.zeros(T), "effort": np.zeros(T),
+          "diverged": np.zeros(T, bool), "first": np.arange(T) == 0}
+    m = bench.episode_metrics(st, sc, 10.0, terminated=True)
+    assert m["success"] == 0 and m["failure"] == "collision+edge"
+    assert m["closest_pair"] == 0.9 and m["longest_edge"] == 6.5
+    assert m["formation_rms"] == pytest.approx(1.0)  # t = 30, 40 only
+    assert m["path_speed_error"] == pytest.approx(0.0)
+    st["min_pair"][:] = 3.0
+    st["max_edge"][:] = 4.0
+    m = bench.episode_metrics(st, sc, 10.0, terminated=False)
+    assert m["success"] == 1 and m["failure"] == ""
+    st["t"] = np.array([0.0, 5.0, 10.0, 15.0, 19.0])
+    assert math.isnan(bench.episode_metrics(st, sc, 10.0, terminated=True)["formation_rms"])
+
+
+def test_suite_seeds_are_held_out():
+    cases = suite_mod.make_suite("default", episodes=3)
+    assert {c.name for c in cases} >= {"nominal", "saturated", "noise", "mismatch-heavy", "mismatch-light", "currents",
+                                       "low-rate", "random"}
+    assert all(min(c.seeds) >= suite_mod.EVAL_SEED_BASE for c in cases)
+    assert all(c.duration == suite_mod.PAPER_DURATION for c in cases if c.name != "random")
+    with pytest.raises(ValueError):
+        suite_mod.make_suite("default", seed=5)
+    rnd = next(c for c in cases if c.name == "random")
+    sizes = {rnd.episode(s)[0]["n_vessels"] for s in range(SEED, SEED + 40)}
+    assert sizes <= set(range(3, 9)) and len(sizes) > 3
+    # the same seed gives the same episode for every controller
+    a, _ = bench.episode_env_kwargs(cases[1], SEED, bench.builtin_controllers()[0])
+    b, _ = bench.episode_env_kwargs(cases[1], SEED, bench.builtin_controllers()[2])
+    assert {k: v for k, v in a.items() if k not in ("residual", "control_params")} == \
+        {k: v for k, v in b.items() if k not in ("residual", "control_params")}
