@@ -20,10 +20,9 @@ import dataclasses
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 N_PARAMS = 20
-PARALLEL_MIN_VESSELS = 512  # VesselModel.step uses the multi-threaded kernels from this many vessels on
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,20 +181,6 @@ def _rk4_batch_now(eta, nu, tau, dt, p):
         rk4_vessel(eta[i], nu[i], tau[i, 0], tau[i, 1], tau[i, 2], dt, p)
 
 
-# Multi-threaded twins of the two loops above (same per-vessel kernel): numba's
-# thread start costs ~10 us a call, so they pay off only for large batches.
-@njit(cache=True, parallel=True)
-def _rk4_batch_parallel(eta, nu, tau, w, dt, p):
-    for i in prange(eta.shape[0]):
-        rk4_vessel(eta[i], nu[i], tau[i, 0] + w[i, 0], tau[i, 1] + w[i, 1], tau[i, 2] + w[i, 2], dt, p)
-
-
-@njit(cache=True, parallel=True)
-def _rk4_batch_now_parallel(eta, nu, tau, dt, p):
-    for i in prange(eta.shape[0]):
-        rk4_vessel(eta[i], nu[i], tau[i, 0], tau[i, 1], tau[i, 2], dt, p)
-
-
 class VesselModel:
     """CyberShip II dynamics, vectorised over any leading batch shape.
 
@@ -262,10 +247,9 @@ class VesselModel:
         shape = eta1.shape
         e, n = eta1.reshape(-1, 3), nu1.reshape(-1, 3)
         t = np.ascontiguousarray(tau).reshape(-1, 3)
-        parallel = e.shape[0] >= PARALLEL_MIN_VESSELS
         if w is None:
-            (_rk4_batch_now_parallel if parallel else _rk4_batch_now)(e, n, t, float(dt), self._p)
+            _rk4_batch_now(e, n, t, float(dt), self._p)
         else:
             ww = np.ascontiguousarray(np.broadcast_to(np.asarray(w, dtype=np.float64), shape)).reshape(-1, 3)
-            (_rk4_batch_parallel if parallel else _rk4_batch)(e, n, t, ww, float(dt), self._p)
+            _rk4_batch(e, n, t, ww, float(dt), self._p)
         return eta1, nu1

@@ -1,0 +1,241 @@
+"""Compiled kernels against their own pure-Python source, and parallel against serial kernels.
+
+`pure_python()` swaps every numba dispatcher in the package's module namespaces for its
+`.py_func` while a block runs, so the code under test executes as plain Python all the
+way down (the py_funcs look their callees up in those namespaces at call time). The
+compiled kernels are called once before the swap, so nothing is compiled while it holds.
+Sizes are tiny because the pure-Python path is slow. Speed itself is measured by
+`asv-envs bench`, never here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import numpy as np
+import pytest
+from numba.core.registry import CPUDispatcher
+
+from asv_envs import control, disturbances, dynamics, fleet, potentials, scenarios
+from asv_envs.dynamics import VesselModel
+from asv_envs.fleet import FleetSim, RewardWeights
+from asv_envs.scenarios import Disturbance, Sensor, make_scenario, random_scenario
+
+MODULES = (control, disturbances, dynamics, fleet, potentials, scenarios)
+TOL = 1e-9
+
+
+@contextlib.contextmanager
+def pure_python():
+    swapped = []
+    for mod in MODULES:
+        for name, obj in list(vars(mod).items()):
+            if isinstance(obj, CPUDispatcher):
+                swapped.append((mod, name, obj))
+                setattr(mod, name, obj.py_func)
+    try:
+        yield
+    finally:
+        for mod, name, obj in swapped:
+            setattr(mod, name, obj)
+
+
+def assert_close(a, b, what=""):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape and a.dtype == b.dtype, what
+    if a.dtype.kind == "f":
+        np.testing.assert_allclose(a, b, rtol=TOL, atol=TOL, err_msg=what)
+    else:
+        np.testing.assert_array_equal(a, b, err_msg=what)
+
+
+def assert_step_close(r1, r2):
+    obs1, rew1, term1, trunc1, terms1 = r1
+    obs2, rew2, term2, trunc2, terms2 = r2
+    assert_close(obs1, obs2, "obs")
+    assert_close(rew1, rew2, "reward")
+    assert_close(term1, term2, "terminated")
+    assert_close(trunc1, trunc2, "truncated")
+    assert list(terms1) == list(terms2)
+    for k in terms1:
+        assert_close(terms1[k], terms2[k], k)
+
+
+STATE = ("eta", "nu", "eta_m", "eta_prev", "t", "theta", "vartheta", "cs", "z1", "q", "nu_c", "tau_ref", "tau",
+         "stats", "eta_des", "bias", "diverged", "done", "meas_count")
+
+
+def assert_state_close(s1, s2):
+    for name in STATE:
+        assert_close(getattr(s1, name), getattr(s2, name), name)
+
+
+def _random_state(shape, seed):
+    rng = np.random.default_rng(seed)
+    eta = rng.normal(size=shape) * np.array([5.0, 5.0, 2.0])
+    nu = rng.normal(size=shape) * np.array([0.5, 0.2, 0.3])
+    return eta, nu, rng.uniform(-2.0, 2.0, shape), rng.normal(size=shape) * 0.3
+
+
+# ----------------------------------------------------------------------------- vessel model
+
+
+@pytest.mark.parametrize("with_w", [False, True])
+def test_vessel_model_step_matches_pure_python(with_w):
+    model = VesselModel.cybership2()
+    eta, nu, tau, w = _random_state((2, 5, 3), 0)
+    w = w if with_w else None
+    eta1, nu1 = model.step(eta, nu, tau, 0.01, w=w)
+    with pure_python():
+        eta2, nu2 = model.step(eta, nu, tau, 0.01, w=w)
+        acc2 = model.accel(nu, tau, w)
+    assert_close(eta1, eta2, "eta")
+    assert_close(nu1, nu2, "nu")
+    assert_close(model.accel(nu, tau, w), acc2, "accel")
+    assert not np.allclose(eta1, eta)  # the step moved the vessels
+
+
+# ----------------------------------------------------------------------------- fleet kernel
+
+
+def _sims(scs, **kw):
+    return FleetSim(scs, **kw), FleetSim(scs, **kw)
+
+
+def _fleet_cases():
+    base = make_scenario("peng2020")
+    rs = np.random.default_rng(5)
+    rnd = random_scenario(n_vessels=3, rng=rs)
+    return {
+        "peng2020 pure": ([base], dict(residual=False)),
+        "peng2020 residual, noise, gauss_markov": (
+            [base.replace(sensor=Sensor(position_noise=0.01, heading_noise=0.005),
+                          disturbance=Disturbance(kind="gauss_markov"))], dict(residual=True)),
+        "random x2 residual, sinusoid, sensor period": (
+            [rnd.replace(disturbance=Disturbance(kind="sinusoid"), sensor=Sensor(period=0.01)),
+             random_scenario(n_vessels=3, rng=rs)], dict(residual=True)),
+    }
+
+
+@pytest.mark.parametrize("case", list(_fleet_cases()))
+def test_fleet_step_matches_pure_python(case):
+    scs, kw = _fleet_cases()[case]
+    compiled, reference = _sims(scs, dt=0.02, control_dt=0.005, parallel=False, **kw)
+    rng1, rng2 = np.random.default_rng(9), np.random.default_rng(9)
+    compiled.reset(rng1)
+    with pure_python():
+        reference.reset(rng2)
+    assert_close(compiled.obs, reference.obs, "reset obs")
+    assert_state_close(compiled, reference)
+    act = np.random.default_rng(10)
+    for _ in range(3):
+        a = act.uniform(-1.0, 1.0, (compiled.B, compiled.N, 3))
+        r1 = compiled.step(a, rng1)
+        with pure_python():
+            r2 = reference.step(a, rng2)
+            info2 = reference.fleet_info(0)
+        assert_step_close(r1, r2)
+        assert_state_close(compiled, reference)
+        info1 = compiled.fleet_info(0)
+        assert list(info1) == list(info2)
+        for k in info1:
+            assert_close(info1[k], info2[k], k)
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_parallel_fleet_kernel_equals_serial(residual):
+    rs = np.random.default_rng(6)
+    scs = [random_scenario(n_vessels=4, rng=rs) for _ in range(6)]
+    scs[1] = scs[1].replace(sensor=Sensor(position_noise=0.02, heading_noise=0.01))
+    scs[2] = scs[2].replace(disturbance=Disturbance(kind="gauss_markov"))
+    scs[3] = scs[3].replace(disturbance=Disturbance(kind="sinusoid"))
+    serial = FleetSim(scs, residual=residual, parallel=False)
+    par = FleetSim(scs, residual=residual, parallel=True)
+    rng1, rng2 = np.random.default_rng(3), np.random.default_rng(3)
+    serial.reset(rng1)
+    par.reset(rng2)
+    act = np.random.default_rng(4)
+    for _ in range(15):
+        a = act.uniform(-1.0, 1.0, (serial.B, serial.N, 3))
+        r1, r2 = serial.step(a, rng1), par.step(a, rng2)
+        for x, y in zip(r1[:4], r2[:4]):
+            np.testing.assert_array_equal(x, y)
+        for k in r1[4]:
+            np.testing.assert_array_equal(r1[4][k], r2[4][k])
+        for name in STATE:
+            np.testing.assert_array_equal(getattr(serial, name), getattr(par, name), err_msg=name)
+        done = np.flatnonzero(serial.done)
+        if len(done):
+            serial.reset(rng1, fleets=done)
+            par.reset(rng2, fleets=done)
+
+
+# ----------------------------------------------------------------------------- rewards and figures
+
+
+def test_reward_terms_match_independent_numpy():
+    """The compiled reward terms against a numpy transcription of the env docstrings' reward table."""
+    rs = np.random.default_rng(7)
+    scs = [random_scenario(n_vessels=5, rng=rs) for _ in range(4)]
+    w = RewardWeights(formation=1.3, path=0.2, effort=0.05, collision=7.0, obstacle=3.0, edge=2.0)
+    sim = FleetSim(scs, reward_weights=w, parallel=False)
+    rng = np.random.default_rng(8)
+    sim.reset(rng)
+    seen = {"collision": False, "edge": False}
+    for k in range(40):
+        if k in (5, 20):  # hand-placed starts: fleet 0 with a pair closer than R, fleet 1 with a stretched edge
+            for b, scale in ((0, 0.5 * sim.radii[0, 0]), (1, 1.5 * sim.radii[1, 3])):
+                i, j = sim.scenarios[b].edges[0]
+                eta = sim.scenarios[b].initial_eta.copy()
+                eta[j, :2] = eta[i, :2] + [scale, 0.0]
+                sim.reset(rng, fleets=[b], eta=eta)
+        theta0 = sim.theta.copy()
+        active = ~sim.done
+        _, reward, term, trunc, terms = sim.step(rng.uniform(-1, 1, (sim.B, sim.N, 3)) * 1.0, rng)
+        R, Rbm = sim.radii[:, 0][:, None], sim.radii[:, 3][:, None]
+        p = sim.eta[..., :2]
+        err = np.linalg.norm(p - sim.eta_des[..., :2], axis=-1)
+        path = np.abs((sim.theta - theta0) / sim.dt - sim.u_s) / sim.u_s
+        col = sim.stats[..., 0] < R
+        obs = sim.stats[..., 1] < 0.0
+        d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+        broken = ((d > Rbm[..., None]) & (sim.adj > 0)).sum(axis=2)
+        broken = np.maximum(broken, (sim.stats[..., 2] > Rbm) & (broken == 0))
+        expect = {
+            "formation": -w.formation * np.minimum(err, 20.0),
+            "path": -w.path * np.broadcast_to(np.minimum(path, 10.0)[:, None], err.shape),
+            "effort": -w.effort * sim.stats[..., 3],
+            "collision": -w.collision * col,
+            "obstacle": -w.obstacle * obs,
+            "edge": -w.edge * broken,
+        }
+        total = sum(expect.values())
+        np.testing.assert_allclose(reward, np.where(active[:, None], total, 0.0), rtol=TOL, atol=TOL)
+        for k, v in expect.items():
+            np.testing.assert_allclose(terms[k], v, rtol=TOL, atol=TOL, err_msg=k)
+        np.testing.assert_allclose(terms["formation_error"], err, rtol=TOL, atol=TOL)
+        np.testing.assert_array_equal(terms["collision_flag"], col)
+        np.testing.assert_array_equal(terms["obstacle_flag"], obs)
+        np.testing.assert_array_equal(terms["broken_edges"], broken)
+        np.testing.assert_array_equal(term, active & (col.any(1) | obs.any(1) | (sim.diverged & active)))
+        np.testing.assert_array_equal(trunc, active & ~term & (sim.t >= sim.duration - 1e-9))
+        seen["collision"] |= bool(col.any())
+        seen["edge"] |= bool(broken.any())
+        for b in range(sim.B):
+            info = sim.fleet_info(b)
+            iu = np.triu_indices(sim.N, 1)
+            assert math.isclose(info["closest_vessel"], d[b][iu].min(), rel_tol=TOL)
+            assert math.isclose(info["longest_edge"], max(d[b][i, j] for i, j in sim.scenarios[b].edges),
+                                rel_tol=TOL)
+            np.testing.assert_allclose(info["formation_error"], err[b], rtol=TOL)
+        if sim.done.any():
+            sim.reset(rng, fleets=np.flatnonzero(sim.done))
+    assert seen["collision"] and seen["edge"], seen
+
+
+def test_pure_python_swaps_every_kernel():
+    with pure_python():
+        for mod in MODULES:
+            assert not any(isinstance(o, CPUDispatcher) for o in vars(mod).values()), mod.__name__
+    assert isinstance(fleet._advance_serial, CPUDispatcher) and isinstance(dynamics.rk4_vessel, CPUDispatcher)
