@@ -142,6 +142,14 @@ def body_accel(u, v, r, f0, f1, f2, p):
     return g0 / m11, (m33 * g1 - m23 * g2) / det, (m22 * g2 - m32 * g1) / det
 
 
+@njit(cache=True)
+def accel_batch(nu, f, p, out):
+    """out[i] = body_accel(nu[i], f[i]) with parameters p[i] (or p[0] when p has one row)."""
+    for i in range(nu.shape[0]):
+        pi = p[i] if p.shape[0] > 1 else p[0]
+        out[i, 0], out[i, 1], out[i, 2] = body_accel(nu[i, 0], nu[i, 1], nu[i, 2], f[i, 0], f[i, 1], f[i, 2], pi)
+
+
 @njit(cache=True, inline="always")
 def _deriv(psi, u, v, r, f0, f1, f2, p):
     c = math.cos(psi)
@@ -216,11 +224,9 @@ class VesselModel:
         """
         nu = np.asarray(nu, dtype=np.float64)
         f = np.asarray(tau, dtype=np.float64) + (0.0 if w is None else np.asarray(w, dtype=np.float64))
-        f = np.broadcast_to(f, nu.shape)
+        f = np.ascontiguousarray(np.broadcast_to(f, nu.shape))
         out = np.empty(nu.shape)
-        flat_nu, flat_f, flat_out = nu.reshape(-1, 3), f.reshape(-1, 3), out.reshape(-1, 3)
-        for i in range(flat_nu.shape[0]):
-            flat_out[i] = body_accel(*flat_nu[i], *flat_f[i], self._p)
+        accel_batch(np.ascontiguousarray(nu).reshape(-1, 3), f.reshape(-1, 3), self._p[None, :], out.reshape(-1, 3))
         return out
 
     def step(self, eta, nu, tau, dt, w=None):

@@ -20,6 +20,8 @@ this module does not import :mod:`matplotlib.pyplot`.
 from __future__ import annotations
 
 import itertools
+import multiprocessing
+import os
 import pathlib
 import warnings
 from typing import Mapping, Sequence
@@ -699,8 +701,19 @@ _FIGURES = (
 )
 
 
+def _thin(traj: dict, max_samples: int) -> dict:
+    """Every k-th sample of the time series so at most max_samples remain (rendering
+    5,000-point lines dominated the reproduction's wall time). The last sample is kept."""
+    t = traj.get("t")
+    if t is None or max_samples <= 0 or len(t) <= max_samples:
+        return traj
+    k = int(np.ceil(len(t) / max_samples))
+    idx = np.unique(np.r_[np.arange(0, len(t), k), len(t) - 1])
+    return {key: (v[idx] if v.ndim >= 1 and v.shape[0] == len(t) else v) for key, v in traj.items()}
+
+
 def write_paper_figures(traj: Mapping[str, np.ndarray], out_dir,
-                        radii: Mapping[str, float] | None = None) -> list[pathlib.Path]:
+                        radii: Mapping[str, float] | None = None, max_samples: int = 1300) -> list[pathlib.Path]:
     """Write the paper's Figures 3-8 as PNG files.
 
     Args:
@@ -713,11 +726,14 @@ def write_paper_figures(traj: Mapping[str, np.ndarray], out_dir,
         out_dir: directory for the PNGs (created if needed).
         radii: optional overrides of ``R, R_bar, R_m, R_bar_m, R_o, R_bar_o``
             (defaults 1, 2, 5, 6, 6, 7 m).
+        max_samples: plot every k-th sample so at most this many remain (0: all);
+            the figures of a 250 s run at 0.05 s then show every 0.2 s.
 
     Returns:
         Paths of the written files, in figure order.
     """
     traj = {k: np.asarray(traj[k]) for k in traj}  # e.g. NpzFile: load each array once
+    traj = _thin(traj, max_samples)
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rad = _radii(radii)
@@ -729,11 +745,30 @@ def write_paper_figures(traj: Mapping[str, np.ndarray], out_dir,
         "fig7_distances.png": lambda p: _fig7_distances(traj, rad, p),
         "fig8_control_inputs.png": lambda p: _fig8_control_inputs(traj, p),
     }
-    written: list[pathlib.Path] = []
+    todo = []
     for name, needed in _FIGURES:
         missing = [k for k in needed if k not in traj]
         if missing:
             warnings.warn(f"plots: skipping {name}, trajectory lacks {missing}", stacklevel=2)
             continue
-        written.append(writers[name](out / name))
+        todo.append(name)
+    global _JOB
+    _JOB = (writers, out)
+    workers = min(len(todo), os.cpu_count() or 1, 2)
+    if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+        # matplotlib's per-figure layout and text cost is what the reproduction waits for: draw the
+        # figures in forked workers (they inherit the loaded trajectory and modules)
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            written = pool.map(_write_one, todo)
+    else:
+        written = [_write_one(name) for name in todo]
+    _JOB = None
     return written
+
+
+_JOB = None
+
+
+def _write_one(name: str) -> pathlib.Path:
+    writers, out = _JOB
+    return writers[name](out / name)

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from .dynamics import body_accel
+from .dynamics import accel_batch
 from .fleet import FleetSim
 from .scenarios import make_scenario
 
@@ -91,11 +91,12 @@ def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_d
     from .disturbances import sinusoid
 
     w = sinusoid(traj["t"], sim.dist[0, 1]) if sim.dist[0, 0] == 1.0 else np.zeros((len(traj["t"]), 3))
-    plant = sim.plant[0]
-    for k in range(len(traj["t"])):
-        for i in range(N):
-            f = w[k] + sim.bias[0, i]
-            traj["zeta"][k, i] = body_accel(*traj["nu"][k, i], *f, plant[i])
+    T = len(traj["t"])
+    f = np.ascontiguousarray((w[:, None, :] + sim.bias[0][None]).reshape(-1, 3))
+    plant = np.ascontiguousarray(np.broadcast_to(sim.plant[0][None], (T, N, sim.plant.shape[-1])).reshape(T * N, -1))
+    zeta = np.empty((T * N, 3))
+    accel_batch(np.ascontiguousarray(traj["nu"]).reshape(-1, 3), f, plant, zeta)
+    traj["zeta"] = zeta.reshape(T, N, 3)
     traj["edges"] = np.array(sc.edges, dtype=np.int64).reshape(-1, 2)
     traj["obstacles"] = np.array(sc.obstacles).reshape(-1, 3)
     traj["min_pair"], traj["max_edge"], traj["min_obstacle_clearance"] = min_pair[sl], max_edge[sl], min_clear[sl]
