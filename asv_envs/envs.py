@@ -206,6 +206,10 @@ class _FleetTask:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if self.render_mode == "human":
+            from .render import close_human
+
+            close_human()
 
 
 _ARGS_DOC = """
