@@ -64,6 +64,22 @@ def _cycle(items):
     return lambda k: items[k % n]
 
 
+def _time_parallel_env(env, acts, q):
+    """Seconds per step of a PettingZoo parallel env cycling through `acts`, resets inside the loop."""
+    act = _cycle(acts)
+
+    def block(n):
+        t0 = time.perf_counter()
+        for k in range(n):
+            env.step(act(k))
+            if not env.agents:
+                env.reset()
+        return time.perf_counter() - t0
+
+    block(50)
+    return _repeat(block, max(50, int(1_000 * q["scale"])), q["reps"])
+
+
 # ----------------------------------------------------------------------------- this package
 
 
@@ -133,18 +149,7 @@ def _parallel_env(q):
     env.reset(seed=0)
     rng = np.random.default_rng(2)
     acts = [{a: rng.uniform(-1.0, 1.0, 3).astype(np.float32) for a in env.possible_agents} for _ in range(256)]
-    act = _cycle(acts)
-
-    def block(n):
-        t0 = time.perf_counter()
-        for k in range(n):
-            env.step(act(k))
-            if not env.agents:
-                env.reset()
-        return time.perf_counter() - t0
-
-    block(50)
-    per = _repeat(block, max(50, int(1_000 * q["scale"])), q["reps"])
+    per = _time_parallel_env(env, acts, q)
     return _row("parallel_env", "`asv_envs.parallel_env()` (PettingZoo), 5 agents, random actions", per,
                 "env steps/s", 1.0, None, ">=", "no target; the reference for the MPE2 ratio")
 
@@ -337,18 +342,7 @@ def _mpe2(q):
     env.reset(seed=0)
     rng = np.random.default_rng(5)
     acts = [{a: int(x) for a, x in zip(env.possible_agents, rng.integers(0, 5, N_VESSELS))} for _ in range(256)]
-    act = _cycle(acts)
-
-    def block(n):
-        t0 = time.perf_counter()
-        for k in range(n):
-            env.step(act(k))
-            if not env.agents:
-                env.reset()
-        return time.perf_counter() - t0
-
-    block(50)
-    per = _repeat(block, max(50, int(1_000 * q["scale"])), q["reps"])
+    per = _time_parallel_env(env, acts, q)
     return _row("mpe2_simple_spread", f"MPE2 {getattr(mpe2, '__version__', '')} `simple_spread_v3`, 5 agents, "
                 "batch 1 (PettingZoo parallel)", per, "agent-steps/s", N_VESSELS, None, ">=",
                 "discrete actions, max_cycles 25 (resets inside the loop), one Euler step per env step")

@@ -79,6 +79,17 @@ class RewardWeights:
 
 
 @njit(cache=True)
+def _targets_one(b, t, theta, pp, base, fs, eta_des):
+    """Formation targets of fleet b: eta_des = eta_0(theta) + eta_id(t)."""
+    a, _ = formation_scale(fs[b], t[b])
+    x0, y0, psi0, _, _, _ = path_eval(pp[b], theta[b])
+    for i in range(base.shape[1]):
+        eta_des[b, i, 0] = x0 + base[b, i, 0] * a
+        eta_des[b, i, 1] = y0 + base[b, i, 1] * a
+        eta_des[b, i, 2] = psi0 + base[b, i, 2] * a
+
+
+@njit(cache=True)
 def _advance_one(b, n_inner, dt, residual_mode, action, eta, nu, eta_m, noise, meas_every, meas_count,
                  t, theta, vartheta, cs, ctrl_init, z1, q, nu_c, tau_ref, tau, stats, diverged,
                  adj, a0, pp, base, fs, obst, radii, u_s, pgains, lim, scale, dist, bias, plant, pnom, gains, eta_des):
@@ -157,13 +168,7 @@ def _advance_one(b, n_inner, dt, residual_mode, action, eta, nu, eta_m, noise, m
                 if obst[b, kk, 2] > 0.0:
                     cl = math.hypot(xi - obst[b, kk, 0], yi - obst[b, kk, 1]) - obst[b, kk, 2]
                     stats[b, i, 1] = min(stats[b, i, 1], cl)
-    # formation targets eta_des = eta_0(theta) + eta_id(t)
-    a, _ = formation_scale(fs[b], t[b])
-    x0, y0, psi0, _, _, _ = path_eval(pp[b], theta[b])
-    for i in range(n):
-        eta_des[b, i, 0] = x0 + base[b, i, 0] * a
-        eta_des[b, i, 1] = y0 + base[b, i, 1] * a
-        eta_des[b, i, 2] = psi0 + base[b, i, 2] * a
+    _targets_one(b, t, theta, pp, base, fs, eta_des)
 
 
 @njit(cache=True)
@@ -186,16 +191,6 @@ def _advance_parallel(active, n_inner, dt, residual_mode, action, eta, nu, eta_m
             _advance_one(b, n_inner, dt, residual_mode, action, eta, nu, eta_m, noise, meas_every, meas_count,
                          t, theta, vartheta, cs, ctrl_init, z1, q, nu_c, tau_ref, tau, stats, diverged,
                          adj, a0, pp, base, fs, obst, radii, u_s, pgains, lim, scale, dist, bias, plant, pnom, gains, eta_des)
-
-
-@njit(cache=True)
-def _targets_one(b, t, theta, pp, base, fs, eta_des):
-    a, _ = formation_scale(fs[b], t[b])
-    x0, y0, psi0, _, _, _ = path_eval(pp[b], theta[b])
-    for i in range(base.shape[1]):
-        eta_des[b, i, 0] = x0 + base[b, i, 0] * a
-        eta_des[b, i, 1] = y0 + base[b, i, 1] * a
-        eta_des[b, i, 2] = psi0 + base[b, i, 2] * a
 
 
 @njit(cache=True)
@@ -667,7 +662,7 @@ class FleetSim:
         a = self.check_action(action)
         active = ~self.done if active is None else np.asarray(active, dtype=bool)
         tau_cmd = a * (self.residual_scale if self.residual else 1.0) * self.scale[:, None, :]
-        snapshot = (self.eta.copy(), self.nu.copy()) if True else None
+        snapshot = (self.eta.copy(), self.nu.copy())  # restored where the state diverges
         self.eta_prev[:] = self.eta_m
         theta0 = self.theta.copy()
         g = np.flatnonzero(self.gm_on & active)
