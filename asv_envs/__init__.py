@@ -7,16 +7,20 @@
 
 from gymnasium.envs.registration import register, registry
 
+from . import _kernels
+
+_kernels.check_cache()  # before any compiled kernel is loaded: never run stale machine code
+
 __version__ = "0.1.0"
 
 for _id, _kwargs in (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True})):
     if _id not in registry:
-        register(id=_id, entry_point="asv_envs.envs:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False)
+        register(id=_id, entry_point="asv_envs.adapters.envs:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False)
 
 
 def parallel_env(**kwargs):
     """PettingZoo ParallelEnv of the formation task (see `asv_envs.envs.ASVFormationParallelEnv`)."""
-    from .envs import ASVFormationParallelEnv
+    from .adapters.envs import ASVFormationParallelEnv
 
     return ASVFormationParallelEnv(**kwargs)
 

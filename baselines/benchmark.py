@@ -52,7 +52,7 @@ if str(HERE) not in sys.path:
 
 import suite as suite_mod  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
-from asv_envs.envs import ASVFormationEnv  # noqa: E402
+from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 
 MODELS_DIR = HERE / "models"
 TRANSIENT = 20.0  # [s] formation metrics use t > TRANSIENT only

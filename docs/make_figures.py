@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.image import imsave
 
 import asv_envs  # noqa: F401  (registers the envs)
-from asv_envs.reproduce import reproduce
+from asv_envs.tools.reproduce import reproduce
 
 OUT = pathlib.Path(__file__).parent / "img"
 

@@ -21,7 +21,7 @@ sys.path.insert(0, str(BASELINES))
 
 import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
-from asv_envs.envs import ASVFormationEnv  # noqa: E402
+from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 
 SEED = suite_mod.EVAL_SEED_BASE
 DURATION = 30.0
@@ -36,7 +36,7 @@ def _write_zero_policy(path):
     import json
     import zipfile
 
-    from asv_envs.fleet import observation_size
+    from asv_envs.sim.fleet_sim import observation_size
 
     d = observation_size(8, 4, True)
     meta = {"format_version": 1, "env_id": "ASVFormationResidual-v0", "algo": "ppo", "obs_norm": None,

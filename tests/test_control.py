@@ -12,7 +12,7 @@ import pytest
 
 from asv_envs.control import ControlParams, ObserverBackstepping, control_law, control_step, control_update
 from asv_envs.dynamics import PRESETS
-from asv_envs.fleet import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim
 from asv_envs.scenarios import Formation, Path, Radii, make_scenario
 
 PNOM = PRESETS["cybership2"].vector()
@@ -447,7 +447,7 @@ def test_observer_backstepping_needs_an_asv_env():
 
 
 def test_observer_backstepping_warns_when_the_agent_step_is_too_long():
-    from asv_envs.envs import ASVFormationEnv
+    from asv_envs.adapters.envs import ASVFormationEnv
 
     with pytest.warns(UserWarning, match="0.005"):
         ObserverBackstepping(ASVFormationEnv(dt=0.1))

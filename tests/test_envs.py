@@ -16,7 +16,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import asv_envs
 from asv_envs.control import ObserverBackstepping
-from asv_envs.envs import ASVFormationEnv, ASVFormationParallelEnv, EpisodeEndedError
+from asv_envs.adapters.envs import ASVFormationEnv, ASVFormationParallelEnv, EpisodeEndedError
 
 ENV_IDS = {False: "ASVFormation-v0", True: "ASVFormationResidual-v0"}
 SCENARIOS = ["peng2020", "peng2020-saturated", "random"]

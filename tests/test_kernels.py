@@ -17,12 +17,16 @@ import numpy as np
 import pytest
 from numba.core.registry import CPUDispatcher
 
-from asv_envs import control, disturbances, dynamics, fleet, potentials, scenarios
+import importlib
+
+from asv_envs._kernels import KERNEL_MODULES
+from asv_envs.core import dynamics
 from asv_envs.dynamics import VesselModel
-from asv_envs.fleet import FleetSim, RewardWeights
+from asv_envs.sim import fleet_sim
+from asv_envs.sim.fleet_sim import FleetSim, RewardWeights
 from asv_envs.scenarios import Disturbance, Sensor, make_scenario, random_scenario
 
-MODULES = (control, disturbances, dynamics, fleet, potentials, scenarios)
+MODULES = tuple(importlib.import_module(m) for m in KERNEL_MODULES)
 TOL = 1e-9
 
 
@@ -238,4 +242,4 @@ def test_pure_python_swaps_every_kernel():
     with pure_python():
         for mod in MODULES:
             assert not any(isinstance(o, CPUDispatcher) for o in vars(mod).values()), mod.__name__
-    assert isinstance(fleet._advance_serial, CPUDispatcher) and isinstance(dynamics.rk4_vessel, CPUDispatcher)
+    assert isinstance(fleet_sim._advance_serial, CPUDispatcher) and isinstance(dynamics.rk4_vessel, CPUDispatcher)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from asv_envs.potentials import (
+from asv_envs.control.potentials import (
     connectivity_factor,
     connectivity_gradient,
     connectivity_potential,

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from asv_envs.reproduce import check_claims, metrics, reproduce, simulate
+from asv_envs.tools.reproduce import check_claims, metrics, reproduce, simulate
 
 LIMITS = (2.0, 2.0, 1.5)
 TRAJ_KEYS_TN3 = ("eta", "nu", "nu_hat", "zeta_hat", "zeta", "tau", "eta_des")
@@ -175,7 +175,7 @@ def test_reproduce_writes_trajectory_metrics_and_figures(tmp_path):
 
 def _cli():
     exe = pathlib.Path(sys.executable).with_name("asv-envs")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "asv_envs.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "asv_envs.tools.cli"]
 
 
 @pytest.mark.parametrize("extra", [[], ["--actuator-limits", "2,2,1.5"]], ids=["nominal", "saturated"])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import asv_envs  # noqa: F401
-from asv_envs.fleet import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim
 from asv_envs.scenarios import make_scenario
 
 pytest.importorskip("stable_baselines3")
@@ -54,7 +54,7 @@ def _gym_rollout(env_id, steps, seed, **kw):
 
 def test_zero_residual_reproduces_reference_law_with_noise():
     """ASVFormationResidual-v0 with zero actions == the reference law (reproduce.simulate and a bare FleetSim)."""
-    from asv_envs.reproduce import simulate
+    from asv_envs.tools.reproduce import simulate
 
     seed, steps = 7, 60
     etas, _ = _gym_rollout("ASVFormationResidual-v0", steps, seed, scenario="peng2020-saturated", sensor_noise=NOISY)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from asv_envs.disturbances import gauss_markov_step, sinusoid, sinusoid_force
+from asv_envs.core.disturbances import gauss_markov_step, sinusoid, sinusoid_force
 from asv_envs.scenarios import (
     Disturbance,
     Formation,

@@ -202,12 +202,12 @@ def make_training_env(cfg):
         import asv_envs  # noqa: F401
         from stable_baselines3.common.env_util import make_vec_env
 
-        from asv_envs.vec_env import control_params_from
+        from asv_envs.adapters.sb3_vec_env import control_params_from
 
         if "control_params" in kw:
             kw["control_params"] = control_params_from(kw["control_params"])
         if "reward_weights" in kw:
-            from asv_envs.fleet import RewardWeights
+            from asv_envs.sim.fleet_sim import RewardWeights
 
             kw["reward_weights"] = RewardWeights(**kw["reward_weights"])
         venv = make_vec_env(env_id_for(cfg), n_envs=cfg["n_fleets"], seed=cfg["seed"], env_kwargs=kw)

@@ -84,7 +84,7 @@ def _time_parallel_env(env, acts, q):
 
 
 def _vessel_model(q):
-    from .dynamics import VesselModel
+    from ..core.dynamics import VesselModel
 
     m = VesselModel.cybership2()
     rng = np.random.default_rng(0)
@@ -155,8 +155,8 @@ def _parallel_env(q):
 
 
 def _fleet_sim(residual, target, q, parallel=None):
-    from .fleet import FleetSim
-    from .scenarios import make_scenario
+    from ..sim.fleet_sim import FleetSim
+    from ..task.presets import make_scenario
 
     sim = FleetSim([make_scenario("peng2020")] * VEC_FLEETS, residual=residual, parallel=parallel)
     rng = np.random.default_rng(3)
@@ -186,7 +186,7 @@ def _fleet_sim(residual, target, q, parallel=None):
 
 def _vec_env(residual, target, q):
     try:
-        from .vec_env import FleetVecEnv
+        from ..adapters.sb3_vec_env import FleetVecEnv
     except ImportError as err:  # not written yet, or stable-baselines3 missing
         return {"key": f"vec_env_{'residual' if residual else 'pure'}", "skipped": f"asv_envs.vec_env: {err}"}
     venv = FleetVecEnv(n_fleets=VEC_FLEETS, residual=residual, seed=0)
@@ -224,7 +224,7 @@ def _reproduce(q):
                  f"whole simulate() call incl. recording and zeta: best {min(total):.2f} s")]
     if not q["quick"]:
         with tempfile.TemporaryDirectory() as out:
-            cmd = [sys.executable, "-m", "asv_envs.cli", "reproduce", "peng2020", "--out", out, "--quiet"]
+            cmd = [sys.executable, "-m", "asv_envs.tools.cli", "reproduce", "peng2020", "--out", out, "--quiet"]
             t0 = time.perf_counter()
             res = subprocess.run(cmd, capture_output=True, text=True)
             wall = time.perf_counter() - t0
@@ -248,8 +248,12 @@ T["import asv_envs"] = time.perf_counter() - t0
 t = time.perf_counter()
 import numba
 from numba.core.registry import CPUDispatcher
-from asv_envs import control, disturbances, dynamics, envs, fleet, potentials, scenarios
-mods = (control, disturbances, dynamics, envs, fleet, potentials, scenarios)
+from asv_envs.adapters import envs
+from asv_envs.control import law, potentials
+from asv_envs.core import disturbances, dynamics, kinematics
+from asv_envs.sim import fleet_sim
+from asv_envs.task import guidance
+mods = (law, potentials, disturbances, dynamics, kinematics, envs, fleet_sim, guidance)
 T["import asv_envs.envs (numba and the kernels' modules)"] = time.perf_counter() - t
 disp = [o for m in mods for o in vars(m).values() if isinstance(o, CPUDispatcher)]
 compiled_at_import = sum(len(d.signatures) for d in disp)
@@ -261,8 +265,8 @@ t = time.perf_counter(); env.step(a); T["ASVFormation-v0: first step"] = time.pe
 t = time.perf_counter(); env.step(a); T["ASVFormation-v0: second step"] = time.perf_counter() - t
 t = time.perf_counter(); env = gym.make("ASVFormationResidual-v0"); env.reset(seed=0); env.step(a)
 T["ASVFormationResidual-v0: make + reset + first step"] = time.perf_counter() - t
-from asv_envs.fleet import FleetSim
-from asv_envs.scenarios import make_scenario
+from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.task.presets import make_scenario
 t = time.perf_counter()
 sim = FleetSim([make_scenario("peng2020")] * 256); rng = np.random.default_rng(0); sim.reset(rng)
 sim.step(np.zeros((256, 5, 3)), rng)
@@ -469,7 +473,7 @@ def main(args=None) -> int:
         p.add_argument("--peers", action="store_true")
         p.add_argument("--quick", action="store_true")
         args = p.parse_args(args)
-    from . import fleet  # noqa: F401  (the package's numba threading-layer default, as every env user gets it)
+    from ..sim import fleet_sim  # noqa: F401  (the package's numba threading-layer default, as every env user gets it)
 
     quick = bool(getattr(args, "quick", False))
     q = {"quick": quick, "scale": 0.2 if quick else 1.0, "reps": 3 if quick else 7, "reps_long": 1 if quick else 3}

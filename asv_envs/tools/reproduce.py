@@ -9,9 +9,9 @@ import time
 
 import numpy as np
 
-from .dynamics import accel_batch
-from .fleet import FleetSim
-from .scenarios import make_scenario
+from ..core.dynamics import accel_batch
+from ..sim.fleet_sim import FleetSim
+from ..task.presets import make_scenario
 
 PHASES = ((0.0, 30.0, "convergence"), (30.0, 100.0, "connectivity"), (100.0, 130.0, "cruise"),
           (130.0, 180.0, "obstacles"), (180.0, 210.0, "reshaping"), (210.0, math.inf, "static line"))
@@ -88,7 +88,7 @@ def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_d
     traj = {k: v[sl] for k, v in rec.items()}
     traj["t"], traj["theta"] = t_rec[sl], th_rec[sl]
     # the true lumped term zeta = M^-1 (w - C nu - D nu) of the plant at the sample instants
-    from .disturbances import sinusoid
+    from ..core.disturbances import sinusoid
 
     w = sinusoid(traj["t"], sim.dist[0, 1]) if sim.dist[0, 0] == 1.0 else np.zeros((len(traj["t"]), 3))
     T = len(traj["t"])

@@ -27,10 +27,12 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .control import STATE_LEN, ControlParams, control_step, formation_errors, wrap
-from .disturbances import gauss_markov_step, sinusoid_force
-from .dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS, rk4_vessel
-from .scenarios import PATH_LEN, SCALE_LEN, Scenario, formation_scale, path_eval
+from ..control.law import STATE_LEN, ControlParams, control_step, formation_errors
+from ..core.disturbances import gauss_markov_step, sinusoid_force
+from ..core.dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS, rk4_vessel
+from ..core.kinematics import wrap
+from ..task.guidance import PATH_LEN, SCALE_LEN, formation_scale, path_eval
+from ..task.scenario import Scenario
 
 def _prefer_workqueue():
     """Use numba's workqueue threading layer unless the user chose one.
@@ -625,7 +627,7 @@ class FleetSim:
             self.stats[b, :, 3:] = 0.0
 
     def _reference_preview(self, fleets):
-        from .control import control_law
+        from ..control.law import control_law
 
         nu_c = np.zeros((self.N, 3))
         for b in fleets:

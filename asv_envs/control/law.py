@@ -28,8 +28,9 @@ import math
 import numpy as np
 from numba import njit
 
+from ..core.kinematics import wrap
+from ..task.guidance import formation_scale, path_eval
 from .potentials import connectivity_factor, repulsive_factor
-from .scenarios import formation_scale, path_eval
 
 STATE_LEN = 15
 GAINS_LEN = 14
@@ -67,12 +68,6 @@ class ControlParams:
             [*self.K1, self.Delta1, self.Delta2, *self.K2, self.omega, self.gamma, self.k1, self.k2, self.rho1, self.rho2],
             dtype=np.float64,
         )
-
-
-@njit(cache=True, inline="always")
-def wrap(a):
-    """Angle to [-pi, pi)."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
 @njit(cache=True, inline="always")
@@ -255,91 +250,3 @@ def control_step(eta_m, t, theta, u_s, adj, a0, pp, base, fs, obst, radii, gains
             ref = min(max(tau_ref[i, d], -lim[d]), lim[d])
             tau[i, d] = min(max(ref + residual[i, d], -lim[d]), lim[d])
     control_update(eta_m, tau, nu_c, cs, gains, pnom, dt)
-
-
-class ObserverBackstepping:
-    """The paper's law as a stateful policy for `ASVFormation-v0` and `parallel_env`.
-
-    Built from an environment (`ObserverBackstepping(env.unwrapped)`), it reads the
-    scenario, the actuator limits and the timing from it. At each call it takes
-    the measured poses (`info["eta_meas"]`), the leader's path variable
-    (`info["theta"]`, broadcast to the vessels with a_i0 = 1) and the time, runs
-    the law of `control_law` for every vessel (with the neighbours' communicated
-    nu_hat), clips tau to what the env can apply and advances its observer and
-    TD over one agent step with that applied tau. It never reads true
-    velocities or disturbances.
-
-    The law runs once per agent step: the paper's gains need dt = control_dt =
-    0.005 s (spec section 5). For larger agent steps use the residual env, which
-    runs the same law at control_dt inside each step.
-
-    Example:
-        >>> env = gym.make("ASVFormation-v0", dt=0.005)
-        >>> obs, info = env.reset(seed=0)
-        >>> pi = ObserverBackstepping(env.unwrapped)
-        >>> obs, r, term, trunc, info = env.step(pi(obs, info))
-    """
-
-    def __init__(self, env, params: ControlParams | None = None):
-        env = getattr(env, "unwrapped", env)
-        sim = getattr(env, "sim", None)
-        if sim is None or sim.B != 1:
-            raise ValueError("ObserverBackstepping needs an asv_envs environment (ASVFormationEnv or ASVFormationParallelEnv)")
-        self.env = env
-        self.params = params if params is not None else ControlParams()
-        self.gains = self.params.vector()
-        self.dt = sim.dt
-        if sim.dt > 0.0051:
-            import warnings
-
-            warnings.warn(f"ObserverBackstepping runs once per agent step (dt = {sim.dt} s); the paper's gains need "
-                          "0.005 s. Use dt=0.005 or the residual env.", stacklevel=2)
-        n = sim.N
-        self.cs = np.zeros((n, STATE_LEN))
-        self.initialised = False
-        self._z1, self._q, self._nu_c = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-        self._tau_ref, self._tau, self._zero = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-
-    def reset(self):
-        """Forget the observer and TD states (call after env.reset)."""
-        self.initialised = False
-        self.cs[:] = 0.0
-
-    @property
-    def nu_hat(self):
-        return self.cs[:, 3:6].copy()
-
-    @property
-    def zeta_hat(self):
-        return self.cs[:, 6:9].copy()
-
-    def _fleet_measurements(self, info):
-        if "eta_meas" in info:  # Gymnasium info
-            return np.asarray(info["eta_meas"], dtype=np.float64), float(info["t"]), float(info["theta"])
-        agents = self.env.possible_agents  # PettingZoo infos {agent: info}
-        if not all(a in info for a in agents):
-            raise ValueError("ObserverBackstepping needs the infos of every agent (eta_meas, t, theta)")
-        eta = np.array([info[a]["eta_meas"] for a in agents], dtype=np.float64)
-        first = info[agents[0]]
-        return eta, float(first["t"]), float(first["theta"])
-
-    def tau(self, info) -> np.ndarray:
-        """Applied forces (N, 3) [N, N, N m] for this instant; advances the internal states."""
-        s = self.env.sim
-        eta_m, t, theta = self._fleet_measurements(info)
-        if not self.initialised:
-            self.cs[:] = 0.0
-            self.cs[:, 0:3] = eta_m  # eta_hat(0) = measured eta(0)
-        lim = np.minimum(s.lim[0], s.scale[0])  # what the env can apply through a normalised action
-        control_step(eta_m, t, theta, s.u_s[0], s.adj[0], s.a0[0], s.pp[0], s.base[0], s.fs[0], s.obst[0], s.radii[0],
-                     self.gains, s.pnom, self.cs, self.initialised, self._zero, lim, self.dt,
-                     self._z1, self._q, self._nu_c, self._tau_ref, self._tau)
-        self.initialised = True
-        return self._tau.copy()
-
-    def __call__(self, obs, info):
-        """Map the env's (observation, info) to its action: (3N,) for Gymnasium, {agent: (3,)} for PettingZoo."""
-        a = self.tau(info) / self.env.sim.scale[0]
-        if isinstance(obs, dict):
-            return {ag: a[i].astype(np.float32) for i, ag in enumerate(self.env.possible_agents) if ag in obs}
-        return a.reshape(-1).astype(np.float32)

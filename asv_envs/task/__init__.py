@@ -1,0 +1,1 @@
+"""Task layer: scenarios (graph, path, formation, obstacles, radii), guidance, observation, reward, safety."""

@@ -1,0 +1,1 @@
+"""Tools: the `asv-envs` command (reproduce, bench), figures and rendering."""
