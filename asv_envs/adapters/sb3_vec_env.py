@@ -25,7 +25,8 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from ..control.law import ControlParams
-from ..sim.fleet_sim import OBS_CLIP, FleetSim, RewardWeights, observation_layout
+from ..sim.fleet_sim import OBS_CLIP, FleetSim, observation_layout
+from ..task.reward import RewardWeights
 from ..task.random_scenario import random_scenario
 from .envs import _json_overrides, resolve_scenario
 

@@ -19,7 +19,6 @@ adapters over this class (the single envs use B = 1).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 
@@ -32,6 +31,7 @@ from ..core.disturbances import gauss_markov_step, sinusoid_force
 from ..core.dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS, rk4_vessel
 from ..core.kinematics import wrap
 from ..task.guidance import PATH_LEN, SCALE_LEN, formation_scale, path_eval
+from ..task.reward import RewardWeights
 from ..task.scenario import Scenario
 
 def _prefer_workqueue():
@@ -56,25 +56,6 @@ _prefer_workqueue()
 N_STATS = 5  # per vessel: min distance to another vessel, min obstacle clearance, max incident edge, effort, saturation
 VARTHETA_BOUND = 5.0  # |vartheta| <= 5 u_s: theta_dot stays within [-4 u_s, 6 u_s]
 DIVERGENCE_SPEED = 100.0  # [m/s] or [rad/s]: a state beyond this is numerically diverged
-
-
-@dataclasses.dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the per-agent reward terms (see the env docstrings)."""
-
-    formation: float = 1.0  # per metre of position error to eta_des
-    path: float = 0.1  # per unit of |theta_dot - u_s| / u_s
-    effort: float = 0.01  # per unit of mean (tau / scale)^2
-    # terminal penalties: large enough that ending the episode never beats the formation cost it avoids
-    collision: float = 500.0  # when closer than R to another vessel
-    obstacle: float = 500.0  # when inside an obstacle
-    edge: float = 5.0  # per incident graph edge longer than R_bar_m
-
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RewardWeights.{f.name} must be a finite number >= 0, got {v!r}")
 
 
 # ----------------------------------------------------------------------------- kernels
