@@ -19,10 +19,15 @@ KERNEL_MODULES = (
     "asv_envs.core.kinematics",
     "asv_envs.core.dynamics",
     "asv_envs.core.disturbances",
+    "asv_envs.core.actuation",
+    "asv_envs.core.plant",
     "asv_envs.task.guidance",
+    "asv_envs.task.safety",
+    "asv_envs.task.observation",
+    "asv_envs.task.reward",
     "asv_envs.control.potentials",
     "asv_envs.control.law",
-    "asv_envs.sim.fleet_sim",
+    "asv_envs.sim.step",
 )
 
 _PACKAGE = pathlib.Path(__file__).resolve().parent

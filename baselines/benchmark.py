@@ -53,6 +53,7 @@ if str(HERE) not in sys.path:
 import suite as suite_mod  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
+from asv_envs.core.state import ST_EFFORT  # noqa: E402
 
 MODELS_DIR = HERE / "models"
 TRANSIENT = 20.0  # [s] formation metrics use t > TRANSIENT only
@@ -258,7 +259,7 @@ def _step_record(info, terms, w_effort, env):
     elif w_effort > 0:
         effort = -np.asarray(terms["effort"], dtype=np.float64) / w_effort
     else:  # weight 0: the kernel's figure is not in the reward; read it where the reward reads it
-        effort = env.unwrapped.sim.stats[0, :, 3].copy()
+        effort = env.unwrapped.sim.state.stats[0, :, ST_EFFORT].copy()
     return {
         "t": info["t"], "theta": info["theta"], "formation_error": np.asarray(info["formation_error"], dtype=np.float64),
         "min_pair": float(np.min(info["min_pair_step"])), "min_clear": float(np.min(info["min_obstacle_clearance_step"])),

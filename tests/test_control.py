@@ -10,7 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from asv_envs.control import ControlParams, ObserverBackstepping, control_law, control_step, control_update
+from asv_envs.control import ControlParams, ObserverBackstepping, control_law, control_update
+from asv_envs.core.actuation import actuate_force
+from asv_envs.core.state import FleetTask as asv_task
+from asv_envs.core.state import LawParams, zero_state
+from asv_envs.task.guidance import PATH_LEN
 from asv_envs.dynamics import PRESETS
 from asv_envs.sim.fleet_sim import FleetSim
 from asv_envs.scenarios import Formation, Path, Radii, make_scenario
@@ -156,6 +160,38 @@ def _kernel_arrays(cfg, params, formation):
                 obst=cfg["obstacles"], radii=Radii().vector(), gains=params.vector(), cs=cs)
 
 
+
+def _bundles(eta_m, t, theta, u_s, k, gains, initialised, obst=None):
+    """B = 1 bundles over the test's arrays (views: the kernels write into k["cs"])."""
+    n = eta_m.shape[0]
+    st = zero_state(1, n)._replace(eta_m=np.array(eta_m, dtype=np.float64)[None], ctrl=k["cs"][None],
+                                   ctrl_init=np.array([initialised]), t=np.array([t]), theta=np.array([theta]))
+    ob = k["obst"] if obst is None else obst
+    z = np.zeros
+    task = asv_task(adj=k["adj"][None], a0=k["a0"][None], path=k["pp"][None], offsets=k["base"][None],
+                    scale_fn=k["fs"][None], obstacles=np.asarray(ob, dtype=np.float64).reshape(1, -1, 3),
+                    radii=k["radii"][None], u_s=np.array([u_s]), path_gains=np.array([[10.0, 10.0]]),
+                    limits=np.full((1, 3), np.inf), action_scale=np.ones((1, 3)), dist_kind=z(1, dtype=np.int64),
+                    dist_scale=z(1), plant=np.tile(PNOM, (1, n, 1)), meas_every=np.ones(1, dtype=np.int64),
+                    duration=np.ones(1))
+    return st, task, LawParams(np.asarray(gains, dtype=np.float64), PNOM)
+
+
+def _law(eta_m, t, theta, u_s, k, initialised):
+    """The reference law at one instant: (z1, q, nu_c, tau_ref)."""
+    st, task, law = _bundles(eta_m, t, theta, u_s, k, k["gains"], initialised)
+    control_law(0, st, task, law)
+    return st.z1[0], st.q[0], st.nu_c[0], st.tau_ref[0]
+
+
+def _update(eta_m, tau, nu_c, cs, gains, dt):
+    """control_update on one fleet whose controller state is the (N, 15) array cs (in place)."""
+    n = cs.shape[0]
+    st = zero_state(1, n)._replace(eta_m=np.asarray(eta_m, dtype=np.float64).reshape(1, n, 3), ctrl=cs[None],
+                                   tau=np.asarray(tau, dtype=np.float64).reshape(1, n, 3),
+                                   nu_c=np.asarray(nu_c, dtype=np.float64).reshape(1, n, 3))
+    control_update(0, st, LawParams(np.asarray(gains, dtype=np.float64), PNOM), dt)
+
 def _independent(spec, cfg, t, theta, u_s, params, formation, nu_cd_hat=None):
     p = cfg["path"]
     path = Path0(p.origin, p.direction, p.amplitude, p.omega)
@@ -176,10 +212,8 @@ def test_control_law_matches_the_spec_formulas(spec, seed, curved, gains):
     formation = Formation(offsets=cfg["base"], scale="peng2020", params=(0, 0, 0))
     t, theta, u_s = 37.0, 20.0 + seed, 2.0
     k = _kernel_arrays(cfg, params, formation)
-    z1, q, nu_c, tau = (np.zeros((5, 3)) for _ in range(4))
     cs_before = k["cs"].copy()
-    control_law(cfg["eta"], t, theta, u_s, k["adj"], k["a0"], k["pp"], k["base"], k["fs"], k["obst"], k["radii"],
-                k["gains"], PNOM, k["cs"], True, z1, q, nu_c, tau)
+    z1, q, nu_c, tau = _law(cfg["eta"], t, theta, u_s, k, True)
     rz1, rz3, rq, rnu_c, rtau, _, active = _independent(spec, cfg, t, theta, u_s, params, formation)
     # the configuration exercises every term of z3
     assert active["collision"] >= 2 and active["connectivity"] >= 2 and active["obstacle"] >= 1, active
@@ -200,9 +234,7 @@ def test_control_law_with_a_sinusoidal_formation_scale(spec):
     p0, p1, p2 = 1.1, 0.3, 0.07
     formation = Formation(offsets=cfg["base"], scale="sinusoid", params=(p0, p1, p2))
     k = _kernel_arrays(cfg, params, formation)
-    z1, q, nu_c, tau = (np.zeros((5, 3)) for _ in range(4))
-    control_law(cfg["eta"], t, 7.0, 2.0, k["adj"], k["a0"], k["pp"], k["base"], k["fs"], k["obst"], k["radii"],
-                k["gains"], PNOM, k["cs"], True, z1, q, nu_c, tau)
+    z1, q, nu_c, tau = _law(cfg["eta"], t, 7.0, 2.0, k, True)
     const = Formation(offsets=cfg["base"], scale="constant",
                       params=(p0 + p1 * math.sin(p2 * t), p1 * p2 * math.cos(p2 * t), 0.0))
     _, _, rq, rnu_c, rtau, _, _ = _independent(spec, cfg, t, 7.0, 2.0, params, const)
@@ -217,9 +249,7 @@ def test_uninitialised_law_starts_the_td_at_nu_c(spec):
     params = GAINS["paper"]
     formation = Formation(offsets=cfg["base"], scale="peng2020", params=(0, 0, 0))
     k = _kernel_arrays(cfg, params, formation)
-    z1, q, nu_c, tau = (np.zeros((5, 3)) for _ in range(4))
-    control_law(cfg["eta"], 37.0, 20.0, 2.0, k["adj"], k["a0"], k["pp"], k["base"], k["fs"], k["obst"], k["radii"],
-                k["gains"], PNOM, k["cs"], False, z1, q, nu_c, tau)
+    z1, q, nu_c, tau = _law(cfg["eta"], 37.0, 20.0, 2.0, k, False)
     _, _, _, rnu_c, rtau, _, _ = _independent(spec, cfg, 37.0, 20.0, 2.0, params, formation, nu_cd_hat=np.zeros((5, 3)))
     np.testing.assert_allclose(k["cs"][:, 9:12], rnu_c, rtol=1e-12, atol=1e-12)  # nu_c_hat(0) = nu_c(0)
     np.testing.assert_array_equal(k["cs"][:, 12:15], 0.0)  # derivative 0
@@ -237,9 +267,12 @@ def test_control_step_clips_and_advances_observer_and_td_as_the_spec(spec, gains
     residual = rng.uniform(-1, 1, (5, 3))
     _, _, _, rnu_c, rtau, _, _ = _independent(spec, cfg, 37.0, 20.0, 2.0, params, formation)
     lim = np.median(np.abs(rtau), axis=0)  # some vessels saturate, some do not
-    z1, q, nu_c, tau_ref, tau = (np.zeros((5, 3)) for _ in range(5))
-    control_step(cfg["eta"], 37.0, 20.0, 2.0, k["adj"], k["a0"], k["pp"], k["base"], k["fs"], k["obst"], k["radii"],
-                 k["gains"], PNOM, k["cs"], True, residual, lim, DT, z1, q, nu_c, tau_ref, tau)
+    st, task, law = _bundles(cfg["eta"], 37.0, 20.0, 2.0, k, k["gains"], True)
+    # the residual envs' control instant: law, actuate (unit action scale: the action is the residual force), update
+    control_law(0, st, task, law)
+    actuate_force(residual, st.tau_ref[0], True, np.ones(3), np.ones(3), lim, st.tau[0])
+    control_update(0, st, law, DT)
+    tau_ref, tau = st.tau_ref[0], st.tau[0]
     np.testing.assert_allclose(tau_ref, rtau, rtol=1e-11, atol=1e-10)
     # the residual acts on the force the law can apply: clip(clip(tau_ref) + residual)
     applied = np.clip(np.clip(rtau, -lim, lim) + residual, -lim, lim)
@@ -301,7 +334,7 @@ def test_observer_recovers_velocity_and_lumped_disturbance(spec, spin):
             err_zeta_lag.append(cs[0, 6:9] - zeta(t - 3.0 / w_))
         eta_m = eta.copy()
         eta_m[2] = spec.wrap(eta_m[2])  # a compass reading in [-pi, pi)
-        control_update(eta_m[None], tau[None], np.zeros((1, 3)), cs, gains, PNOM, DT)
+        _update(eta_m[None], tau[None], np.zeros((1, 3)), cs, gains, DT)
     err_nu, err_nu_pred, err_zeta, err_zeta_lag = (
         np.abs(np.array(e)).max() for e in (err_nu, err_nu_pred, err_zeta, err_zeta_lag))
     assert np.linalg.norm(_analytic_trajectory(0.0, spin)[1]) > 0.5  # a real speed to recover, starting from nu_hat = 0
@@ -328,7 +361,7 @@ def test_observer_estimates_on_the_simulated_plant(spec):
             errs_nu.append(cs[0, 3:6] - nu)
             z = spec.Minv @ (spec.w(t) - spec.C(nu) @ nu - spec.D(nu) @ nu)
             errs_zeta.append(cs[0, 6:9] - z)
-        control_update(eta[None], tau[None], np.zeros((1, 3)), cs, gains, PNOM, DT)
+        _update(eta[None], tau[None], np.zeros((1, 3)), cs, gains, DT)
         eta, nu = model.step(eta, nu, tau, DT, w=spec.w(t))
     assert np.abs(nu).max() > 0.3
     assert np.abs(np.array(errs_nu)).max() < 1e-3
@@ -349,7 +382,7 @@ def test_tracking_differentiator_tracks_sin_and_its_derivative(spec, gamma, tol)
         if t >= 5.0:
             e1.append(cs[0, 9:12] - math.sin(t))
             e2.append(cs[0, 12:15] - math.cos(t))
-        control_update(eta, np.zeros((1, 3)), nu_c, cs, gains, PNOM, DT)
+        _update(eta, np.zeros((1, 3)), nu_c, cs, gains, DT)
         # independent Euler step of eq. (31)
         r = spec_observer_td(spec, eta, np.zeros((1, 3)), nu_c, eta, np.zeros((1, 3)), np.zeros((1, 3)), x1, x2,
                              params, DT)
@@ -375,13 +408,13 @@ def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual):
     eta = spec.eta_des(t0, theta0) + np.c_[rng.uniform(-0.5, 0.5, (5, 2)), rng.uniform(-0.3, 0.3, 5)]
     nu = rng.uniform(-0.3, 0.3, (5, 3))
     est = [rng.uniform(-0.3, 0.3, (5, 3)) for _ in range(4)]
-    sim.eta[0], sim.nu[0], sim.eta_m[0] = eta, nu, eta
-    sim.t[0], sim.theta[0], sim.vartheta[0] = t0, theta0, vt0
-    sim.cs[0, :, 0:3] = eta + 0.01
+    sim.state.eta[0], sim.state.nu[0], sim.state.eta_m[0] = eta, nu, eta
+    sim.state.t[0], sim.state.theta[0], sim.state.vartheta[0] = t0, theta0, vt0
+    sim.state.ctrl[0, :, 0:3] = eta + 0.01
     for m, x in enumerate(est):
-        sim.cs[0, :, 3 + 3 * m:6 + 3 * m] = x
-    sim.ctrl_init[0] = True
-    cs0 = sim.cs[0].copy()
+        sim.state.ctrl[0, :, 3 + 3 * m:6 + 3 * m] = x
+    sim.state.ctrl_init[0] = True
+    cs0 = sim.state.ctrl[0].copy()
     action = rng.uniform(-1, 1, (1, 5, 3))
     sim.step(action, rng)
 
@@ -398,24 +431,24 @@ def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual):
     if residual:
         tau = np.clip(np.clip(tau_ref, -lim, lim) + 0.5 * lim * action[0], -lim, lim)
         ref = spec_observer_td(spec, eta, tau, nu_c, cs0[:, 0:3], *est, params, DT)
-        np.testing.assert_allclose(sim.cs[0], np.concatenate(ref, axis=1), rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(sim.tau_ref[0], tau_ref, rtol=1e-11, atol=1e-10)
+        np.testing.assert_allclose(sim.state.ctrl[0], np.concatenate(ref, axis=1), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(sim.state.tau_ref[0], tau_ref, rtol=1e-11, atol=1e-10)
     else:
         tau = np.clip(lim * action[0], -lim, lim)
-        np.testing.assert_array_equal(sim.cs[0], cs0)  # no reference law in pure mode
-    np.testing.assert_allclose(sim.tau[0], tau, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(sim.q[0], q, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(sim.state.ctrl[0], cs0)  # no reference law in pure mode
+    np.testing.assert_allclose(sim.state.tau[0], tau, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sim.state.q[0], q, rtol=1e-12, atol=1e-12)
     # eq. (27): vartheta_dot = -lambda (vartheta + mu sum_i a_i0 eta_0^theta^T R_i q_i), theta_dot = u_s - vartheta
     acc = sum(a0[i] * path.eta0_theta(theta0) @ (spec.R(eta[i, 2]) @ q[i]) for i in range(5))
-    assert sim.vartheta[0] == pytest.approx(vt0 + DT * (-10.0 * (vt0 + 10.0 * acc)), abs=1e-13)
-    assert sim.theta[0] == pytest.approx(theta0 + DT * (2.0 - vt0), abs=1e-13)
-    assert sim.t[0] == pytest.approx(t0 + DT, abs=1e-13)
+    assert sim.state.vartheta[0] == pytest.approx(vt0 + DT * (-10.0 * (vt0 + 10.0 * acc)), abs=1e-13)
+    assert sim.state.theta[0] == pytest.approx(theta0 + DT * (2.0 - vt0), abs=1e-13)
+    assert sim.state.t[0] == pytest.approx(t0 + DT, abs=1e-13)
     for i in range(5):
         e1, n1 = spec.rk4(eta[i], nu[i], tau[i] + spec.w(t0), DT)
-        np.testing.assert_allclose(sim.eta[0, i], e1, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(sim.nu[0, i], n1, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(sim.eta_m[0], sim.eta[0], rtol=0, atol=0)  # noiseless measurement
-    np.testing.assert_allclose(sim.eta_des[0], spec.eta_des(t0 + DT, sim.theta[0]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sim.state.eta[0, i], e1, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sim.state.nu[0, i], n1, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sim.state.eta_m[0], sim.state.eta[0], rtol=0, atol=0)  # noiseless measurement
+    np.testing.assert_allclose(sim.state.eta_des[0], spec.eta_des(t0 + DT, sim.state.theta[0]), rtol=0, atol=1e-12)
 
 
 # ----------------------------------------------------------------------------- parameters and policy

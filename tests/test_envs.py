@@ -157,7 +157,7 @@ def test_reset_observation_does_not_depend_on_initial_velocities(api, residual):
     obs0, info0 = env.reset(seed=3)
     nu = np.random.default_rng(0).uniform(-0.5, 0.5, (5, 3))
     obs1, info1 = env.reset(seed=3, options={"nu": nu})
-    np.testing.assert_array_equal(env.unwrapped.sim.nu[0], nu)  # the option took effect
+    np.testing.assert_array_equal(env.unwrapped.sim.state.nu[0], nu)  # the option took effect
     assert_same(obs0, obs1)
 
 
@@ -171,8 +171,8 @@ def test_observation_function_reads_no_velocity_or_disturbance(residual):
         obs, *_ = env.step(random_action("gym", env, rng, 0.3))
     sim = env.unwrapped.sim
     before = sim.obs.copy()
-    sim.nu[:] = rng.uniform(-2, 2, sim.nu.shape)
-    sim.bias[:] = rng.uniform(-2, 2, sim.bias.shape)
+    sim.state.nu[:] = rng.uniform(-2, 2, sim.state.nu.shape)
+    sim.state.bias[:] = rng.uniform(-2, 2, sim.state.bias.shape)
     sim._observe()
     np.testing.assert_array_equal(sim.obs, before)
     np.testing.assert_array_equal(obs, before[0].reshape(-1).astype(np.float32))
@@ -392,9 +392,9 @@ def test_infos_carry_ground_truth_with_documented_shapes(spec, api, scenario):
                 expected = np.clip(a.astype(np.float64), -1, 1) * np.array(spec.limits)
                 np.testing.assert_allclose(inf["tau"], expected, rtol=1e-12, atol=1e-12)
     if api == "gym":
-        assert info["theta"] == env.unwrapped.sim.theta[0] != 0.0
-        np.testing.assert_array_equal(info["eta"], env.unwrapped.sim.eta[0])
-        np.testing.assert_array_equal(info["nu"], env.unwrapped.sim.nu[0])
+        assert info["theta"] == env.unwrapped.sim.state.theta[0] != 0.0
+        np.testing.assert_array_equal(info["eta"], env.unwrapped.sim.state.eta[0])
+        np.testing.assert_array_equal(info["nu"], env.unwrapped.sim.state.nu[0])
     else:
         fleet = env.unwrapped.sim
         for i in range(5):
@@ -476,7 +476,7 @@ def test_zero_residual_equals_the_reference_policy_on_the_pure_env(api):
         obs_p, _, done_p, info_p = step(api, pure, policy(obs_p, info_p))
         obs_r, _, done_r, info_r = step(api, res, zero)
         assert not done_p and not done_r
-        sat += np.any(np.abs(res.unwrapped.sim.tau[0]) >= np.array([2.0, 2.0, 1.5]))
+        sat += np.any(np.abs(res.unwrapped.sim.state.tau[0]) >= np.array([2.0, 2.0, 1.5]))
     sp, sr = pure.unwrapped.sim, res.unwrapped.sim
     assert sat > 50  # the limits are active for much of the run
     np.testing.assert_allclose(sp.eta, sr.eta, rtol=0, atol=1e-7)
@@ -510,7 +510,7 @@ def test_diverging_state_terminates_with_finite_observations(api, residual):
         assert all(math.isfinite(x) for x in r.values())
         assert env.agents == []
     sim = env.unwrapped.sim
-    assert np.all(np.isfinite(sim.eta)) and np.all(np.isfinite(sim.nu)) and np.all(np.isfinite(sim.obs))
+    assert np.all(np.isfinite(sim.state.eta)) and np.all(np.isfinite(sim.state.nu)) and np.all(np.isfinite(sim.obs))
     with pytest.raises(EpisodeEndedError):
         env.unwrapped.step(full)
 

@@ -189,27 +189,27 @@ def test_reward_terms_match_independent_numpy():
     seen = {"collision": False, "edge": False}
     for k in range(40):
         if k in (5, 20):  # hand-placed starts: fleet 0 with a pair closer than R, fleet 1 with a stretched edge
-            for b, scale in ((0, 0.5 * sim.radii[0, 0]), (1, 1.5 * sim.radii[1, 3])):
+            for b, scale in ((0, 0.5 * sim.task.radii[0, 0]), (1, 1.5 * sim.task.radii[1, 3])):
                 i, j = sim.scenarios[b].edges[0]
                 eta = sim.scenarios[b].initial_eta.copy()
                 eta[j, :2] = eta[i, :2] + [scale, 0.0]
                 sim.reset(rng, fleets=[b], eta=eta)
-        theta0 = sim.theta.copy()
+        theta0 = sim.state.theta.copy()
         active = ~sim.done
         _, reward, term, trunc, terms = sim.step(rng.uniform(-1, 1, (sim.B, sim.N, 3)) * 1.0, rng)
-        R, Rbm = sim.radii[:, 0][:, None], sim.radii[:, 3][:, None]
-        p = sim.eta[..., :2]
-        err = np.linalg.norm(p - sim.eta_des[..., :2], axis=-1)
-        path = np.abs((sim.theta - theta0) / sim.dt - sim.u_s) / sim.u_s
-        col = sim.stats[..., 0] < R
-        obs = sim.stats[..., 1] < 0.0
+        R, Rbm = sim.task.radii[:, 0][:, None], sim.task.radii[:, 3][:, None]
+        p = sim.state.eta[..., :2]
+        err = np.linalg.norm(p - sim.state.eta_des[..., :2], axis=-1)
+        path = np.abs((sim.state.theta - theta0) / sim.dt - sim.task.u_s) / sim.task.u_s
+        col = sim.state.stats[..., 0] < R
+        obs = sim.state.stats[..., 1] < 0.0
         d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
-        broken = ((d > Rbm[..., None]) & (sim.adj > 0)).sum(axis=2)
-        broken = np.maximum(broken, (sim.stats[..., 2] > Rbm) & (broken == 0))
+        broken = ((d > Rbm[..., None]) & (sim.task.adj > 0)).sum(axis=2)
+        broken = np.maximum(broken, (sim.state.stats[..., 2] > Rbm) & (broken == 0))
         expect = {
             "formation": -w.formation * np.minimum(err, 20.0),
             "path": -w.path * np.broadcast_to(np.minimum(path, 10.0)[:, None], err.shape),
-            "effort": -w.effort * sim.stats[..., 3],
+            "effort": -w.effort * sim.state.stats[..., 3],
             "collision": -w.collision * col,
             "obstacle": -w.obstacle * obs,
             "edge": -w.edge * broken,
@@ -222,8 +222,8 @@ def test_reward_terms_match_independent_numpy():
         np.testing.assert_array_equal(terms["collision_flag"], col)
         np.testing.assert_array_equal(terms["obstacle_flag"], obs)
         np.testing.assert_array_equal(terms["broken_edges"], broken)
-        np.testing.assert_array_equal(term, active & (col.any(1) | obs.any(1) | (sim.diverged & active)))
-        np.testing.assert_array_equal(trunc, active & ~term & (sim.t >= sim.duration - 1e-9))
+        np.testing.assert_array_equal(term, active & (col.any(1) | obs.any(1) | (sim.state.diverged & active)))
+        np.testing.assert_array_equal(trunc, active & ~term & (sim.state.t >= sim.duration - 1e-9))
         seen["collision"] |= bool(col.any())
         seen["edge"] |= bool(broken.any())
         for b in range(sim.B):

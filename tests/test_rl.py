@@ -67,10 +67,10 @@ def test_zero_residual_reproduces_reference_law_with_noise():
     sim = FleetSim([sc], residual=True, parallel=False)
     rng = np.random.default_rng(seed)
     sim.reset(rng)
-    out = [sim.eta[0].copy()]
+    out = [sim.state.eta[0].copy()]
     for _ in range(steps):
         sim.step(np.zeros((1, 5, 3)), rng)
-        out.append(sim.eta[0].copy())
+        out.append(sim.state.eta[0].copy())
     np.testing.assert_allclose(np.array(out), etas, rtol=0, atol=1e-12)
     # the noise matters: the trajectory is not the noise-free one
     clean, _ = _gym_rollout("ASVFormationResidual-v0", steps, seed, scenario="peng2020-saturated")
@@ -84,12 +84,12 @@ def test_zero_residual_vec_env_matches_single_env():
     venv = FleetVecEnv(n_fleets=B, residual=True, seed=seed, **kw)
     obs = venv.reset()
     N, D = 4, venv.obs_dim
-    vobs, veta = [obs.reshape(B, N, D)], [venv.sim.eta.copy()]
+    vobs, veta = [obs.reshape(B, N, D)], [venv.sim.state.eta.copy()]
     for _ in range(steps):
         obs, rew, done, infos = venv.step(np.zeros((venv.num_envs, 3), np.float32))
         assert not done.any() and all(i == {} for i in infos)
         vobs.append(obs.reshape(B, N, D))
-        veta.append(venv.sim.eta.copy())
+        veta.append(venv.sim.state.eta.copy())
     vobs, veta = np.array(vobs), np.array(veta)
     for b in range(B):
         etas, obss = _gym_rollout("ASVFormationResidual-v0", steps, seed + b, **kw)
@@ -134,7 +134,7 @@ def test_time_limit_truncation_infos():
         assert not np.array_equal(term_obs, obs[k])  # obs is the next episode's first observation
         assert info["episode"]["l"] == 10 and np.isfinite(info["episode"]["r"])
         assert info["episode_stats"]["terminated"] is False
-    assert np.all(venv.sim.t == 0.0)
+    assert np.all(venv.sim.state.t == 0.0)
     # the returned observation is the reset one
     fresh = FleetVecEnv(n_fleets=2, scenario=sc, residual=True, seed=0).reset()
     np.testing.assert_allclose(obs, fresh, atol=1e-6)

@@ -186,7 +186,7 @@ class _FleetTask:
         if self._renderer is None:
             self._renderer = FrameRenderer()
             self._path_xy = self._path_polyline()
-        s = self.sim
+        s = self.sim.state
         frame = self._renderer.draw(
             eta=s.eta[0], eta_des=s.eta_des[0], path_xy=self._path_xy, obstacles=self.scenario.obstacles,
             edges=np.array(self.scenario.edges, dtype=int).reshape(-1, 2), t=float(s.t[0]), theta=float(s.theta[0]),

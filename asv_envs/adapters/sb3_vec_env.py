@@ -169,7 +169,7 @@ class FleetVecEnv(VecEnv):
         for b in range(self.n_fleets):
             self._reset_fleet(b)
         if self.stagger and self._first:
-            steps = np.round(self.sim.duration / self.sim.dt).astype(np.int64)
+            steps = np.round(self.sim.task.duration / self.sim.dt).astype(np.int64)
             self._limit = np.maximum(1, (self._step_rng.random(self.n_fleets) * steps).astype(np.int64))
         self._first = False
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -195,7 +195,7 @@ class FleetVecEnv(VecEnv):
         self._ep_return += reward
         self._ep_len += 1
         self._ep_err += err
-        late = sim.t >= FLEET_STAT_START - 1e-9
+        late = sim.state.t >= FLEET_STAT_START - 1e-9
         if late.any():
             self._ep_err2_late[late] += err[late] ** 2
             self._ep_len_late[late] += 1

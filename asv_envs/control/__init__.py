@@ -4,9 +4,9 @@
 the public names; the kernels live in `asv_envs.control.law`.
 """
 
-from ..core.kinematics import wrap
-from .law import STATE_LEN, ControlParams, control_law, control_step, control_update, formation_errors
+from .law import STATE_LEN, control_law, control_update, formation_errors, path_update
+from .params import ControlParams
 from .policy import ObserverBackstepping
 
-__all__ = ["ControlParams", "ObserverBackstepping", "STATE_LEN", "control_law", "control_step", "control_update",
-           "formation_errors", "wrap"]
+__all__ = ["ControlParams", "ObserverBackstepping", "STATE_LEN", "control_law", "control_update", "formation_errors",
+           "path_update"]

@@ -1,7 +1,8 @@
 """Observer-backstepping formation law of Peng, Wang, Li and Han (2020).
 
-One place where the math lives, readable against the paper (equation numbers
-in comments, spec sections 3-4):
+The one place where the law lives, readable against the paper (equation numbers
+in comments, spec sections 2-4). Every kernel works on fleet b of the named
+bundles in `asv_envs.core.state` (`FleetState`, `FleetTask`, `LawParams`):
 
 - `formation_errors`: z1 (eq. 22), the potential term z3 and q = z1 + R^T z3;
 - `control_law`: virtual control nu_c (eqs. 25-26) and kinetic law tau (eq. 29),
@@ -9,15 +10,15 @@ in comments, spec sections 3-4):
 - `control_update`: forward-Euler advance of the extended-state observer
   (eq. 16) and the finite-time tracking differentiator (eq. 31) over one control
   period, driven by the tau that was actually *applied* (after the actuator
-  limits; feeding the unclipped command winds zeta_hat up under saturation).
+  limits; feeding the unclipped command winds zeta_hat up under saturation);
+- `path_update`: the virtual leader's path update law, eq. (27).
 
-All kernels work on one fleet (arrays (N, 3)); the batched simulator in
-`asv_envs.fleet` loops them over fleets. Controller state per vessel is a row of
-15 numbers: eta_hat (0:3), nu_hat (3:6), zeta_hat (6:9), nu_c_hat (9:12),
-nu_cd_hat (12:15).
+The potentials are eqs. (1)-(2) (collision), (3)-(4) (obstacle) and (5)-(6)
+(connectivity), in `asv_envs.control.potentials`. Controller state per vessel is
+a row of `FleetState.ctrl` with the column offsets of `asv_envs.core.state`.
 
-`ObserverBackstepping` is the stateful reference policy that drives the
-environments from their measured poses.
+`ObserverBackstepping` (in `asv_envs.control.policy`) is the stateful reference
+policy that drives the single environments from their measured poses.
 """
 
 from __future__ import annotations
@@ -26,13 +27,25 @@ import math
 
 from numba import njit
 
-from ..core.kinematics import wrap
+from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, to_earth, wrap
+from ..core.state import (CTRL_LEN, ETA_HAT, NU_HAT, NUC_HAT, NUCD_HAT, R_BAR, R_BAR_M, R_COLLISION, R_M,
+                          R_OBSTACLE_MARGIN, ZETA_HAT)
 from ..task.guidance import formation_scale, path_eval
 from .params import ControlParams  # noqa: F401  (re-exported: the law's gains)
 from .potentials import connectivity_factor, repulsive_factor
 
-STATE_LEN = 15
-GAINS_LEN = 14
+STATE_LEN = CTRL_LEN  # name of the first release
+
+# columns of ControlParams.vector(): the law's gains
+G_K1 = 0  # K1, 3 entries, eq. (25)
+G_DELTA1 = 3  # Delta1, eq. (25)
+G_DELTA2 = 4  # Delta2, eq. (29)
+G_K2 = 5  # K2, 3 entries, eq. (29)
+G_OMEGA = 8  # observer bandwidth omega [rad/s], eq. (16)
+G_GAMMA = 9  # TD gain gamma, eq. (31)
+G_TD_K1, G_TD_K2 = 10, 11  # TD gains k1, k2
+G_RHO1, G_RHO2 = 12, 13  # TD exponents rho1, rho2 = 2 rho1 / (1 + rho1)
+VARTHETA_BOUND = 5.0  # |vartheta| <= 5 u_s: theta_dot stays within [-4 u_s, 6 u_s]
 
 
 @njit(cache=True, inline="always")
@@ -41,20 +54,21 @@ def _sig(x, a):
 
 
 @njit(cache=True)
-def formation_errors(eta_m, t, theta, adj, a0, pp, base, fs, obst, radii, z1, q):
-    """z1_i (eq. 22) and q_i = z1_i + R_i^T z3_i (spec section 4) from measured poses.
+def formation_errors(b, st, task):
+    """z1_i (eq. 22) and q_i = z1_i + R_i^T z3_i (spec section 4) of fleet b from measured poses.
 
-    Args:
-        eta_m: (N, 3) measured poses; t [s]; theta path variable.
-        adj: (N, N) a_ij; a0: (N,) a_i0; pp: path vector; base: (N, 3) formation
-            offsets at unit scale; fs: formation-scale vector; obst: (K, 3) x, y,
-            radius (radius 0 = empty slot); radii: Radii.vector().
-        z1, q: (N, 3) outputs (body frame of each vessel).
+    Reads st.eta_m[b], st.t[b], st.theta[b] and the fleet's task; writes st.z1[b] and
+    st.q[b] (N, 3), body frame of each vessel. z3 sums the gradients of the collision
+    potential over every other vessel, of the connectivity potential over graph
+    neighbours and of the obstacle potential (weight 2) over the obstacles.
     """
+    eta_m, adj, a0, base, obst = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b]
+    z1, q = st.z1[b], st.q[b]
     n = eta_m.shape[0]
-    a, _ = formation_scale(fs, t)
-    x0, y0, psi0, _, _, _ = path_eval(pp, theta)
-    R, Rb, Rm, Rbm, margin = radii[0], radii[1], radii[2], radii[3], radii[4]
+    a, _ = formation_scale(task.scale_fn[b], st.t[b])
+    x0, y0, psi0, _, _, _ = path_eval(task.path[b], st.theta[b])
+    radii = task.radii[b]
+    R, Rb, Rm, Rbm, margin = radii[R_COLLISION], radii[R_BAR], radii[R_M], radii[R_BAR_M], radii[R_OBSTACLE_MARGIN]
     for i in range(n):
         ex = 0.0
         ey = 0.0
@@ -71,13 +85,13 @@ def formation_errors(eta_m, t, theta, adj, a0, pp, base, fs, obst, radii, z1, q)
                 ex += adj[i, j] * (dx - (base[i, 0] - base[j, 0]) * a)
                 ey += adj[i, j] * (dy - (base[i, 1] - base[j, 1]) * a)
                 ep += adj[i, j] * wrap(pi_ - eta_m[j, 2] - (base[i, 2] - base[j, 2]) * a)
-                k = connectivity_factor(dx * dx + dy * dy, Rm, Rbm)  # eqs. (3)-(4)
+                k = connectivity_factor(dx * dx + dy * dy, Rm, Rbm)  # eqs. (5)-(6)
                 zx += k * dx
                 zy += k * dy
             k = repulsive_factor(dx * dx + dy * dy, R, Rb)  # eqs. (1)-(2)
             zx += k * dx
             zy += k * dy
-        if a0[i] != 0.0:
+        if a0[i] != 0.0:  # leader term of eq. (22)
             ex += a0[i] * (xi - x0 - base[i, 0] * a)
             ey += a0[i] * (yi - y0 - base[i, 1] * a)
             ep += a0[i] * wrap(pi_ - psi0 - base[i, 2] * a)
@@ -87,31 +101,38 @@ def formation_errors(eta_m, t, theta, adj, a0, pp, base, fs, obst, radii, z1, q)
                 continue
             dx = xi - obst[k_, 0]
             dy = yi - obst[k_, 1]
-            k = 2.0 * repulsive_factor(dx * dx + dy * dy, rad, rad + margin)  # eqs. (5)-(6), weight 2
+            k = 2.0 * repulsive_factor(dx * dx + dy * dy, rad, rad + margin)  # eqs. (3)-(4), weight 2
             zx += k * dx
             zy += k * dy
         c = math.cos(pi_)
         s = math.sin(pi_)
-        z1[i, 0] = c * ex + s * ey
-        z1[i, 1] = -s * ex + c * ey
+        z1[i, 0], z1[i, 1] = to_body(c, s, ex, ey)
         z1[i, 2] = ep
-        q[i, 0] = z1[i, 0] + c * zx + s * zy
+        q[i, 0] = z1[i, 0] + c * zx + s * zy  # q = z1 + R^T z3
         q[i, 1] = z1[i, 1] - s * zx + c * zy
         q[i, 2] = z1[i, 2]
 
 
 @njit(cache=True)
-def control_law(eta_m, t, theta, u_s, adj, a0, pp, base, fs, obst, radii, gains, pnom, cs, initialised, z1, q, nu_c, tau):
-    """Reference law at one control instant: fills z1, q, nu_c and tau (unclipped) [N, N, N m].
+def control_law(b, st, task, law):
+    """Reference law of fleet b at one control instant.
 
-    cs is the (N, 15) controller state; when `initialised` is False the TD is
-    started at nu_c_hat = nu_c, nu_cd_hat = 0 (spec section 2) in place.
+    Fills st.z1[b], st.q[b], st.nu_c[b] and st.tau_ref[b] (unclipped) [N, N, N m]
+    from the measured poses and the controller state st.ctrl[b]; when
+    st.ctrl_init[b] is False the TD is started at nu_c_hat = nu_c, nu_cd_hat = 0
+    (spec section 2) in place.
     """
+    formation_errors(b, st, task)
+    eta_m, adj, a0, base, cs = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b]
+    q, nu_c, tau = st.q[b], st.nu_c[b], st.tau_ref[b]
+    u_s = task.u_s[b]
+    gains, pnom = law.gains, law.plant_nominal
+    k1u, k1v, k1r, delta1 = gains[G_K1], gains[G_K1 + 1], gains[G_K1 + 2], gains[G_DELTA1]
+    k2u, k2v, k2r, delta2 = gains[G_K2], gains[G_K2 + 1], gains[G_K2 + 2], gains[G_DELTA2]
     n = eta_m.shape[0]
-    formation_errors(eta_m, t, theta, adj, a0, pp, base, fs, obst, radii, z1, q)
-    _, adot = formation_scale(fs, t)
-    _, _, _, xt, yt, _pt = path_eval(pp, theta)
-    m11, m22, m23, m32, m33 = pnom[0], pnom[1], pnom[2], pnom[3], pnom[4]
+    _, adot = formation_scale(task.scale_fn[b], st.t[b])
+    _, _, _, xt, yt, _pt = path_eval(task.path[b], st.theta[b])
+    m11, m22, m23, m32, m33 = pnom[P_M11], pnom[P_M22], pnom[P_M23], pnom[P_M32], pnom[P_M33]
     for i in range(n):
         c = math.cos(eta_m[i, 2])
         s = math.sin(eta_m[i, 2])
@@ -126,92 +147,96 @@ def control_law(eta_m, t, theta, u_s, adj, a0, pp, base, fs, obst, radii, gains,
             a_s += adj[i, j]
             cj = math.cos(eta_m[j, 2])
             sj = math.sin(eta_m[j, 2])
-            uj, vj, rj = cs[j, 3], cs[j, 4], cs[j, 5]
-            sx += adj[i, j] * (cj * uj - sj * vj + (base[i, 0] - base[j, 0]) * adot)
-            sy += adj[i, j] * (sj * uj + cj * vj + (base[i, 1] - base[j, 1]) * adot)
-            sp += adj[i, j] * (rj + (base[i, 2] - base[j, 2]) * adot)
+            ux, uy = to_earth(cj, sj, cs[j, NU_HAT], cs[j, NU_HAT + 1])  # R_j nu_hat_j
+            sx += adj[i, j] * (ux + (base[i, 0] - base[j, 0]) * adot)
+            sy += adj[i, j] * (uy + (base[i, 1] - base[j, 1]) * adot)
+            sp += adj[i, j] * (cs[j, NU_HAT + 2] + (base[i, 2] - base[j, 2]) * adot)
         if a0[i] != 0.0:  # leader terms: eta_0^theta u_s and eta_0d_dot = 0
             sx += a0[i] * (xt * u_s + base[i, 0] * adot)
             sy += a0[i] * (yt * u_s + base[i, 1] * adot)
             sp += a0[i] * (_pt * u_s + base[i, 2] * adot)
-        nq = math.sqrt(q[i, 0] ** 2 + q[i, 1] ** 2 + q[i, 2] ** 2 + gains[3] ** 2)
-        nu_c[i, 0] = (-gains[0] * q[i, 0] / nq + c * sx + s * sy) / a_s  # eq. (25)
-        nu_c[i, 1] = (-gains[1] * q[i, 1] / nq - s * sx + c * sy) / a_s
-        nu_c[i, 2] = (-gains[2] * q[i, 2] / nq + sp) / a_s
-        if not initialised:
+        nq = math.sqrt(q[i, 0] ** 2 + q[i, 1] ** 2 + q[i, 2] ** 2 + delta1 ** 2)
+        nu_c[i, 0] = (-k1u * q[i, 0] / nq + c * sx + s * sy) / a_s  # eq. (25)
+        nu_c[i, 1] = (-k1v * q[i, 1] / nq - s * sx + c * sy) / a_s
+        nu_c[i, 2] = (-k1r * q[i, 2] / nq + sp) / a_s
+        if not st.ctrl_init[b]:
             for d in range(3):
-                cs[i, 9 + d] = nu_c[i, d]
-                cs[i, 12 + d] = 0.0
-        z2x = cs[i, 3] - nu_c[i, 0]  # z2 = nu_hat - nu_c
-        z2y = cs[i, 4] - nu_c[i, 1]
-        z2r = cs[i, 5] - nu_c[i, 2]
-        nz = math.sqrt(z2x * z2x + z2y * z2y + z2r * z2r + gains[4] ** 2)
+                cs[i, NUC_HAT + d] = nu_c[i, d]
+                cs[i, NUCD_HAT + d] = 0.0
+        z2x = cs[i, NU_HAT] - nu_c[i, 0]  # z2 = nu_hat - nu_c
+        z2y = cs[i, NU_HAT + 1] - nu_c[i, 1]
+        z2r = cs[i, NU_HAT + 2] - nu_c[i, 2]
+        nz = math.sqrt(z2x * z2x + z2y * z2y + z2r * z2r + delta2 ** 2)
         # eq. (29): tau = M (-K2 z2 / sqrt(|z2|^2 + Delta2^2) - a_s q - zeta_hat + nu_cd_hat)
-        g0 = -gains[5] * z2x / nz - a_s * q[i, 0] - cs[i, 6] + cs[i, 12]
-        g1 = -gains[6] * z2y / nz - a_s * q[i, 1] - cs[i, 7] + cs[i, 13]
-        g2 = -gains[7] * z2r / nz - a_s * q[i, 2] - cs[i, 8] + cs[i, 14]
+        g0 = -k2u * z2x / nz - a_s * q[i, 0] - cs[i, ZETA_HAT] + cs[i, NUCD_HAT]
+        g1 = -k2v * z2y / nz - a_s * q[i, 1] - cs[i, ZETA_HAT + 1] + cs[i, NUCD_HAT + 1]
+        g2 = -k2r * z2r / nz - a_s * q[i, 2] - cs[i, ZETA_HAT + 2] + cs[i, NUCD_HAT + 2]
         tau[i, 0] = m11 * g0
         tau[i, 1] = m22 * g1 + m23 * g2
         tau[i, 2] = m32 * g1 + m33 * g2
 
 
 @njit(cache=True)
-def control_update(eta_m, tau, nu_c, cs, gains, pnom, dt):
-    """Forward-Euler advance of observer (eq. 16) and TD (eq. 31) over dt [s], in place.
+def control_update(b, st, law, dt):
+    """Forward-Euler advance of the observer (eq. 16) and the TD (eq. 31) of fleet b over dt [s].
 
-    Args:
-        eta_m: (N, 3) measured poses; tau: (N, 3) *applied* forces; nu_c: (N, 3)
-            the virtual control of this instant; cs: (N, 15) state.
+    Driven by the measured poses st.eta_m[b], the *applied* forces st.tau[b] and the
+    virtual control st.nu_c[b] of this instant; updates st.ctrl[b] in place.
     """
-    w = gains[8]
-    gam = gains[9]
-    k1, k2, rho1, rho2 = gains[10], gains[11], gains[12], gains[13]
-    m11, m22, m23, m32, m33 = pnom[0], pnom[1], pnom[2], pnom[3], pnom[4]
-    det = m22 * m33 - m23 * m32
+    eta_m, tau, nu_c, cs = st.eta_m[b], st.tau[b], st.nu_c[b], st.ctrl[b]
+    gains, pnom = law.gains, law.plant_nominal
+    w = gains[G_OMEGA]
+    gam = gains[G_GAMMA]
+    k1, k2, rho1, rho2 = gains[G_TD_K1], gains[G_TD_K2], gains[G_RHO1], gains[G_RHO2]
     for i in range(eta_m.shape[0]):
         c = math.cos(eta_m[i, 2])
         s = math.sin(eta_m[i, 2])
-        ex = cs[i, 0] - eta_m[i, 0]  # e = eta_hat - eta
-        ey = cs[i, 1] - eta_m[i, 1]
-        ep = wrap(cs[i, 2] - eta_m[i, 2])
-        bx = c * ex + s * ey  # R^T e
-        by = -s * ex + c * ey
-        u, v, r = cs[i, 3], cs[i, 4], cs[i, 5]
-        mt0 = tau[i, 0] / m11  # M^-1 tau
-        mt1 = (m33 * tau[i, 1] - m23 * tau[i, 2]) / det
-        mt2 = (m22 * tau[i, 2] - m32 * tau[i, 1]) / det
+        ex = cs[i, ETA_HAT] - eta_m[i, 0]  # e = eta_hat - eta
+        ey = cs[i, ETA_HAT + 1] - eta_m[i, 1]
+        ep = wrap(cs[i, ETA_HAT + 2] - eta_m[i, 2])
+        bx, by = to_body(c, s, ex, ey)  # R^T e
+        u, v, r = cs[i, NU_HAT], cs[i, NU_HAT + 1], cs[i, NU_HAT + 2]
+        mt0, mt1, mt2 = minv(pnom, tau[i, 0], tau[i, 1], tau[i, 2])  # M^-1 tau
         # eq. (16)
-        cs[i, 0] += dt * (-3.0 * w * ex + c * u - s * v)
-        cs[i, 1] += dt * (-3.0 * w * ey + s * u + c * v)
-        cs[i, 2] += dt * (-3.0 * w * ep + r)
-        cs[i, 3] += dt * (-3.0 * w * w * bx + cs[i, 6] + mt0)
-        cs[i, 4] += dt * (-3.0 * w * w * by + cs[i, 7] + mt1)
-        cs[i, 5] += dt * (-3.0 * w * w * ep + cs[i, 8] + mt2)
-        cs[i, 6] += dt * (-w * w * w * bx)
-        cs[i, 7] += dt * (-w * w * w * by)
-        cs[i, 8] += dt * (-w * w * w * ep)
+        cs[i, ETA_HAT] += dt * (-3.0 * w * ex + c * u - s * v)
+        cs[i, ETA_HAT + 1] += dt * (-3.0 * w * ey + s * u + c * v)
+        cs[i, ETA_HAT + 2] += dt * (-3.0 * w * ep + r)
+        cs[i, NU_HAT] += dt * (-3.0 * w * w * bx + cs[i, ZETA_HAT] + mt0)
+        cs[i, NU_HAT + 1] += dt * (-3.0 * w * w * by + cs[i, ZETA_HAT + 1] + mt1)
+        cs[i, NU_HAT + 2] += dt * (-3.0 * w * w * ep + cs[i, ZETA_HAT + 2] + mt2)
+        cs[i, ZETA_HAT] += dt * (-w * w * w * bx)
+        cs[i, ZETA_HAT + 1] += dt * (-w * w * w * by)
+        cs[i, ZETA_HAT + 2] += dt * (-w * w * w * ep)
         # eq. (31), finite-time tracking differentiator per component
         for d in range(3):
-            x1 = cs[i, 9 + d]
-            x2 = cs[i, 12 + d]
-            cs[i, 9 + d] = x1 + dt * x2
-            cs[i, 12 + d] = x2 + dt * (-gam * gam * (k1 * _sig(x1 - nu_c[i, d], rho1) + k2 * _sig(x2 / gam, rho2)))
+            x1 = cs[i, NUC_HAT + d]
+            x2 = cs[i, NUCD_HAT + d]
+            cs[i, NUC_HAT + d] = x1 + dt * x2
+            cs[i, NUCD_HAT + d] = x2 + dt * (-gam * gam * (k1 * _sig(x1 - nu_c[i, d], rho1) + k2 * _sig(x2 / gam, rho2)))
 
 
 @njit(cache=True)
-def control_step(eta_m, t, theta, u_s, adj, a0, pp, base, fs, obst, radii, gains, pnom, cs, initialised,
-                 residual, lim, dt, z1, q, nu_c, tau_ref, tau):
-    """One sampled-data control instant for one fleet: law, clip, observer/TD update.
+def path_update(b, st, task, dt):
+    """Path update law of the virtual leader, eq. (27), over one control step dt [s].
 
-    tau = clip(clip(tau_ref) + residual) within +-lim is the applied force (N, 3);
-    the observer is advanced with it. The residual acts on the force the law
-    can actually apply: under saturation the raw law output is often hundreds of
-    newtons, and a residual added before the clip would have no authority at all.
-    With a zero residual this is exactly the reference law.
+    vartheta_dot = -lambda (vartheta + mu sum_i a_i0 (eta_0^theta)^T R_i q_i),
+    theta_dot = u_s - vartheta, forward Euler on the errors q of this instant.
+    vartheta is bounded by VARTHETA_BOUND u_s: a numerical safeguard, inactive in the
+    paper's runs (|vartheta| <= 3.3 there); near R the collision potential is singular
+    and, under an RL policy, would otherwise send theta to -1e7.
     """
-    control_law(eta_m, t, theta, u_s, adj, a0, pp, base, fs, obst, radii, gains, pnom, cs, initialised, z1, q, nu_c, tau_ref)
+    _, _, _, xt, yt, pt = path_eval(task.path[b], st.theta[b])
+    eta_m, q, a0 = st.eta_m[b], st.q[b], task.a0[b]
+    acc = 0.0
     for i in range(eta_m.shape[0]):
-        for d in range(3):
-            ref = min(max(tau_ref[i, d], -lim[d]), lim[d])
-            tau[i, d] = min(max(ref + residual[i, d], -lim[d]), lim[d])
-    control_update(eta_m, tau, nu_c, cs, gains, pnom, dt)
+        if a0[i] != 0.0:
+            c = math.cos(eta_m[i, 2])
+            s = math.sin(eta_m[i, 2])
+            rqx, rqy = to_earth(c, s, q[i, 0], q[i, 1])  # R_i q_i
+            acc += a0[i] * (xt * rqx + yt * rqy + pt * q[i, 2])
+    lam, mu = task.path_gains[b, 0], task.path_gains[b, 1]
+    u_s = task.u_s[b]
+    vt = st.vartheta[b]
+    vt1 = vt + dt * (-lam * (vt + mu * acc))
+    st.vartheta[b] = min(max(vt1, -VARTHETA_BOUND * u_s), VARTHETA_BOUND * u_s)
+    st.theta[b] = st.theta[b] + dt * (u_s - vt)

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .law import STATE_LEN, ControlParams, control_step
+from ..core.actuation import actuate_force
+from ..core.state import ETA_HAT, NU_HAT, ZETA_HAT, LawParams, zero_state
+from .law import control_law, control_update
+from .params import ControlParams
 
 
 class ObserverBackstepping:
@@ -37,31 +40,39 @@ class ObserverBackstepping:
             raise ValueError("ObserverBackstepping needs an asv_envs environment (ASVFormationEnv or ASVFormationParallelEnv)")
         self.env = env
         self.params = params if params is not None else ControlParams()
-        self.gains = self.params.vector()
+        if not isinstance(self.params, ControlParams):
+            raise TypeError(f"params must be a ControlParams, got {type(self.params).__name__}")
         self.dt = sim.dt
         if sim.dt > 0.0051:
             import warnings
 
             warnings.warn(f"ObserverBackstepping runs once per agent step (dt = {sim.dt} s); the paper's gains need "
                           "0.005 s. Use dt=0.005 or the residual env.", stacklevel=2)
-        n = sim.N
-        self.cs = np.zeros((n, STATE_LEN))
-        self.initialised = False
-        self._z1, self._q, self._nu_c = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-        self._tau_ref, self._tau, self._zero = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        self._law = LawParams(self.params.vector(), sim.law.plant_nominal)
+        self._st = zero_state(1, sim.N)  # the policy's own view: measured poses, time, theta, its observer and TD
+        self._zero = np.zeros((sim.N, 3))
+
+    @property
+    def cs(self) -> np.ndarray:
+        """The (N, CTRL_LEN) observer and TD states (columns of `asv_envs.core.state`)."""
+        return self._st.ctrl[0]
+
+    @property
+    def initialised(self) -> bool:
+        return bool(self._st.ctrl_init[0])
 
     def reset(self):
         """Forget the observer and TD states (call after env.reset)."""
-        self.initialised = False
-        self.cs[:] = 0.0
+        self._st.ctrl_init[0] = False
+        self._st.ctrl[0] = 0.0
 
     @property
     def nu_hat(self):
-        return self.cs[:, 3:6].copy()
+        return self.cs[:, NU_HAT:NU_HAT + 3].copy()
 
     @property
     def zeta_hat(self):
-        return self.cs[:, 6:9].copy()
+        return self.cs[:, ZETA_HAT:ZETA_HAT + 3].copy()
 
     def _fleet_measurements(self, info):
         if "eta_meas" in info:  # Gymnasium info
@@ -76,20 +87,21 @@ class ObserverBackstepping:
     def tau(self, info) -> np.ndarray:
         """Applied forces (N, 3) [N, N, N m] for this instant; advances the internal states."""
         s = self.env.sim
-        eta_m, t, theta = self._fleet_measurements(info)
-        if not self.initialised:
-            self.cs[:] = 0.0
-            self.cs[:, 0:3] = eta_m  # eta_hat(0) = measured eta(0)
-        lim = np.minimum(s.lim[0], s.scale[0])  # what the env can apply through a normalised action
-        control_step(eta_m, t, theta, s.u_s[0], s.adj[0], s.a0[0], s.pp[0], s.base[0], s.fs[0], s.obst[0], s.radii[0],
-                     self.gains, s.pnom, self.cs, self.initialised, self._zero, lim, self.dt,
-                     self._z1, self._q, self._nu_c, self._tau_ref, self._tau)
-        self.initialised = True
-        return self._tau.copy()
+        st = self._st
+        st.eta_m[0], st.t[0], st.theta[0] = self._fleet_measurements(info)
+        if not st.ctrl_init[0]:
+            st.ctrl[0] = 0.0
+            st.ctrl[0, :, ETA_HAT:ETA_HAT + 3] = st.eta_m[0]  # eta_hat(0) = measured eta(0)
+        lim = np.minimum(s.task.limits[0], s.task.action_scale[0])  # what the env can apply through a normalised action
+        control_law(0, st, s.task, self._law)  # the same law, stages and bundles as the residual env
+        actuate_force(self._zero, st.tau_ref[0], True, np.zeros(3), s.task.action_scale[0], lim, st.tau[0])
+        control_update(0, st, self._law, self.dt)
+        st.ctrl_init[0] = True
+        return st.tau[0].copy()
 
     def __call__(self, obs, info):
         """Map the env's (observation, info) to its action: (3N,) for Gymnasium, {agent: (3,)} for PettingZoo."""
-        a = self.tau(info) / self.env.sim.scale[0]
+        a = self.tau(info) / self.env.sim.task.action_scale[0]
         if isinstance(obs, dict):
             return {ag: a[i].astype(np.float32) for i, ag in enumerate(self.env.possible_agents) if ag in obs}
         return a.reshape(-1).astype(np.float32)

@@ -6,7 +6,7 @@
 The model is integrated with classic RK4, tau and w held over the step. The
 hot loops are numba kernels operating on flattened vessel arrays; the same
 scalar kernel (`rk4_vessel`) is used by `VesselModel.step` and by the fleet
-simulator in `asv_envs.core`, so there is one implementation of the equations.
+simulator (`asv_envs.sim.step`), so there is one implementation of the equations.
 
 Parameters travel to the kernels as a flat float64 vector (see
 `VesselParams.vector`): ``[m11, m22, m23, m32, m33, d11_0, d11_1, d11_2,
@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from .kinematics import P_M11, P_M22, P_M23, minv, to_earth
 
 N_PARAMS = 20
 
@@ -120,11 +122,9 @@ CYBERSHIP2_LIMITS = (2.0, 2.0, 1.5)  # [N, N, N m] actuator limits of the real m
 @njit(cache=True, inline="always")
 def body_accel(u, v, r, f0, f1, f2, p):
     """nu_dot = M^-1 (f - C(nu) nu - D(nu) nu) for one vessel, f = tau + w."""
-    m11 = p[0]
-    m22 = p[1]
-    m23 = p[2]
-    m32 = p[3]
-    m33 = p[4]
+    m11 = p[P_M11]
+    m22 = p[P_M22]
+    m23 = p[P_M23]
     au = abs(u)
     av = abs(v)
     ar = abs(r)
@@ -138,8 +138,7 @@ def body_accel(u, v, r, f0, f1, f2, p):
     g0 = f0 - c13 * r - d11 * u
     g1 = f1 - c23 * r - (d22 * v + d23 * r)
     g2 = f2 + c13 * u + c23 * v - (d32 * v + d33 * r)
-    det = m22 * m33 - m23 * m32
-    return g0 / m11, (m33 * g1 - m23 * g2) / det, (m22 * g2 - m32 * g1) / det
+    return minv(p, g0, g1, g2)
 
 
 @njit(cache=True)
@@ -155,7 +154,8 @@ def _deriv(psi, u, v, r, f0, f1, f2, p):
     c = math.cos(psi)
     s = math.sin(psi)
     du, dv, dr = body_accel(u, v, r, f0, f1, f2, p)
-    return c * u - s * v, s * u + c * v, r, du, dv, dr
+    xd, yd = to_earth(c, s, u, v)  # eta_dot = R(psi) nu
+    return xd, yd, r, du, dv, dr
 
 
 @njit(cache=True)

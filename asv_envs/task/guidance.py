@@ -51,3 +51,15 @@ def formation_scale(fs, t):
         return 2.76, 0.0
     return fs[1] + fs[2] * math.sin(fs[3] * t), fs[2] * fs[3] * math.cos(fs[3] * t)
 
+
+
+@njit(cache=True)
+def formation_targets(b, st, task):
+    """Formation targets of fleet b: st.eta_des[b] = eta_0(theta) + a(t) * offsets (N, 3)."""
+    a, _ = formation_scale(task.scale_fn[b], st.t[b])
+    x0, y0, psi0, _, _, _ = path_eval(task.path[b], st.theta[b])
+    base, eta_des = task.offsets[b], st.eta_des[b]
+    for i in range(base.shape[0]):
+        eta_des[i, 0] = x0 + base[i, 0] * a
+        eta_des[i, 1] = y0 + base[i, 1] * a
+        eta_des[i, 2] = psi0 + base[i, 2] * a

@@ -1,9 +1,16 @@
-"""Reward of the formation task: the weights of its terms."""
+"""Reward of the formation task: the weights of its terms, the reward kernel and its generated table."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..core.state import R_BAR_M, R_COLLISION, ST_EFFORT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
+from .safety import broken_edges
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,9 +24,118 @@ class RewardWeights:
     collision: float = 500.0  # when closer than R to another vessel
     obstacle: float = 500.0  # when inside an obstacle
     edge: float = 5.0  # per incident graph edge longer than R_bar_m
+    divergence: float = 500.0  # when the state diverges numerically (at least the collision penalty)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"RewardWeights.{f.name} must be a finite number >= 0, got {v!r}")
+
+
+# ----------------------------------------------------------------------------- the reward kernel
+
+# per-agent reward terms, in the kernel's order (RewardOut.terms[k]); the last row is the formation error [m]
+REWARD_TERMS = ("formation", "path", "effort", "collision", "obstacle", "edge", "divergence")
+T_FORMATION_ERROR = len(REWARD_TERMS)
+FORMATION_CAP = 20.0  # [m] the formation term's error is capped here
+PATH_CAP = 10.0  # the path term's relative speed error is capped here
+EFFORT_CAP = 10.0  # the effort term's mean (tau / action_scale)^2 is capped here (tau is unbounded without limits)
+
+# what each term means, for the generated tables: (term, weight field, value)
+TERM_DOCS = (
+    ("formation", "formation", "−w × ‖p_i − p_i,des‖ [m] (error capped at 20 m)"),
+    ("path", "path", "−w × \\|theta_dot − u_s\\| / u_s (shared by the fleet, capped at 10)"),
+    ("effort", "effort", "−w × mean (tau / action scale)² over the inner steps (capped at 10)"),
+    ("collision", "collision", "−w when closer than R to another vessel (terminates)"),
+    ("obstacle", "obstacle", "−w when inside an obstacle (terminates)"),
+    ("edge", "edge", "−w per incident graph edge longer than R_bar_m"),
+    ("divergence", "divergence", "−w when the state diverges numerically (terminates)"),
+)
+
+
+class RewardOut(NamedTuple):
+    reward: np.ndarray  # (B, N) per-agent reward (0 for inactive fleets)
+    terms: np.ndarray  # (len(REWARD_TERMS) + 1, B, N): the terms, then the formation error [m]
+    flags: np.ndarray  # (2, B, N) bool: collision, obstacle
+    broken: np.ndarray  # (B, N) int64 broken incident edges
+    terminated: np.ndarray  # (B,) bool
+    truncated: np.ndarray  # (B,) bool
+
+
+def reward_out(B, N) -> RewardOut:
+    return RewardOut(np.empty((B, N)), np.empty((len(REWARD_TERMS) + 1, B, N)), np.empty((2, B, N), dtype=np.bool_),
+                     np.empty((B, N), dtype=np.int64), np.empty(B, dtype=np.bool_), np.empty(B, dtype=np.bool_))
+
+
+def weight_vector(w: RewardWeights) -> np.ndarray:
+    """The weights in REWARD_TERMS order, for the kernel."""
+    return np.array([getattr(w, name) for name in REWARD_TERMS], dtype=np.float64)
+
+
+@njit(cache=True)
+def formation_error(eta, eta_des, out):
+    """out[i] = planar distance of vessel i to its formation target [m]."""
+    for i in range(eta.shape[0]):
+        dx = eta[i, 0] - eta_des[i, 0]
+        dy = eta[i, 1] - eta_des[i, 1]
+        out[i] = math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def rewards(st, task, agent_dt, theta0, active, w, out, done):
+    """Per-vessel reward terms (see `TERM_DOCS`), termination and truncation of every fleet.
+
+    Args:
+        st, task: the FleetState and FleetTask after the agent step.
+        agent_dt: agent step [s]; theta0: (B,) theta at its start; active: (B,) bool.
+        w: (len(REWARD_TERMS),) weights; out: RewardOut to fill; done: (B,) bool, updated.
+    """
+    B, n = st.eta.shape[0], st.eta.shape[1]
+    for b in range(B):
+        err = out.terms[T_FORMATION_ERROR, b]
+        formation_error(st.eta[b], st.eta_des[b], err)
+        radii = task.radii[b]
+        broken_edges(st.eta[b], task.adj[b], radii[R_BAR_M], out.broken[b])
+        u_s = task.u_s[b]
+        path_err = abs((st.theta[b] - theta0[b]) / agent_dt - u_s) / u_s
+        path_err = PATH_CAP if path_err > PATH_CAP else path_err
+        div = st.diverged[b] and active[b]
+        hit = div
+        for i in range(n):
+            stats = st.stats[b, i]
+            col = stats[ST_MIN_PAIR] < radii[R_COLLISION]
+            obs = stats[ST_MIN_CLEARANCE] < 0.0
+            # an edge broken during the step but not at its end still counts once
+            nb = out.broken[b, i]
+            if nb == 0 and stats[ST_MAX_EDGE] > radii[R_BAR_M]:
+                nb = 1
+            out.broken[b, i] = nb
+            e = err[i]
+            effort = stats[ST_EFFORT]
+            out.terms[0, b, i] = -w[0] * (FORMATION_CAP if e > FORMATION_CAP else e)
+            out.terms[1, b, i] = -w[1] * path_err
+            out.terms[2, b, i] = -w[2] * (EFFORT_CAP if effort > EFFORT_CAP else effort)
+            out.terms[3, b, i] = -w[3] * (1.0 if col else 0.0)
+            out.terms[4, b, i] = -w[4] * (1.0 if obs else 0.0)
+            out.terms[5, b, i] = -w[5] * nb
+            out.terms[6, b, i] = -w[6] * (1.0 if div else 0.0)
+            out.flags[0, b, i] = col
+            out.flags[1, b, i] = obs
+            hit = hit or col or obs
+            r = 0.0
+            for k in range(len(REWARD_TERMS)):
+                r += out.terms[k, b, i]
+            out.reward[b, i] = r if active[b] else 0.0
+        out.terminated[b] = active[b] and hit
+        out.truncated[b] = active[b] and not out.terminated[b] and st.t[b] >= task.duration[b] - 1e-9
+        done[b] = done[b] or out.terminated[b] or out.truncated[b]
+
+
+def reward_table(w: RewardWeights | None = None) -> str:
+    """The Markdown table of the reward terms with their default weights (README, env docstrings)."""
+    w = RewardWeights() if w is None else w
+    rows = ["| term | weight w | value per agent step |", "|---|---:|---|"]
+    for term, field, text in TERM_DOCS:
+        rows.append(f"| {term} | {getattr(w, field):g} | {text} |")
+    return "\n".join(rows)

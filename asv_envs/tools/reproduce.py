@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from ..core.dynamics import accel_batch
+from ..core.state import DIST_SINUSOID, NU_HAT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR, ZETA_HAT
 from ..sim.fleet_sim import FleetSim
 from ..task.presets import make_scenario
 
@@ -56,26 +57,25 @@ def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_d
     sim.reset(rng)
     zero = np.zeros((1, N, 3))
 
+    st = sim.state
+
     def record(k):
-        t_rec[k], th_rec[k] = sim.t[0], sim.theta[0]
-        rec["eta"][k], rec["nu"][k], rec["tau"][k] = sim.eta[0], sim.nu[0], sim.tau[0]
-        rec["nu_hat"][k], rec["zeta_hat"][k], rec["eta_des"][k] = sim.cs[0, :, 3:6], sim.cs[0, :, 6:9], sim.eta_des[0]
+        t_rec[k], th_rec[k] = st.t[0], st.theta[0]
+        rec["eta"][k], rec["nu"][k], rec["tau"][k] = st.eta[0], st.nu[0], st.tau[0]
+        rec["nu_hat"][k] = st.ctrl[0, :, NU_HAT:NU_HAT + 3]
+        rec["zeta_hat"][k], rec["eta_des"][k] = st.ctrl[0, :, ZETA_HAT:ZETA_HAT + 3], st.eta_des[0]
 
     record(0)
-    p = sim.eta[0, :, :2]
-    d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-    min_pair[0] = d[np.triu_indices(N, 1)].min()
-    max_edge[0] = max(d[i, j] for i, j in sc.edges)
-    if len(sc.obstacles):
-        min_clear[0] = np.min(np.hypot(p[:, None, 0] - sc.obstacles[:, 0], p[:, None, 1] - sc.obstacles[:, 1]) - sc.obstacles[:, 2])
+    min_pair[0], max_edge[0] = st.stats[0, :, ST_MIN_PAIR].min(), st.stats[0, :, ST_MAX_EDGE].max()
+    min_clear[0] = st.stats[0, :, ST_MIN_CLEARANCE].min()
     bar = _progress(n_steps, progress, f"{sc.name} ({sc.duration:g} s)")
     t0 = time.perf_counter()
     for k in range(1, n_steps + 1):
         _, _, term, trunc, _ = sim.step(zero, rng)
         record(k)
-        min_pair[k] = sim.stats[0, :, 0].min()
-        max_edge[k] = sim.stats[0, :, 2].max()
-        min_clear[k] = sim.stats[0, :, 1].min()
+        min_pair[k] = st.stats[0, :, ST_MIN_PAIR].min()
+        max_edge[k] = st.stats[0, :, ST_MAX_EDGE].max()
+        min_clear[k] = st.stats[0, :, ST_MIN_CLEARANCE].min()
         if bar is not None and k % 100 == 0:
             bar.update(100)
         if term[0]:
@@ -90,17 +90,18 @@ def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_d
     # the true lumped term zeta = M^-1 (w - C nu - D nu) of the plant at the sample instants
     from ..core.disturbances import sinusoid
 
-    w = sinusoid(traj["t"], sim.dist[0, 1]) if sim.dist[0, 0] == 1.0 else np.zeros((len(traj["t"]), 3))
+    tk = sim.task
+    w = sinusoid(traj["t"], tk.dist_scale[0]) if tk.dist_kind[0] == DIST_SINUSOID else np.zeros((len(traj["t"]), 3))
     T = len(traj["t"])
-    f = np.ascontiguousarray((w[:, None, :] + sim.bias[0][None]).reshape(-1, 3))
-    plant = np.ascontiguousarray(np.broadcast_to(sim.plant[0][None], (T, N, sim.plant.shape[-1])).reshape(T * N, -1))
+    f = np.ascontiguousarray((w[:, None, :] + st.bias[0][None]).reshape(-1, 3))
+    plant = np.ascontiguousarray(np.broadcast_to(tk.plant[0][None], (T, N, tk.plant.shape[-1])).reshape(T * N, -1))
     zeta = np.empty((T * N, 3))
     accel_batch(np.ascontiguousarray(traj["nu"]).reshape(-1, 3), f, plant, zeta)
     traj["zeta"] = zeta.reshape(T, N, 3)
     traj["edges"] = np.array(sc.edges, dtype=np.int64).reshape(-1, 2)
     traj["obstacles"] = np.array(sc.obstacles).reshape(-1, 3)
     traj["min_pair"], traj["max_edge"], traj["min_obstacle_clearance"] = min_pair[sl], max_edge[sl], min_clear[sl]
-    traj["diverged"] = np.array(bool(sim.diverged[0]))
+    traj["diverged"] = np.array(bool(st.diverged[0]))
     return traj, wall, sc
 
 

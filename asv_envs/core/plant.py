@@ -1,0 +1,50 @@
+"""The plant and sensor stages of the sampled-data loop: RK4 of every vessel, then a pose measurement."""
+
+from __future__ import annotations
+
+from numba import njit
+
+from .disturbances import sinusoid_force
+from .dynamics import rk4_vessel
+from .state import DIST_SINUSOID
+
+DIVERGENCE_SPEED = 100.0  # [m/s] or [rad/s]: a state beyond this is numerically diverged
+DIVERGENCE_POSITION = 1e6  # [m]
+
+
+@njit(cache=True)
+def plant_step(b, st, task, t, dt):
+    """One RK4 step of every vessel of fleet b with tau and w held over dt [s]; True if it diverged.
+
+    w = the scenario's time-varying disturbance at t (the same for every vessel) plus
+    each vessel's slowly varying force st.bias[b, i]; the plant uses the true
+    (possibly mismatched) parameters task.plant[b, i].
+    """
+    w0, w1, w2 = 0.0, 0.0, 0.0
+    if task.dist_kind[b] == DIST_SINUSOID:
+        w0, w1, w2 = sinusoid_force(t, task.dist_scale[b])
+    eta, nu, tau, bias = st.eta[b], st.nu[b], st.tau[b], st.bias[b]
+    bad = False
+    for i in range(eta.shape[0]):
+        rk4_vessel(eta[i], nu[i], tau[i, 0] + w0 + bias[i, 0], tau[i, 1] + w1 + bias[i, 1],
+                   tau[i, 2] + w2 + bias[i, 2], dt, task.plant[b, i])
+        for d in range(3):
+            if not (abs(nu[i, d]) < DIVERGENCE_SPEED and abs(eta[i, d]) < DIVERGENCE_POSITION):
+                bad = True
+    return bad
+
+
+@njit(cache=True)
+def measure(b, k, st, task, noise):
+    """Pose measurement of fleet b after control step k: sample and hold every meas_every steps.
+
+    noise is the pre-drawn (n_inner, B, N, 3) sensor noise, or an empty (0, B, N, 3) array.
+    """
+    st.meas_count[b] += 1
+    if st.meas_count[b] >= task.meas_every[b]:
+        st.meas_count[b] = 0
+        has_noise = noise.shape[0] > 0
+        eta, eta_m = st.eta[b], st.eta_m[b]
+        for i in range(eta.shape[0]):
+            for d in range(3):
+                eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)

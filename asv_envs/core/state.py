@@ -1,0 +1,114 @@
+"""Named data of the batched simulator: what flows through the step kernel (shared by every layer).
+
+Every array has the fleet index b first (B fleets of N vessels, K obstacle slots).
+
+- `FleetState`: what changes during an episode (the plant, the sensor, the virtual
+  leader, the reference law's observer and TD, the applied forces, running figures);
+- `FleetTask`: what a scenario fixes for each fleet (graph, path, formation, obstacles,
+  radii, limits, disturbance and plant parameters);
+- `LawParams`: the reference law's gains and its nominal vessel model (shared by the fleets);
+- `StepInputs`: what one agent step receives (actions, pre-drawn sensor noise, active mask).
+
+numba compiles kernels over these namedtuples, so a kernel takes a handful of named
+bundles instead of dozens of positional arrays, and cannot receive them in the wrong order.
+Column offsets into the rows are the named constants below.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+# ---- controller state per vessel, FleetState.ctrl[b, i]: five 3-vectors (spec section 2)
+ETA_HAT = 0  # observer pose estimate eta_hat, eq. (16)
+NU_HAT = 3  # observer velocity estimate nu_hat
+ZETA_HAT = 6  # observer lumped-disturbance estimate zeta_hat
+NUC_HAT = 9  # TD estimate of the virtual control nu_c, eq. (31)
+NUCD_HAT = 12  # TD estimate of its derivative
+CTRL_LEN = 15
+
+# ---- running safety and effort figures per vessel over the last agent step, FleetState.stats[b, i]
+ST_MIN_PAIR = 0  # [m] distance to the nearest other vessel (minimum over the step)
+ST_MIN_CLEARANCE = 1  # [m] clearance to the nearest obstacle disc (minimum over the step)
+ST_MAX_EDGE = 2  # [m] longest incident graph edge (maximum over the step)
+ST_EFFORT = 3  # mean (tau / action_scale)^2 over the inner steps and DOFs
+ST_SATURATION = 4  # fraction of inner steps and DOFs at an actuator limit
+N_STATS = 5
+
+# ---- disturbance kinds, FleetTask.dist_kind[b]
+DIST_NONE, DIST_SINUSOID, DIST_GAUSS_MARKOV = 0, 1, 2
+DIST_KINDS = {"none": DIST_NONE, "sinusoid": DIST_SINUSOID, "gauss_markov": DIST_GAUSS_MARKOV}
+
+
+class FleetState(NamedTuple):
+    eta: np.ndarray  # (B, N, 3) true poses [m, m, rad]
+    nu: np.ndarray  # (B, N, 3) true body velocities [m/s, m/s, rad/s]
+    eta_m: np.ndarray  # (B, N, 3) measured poses (noise, sample and hold)
+    eta_prev: np.ndarray  # (B, N, 3) measured poses at the start of the agent step
+    meas_count: np.ndarray  # (B,) int64 control steps since the last measurement
+    t: np.ndarray  # (B,) time [s]
+    theta: np.ndarray  # (B,) path variable of the virtual leader
+    vartheta: np.ndarray  # (B,) its speed error, eq. (27)
+    ctrl: np.ndarray  # (B, N, CTRL_LEN) observer and TD states (columns above)
+    ctrl_init: np.ndarray  # (B,) bool: the TD has been started
+    z1: np.ndarray  # (B, N, 3) consensus errors, eq. (22), body frame
+    q: np.ndarray  # (B, N, 3) z1 + R^T z3 (potential terms)
+    nu_c: np.ndarray  # (B, N, 3) virtual control, eqs. (25)-(26)
+    tau_ref: np.ndarray  # (B, N, 3) the reference law's unclipped output [N, N, N m]
+    tau: np.ndarray  # (B, N, 3) applied forces [N, N, N m]
+    bias: np.ndarray  # (B, N, 3) slowly varying disturbance force (Gauss-Markov or constant) [N, N, N m]
+    eta_des: np.ndarray  # (B, N, 3) formation targets eta_0(theta) + eta_id(t)
+    stats: np.ndarray  # (B, N, N_STATS) figures of the last agent step (columns above)
+    diverged: np.ndarray  # (B,) bool
+
+
+class FleetTask(NamedTuple):
+    adj: np.ndarray  # (B, N, N) a_ij
+    a0: np.ndarray  # (B, N) a_i0 (receives the leader)
+    path: np.ndarray  # (B, PATH_LEN) `asv_envs.task.guidance.path_eval` vector
+    offsets: np.ndarray  # (B, N, 3) formation offsets at unit scale
+    scale_fn: np.ndarray  # (B, SCALE_LEN) `formation_scale` vector
+    obstacles: np.ndarray  # (B, K, 3) x, y, radius [m]; radius 0 = empty slot
+    radii: np.ndarray  # (B, 6) `Radii.vector()`: R, R_bar, R_m, R_bar_m, obstacle margin, detection
+    u_s: np.ndarray  # (B,) desired path speed
+    path_gains: np.ndarray  # (B, 2) lambda, mu of eq. (27)
+    limits: np.ndarray  # (B, 3) actuator limits (clip) [N, N, N m]; inf = none
+    action_scale: np.ndarray  # (B, 3) force of a unit normalised action [N, N, N m]
+    dist_kind: np.ndarray  # (B,) int64 DIST_* code
+    dist_scale: np.ndarray  # (B,) factor of the sinusoidal disturbance
+    plant: np.ndarray  # (B, N, N_PARAMS) true vessel parameters (mismatch applied)
+    meas_every: np.ndarray  # (B,) int64 control steps between pose measurements
+    duration: np.ndarray  # (B,) episode length [s]
+
+
+# radii columns, FleetTask.radii[b]
+R_COLLISION, R_BAR, R_M, R_BAR_M, R_OBSTACLE_MARGIN, R_DETECTION = 0, 1, 2, 3, 4, 5
+
+
+class LawParams(NamedTuple):
+    gains: np.ndarray  # (GAINS_LEN,) `ControlParams.vector()`, columns in asv_envs.control.law
+    plant_nominal: np.ndarray  # (N_PARAMS,) the controller's vessel model
+
+
+class StepInputs(NamedTuple):
+    action: np.ndarray  # (B, N, 3) normalised actions in [-1, 1]
+    residual_scale: np.ndarray  # (3,) residual authority as a fraction of the action scale (1 in pure mode)
+    noise: np.ndarray  # (n_inner, B, N, 3) pre-drawn sensor noise, or (0, B, N, 3) for none
+    active: np.ndarray  # (B,) bool: fleets to advance
+
+
+class StepConfig(NamedTuple):
+    n_inner: int  # control steps per agent step
+    dt: float  # control step [s]
+    residual: bool  # run the reference law inside (residual envs, reproduction)
+
+
+def zero_state(B: int, N: int) -> FleetState:
+    """A FleetState of zeros for B fleets of N vessels."""
+    z = np.zeros
+    return FleetState(eta=z((B, N, 3)), nu=z((B, N, 3)), eta_m=z((B, N, 3)), eta_prev=z((B, N, 3)),
+                      meas_count=z(B, dtype=np.int64), t=z(B), theta=z(B), vartheta=z(B), ctrl=z((B, N, CTRL_LEN)),
+                      ctrl_init=z(B, dtype=np.bool_), z1=z((B, N, 3)), q=z((B, N, 3)), nu_c=z((B, N, 3)),
+                      tau_ref=z((B, N, 3)), tau=z((B, N, 3)), bias=z((B, N, 3)), eta_des=z((B, N, 3)),
+                      stats=z((B, N, N_STATS)), diverged=z(B, dtype=np.bool_))

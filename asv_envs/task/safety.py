@@ -1,0 +1,92 @@
+"""Safety figures of the formation task: pair, edge and obstacle distances, in one place.
+
+The step kernel accumulates them over every control step (minimum pair distance,
+maximum incident edge, minimum obstacle clearance per vessel), the envs report
+them in `info`, the reproduction and the metrics record them, and scenarios check
+their start poses with them. Distances are planar and true (never measured).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..core.state import N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
+
+
+@njit(cache=True, inline="always")
+def pair_distance(eta, i, j):
+    """Planar distance between vessels i and j of an (N, 3) pose array [m]."""
+    return math.hypot(eta[i, 0] - eta[j, 0], eta[i, 1] - eta[j, 1])
+
+
+@njit(cache=True, inline="always")
+def obstacle_clearance(eta, i, obst, k):
+    """Clearance of vessel i to the disc of obstacle k (negative inside) [m]."""
+    return math.hypot(eta[i, 0] - obst[k, 0], eta[i, 1] - obst[k, 1]) - obst[k, 2]
+
+
+@njit(cache=True)
+def accumulate_safety(eta, adj, obst, stats):
+    """Fold the figures of poses eta (N, 3) into the running per-vessel stats (N, N_STATS).
+
+    stats[i, ST_MIN_PAIR] becomes min(itself, distance to the nearest other vessel),
+    stats[i, ST_MAX_EDGE] max(itself, longest incident graph edge), stats[i,
+    ST_MIN_CLEARANCE] min(itself, clearance to the nearest obstacle). obst is (K, 3)
+    with radius 0 marking an empty slot.
+    """
+    n = eta.shape[0]
+    for i in range(n):
+        for j in range(n):
+            if j != i:
+                dd = pair_distance(eta, i, j)
+                stats[i, ST_MIN_PAIR] = min(stats[i, ST_MIN_PAIR], dd)
+                if adj[i, j] != 0.0:
+                    stats[i, ST_MAX_EDGE] = max(stats[i, ST_MAX_EDGE], dd)
+        for k in range(obst.shape[0]):
+            if obst[k, 2] > 0.0:
+                stats[i, ST_MIN_CLEARANCE] = min(stats[i, ST_MIN_CLEARANCE], obstacle_clearance(eta, i, obst, k))
+
+
+@njit(cache=True, inline="always")
+def reset_safety(stats):
+    """Start values of the running figures: no vessel, no edge, no obstacle seen yet."""
+    for i in range(stats.shape[0]):
+        stats[i, ST_MIN_PAIR] = np.inf
+        stats[i, ST_MIN_CLEARANCE] = np.inf
+        stats[i, ST_MAX_EDGE] = 0.0
+
+
+@njit(cache=True)
+def broken_edges(eta, adj, r_bar_m, out):
+    """out[i] = number of graph edges incident to vessel i longer than r_bar_m [m]."""
+    n = eta.shape[0]
+    for i in range(n):
+        nb = 0
+        for j in range(n):
+            if j != i and adj[i, j] > 0.0 and pair_distance(eta, i, j) > r_bar_m:
+                nb += 1
+        out[i] = nb
+
+
+def safety_figures(eta, adj, obstacles) -> dict:
+    """Figures of one fleet at poses eta (N, 3), for infos, metrics and scenario checks.
+
+    Returns:
+        dict of per-vessel arrays (N,) "closest_vessel" (inf for a single vessel),
+        "longest_edge" (0 without incident edges), "closest_obstacle" (clearance, inf
+        without obstacles), and fleet scalars "min_pair", "max_edge", "min_clearance".
+    """
+    eta = np.ascontiguousarray(eta, dtype=np.float64)
+    obst = np.ascontiguousarray(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
+    stats = np.zeros((eta.shape[0], N_STATS))
+    reset_safety(stats)
+    accumulate_safety(eta, np.ascontiguousarray(adj, dtype=np.float64), obst, stats)
+    out = {"closest_vessel": stats[:, ST_MIN_PAIR].copy(), "longest_edge": stats[:, ST_MAX_EDGE].copy(),
+           "closest_obstacle": stats[:, ST_MIN_CLEARANCE].copy()}
+    out["min_pair"] = float(out["closest_vessel"].min()) if len(eta) else math.inf
+    out["max_edge"] = float(out["longest_edge"].max()) if len(eta) else 0.0
+    out["min_clearance"] = float(out["closest_obstacle"].min()) if len(eta) else math.inf
+    return out
