@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
+
+from .. import _validate as V
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,13 +24,11 @@ class ControlParams:
     rho1: float = 0.5
 
     def __post_init__(self):
-        vals = (*self.K1, *self.K2, self.Delta1, self.Delta2, self.omega, self.gamma, self.k1, self.k2, self.rho1)
-        if len(self.K1) != 3 or len(self.K2) != 3:
-            raise ValueError("ControlParams.K1 and K2 are 3-vectors (diagonals)")
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in vals):
-            raise ValueError(f"ControlParams gains must be positive finite numbers, got {self}")
-        if not 0 < self.rho1 < 1:
-            raise ValueError("ControlParams.rho1 must be in (0, 1)")
+        for name in ("K1", "K2"):
+            object.__setattr__(self, name, V.vector(f"ControlParams.{name}", getattr(self, name), 3, positive=True))
+        for name in ("Delta1", "Delta2", "omega", "gamma", "k1", "k2"):
+            object.__setattr__(self, name, V.real(f"ControlParams.{name}", getattr(self, name), positive=True))
+        object.__setattr__(self, "rho1", V.real("ControlParams.rho1", self.rho1, lo=0.0, hi=1.0, lo_open=True, hi_open=True))
 
     @property
     def rho2(self) -> float:

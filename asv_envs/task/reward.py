@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-import math
+
+from .. import _validate as V
 
 
 @dataclasses.dataclass(frozen=True)
@@ -20,6 +21,4 @@ class RewardWeights:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RewardWeights.{f.name} must be a finite number >= 0, got {v!r}")
+            object.__setattr__(self, f.name, V.real(f"RewardWeights.{f.name}", getattr(self, f.name), nonneg=True))

@@ -11,17 +11,15 @@ import math
 
 import numpy as np
 
+from .. import _validate as V
 from ..core.dynamics import CYBERSHIP2_LIMITS, PRESETS
 from .guidance import SCALE_KINDS, formation_scale, path_eval
 
-def _frozen_array(x, shape=None, name="array"):
-    a = np.array(x, dtype=np.float64)
-    if shape is not None and (a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape))):
-        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite")
-    a.setflags(write=False)
-    return a
+MIN_DIRECTION = 1e-9  # [m per theta unit] least |Path.direction|, so that its unit normal is finite
+
+
+def _set(obj, name, value):
+    object.__setattr__(obj, name, value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,12 +35,12 @@ class Path:
     omega: float = 0.0  # [rad per theta unit]
 
     def __post_init__(self):
-        if len(self.origin) != 2 or len(self.direction) != 2:
-            raise ValueError("Path.origin and Path.direction must be 2-vectors")
-        if math.hypot(*self.direction) <= 0:
-            raise ValueError("Path.direction must be non-zero")
-        if not all(math.isfinite(v) for v in (*self.origin, *self.direction, self.amplitude, self.omega)):
-            raise ValueError("Path parameters must be finite")
+        _set(self, "origin", V.vector("Path.origin", self.origin, 2))
+        _set(self, "direction", V.vector("Path.direction", self.direction, 2))
+        _set(self, "amplitude", V.real("Path.amplitude", self.amplitude))
+        _set(self, "omega", V.real("Path.omega", self.omega))
+        if not math.hypot(*self.direction) > MIN_DIRECTION:
+            raise ValueError(f"Path.direction must be non-zero (norm > {MIN_DIRECTION:g}), got {self.direction!r}")
 
     def vector(self) -> np.ndarray:
         d = np.asarray(self.direction, dtype=np.float64)
@@ -70,11 +68,16 @@ class Formation:
     params: tuple = (1.0, 0.0, 0.0)
 
     def __post_init__(self):
-        object.__setattr__(self, "offsets", _frozen_array(self.offsets, (None, 3), "Formation.offsets"))
-        if self.scale not in SCALE_KINDS:
-            raise ValueError(f"unknown formation scale {self.scale!r}; known: {sorted(SCALE_KINDS)}")
-        if len(self.params) != 3 or not all(math.isfinite(p) for p in self.params):
-            raise ValueError("Formation.params must be three finite numbers")
+        _set(self, "offsets", V.array("Formation.offsets", self.offsets, (None, 3), min_rows=1))
+        _set(self, "scale", V.choice("Formation.scale", self.scale, SCALE_KINDS, what="formation scale"))
+        _set(self, "params", V.vector("Formation.params", self.params, 3))
+        p0, p1, _ = self.params
+        if self.scale == "constant" and not p0 > 0:
+            raise ValueError(f"Formation.params: a constant scale a = params[0] must be > 0, got {self.params!r}")
+        if self.scale == "sinusoid" and not p0 - abs(p1) > 0:
+            raise ValueError(
+                f"Formation.params: a sinusoid scale a(t) = p0 + p1 sin(p2 t) must stay > 0 (p0 - |p1| > 0), got {self.params!r}"
+            )
 
     def vector(self) -> np.ndarray:
         return np.array([SCALE_KINDS[self.scale], *self.params], dtype=np.float64)
@@ -104,10 +107,12 @@ class Radii:
     detection: float = 10.0  # range at which other vessels and obstacles are sensed
 
     def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _set(self, f.name, V.real(f"Radii.{f.name}", getattr(self, f.name), positive=True))
         if not (0 < self.R < self.R_bar < self.R_m < self.R_bar_m):
-            raise ValueError("Radii must satisfy 0 < R < R_bar < R_m < R_bar_m")
-        if not (self.obstacle_margin > 0 and self.detection > 0):
-            raise ValueError("Radii.obstacle_margin and Radii.detection must be positive")
+            raise ValueError(
+                f"Radii must satisfy 0 < R < R_bar < R_m < R_bar_m, got {self.R}, {self.R_bar}, {self.R_m}, {self.R_bar_m}"
+            )
 
     def vector(self) -> np.ndarray:
         return np.array([self.R, self.R_bar, self.R_m, self.R_bar_m, self.obstacle_margin, self.detection])
@@ -128,18 +133,14 @@ class Disturbance:
     tau_c: float = 20.0  # [s]
     bias: tuple = (0.0, 0.0, 0.0)  # [N, N, N m]
 
+    KINDS = ("none", "sinusoid", "gauss_markov")
+
     def __post_init__(self):
-        if self.kind not in ("none", "sinusoid", "gauss_markov"):
-            raise ValueError(f"unknown disturbance kind {self.kind!r}; known: none, sinusoid, gauss_markov")
-        try:
-            object.__setattr__(self, "sigma", tuple(float(x) for x in self.sigma))
-            object.__setattr__(self, "bias", tuple(float(x) for x in self.bias))
-        except (TypeError, ValueError):
-            raise ValueError("Disturbance.sigma and Disturbance.bias must be 3-vectors of numbers") from None
-        if len(self.sigma) != 3 or len(self.bias) != 3 or not self.tau_c > 0 or min(self.sigma) < 0:
-            raise ValueError("Disturbance: sigma and bias are 3-vectors, sigma >= 0, tau_c > 0")
-        if not all(math.isfinite(x) for x in (*self.sigma, *self.bias, self.scale, self.tau_c)):
-            raise ValueError("Disturbance parameters must be finite")
+        _set(self, "kind", V.choice("Disturbance.kind", self.kind, self.KINDS, what="disturbance kind"))
+        _set(self, "scale", V.real("Disturbance.scale", self.scale, nonneg=True))
+        _set(self, "sigma", V.vector("Disturbance.sigma", self.sigma, 3, nonneg=True))
+        _set(self, "tau_c", V.real("Disturbance.tau_c", self.tau_c, positive=True))
+        _set(self, "bias", V.vector("Disturbance.bias", self.bias, 3))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,10 +156,9 @@ class Sensor:
     period: float | None = None  # [s]
 
     def __post_init__(self):
-        if self.position_noise < 0 or self.heading_noise < 0:
-            raise ValueError("Sensor noise levels must be >= 0")
-        if self.period is not None and not self.period > 0:
-            raise ValueError("Sensor.period must be positive or None")
+        _set(self, "position_noise", V.real("Sensor.position_noise", self.position_noise, nonneg=True))
+        _set(self, "heading_noise", V.real("Sensor.heading_noise", self.heading_noise, nonneg=True))
+        _set(self, "period", V.real("Sensor.period", self.period, positive=True, optional=True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,8 +169,8 @@ class Mismatch:
     damping_scale: float = 1.0
 
     def __post_init__(self):
-        if not (self.mass_scale > 0 and self.damping_scale > 0):
-            raise ValueError("Mismatch scales must be positive")
+        _set(self, "mass_scale", V.real("Mismatch.mass_scale", self.mass_scale, positive=True))
+        _set(self, "damping_scale", V.real("Mismatch.damping_scale", self.damping_scale, positive=True))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -201,37 +201,50 @@ class Scenario:
     path_gains: tuple = (10.0, 10.0)  # (lambda, mu) of the path update law, eq. (27)
 
     def __post_init__(self):
-        eta0 = _frozen_array(self.initial_eta, (None, 3), "Scenario.initial_eta")
+        _set(self, "name", V.string("Scenario.name", self.name))
+        for field, cls in _PARTS.items():
+            V.instance(f"Scenario.{field}", getattr(self, field), cls)
+        eta0 = V.array("Scenario.initial_eta", self.initial_eta, (None, 3), min_rows=1)
         n = eta0.shape[0]
-        object.__setattr__(self, "initial_eta", eta0)
+        _set(self, "initial_eta", eta0)
         nu0 = np.zeros((n, 3)) if self.initial_nu is None else self.initial_nu
-        object.__setattr__(self, "initial_nu", _frozen_array(nu0, (n, 3), "Scenario.initial_nu"))
-        obst = np.zeros((0, 3)) if self.obstacles is None or len(self.obstacles) == 0 else self.obstacles
-        object.__setattr__(self, "obstacles", _frozen_array(obst, (None, 3), "Scenario.obstacles"))
-        object.__setattr__(self, "edges", tuple((int(i), int(j)) for i, j in self.edges))
-        object.__setattr__(self, "leader", tuple(sorted(int(i) for i in self.leader)))
-        if n < 1:
-            raise ValueError("Scenario needs at least one vessel")
+        _set(self, "initial_nu", V.array("Scenario.initial_nu", nu0, (n, 3)))
+        obst = self.obstacles
+        if obst is None or (isinstance(obst, (list, tuple, np.ndarray)) and len(obst) == 0):
+            obst = np.zeros((0, 3))
+        _set(self, "obstacles", V.array("Scenario.obstacles", obst, (None, 3)))
+        _set(self, "edges", self._edges(self.edges))
+        _set(self, "leader", tuple(sorted(V.integers("Scenario.leader", self.leader))))
+        _set(self, "u_s", V.real("Scenario.u_s", self.u_s, positive=True))
+        _set(self, "duration", V.real("Scenario.duration", self.duration, positive=True))
+        _set(self, "actuator_limits",
+             V.vector("Scenario.actuator_limits", self.actuator_limits, 3, positive=True, optional=True))
+        _set(self, "vessel", V.choice("Scenario.vessel", self.vessel, PRESETS, what="vessel preset"))
+        _set(self, "path_gains", V.vector("Scenario.path_gains", self.path_gains, 2, positive=True))
         if self.formation.offsets.shape[0] != n:
             raise ValueError(f"Scenario {self.name!r}: formation has {self.formation.offsets.shape[0]} offsets for {n} vessels")
         for i, j in self.edges:
             if not (0 <= i < n and 0 <= j < n) or i == j:
                 raise ValueError(f"Scenario {self.name!r}: invalid graph edge ({i}, {j}) for {n} vessels")
-        if not self.leader or any(not 0 <= i < n for i in self.leader):
-            raise ValueError(f"Scenario {self.name!r}: leader must list at least one valid vessel index, got {self.leader}")
+        if not self.leader or any(not 0 <= i < n for i in self.leader) or len(set(self.leader)) != len(self.leader):
+            raise ValueError(
+                f"Scenario {self.name!r}: leader must list at least one valid vessel index, each once, got {self.leader}"
+            )
         if np.any(self.obstacles[:, 2] <= 0):
-            raise ValueError(f"Scenario {self.name!r}: obstacle radii must be positive")
-        if not (self.u_s > 0 and self.duration > 0):
-            raise ValueError("Scenario: u_s and duration must be positive")
-        if self.actuator_limits is not None:
-            lim = tuple(float(x) for x in self.actuator_limits)
-            if len(lim) != 3 or min(lim) <= 0 or not all(math.isfinite(x) for x in lim):
-                raise ValueError(f"actuator_limits must be three positive finite numbers, got {self.actuator_limits!r}")
-            object.__setattr__(self, "actuator_limits", lim)
-        if self.vessel not in PRESETS:
-            raise ValueError(f"unknown vessel preset {self.vessel!r}; known: {sorted(PRESETS)}")
+            raise ValueError(f"Scenario {self.name!r}: obstacle radii must be positive, got {self.obstacles[:, 2].tolist()}")
         self._check_connected()
         self.check_pose_feasible(self.initial_eta)
+
+    @staticmethod
+    def _edges(edges) -> tuple:
+        """Scenario.edges as a tuple of (i, j) Python int pairs."""
+        out = []
+        for k, e in enumerate(V.sequence("Scenario.edges", edges, "a sequence of (i, j) vessel index pairs")):
+            pair = V.integers(f"Scenario.edges[{k}]", e)
+            if len(pair) != 2:
+                raise ValueError(f"Scenario.edges[{k}] must be an (i, j) pair of vessel indices, got {e!r}")
+            out.append(pair)
+        return tuple(out)
 
     @property
     def n_vessels(self) -> int:
@@ -301,4 +314,46 @@ class Scenario:
         if bad:
             raise ValueError(f"Scenario has no field(s) {bad}; fields: {sorted(names)}")
         return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Every field as plain JSON types: nested dataclasses as dicts, arrays and tuples as lists."""
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d) -> "Scenario":
+        """The Scenario of `to_dict` output (e.g. after a JSON round trip); validated as usual.
+
+        Nested parts may be dicts of their fields or instances; unknown keys are an error naming the key.
+        """
+        d = _fields_of(cls, d, "Scenario")
+        for field, part in _PARTS.items():
+            if isinstance(d.get(field), dict):
+                d[field] = part(**_fields_of(part, d[field], f"Scenario.{field}"))
+        return cls(**d)
+
+
+_PARTS = {"path": Path, "formation": Formation, "radii": Radii, "disturbance": Disturbance, "sensor": Sensor,
+          "mismatch": Mismatch}
+
+
+def _plain(v):
+    """v with dataclasses, arrays and tuples turned into dicts and lists (JSON types)."""
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _fields_of(cls, d, name) -> dict:
+    """A copy of the mapping d, checked to hold only fields of the dataclass cls."""
+    if not isinstance(d, dict):
+        raise TypeError(f"{name} must be a dict of {cls.__name__} fields, got {type(d).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(d) - names, key=str)
+    if bad:
+        raise ValueError(f"{name} has no field(s) {bad}; fields: {sorted(names)}")
+    return dict(d)
 
