@@ -1,7 +1,12 @@
 """Scenario: what the fleet must do (graph, path, formation, obstacles, radii, ...).
 
 A `Scenario` is a frozen, validated description; its parts (`Path`, `Formation`,
-`Radii`, `Disturbance`, `Sensor`, `Mismatch`) are frozen dataclasses too.
+`Radii`, `Disturbance`, `Sensor`, `Mismatch`) are frozen dataclasses too. Every
+field is checked by `asv_envs._validate` (type, finiteness, sign, length):
+TypeError for a wrong type, ValueError for a wrong value, naming the field.
+Numbers are stored as Python floats, vectors as tuples of floats, arrays as
+read-only float64 arrays; `Scenario.to_dict` / `Scenario.from_dict` round-trip
+through JSON.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ class Path:
     """Leader path p(theta) = origin + theta * direction + amplitude sin(omega theta) n.
 
     n is the unit normal to `direction` (left of it); heading = tangent direction.
+    |direction| must exceed MIN_DIRECTION so that n is finite.
     """
 
     origin: tuple = (3.0, 3.0)  # [m]
@@ -59,8 +65,9 @@ class Path:
 class Formation:
     """Time-varying formation pattern eta_id(t) = a(t) * offsets_i (earth frame).
 
-    scale: "constant" (a = params[0]), "peng2020" (the spec's piecewise a(t)), or
-    "sinusoid" (a = p0 + p1 sin(p2 t)).
+    scale: "constant" (a = params[0] > 0), "peng2020" (the spec's piecewise a(t);
+    params ignored but finite), or "sinusoid" (a = p0 + p1 sin(p2 t), p0 - |p1| > 0
+    so that a(t) > 0 for all t).
     """
 
     offsets: np.ndarray  # (N, 3), heading component usually 0
@@ -125,6 +132,7 @@ class Disturbance:
     kind: "none", "sinusoid" (the spec's w(t) times `scale`, same for every ship),
     or "gauss_markov" (a first-order Gauss-Markov current/wave force per ship,
     stationary std `sigma` per DOF and correlation time `tau_c`, plus `bias`).
+    scale >= 0, sigma >= 0, tau_c > 0, bias any; all finite.
     """
 
     kind: str = "none"
@@ -147,8 +155,8 @@ class Disturbance:
 class Sensor:
     """Pose measurement: additive Gaussian noise and a measurement period.
 
-    period: seconds between measurements (sample and hold); None means every
-    control step.
+    period: seconds between measurements (sample and hold), finite > 0; None means
+    every control step. Noise stds are finite >= 0.
     """
 
     position_noise: float = 0.0  # [m] std
