@@ -92,7 +92,10 @@ class FleetSim:
             raise ValueError(f"dt = {dt} must be a positive integer multiple of control_dt = {control_dt}")
         if n_inner > 100000:
             raise ValueError(f"dt / control_dt = {n_inner} inner steps per agent step is more than 100000")
-        rs = va.vector("residual_scale", residual_scale, 3, nonneg=True, broadcast=True)
+        if va._is_bool(residual_scale) or isinstance(residual_scale, (int, float, np.integer, np.floating)):
+            rs = (va.real("residual_scale", residual_scale, nonneg=True),) * 3
+        else:
+            rs = va.vector("residual_scale", residual_scale, 3, nonneg=True)
         scale = np.array(CYBERSHIP2_LIMITS if action_scale is None else
                          va.vector("action_scale", action_scale, 3, positive=True), dtype=np.float64)
         for s in scenarios:

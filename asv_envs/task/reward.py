@@ -9,6 +9,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from .. import _validate as V
 from ..core.state import R_BAR_M, R_COLLISION, ST_EFFORT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
 from .safety import broken_edges
 
@@ -28,9 +29,7 @@ class RewardWeights:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RewardWeights.{f.name} must be a finite number >= 0, got {v!r}")
+            object.__setattr__(self, f.name, V.real(f"RewardWeights.{f.name}", getattr(self, f.name), nonneg=True))
 
 
 # ----------------------------------------------------------------------------- the reward kernel
