@@ -15,12 +15,12 @@ __version__ = "0.1.0"
 
 for _id, _kwargs in (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True})):
     if _id not in registry:
-        register(id=_id, entry_point="asv_envs.adapters.envs:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False)
+        register(id=_id, entry_point="asv_envs.adapters.gymnasium_env:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False)
 
 
 def parallel_env(**kwargs):
-    """PettingZoo ParallelEnv of the formation task (see `asv_envs.envs.ASVFormationParallelEnv`)."""
-    from .adapters.envs import ASVFormationParallelEnv
+    """PettingZoo ParallelEnv of the formation task (see `asv_envs.adapters.pettingzoo_env.ASVFormationParallelEnv`)."""
+    from .adapters.pettingzoo_env import ASVFormationParallelEnv
 
     return ASVFormationParallelEnv(**kwargs)
 

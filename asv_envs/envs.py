@@ -1,3 +1,3 @@
-"""Compatibility import path of the first release; the code lives in `asv_envs.adapters.envs`."""
+"""Compatibility import path of the first release; the code lives in `asv_envs.adapters`."""
 
-from .adapters.envs import ASVFormationEnv, ASVFormationParallelEnv, EpisodeEndedError, parallel_env, resolve_scenario  # noqa: F401
+from .adapters.envs import ASVFormationEnv, ASVFormationParallelEnv, EpisodeEndedError, parallel_env  # noqa: F401

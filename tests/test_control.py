@@ -466,12 +466,17 @@ def test_control_params_defaults_are_the_papers():
     "kwargs",
     [dict(K1=(0.2, 0.2)), dict(K2=(1.0, 2.0, 3.0, 4.0)), dict(K1=(0.2, -0.2, 0.2)), dict(K2=(129.0, 0.0, 13.8)),
      dict(Delta1=0.0), dict(Delta2=-1.0), dict(omega=math.nan), dict(gamma=math.inf), dict(k1=0.0), dict(k2=-1.0),
-     dict(rho1=0.0), dict(rho1=1.0), dict(rho1=1.5), dict(omega="fast")],
+     dict(rho1=0.0), dict(rho1=1.0), dict(rho1=1.5)],
     ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()),
 )
 def test_control_params_validation(kwargs):
     with pytest.raises(ValueError):
         ControlParams(**kwargs)
+
+
+def test_control_params_reject_a_gain_of_the_wrong_type():
+    with pytest.raises(TypeError, match="ControlParams.omega"):
+        ControlParams(omega="fast")
 
 
 def test_observer_backstepping_needs_an_asv_env():

@@ -69,9 +69,9 @@ def assert_same(x, y, path="root"):
 def sim_state(env):
     """Everything that defines an env's future: the simulator arrays, the episode flag, the RNG."""
     u = env.unwrapped
-    out = {k: v.copy() for k, v in vars(u.sim).items() if isinstance(v, np.ndarray)}
+    out = u.sim.arrays()
     out["_ended"] = u._ended
-    out["rng"] = copy.deepcopy(u._rng().bit_generator.state)
+    out["rng"] = copy.deepcopy((u._rng() if hasattr(u, "_rng") else u.np_random).bit_generator.state)
     out["agents"] = list(getattr(u, "agents", []))
     out["scenario"] = id(u.scenario)
     return out
@@ -270,12 +270,14 @@ def test_stepping_after_the_episode_ended_raises(api):
         (dict(residual_scale=(0.5, -0.5, 0.5)), "residual_scale"),
         (dict(sensor_period=0.0123), "sensor period"),
         (dict(disturbance="tsunami"), "disturbance"),
-        (dict(max_vessels=4), "max_vessels"),
+        (dict(max_vessels=0), "max_vessels"),
+        (dict(max_obstacles=-10), "max_obstacles"),
+        (dict(max_obstacles=-1), "max_obstacles"),
     ],
     ids=lambda v: v if isinstance(v, str) else ",".join(f"{k}={w!r}" for k, w in v.items()),
 )
 def test_bad_constructor_arguments_raise(api, kwargs, message):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises((ValueError, TypeError), match=message):
         make(api, **kwargs)
 
 
@@ -331,10 +333,10 @@ def test_bad_reset_options_raise_and_leave_the_state_unchanged(case, api, scenar
 ])
 def test_a_rejected_reset_consumes_no_randomness(scenario):
     env = _ready("gym", False, scenario=scenario)
-    state = copy.deepcopy(env.unwrapped._rng().bit_generator.state)
+    state = copy.deepcopy(env.unwrapped.np_random.bit_generator.state)
     with pytest.raises(ValueError):
         env.reset(options=BAD_RESET_OPTIONS["eta-overlapping"])
-    assert env.unwrapped._rng().bit_generator.state == state
+    assert env.unwrapped.np_random.bit_generator.state == state
 
 
 @pytest.mark.parametrize("api", ["gym", "pettingzoo"])
@@ -398,7 +400,7 @@ def test_infos_carry_ground_truth_with_documented_shapes(spec, api, scenario):
     else:
         fleet = env.unwrapped.sim
         for i in range(5):
-            np.testing.assert_array_equal(info[f"asv_{i}"]["eta"], fleet.eta[0, i])
+            np.testing.assert_array_equal(info[f"asv_{i}"]["eta"], fleet.state.eta[0, i])
 
 
 def test_pettingzoo_infos_agree_with_gym_infos():
@@ -479,11 +481,11 @@ def test_zero_residual_equals_the_reference_policy_on_the_pure_env(api):
         sat += np.any(np.abs(res.unwrapped.sim.state.tau[0]) >= np.array([2.0, 2.0, 1.5]))
     sp, sr = pure.unwrapped.sim, res.unwrapped.sim
     assert sat > 50  # the limits are active for much of the run
-    np.testing.assert_allclose(sp.eta, sr.eta, rtol=0, atol=1e-7)
-    np.testing.assert_allclose(sp.nu, sr.nu, rtol=0, atol=1e-7)
-    np.testing.assert_allclose(sp.theta, sr.theta, rtol=0, atol=1e-7)
-    np.testing.assert_allclose(policy.cs, sr.cs[0], rtol=0, atol=1e-6)
-    assert np.abs(sp.eta - sp.scenarios[0].initial_eta).max() > 0.1  # they did move
+    np.testing.assert_allclose(sp.state.eta, sr.state.eta, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(sp.state.nu, sr.state.nu, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(sp.state.theta, sr.state.theta, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(policy.cs, sr.state.ctrl[0], rtol=0, atol=1e-6)
+    assert np.abs(sp.state.eta - sp.scenarios[0].initial_eta).max() > 0.1  # they did move
 
 
 # ----------------------------------------------------------------------------- divergence
@@ -492,7 +494,7 @@ def test_zero_residual_equals_the_reference_policy_on_the_pure_env(api):
 @pytest.mark.parametrize("api", ["gym", "pettingzoo"])
 @pytest.mark.parametrize("residual", [False, True], ids=["pure", "residual"])
 def test_diverging_state_terminates_with_finite_observations(api, residual):
-    env = make(api, residual, actuator_limits=(1e6, 1e6, 1e6), residual_scale=1.0)
+    env = make(api, residual, actuator_limits=(1e6, 1e6, 1e6), action_scale=(1e6, 1e6, 1e6), residual_scale=1.0)
     obs, _ = env.reset(seed=0)
     n = n_agents(env)
     full = (np.ones(3 * n, np.float32) if api == "gym" else {f"asv_{i}": np.ones(3, np.float32) for i in range(n)})
@@ -516,7 +518,7 @@ def test_diverging_state_terminates_with_finite_observations(api, residual):
 
 
 def test_diverging_episode_is_a_termination_not_a_truncation():
-    env = make("gym", actuator_limits=(1e6, 1e6, 1e6))
+    env = make("gym", actuator_limits=(1e6, 1e6, 1e6), action_scale=(1e6, 1e6, 1e6))
     env.reset(seed=0)
     _, _, term, trunc, info = env.step(np.ones(15, np.float32))
     assert term is True and trunc is False and info["diverged"] is True

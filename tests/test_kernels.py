@@ -22,7 +22,7 @@ import importlib
 from asv_envs._kernels import KERNEL_MODULES
 from asv_envs.core import dynamics
 from asv_envs.dynamics import VesselModel
-from asv_envs.sim import fleet_sim
+from asv_envs.sim import step as sim_step
 from asv_envs.sim.fleet_sim import FleetSim, RewardWeights
 from asv_envs.scenarios import Disturbance, Sensor, make_scenario, random_scenario
 
@@ -66,13 +66,12 @@ def assert_step_close(r1, r2):
         assert_close(terms1[k], terms2[k], k)
 
 
-STATE = ("eta", "nu", "eta_m", "eta_prev", "t", "theta", "vartheta", "cs", "z1", "q", "nu_c", "tau_ref", "tau",
-         "stats", "eta_des", "bias", "diverged", "done", "meas_count")
-
-
 def assert_state_close(s1, s2):
-    for name in STATE:
-        assert_close(getattr(s1, name), getattr(s2, name), name)
+    a1, a2 = s1.arrays(), s2.arrays()
+    assert sorted(a1) == sorted(a2)
+    assert "state.ctrl" in a1 and "done" in a1
+    for name in a1:
+        assert_close(a1[name], a2[name], name)
 
 
 def _random_state(shape, seed):
@@ -167,8 +166,9 @@ def test_parallel_fleet_kernel_equals_serial(residual):
             np.testing.assert_array_equal(x, y)
         for k in r1[4]:
             np.testing.assert_array_equal(r1[4][k], r2[4][k])
-        for name in STATE:
-            np.testing.assert_array_equal(getattr(serial, name), getattr(par, name), err_msg=name)
+        a1, a2 = serial.arrays(), par.arrays()
+        for name in a1:
+            np.testing.assert_array_equal(a1[name], a2[name], err_msg=name)
         done = np.flatnonzero(serial.done)
         if len(done):
             serial.reset(rng1, fleets=done)
@@ -223,7 +223,7 @@ def test_reward_terms_match_independent_numpy():
         np.testing.assert_array_equal(terms["obstacle_flag"], obs)
         np.testing.assert_array_equal(terms["broken_edges"], broken)
         np.testing.assert_array_equal(term, active & (col.any(1) | obs.any(1) | (sim.state.diverged & active)))
-        np.testing.assert_array_equal(trunc, active & ~term & (sim.state.t >= sim.duration - 1e-9))
+        np.testing.assert_array_equal(trunc, active & ~term & (sim.state.t >= sim.task.duration - 1e-9))
         seen["collision"] |= bool(col.any())
         seen["edge"] |= bool(broken.any())
         for b in range(sim.B):
@@ -242,4 +242,4 @@ def test_pure_python_swaps_every_kernel():
     with pure_python():
         for mod in MODULES:
             assert not any(isinstance(o, CPUDispatcher) for o in vars(mod).values()), mod.__name__
-    assert isinstance(fleet_sim._advance_serial, CPUDispatcher) and isinstance(dynamics.rk4_vessel, CPUDispatcher)
+    assert isinstance(sim_step.advance_serial, CPUDispatcher) and isinstance(dynamics.rk4_vessel, CPUDispatcher)

@@ -24,25 +24,23 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from ..control.law import ControlParams
-from ..sim.fleet_sim import OBS_CLIP, FleetSim, observation_layout
-from ..task.reward import RewardWeights
-from ..task.random_scenario import random_scenario
-from .envs import _json_overrides, resolve_scenario
+from .. import _validate as V
+from ..config import TRANSIENT, EnvConfig
+from ..control.params import ControlParams
+from ..task.observation import OBS_CLIP
+from .episodes import FleetEpisodes
 
-
-
-FLEET_STAT_START = 20.0  # [s] formation-error statistics in infos count from this time on
+FLEET_STAT_START = TRANSIENT  # [s] formation-error statistics in infos count from this time on
 ERR_CAP = 20.0  # [m] formation errors are capped at this in the running step statistics (as in the reward)
 
 
 def control_params_from(value):
-    """None, a ControlParams, or a dict of its fields (lists become tuples) -> None or ControlParams."""
+    """None, a ControlParams, or a dict of its fields -> None or ControlParams."""
     if value is None or isinstance(value, ControlParams):
         return value
     if isinstance(value, dict):
-        return ControlParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
-    raise ValueError(f"control_params must be a ControlParams or a dict of its fields, got {value!r}")  # [s] formation-error statistics in infos count from this time on
+        return ControlParams(**value)
+    raise TypeError(f"control_params must be a ControlParams or a dict of its fields, got {value!r}")
 
 
 class FleetVecEnv(VecEnv):
@@ -90,28 +88,15 @@ class FleetVecEnv(VecEnv):
 
     render_mode = None
 
-    def __init__(self, n_fleets=16, scenario="peng2020", n_vessels=None, dt=0.1, control_dt=0.005,
-                 actuator_limits=None, residual=False, residual_scale=0.5, control_params=None, max_vessels=8,
-                 max_obstacles=4, reward_weights=None, scenario_overrides=None, sensor_noise=None,
-                 sensor_period=None, disturbance=None, mismatch=None, seed=None, stagger=False, parallel=None):
-        control_params = control_params_from(control_params)
-        if isinstance(reward_weights, dict):
-            reward_weights = RewardWeights(**reward_weights)
-        if not (isinstance(n_fleets, (int, np.integer)) and n_fleets >= 1):
-            raise ValueError(f"n_fleets must be a positive integer, got {n_fleets!r}")
-        overrides = dict(scenario_overrides or {})
-        overrides.update(_json_overrides(sensor_noise, sensor_period, disturbance, mismatch))
-        sc0, self._random, self._n_vessels = resolve_scenario(scenario, n_vessels, overrides)
-        self._overrides = overrides
-        self.n_fleets = int(n_fleets)
-        self.sim = FleetSim([sc0] * self.n_fleets, dt=dt, control_dt=control_dt,
-                            actuator_limits="scenario" if actuator_limits is None else actuator_limits,
-                            residual=residual, residual_scale=residual_scale, control_params=control_params,
-                            max_vessels=max_vessels, max_obstacles=max_obstacles, reward_weights=reward_weights,
-                            parallel=parallel)
+    def __init__(self, n_fleets=16, seed=None, stagger=False, parallel=None, **kwargs):
+        n_fleets = V.integer("n_fleets", n_fleets, 1, 1 << 20)
+        self.config = EnvConfig.from_kwargs(**kwargs)
+        self.n_fleets = n_fleets
+        self.task = FleetEpisodes(self.config, n_fleets, parallel=parallel)
+        self.sim = self.task.sim
         self.n_vessels = self.sim.N
         self.obs_dim = self.sim.obs_dim
-        self.obs_layout = observation_layout(max_vessels, max_obstacles, residual)
+        self.obs_layout = self.sim.obs_layout
         self.stagger = bool(stagger)
         B, N = self.n_fleets, self.n_vessels
         super().__init__(B * N, spaces.Box(-OBS_CLIP, OBS_CLIP, (self.obs_dim,), np.float32),
@@ -125,6 +110,7 @@ class FleetVecEnv(VecEnv):
         self._ep_len_late = np.zeros(B, dtype=np.int64)
         self._limit = np.full(B, np.iinfo(np.int64).max)  # forced truncation step (staggered first episodes)
         self._first = True
+        self._was_reset = False
         self._t_start = time.time()
         self.reset_step_stats()
 
@@ -132,6 +118,7 @@ class FleetVecEnv(VecEnv):
     def _seed_all(self, seed):
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % (2**31))
+        seed = V.integer("seed", seed, 0, 2**63 - 1 - self.n_fleets)
         self._base_seed = int(seed)
         self._fleet_rngs = [seeding.np_random(self._base_seed + b)[0] for b in range(self.n_fleets)]
         self._step_rng = np.random.default_rng([self._base_seed, 0x5EED])
@@ -141,18 +128,13 @@ class FleetVecEnv(VecEnv):
         """Seed for the next reset(); fleet b uses seed + b. Returns the seed of every sub-env (its fleet's)."""
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % (2**31))
+        seed = V.integer("seed", seed, 0, 2**63 - 1 - self.n_fleets)
         self._pending_seed = int(seed)
         return [int(seed) + b for b in range(self.n_fleets) for _ in range(self.n_vessels)]
 
     # -- reset ----------------------------------------------------------------------
     def _reset_fleet(self, b):
-        rng = self._fleet_rngs[b]
-        if self._random:
-            sc = random_scenario(n_vessels=self._n_vessels, rng=rng)
-            if self._overrides:
-                sc = sc.replace(**self._overrides)
-            self.sim.set_scenario(b, sc)
-        self.sim.reset(rng, fleets=[b])
+        self.task.reset_fleet(b, self._fleet_rngs[b])  # redraws random scenarios (bounded), validated first
         self._ep_return[b] = 0.0
         self._ep_len[b] = 0
         self._ep_err[b] = 0.0
@@ -168,6 +150,7 @@ class FleetVecEnv(VecEnv):
             self._pending_seed = None
         for b in range(self.n_fleets):
             self._reset_fleet(b)
+        self._was_reset = True
         if self.stagger and self._first:
             steps = np.round(self.sim.task.duration / self.sim.dt).astype(np.int64)
             self._limit = np.maximum(1, (self._step_rng.random(self.n_fleets) * steps).astype(np.int64))
@@ -187,8 +170,18 @@ class FleetVecEnv(VecEnv):
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
-        a = np.asarray(self._actions, dtype=np.float64).reshape(self.n_fleets, self.n_vessels, 3)
+        if not self._was_reset:
+            raise RuntimeError("FleetVecEnv.step() called before reset()")
+        a = np.asarray(self._actions)
         self._actions = None
+        if a.dtype.kind not in "fiu":
+            raise TypeError(f"actions must be real numbers, got dtype {a.dtype}")
+        if a.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3) (sub-envs, 3), got {a.shape}")
+        a = a.astype(np.float64).reshape(self.n_fleets, self.n_vessels, 3)
+        if self.sim.done.any():  # a fleet whose reset failed must not sit frozen at its last state
+            stuck = np.flatnonzero(self.sim.done).tolist()
+            raise RuntimeError(f"fleet(s) {stuck} could not be reset after their episode ended; call reset()")
         sim = self.sim
         obs, reward, term, trunc, terms = sim.step(a, self._step_rng)
         err = terms["formation_error"]

@@ -305,6 +305,14 @@ class FleetSim:
                                                                                   out.broken.copy())
         return out.reward.copy(), out.terminated.copy(), out.truncated.copy(), terms
 
+    def arrays(self) -> dict:
+        """Copies of every array that defines the simulator's future (state, task, observations, flags)."""
+        out = {f"state.{k}": v.copy() for k, v in self.state._asdict().items()}
+        out.update({f"task.{k}": v.copy() for k, v in self.task._asdict().items()})
+        out.update({f"law.{k}": v.copy() for k, v in self.law._asdict().items()})
+        out.update({k: v.copy() for k, v in vars(self).items() if isinstance(v, np.ndarray)})
+        return out
+
     # -- ground truth -----------------------------------------------------------------
     def fleet_info(self, b: int) -> dict:
         """Ground truth of fleet b for evaluation (never part of observations)."""

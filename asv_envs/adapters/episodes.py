@@ -1,0 +1,123 @@
+"""`FleetEpisodes`: the task object every adapter owns (episodes of B fleets over one FleetSim).
+
+It holds the validated `EnvConfig`, the `FleetSim`, the per-fleet random generators and
+episode bookkeeping: redraw-on-reset for random scenarios (bounded redraws), reset
+options (poses, velocities, a scenario) validated before anything is written, the
+PettingZoo-style `max_cycles` limit, ground-truth infos and rendering. The Gymnasium
+and PettingZoo envs use one fleet; the SB3 and Gymnasium vector envs use many.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from ..config import EnvConfig
+from ..task.guidance import path_eval
+from ..task.scenario import Scenario
+
+RESET_OPTIONS = ("eta", "nu", "scenario")
+
+
+class EpisodeEndedError(ValueError):
+    """step() was called after the episode ended; call reset() first."""
+
+
+class FleetEpisodes:
+    """Episodes of n_fleets fleets under one EnvConfig.
+
+    Args:
+        config: the EnvConfig.
+        n_fleets: number of fleets B.
+        parallel: FleetSim's threaded kernel (default: n_fleets >= 16).
+    """
+
+    def __init__(self, config: EnvConfig, n_fleets: int = 1, parallel=None, max_cycles=None):
+        if not isinstance(config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
+        self.config = config
+        self.sim = config.build_sim(n_fleets, parallel=False if n_fleets == 1 and parallel is None else parallel)
+        from .. import _validate as V
+
+        self.max_cycles = None if max_cycles is None else V.integer("max_cycles", max_cycles, 1)
+        self.steps = np.zeros(self.sim.B, dtype=np.int64)
+        self._renderer, self._path_xy, self._path_of = None, None, None
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.sim.scenarios[0]
+
+    # -- reset ------------------------------------------------------------------------
+    def check_options(self, options) -> dict:
+        """Validated reset options {"eta", "nu", "scenario"} (unknown keys are ignored with a warning by callers)."""
+        options = dict(options or {})
+        out = {}
+        for k in ("eta", "nu"):
+            if options.get(k) is not None:
+                out[k] = self.sim.check_reset_pose(k, options[k])
+        sc = options.get("scenario")
+        if sc is not None and not isinstance(sc, Scenario):
+            raise ValueError("options['scenario'] must be a Scenario")
+        out["scenario"] = sc
+        return out
+
+    def reset_fleet(self, b: int, rng, options=None):
+        """Reset fleet b: draw its scenario (random) or take options['scenario'], check it, then write.
+
+        A rejected reset raises before any array or the generator's state changed.
+        """
+        opts = self.check_options(options)
+        state = rng.bit_generator.state
+        try:
+            sc = opts["scenario"] if opts["scenario"] is not None else self.config.draw_scenario(rng)
+            if "eta" in opts:
+                sc.check_pose_feasible(opts["eta"])
+            if sc is not self.sim.scenarios[b]:
+                self.sim.set_scenario(b, sc)  # validates everything before writing
+        except Exception:
+            rng.bit_generator.state = state
+            raise
+        self.sim.reset(rng, fleets=[b], eta=opts.get("eta"), nu=opts.get("nu"))
+        self.steps[b] = 0
+
+    # -- stepping -----------------------------------------------------------------------
+    def step(self, action, rng):
+        """One FleetSim step; adds the max_cycles truncation. Returns (obs, reward, term, trunc, terms)."""
+        active = ~self.sim.done
+        obs, reward, term, trunc, terms = self.sim.step(action, rng)
+        self.steps[active] += 1
+        if self.max_cycles is not None:
+            cap = (self.steps >= self.max_cycles) & ~term & ~trunc & ~self.sim.done
+            if cap.any():
+                trunc = trunc | cap
+                self.sim.done[cap] = True
+        return obs, reward, term, trunc, terms
+
+    # -- rendering ------------------------------------------------------------------------
+    def render_frame(self, b: int = 0, title=None):
+        """An RGB frame of fleet b (the path polyline follows the fleet's current scenario)."""
+        from ..tools.render import FrameRenderer
+
+        sc = self.sim.scenarios[b]
+        if self._renderer is None:
+            self._renderer = FrameRenderer()
+        if self._path_of is not sc:
+            th = np.linspace(0.0, sc.u_s * sc.duration, 200)
+            pp = sc.path.vector()
+            self._path_xy = np.array([path_eval(pp, float(x))[:2] for x in th])
+            self._path_of = sc
+        s = self.sim.state
+        return self._renderer.draw(
+            eta=s.eta[b], eta_des=s.eta_des[b], path_xy=self._path_xy, obstacles=sc.obstacles,
+            edges=np.array(sc.edges, dtype=int).reshape(-1, 2), t=float(s.t[b]), theta=float(s.theta[b]),
+            leader=sc.leader_weights > 0, title=title or sc.name,
+        )
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def new_rng(seed=None):
+    return seeding.np_random(seed)[0]

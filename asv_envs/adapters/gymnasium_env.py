@@ -1,0 +1,178 @@
+"""Gymnasium adapter: the whole fleet as one agent (`ASVFormation-v0`, `ASVFormationResidual-v0`)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..config import RENDER_MODES, EnvConfig
+from ..task.observation import OBS_CLIP
+from ..task.reward import REWARD_TERMS
+from .docs import ARGS_DOC, SPACES_DOC, VERSION_DOC
+from .episodes import RESET_OPTIONS, EpisodeEndedError, FleetEpisodes, new_rng
+
+
+def check_action_array(action, shapes, what="action") -> np.ndarray:
+    """A float64 copy of an action of one of the accepted shapes; TypeError for a non-real dtype."""
+    a = np.asarray(action)
+    if a.dtype.kind not in "fiu":
+        raise TypeError(f"{what} must be an array of real numbers, got dtype {a.dtype}")
+    if a.shape not in shapes:
+        raise ValueError(f"{what} must have shape {' or '.join(str(s) for s in shapes)}, got {a.shape}")
+    return a.astype(np.float64)
+
+
+def reward_terms_info(terms, b, index=slice(None)) -> dict:
+    """The reward terms of fleet b (all vessels, or one) as numeric values."""
+    return {k: np.asarray(terms[k][b][index]).copy() for k in (*REWARD_TERMS, "formation_error")}
+
+
+class ASVFormationEnv(gym.Env):
+    __doc__ = (
+        """Cooperative formation maneuvering of a CyberShip II fleet, the whole fleet as one agent.
+
+    ## Description
+
+    N surface vessels (3-DOF CyberShip II model, RK4 at control_dt) must follow a
+    virtual leader along a path in a time-varying formation while avoiding each
+    other and obstacles and keeping the communication graph's edges short
+    (Peng et al., IEEE T-Cybernetics 2020). The virtual leader's path variable
+    theta follows the paper's path update law (eq. 27).
+
+    ## Action Space
+
+    Box(-1, 1, (3N,), float32): per vessel (tau_u, tau_v, tau_r) divided by the
+    action scale, vessel-major; also accepted as (N, 3). Held over the agent
+    step. Finite out-of-range values are clipped; NaN/inf raise ValueError, a
+    non-real dtype TypeError. tau = clip(action_scale * a, actuator limits). In
+    residual mode (`ASVFormationResidual-v0`) the action is a correction: tau =
+    clip(clip(tau_ref) + residual_scale * action_scale * a), with tau_ref the
+    reference law run at control_dt inside the step (the residual acts on the
+    force the law can apply, so it keeps its authority when the law saturates).
+
+    The joint observation is the N per-vessel vectors below, concatenated.
+    """
+        + SPACES_DOC
+        + """
+    ## Info (ground truth for evaluation, never observed)
+
+    t, theta (floats); eta, nu, tau (applied), eta_meas, eta_des (N, 3);
+    formation_error (N,); closest_vessel, closest_obstacle (clearance to the
+    nearest disc), longest_edge [m]; per-step extrema; diverged; reward_terms
+    (every term, (N,) each, from reset on).
+
+    ## Arguments
+
+"""
+        + ARGS_DOC
+        + "\n"
+        + VERSION_DOC
+    )
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 10}
+
+    def __init__(self, max_cycles=None, **kwargs):
+        self.config = EnvConfig.from_kwargs(**kwargs)
+        self.task = FleetEpisodes(self.config, 1, max_cycles=max_cycles)
+        self.render_mode = self.config.render_mode
+        self.metadata = {"render_modes": list(RENDER_MODES), "render_fps": max(1, round(1.0 / self.config.dt))}
+        self.n_vessels = self.config.fleet_size
+        self.obs_layout = self.sim.obs_layout
+        self.obs_dim = self.sim.obs_dim
+        n, d = self.n_vessels, self.obs_dim
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (n * d,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
+        self._np_random = None
+        self._terms = None
+        self._ended = True
+        self._warned_headless = False
+
+    # -- the task object's parts, by the names users reach today --------------------------
+    @property
+    def sim(self):
+        return self.task.sim
+
+    @property
+    def scenario(self):
+        return self.task.scenario
+
+    @property
+    def dt(self) -> float:
+        return self.sim.dt
+
+    @property
+    def control_dt(self) -> float:
+        return self.sim.control_dt
+
+    @property
+    def np_random(self):
+        if self._np_random is None:
+            self._np_random = new_rng()
+        return self._np_random
+
+    @np_random.setter
+    def np_random(self, value):
+        self._np_random = value
+
+    # -- API ----------------------------------------------------------------------------
+    def reset(self, *, seed=None, options=None):
+        unknown = set(options or {}) - set(RESET_OPTIONS)
+        if unknown:  # a warning, not an error (checkers pass odd options)
+            gym.logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
+        rng = new_rng(seed) if seed is not None else self.np_random
+        self.task.reset_fleet(0, rng, options)  # a rejected reset changes nothing, the generator included
+        self._np_random = rng
+        if seed is not None:
+            self._np_random_seed = seed
+        self._terms = None
+        self._ended = False
+        return self._obs(), self._info()
+
+    def step(self, action):
+        if self._ended:
+            raise EpisodeEndedError("step() called after the episode ended (terminated or truncated); call reset()")
+        n = self.n_vessels
+        a = check_action_array(action, [(3 * n,), (n, 3)]).reshape(n, 3)
+        _, reward, term, trunc, self._terms = self.task.step(a[None], self.np_random)
+        self._ended = bool(term[0] or trunc[0])
+        info = self._info()
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), float(np.mean(reward[0])), bool(term[0]), bool(trunc[0]), info
+
+    def _obs(self):
+        return self.sim.obs[0].reshape(-1).astype(np.float32)
+
+    def _info(self) -> dict:
+        info = self.sim.fleet_info(0)
+        n = self.n_vessels
+        info["reward_terms"] = (reward_terms_info(self._terms, 0) if self._terms is not None else
+                                {k: np.zeros(n) for k in (*REWARD_TERMS, "formation_error")})
+        if self._terms is None:
+            info["reward_terms"]["formation_error"] = info["formation_error"].copy()
+        return info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' or 'human'")
+            return None
+        frame = self.task.render_frame(0)
+        if self.render_mode == "human":
+            from ..tools.render import show_human
+
+            try:
+                show_human(frame)
+            except RuntimeError as err:  # headless machine: keep running, say why nothing is shown
+                if not self._warned_headless:
+                    gym.logger.warn(str(err))
+                    self._warned_headless = True
+            return None
+        return frame
+
+    def close(self):
+        self.task.close()
+        if self.render_mode == "human":
+            from ..tools.render import close_human
+
+            close_human()

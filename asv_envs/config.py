@@ -1,0 +1,294 @@
+"""One validated, JSON-round-trippable configuration of an environment (`EnvConfig`).
+
+Every adapter (Gymnasium, PettingZoo, the SB3 vec env, the Gymnasium vector env),
+the policy files, the training scripts and the benchmark build from an `EnvConfig`,
+so each keyword is parsed in exactly one place:
+
+    cfg = EnvConfig.from_kwargs(scenario="random", n_vessels=6, residual=True)
+    cfg.to_json()                         # plain JSON types
+    EnvConfig.from_json(cfg.to_json()) == cfg
+    sim = cfg.build_sim(n_fleets=256)     # a FleetSim
+    sc = cfg.draw_scenario(rng)           # a new random scenario (bounded redraws), or the fixed one
+
+Task fields say what the fleet must do (scenario and its overrides); interface fields
+say how an agent sees and drives it (time steps, action scaling, observation slots,
+reward weights, rendering).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from . import _validate as V
+from .control.params import ControlParams
+from .core.dynamics import CYBERSHIP2_LIMITS
+from .task.presets import PRESET_NAMES, make_scenario
+from .task.random_scenario import random_scenario
+from .task.reward import RewardWeights
+from .task.scenario import _PARTS, Disturbance, Mismatch, Scenario, Sensor
+
+RENDER_MODES = ("human", "rgb_array")
+MAX_REDRAWS = 100  # random scenarios whose overrides make a draw infeasible are redrawn at most this often
+TRANSIENT = 20.0  # [s] formation-error statistics (metrics, training logs, the benchmark) count from this time on
+
+# what each keyword means, for the generated kwargs table: name -> (default shown, meaning)
+KWARG_DOCS = {
+    "scenario": ('"peng2020"', 'preset name ("peng2020", "peng2020-saturated", "random") or a `Scenario`'),
+    "n_vessels": ("5", 'fleet size for scenario="random" (a new scenario is drawn at every reset); any N >= 1'),
+    "scenario_overrides": ("None", "dict of Scenario fields to replace (objects or their JSON dicts)"),
+    "sensor_noise": ("None", "(position std [m], heading std [rad]) of the pose measurements"),
+    "sensor_period": ("None", "seconds between pose measurements (sample and hold); None: every control_dt"),
+    "disturbance": ("None", '"none", "sinusoid", "gauss_markov" or a dict of `Disturbance` fields'),
+    "mismatch": ("None", "(mass scale, damping scale) of the plant; controllers keep the nominal model"),
+    "dt": ("0.1", "agent step [s]"),
+    "control_dt": ("0.005", "inner control and physics step [s]; dt must be a multiple"),
+    "actuator_limits": ("None", 'None: the scenario\'s limits (none for "peng2020"); "none"; or three numbers [N, N, N m]'),
+    "action_scale": ("None", "force of a unit normalised action [N, N, N m]; None: the CyberShip II limits 2, 2, 1.5"),
+    "residual": ("False", "act as a correction on top of the reference law (the residual env ids set it)"),
+    "residual_scale": ("0.5", "per-DOF residual authority as a fraction of the action scale (one or three numbers)"),
+    "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
+    "max_vessels": ("8", "observation slots for other vessels are max_vessels - 1 (nearest first; any fleet size)"),
+    "max_obstacles": ("4", "observation slots for obstacles (nearest first)"),
+    "reward_weights": ("defaults", "`RewardWeights` (or a dict of its fields)"),
+    "render_mode": ("None", '"rgb_array" or "human"'),
+}
+
+
+def _scenario_overrides(value) -> dict:
+    """Validated overrides: Scenario field -> value, JSON dicts of parts turned into their dataclasses."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise TypeError(f"scenario_overrides must be a dict of Scenario fields, got {type(value).__name__}")
+    names = {f.name for f in dataclasses.fields(Scenario)}
+    bad = sorted(set(value) - names)
+    if bad:
+        raise ValueError(f"scenario_overrides has unknown Scenario field(s) {bad}; fields: {sorted(names)}")
+    if "name" in value:
+        raise ValueError("scenario_overrides cannot rename the scenario")
+    out = {}
+    for k, v in value.items():
+        part = _PARTS.get(k)
+        out[k] = part(**v) if part is not None and isinstance(v, dict) else v
+    return out
+
+
+def _json_value(v):
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {f.name: _json_value(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (tuple, list)):
+        return [_json_value(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _json_value(x) for k, x in v.items()}
+    return v
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class EnvConfig:
+    """The validated keyword arguments of every env (see KWARG_DOCS and the README's table)."""
+
+    # task
+    scenario: object = "peng2020"
+    n_vessels: int | None = None
+    scenario_overrides: dict | None = None
+    sensor_noise: tuple | None = None
+    sensor_period: float | None = None
+    disturbance: object = None
+    mismatch: tuple | None = None
+    # interface
+    dt: float = 0.1
+    control_dt: float = 0.005
+    actuator_limits: object = None
+    action_scale: tuple | None = None
+    residual: bool = False
+    residual_scale: object = 0.5
+    control_params: ControlParams | None = None
+    max_vessels: int = 8
+    max_obstacles: int = 4
+    reward_weights: RewardWeights | None = None
+    render_mode: str | None = None
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "EnvConfig":
+        """An EnvConfig from env keyword arguments; an unknown keyword is a TypeError naming it."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        bad = sorted(set(kwargs) - set(names))
+        if bad:
+            raise TypeError(f"unknown keyword argument(s) {bad}; known: {names}")
+        return cls(**kwargs)
+
+    def __post_init__(self):
+        s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        sc = self.scenario
+        if isinstance(sc, dict):
+            sc = Scenario.from_dict(sc)
+        if isinstance(sc, str):
+            if sc not in PRESET_NAMES:
+                raise ValueError(f"unknown scenario {sc!r}; known: {list(PRESET_NAMES)} or a Scenario object")
+        elif not isinstance(sc, Scenario):
+            raise TypeError(f"scenario must be a preset name or a Scenario, got {type(sc).__name__}")
+        s("scenario", sc)
+        if self.n_vessels is not None:
+            if sc != "random":
+                raise ValueError("n_vessels applies only to scenario='random'")
+            s("n_vessels", V.integer("n_vessels", self.n_vessels, 1, 4096))
+        s("scenario_overrides", _scenario_overrides(self.scenario_overrides) or None)
+        if self.sensor_noise is not None:
+            s("sensor_noise", V.vector("sensor_noise", self.sensor_noise, 2, nonneg=True))
+        if self.sensor_period is not None:
+            s("sensor_period", V.real("sensor_period", self.sensor_period, positive=True))
+        d = self.disturbance
+        if isinstance(d, str):
+            d = Disturbance(kind=d)
+        elif isinstance(d, dict):
+            d = Disturbance(**d)
+        elif d is not None and not isinstance(d, Disturbance):
+            raise TypeError(f"disturbance must be a kind name, a dict of Disturbance fields or a Disturbance, got {d!r}")
+        s("disturbance", d)
+        if self.mismatch is not None:
+            s("mismatch", V.vector("mismatch", self.mismatch, 2, positive=True))
+        s("dt", V.real("dt", self.dt, positive=True))
+        s("control_dt", V.real("control_dt", self.control_dt, positive=True))
+        lim = self.actuator_limits
+        if isinstance(lim, str):
+            if lim not in ("scenario", "none"):
+                raise ValueError(f"actuator_limits must be 'scenario', 'none' or three positive numbers, got {lim!r}")
+        elif lim is not None:
+            lim = V.vector("actuator_limits", lim, 3, positive=True)
+        s("actuator_limits", lim)
+        if self.action_scale is not None:
+            s("action_scale", V.vector("action_scale", self.action_scale, 3, positive=True))
+        s("residual", V.flag("residual", self.residual))
+        rs = self.residual_scale
+        s("residual_scale", V.real("residual_scale", rs, nonneg=True) if not hasattr(rs, "__len__")
+          else V.vector("residual_scale", rs, 3, nonneg=True))
+        cp = self.control_params
+        if isinstance(cp, dict):
+            cp = ControlParams(**cp)
+        if cp is not None and not isinstance(cp, ControlParams):
+            raise TypeError(f"control_params must be a ControlParams or a dict of its fields, got {type(cp).__name__}")
+        s("control_params", cp)
+        s("max_vessels", V.integer("max_vessels", self.max_vessels, 1, 4096))
+        s("max_obstacles", V.integer("max_obstacles", self.max_obstacles, 0, 4096))
+        rw = self.reward_weights
+        if isinstance(rw, dict):
+            rw = RewardWeights(**rw)
+        if rw is not None and not isinstance(rw, RewardWeights):
+            raise TypeError(f"reward_weights must be a RewardWeights or a dict of its fields, got {type(rw).__name__}")
+        s("reward_weights", rw)
+        if self.render_mode is not None and self.render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {self.render_mode!r}")
+        n_inner = self.dt / self.control_dt
+        if not (math.isfinite(n_inner) and round(n_inner) >= 1 and abs(round(n_inner) * self.control_dt - self.dt) <= 1e-9 * self.dt):
+            raise ValueError(f"dt = {self.dt} must be a positive integer multiple of control_dt = {self.control_dt}")
+        object.__setattr__(self, "_first", self._make_first())
+
+    # -- scenarios --------------------------------------------------------------------
+    @property
+    def is_random(self) -> bool:
+        return isinstance(self.scenario, str) and self.scenario == "random"
+
+    def overrides(self) -> dict:
+        """Scenario fields to replace, from scenario_overrides and the plain keywords."""
+        out = dict(self.scenario_overrides or {})
+        if self.sensor_noise is not None or self.sensor_period is not None:
+            pos, head = (0.0, 0.0) if self.sensor_noise is None else self.sensor_noise
+            out["sensor"] = Sensor(position_noise=pos, heading_noise=head, period=self.sensor_period)
+        if self.disturbance is not None:
+            out["disturbance"] = self.disturbance
+        if self.mismatch is not None:
+            out["mismatch"] = Mismatch(mass_scale=self.mismatch[0], damping_scale=self.mismatch[1])
+        return out
+
+    def _make_first(self) -> Scenario:
+        if self.is_random:
+            return self._draw(np.random.default_rng(0))
+        return make_scenario(self.scenario, **self.overrides())
+
+    @property
+    def first_scenario(self) -> Scenario:
+        """The scenario that fixes the spaces (for "random": the draw of seed 0)."""
+        return self._first
+
+    @property
+    def fleet_size(self) -> int:
+        return self._first.n_vessels
+
+    def _draw(self, rng) -> Scenario:
+        n = 5 if self.n_vessels is None else self.n_vessels
+        ov = self.overrides()
+        err = None
+        for _ in range(MAX_REDRAWS if ov else 1):
+            sc = random_scenario(n_vessels=n, rng=rng)
+            if not ov:
+                return sc
+            try:
+                return sc.replace(**ov)
+            except ValueError as e:  # these overrides make this draw infeasible: draw again
+                err = e
+        raise ValueError(f"scenario_overrides {sorted(ov)} made {MAX_REDRAWS} random draws in a row infeasible "
+                         f"(last: {err}); the overrides are incompatible with random scenarios of {n} vessels")
+
+    def draw_scenario(self, rng) -> Scenario:
+        """A new random scenario from rng (redrawn while the overrides make it infeasible), else the fixed one."""
+        return self._draw(rng) if self.is_random else self._first
+
+    # -- building -----------------------------------------------------------------------
+    def build_sim(self, n_fleets: int = 1, parallel=None):
+        """A FleetSim of n_fleets copies of the first scenario."""
+        from .sim.fleet_sim import FleetSim
+
+        n_fleets = V.integer("n_fleets", n_fleets, 1, 1 << 20)
+        return FleetSim([self._first] * n_fleets, dt=self.dt, control_dt=self.control_dt,
+                        actuator_limits="scenario" if self.actuator_limits is None else self.actuator_limits,
+                        residual=self.residual, residual_scale=self.residual_scale, control_params=self.control_params,
+                        max_vessels=self.max_vessels, max_obstacles=self.max_obstacles,
+                        reward_weights=self.reward_weights, parallel=parallel,
+                        action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale)
+
+    # -- JSON ---------------------------------------------------------------------------
+    def to_json(self) -> dict:
+        """The non-default fields as plain JSON types (a Scenario object as its to_dict())."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v is None or (f.default is not dataclasses.MISSING and _same(v, f.default)):
+                continue
+            out[f.name] = v.to_dict() if isinstance(v, Scenario) else _json_value(v)
+        return out
+
+    @classmethod
+    def from_json(cls, d: dict) -> "EnvConfig":
+        """The EnvConfig of `to_json` output (or any JSON dict of env keyword arguments)."""
+        if not isinstance(d, dict):
+            raise TypeError(f"an EnvConfig JSON must be a dict, got {type(d).__name__}")
+        return cls.from_kwargs(**d)
+
+    def replace(self, **changes) -> "EnvConfig":
+        return EnvConfig.from_kwargs(**{**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)}, **changes})
+
+    def __eq__(self, other):
+        return isinstance(other, EnvConfig) and self.to_json() == other.to_json()
+
+    __hash__ = None
+
+
+def _same(a, b) -> bool:
+    try:
+        return bool(a == b)
+    except Exception:
+        return False
+
+
+def kwargs_table() -> str:
+    """The Markdown table of the env keyword arguments (README, env docstrings), from the config."""
+    rows = ["| argument | default | meaning |", "|---|---|---|"]
+    for f in dataclasses.fields(EnvConfig):
+        default, meaning = KWARG_DOCS[f.name]
+        rows.append(f"| {f.name} | {default} | {meaning} |")
+    return "\n".join(rows)
