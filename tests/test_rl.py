@@ -1,9 +1,16 @@
 """Residual RL and training: FleetVecEnv, policy files, training scripts."""
 
+import base64
+import io
 import json
+import os
 import pathlib
+import pickle
+import shlex
 import subprocess
 import sys
+import warnings
+import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -20,6 +27,7 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
+from asv_envs.adapters.policy_file import PolicyFileError, registered_env_ids  # noqa: E402
 from asv_envs.rl import load_policy  # noqa: E402
 from asv_envs.vec_env import FleetVecEnv  # noqa: E402
 
@@ -227,7 +235,17 @@ def test_short_training_run_saves_a_loadable_policy(tmp_path):
     # learning ran: the weights moved away from the (seeded) initial ones
     venv, _ = train_script.make_training_env(cfg)
     init = train_script.make_model(cfg, venv)
-    trained = p.sb3_model()
+    with pytest.raises(ValueError, match="trust=True"):
+        p.sb3_model()
+    trained = p.sb3_model(trust=True)
+    # format 2: the file itself is an SB3 archive (plus metadata.json and actor.npz)
+    assert p.format_version == 2
+    with zipfile.ZipFile(cfg["out"]) as z:
+        assert {"data", "policy.pth", "pytorch_variables.pth", "metadata.json", "actor.npz"} <= set(z.namelist())
+        assert "sb3_model.zip" not in z.namelist()
+    direct = PPO.load(cfg["out"], device="cpu")
+    for k, v in trained.policy.state_dict().items():
+        assert (direct.policy.state_dict()[k] == v).all()
     w0 = init.policy.state_dict()["action_net.weight"]
     w1 = trained.policy.state_dict()["action_net.weight"]
     assert w0.shape == w1.shape and not np.allclose(w0.numpy(), w1.numpy())
@@ -300,3 +318,465 @@ def test_training_scripts_cli(tmp_path):
                         capture_output=True, text=True, cwd=ROOT, env={**__import__("os").environ})
     assert ev.returncode == 0, ev.stderr
     assert "formation error RMS after 20 s" in ev.stdout and "command: python training/evaluate.py" in ev.stdout
+
+
+# ----------------------------------------------------------------------------- policy files: format 2, SB3, safety
+
+SHIPPED = sorted((ROOT / "baselines" / "models").glob("*.zip"))
+
+
+def _npz(arrays):
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _base(norm=True):
+    """Metadata and arrays of a small valid policy: D=4 -> tanh(3) -> identity(2)."""
+    rng = np.random.default_rng(0)
+    meta = {"format_version": 2, "env_id": "ASVFormationResidual-v0", "env_kwargs": {}, "algo": "ppo",
+            "actor": {"activations": ["tanh", "identity"], "squash": False},
+            "obs_norm": {"clip_obs": 10.0, "epsilon": 1e-8, "count": 5.0} if norm else None}
+    arrays = {"W0": rng.standard_normal((3, 4)), "b0": rng.standard_normal(3), "W1": rng.standard_normal((2, 3)),
+              "b1": rng.standard_normal(2), "log_std": np.zeros(2)}
+    if norm:
+        arrays |= {"obs_mean": rng.standard_normal(4), "obs_var": rng.uniform(0.5, 2.0, 4)}
+    return meta, arrays
+
+
+def _write(path, meta=None, arrays=None, members=None, compression=zipfile.ZIP_STORED):
+    """A policy zip: meta (dict, or raw str/bytes, or False = absent), arrays (dict, raw bytes, or False) + members."""
+    m0, a0 = _base()
+    meta = m0 if meta is None else meta
+    arrays = a0 if arrays is None else arrays
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # duplicate names on purpose in one test
+        with zipfile.ZipFile(path, "w", compression=compression) as z:
+            if meta is not False:
+                z.writestr("metadata.json", meta if isinstance(meta, (bytes, str)) else json.dumps(meta))
+            if arrays is not False:
+                z.writestr("actor.npz", arrays if isinstance(arrays, bytes) else _npz(arrays))
+            for name, data in (members or {}).items():
+                z.writestr(name, data)
+    return path
+
+
+class _Evil:
+    """Unpickling it runs a shell command that creates `marker`."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (os.system, (f"touch {shlex.quote(self.marker)}",))
+
+
+def _sb3_data_with_payload(marker):
+    """An SB3 ``data`` member whose cloudpickled entry runs the payload when SB3 loads it."""
+    ser = base64.b64encode(pickle.dumps(_Evil(marker))).decode()
+    return json.dumps({"policy_class": {":type:": "<class 'abc.ABCMeta'>", ":serialized:": ser}})
+
+
+@pytest.fixture
+def opened(monkeypatch):
+    """Names of the zip members opened (outer and inner archives) while the test runs."""
+    names = []
+    real = zipfile.ZipFile.open
+
+    def spy(self, name, *a, **k):
+        names.append(getattr(name, "filename", name))
+        return real(self, name, *a, **k)
+
+    monkeypatch.setattr(zipfile.ZipFile, "open", spy)
+    return names
+
+
+def test_numpy_actor_is_the_documented_network(tmp_path):
+    """predict == clip(W1 tanh(W0 clip((o - mean) / sqrt(var + eps), +-clip) + b0) + b1, +-1), computed here."""
+    meta, a = _base()
+    p = load_policy(_write(tmp_path / "p.zip"))
+    obs = np.random.default_rng(1).standard_normal((6, 4)) * 3
+    x = np.clip((obs - a["obs_mean"]) / np.sqrt(a["obs_var"] + 1e-8), -10, 10)
+    ref = np.clip(np.tanh(x @ a["W0"].T + a["b0"]) @ a["W1"].T + a["b1"], -1, 1)
+    np.testing.assert_allclose(p.predict(obs), ref, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(p.predict(obs.reshape(-1)), ref.reshape(-1), rtol=1e-6, atol=1e-7)  # joint split
+    assert p.obs_dim == 4 and p.act_dim == 2 and p.format_version == 2
+
+
+def test_observation_clip_is_applied(tmp_path):
+    """A normalised observation beyond clip_obs is clipped before the actor (fails if normalize_obs drops the clip)."""
+    meta = {**_base()[0], "actor": {"activations": ["identity"], "squash": False},
+            "obs_norm": {"clip_obs": 2.0, "epsilon": 0.0}}
+    arrays = {"W0": 0.25 * np.eye(2), "b0": np.zeros(2), "obs_mean": np.array([1.0, -1.0]), "obs_var": np.array([4.0, 0.25])}
+    p = load_policy(_write(tmp_path / "c.zip", meta, arrays))
+    obs = np.array([101.0, -1.25])  # normalised: (100 / 2, -0.25 / 0.5) = (50, -0.5) -> clipped (2, -0.5)
+    np.testing.assert_array_equal(p.normalize_obs(obs), [2.0, -0.5])
+    np.testing.assert_array_equal(p.predict(obs), [0.5, -0.125])  # unclipped: (12.5 -> 1.0, -0.125)
+    np.testing.assert_array_equal(p.predict(np.array([-99.0, -0.75])), [-0.5, 0.125])  # (-50 -> -2, 0.5)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_policy_loads_with_sb3_and_numpy(path, opened):
+    """Every shipped file: load_policy reads only metadata.json and actor.npz; PPO.load(path) works on the same
+    file, and SB3's predict on the per-vessel normalised observations equals Policy.predict on the joint one."""
+    p = load_policy(path)
+    assert p.format_version == 2 and p.algo == "ppo"
+    assert {n.split("/")[0] for n in opened} <= {"metadata.json", "actor.npz", "W0.npy", "b0.npy", "W1.npy", "b1.npy",
+                                                  "W2.npy", "b2.npy", "log_std.npy", "obs_mean.npy", "obs_var.npy"}
+    assert "data" not in opened and "policy.pth" not in opened
+    model = PPO.load(path, device="cpu")
+    assert model.observation_space.shape == (p.obs_dim,) and model.action_space.shape == (3,)
+    env = p.make_env()
+    obs, _ = env.reset(seed=1000)
+    obs, *_ = env.step(p.predict(obs))
+    # the README's SB3 way: no asv_envs loader, statistics from actor.npz without pickle
+    with zipfile.ZipFile(path) as z:
+        meta = json.loads(z.read("metadata.json"))
+        stats = np.load(io.BytesIO(z.read("actor.npz")), allow_pickle=False)
+        mean, var = stats["obs_mean"], stats["obs_var"]
+    clip, eps = meta["obs_norm"]["clip_obs"], meta["obs_norm"]["epsilon"]
+    per_vessel = obs.reshape(-1, model.observation_space.shape[0])
+    x = np.clip((per_vessel - mean) / np.sqrt(var + eps), -clip, clip)
+    a, _ = model.predict(x.astype(np.float32), deterministic=True)
+    assert a.shape == (env.unwrapped.n_vessels, 3)
+    np.testing.assert_allclose(a.reshape(-1), p.predict(obs), atol=1e-5)
+    env.close()
+
+
+def test_vec_normalize_uses_the_saved_statistics():
+    import gymnasium.spaces as spaces
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    p = load_policy(SHIPPED[0])
+    fixed = np.random.default_rng(2).standard_normal(p.obs_dim).astype(np.float32) * 20
+
+    class OneVessel(gym.Env):
+        observation_space = spaces.Box(-np.inf, np.inf, (p.obs_dim,), np.float32)
+        action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            return fixed, {}
+
+        def step(self, action):
+            return fixed, 0.0, False, False, {}
+
+    vn = p.vec_normalize(DummyVecEnv([OneVessel]))
+    out = vn.reset()
+    ref = np.clip((fixed - p.obs_mean) / np.sqrt(p.obs_var + p.epsilon), -p.clip_obs, p.clip_obs)
+    np.testing.assert_allclose(out[0], ref, rtol=1e-6, atol=1e-6)
+    assert vn.training is False and vn.norm_reward is False and abs(ref).max() == p.clip_obs  # the clip is hit
+    with pytest.raises(ValueError, match="venv"):
+        p.vec_normalize(DummyVecEnv([lambda: gym.make("ASVFormation-v0")]))  # joint observations
+
+
+def _old_format_copy(src, dst):
+    """A format-1 file (SB3 archive nested as sb3_model.zip) with src's members."""
+    with zipfile.ZipFile(src) as z:
+        inner = io.BytesIO()
+        with zipfile.ZipFile(inner, "w") as zi:
+            for n in ("data", "policy.pth", "policy.optimizer.pth", "pytorch_variables.pth",
+                      "_stable_baselines3_version", "system_info.txt"):
+                zi.writestr(n, z.read(n))
+        meta = json.loads(z.read("metadata.json"))
+        meta["format_version"] = 1
+        meta.pop("repacked", None)
+        with zipfile.ZipFile(dst, "w", compression=zipfile.ZIP_DEFLATED) as zo:
+            zo.writestr("metadata.json", json.dumps(meta, indent=2))
+            zo.writestr("actor.npz", z.read("actor.npz"))
+            zo.writestr("sb3_model.zip", inner.getvalue())
+    return dst
+
+
+def test_format_1_still_loads_and_repacks_bit_identically(tmp_path):
+    import repack_policies
+
+    old = _old_format_copy(SHIPPED[1], tmp_path / "old.zip")
+    p1 = load_policy(old)
+    assert p1.format_version == 1
+    new = tmp_path / "new.zip"
+    msg = repack_policies.repack(old, new, check_sb3=True)
+    assert "identical" in msg and "PPO.load works" in msg
+    p2 = load_policy(new)
+    assert p2.format_version == 2 and p2.metadata["repacked"]["from_format_version"] == 1
+    x = np.random.default_rng(3).standard_normal((50, p1.obs_dim)) * 30
+    np.testing.assert_array_equal(p1.predict(x), p2.predict(x))
+    np.testing.assert_array_equal(p2.predict(x), load_policy(SHIPPED[1]).predict(x))
+    m1, m2 = p1.sb3_model(trust=True), p2.sb3_model(trust=True)
+    for k, v in m1.policy.state_dict().items():
+        assert (m2.policy.state_dict()[k] == v).all()
+    with zipfile.ZipFile(old) as a, zipfile.ZipFile(new) as b:
+        assert a.read("actor.npz") == b.read("actor.npz")
+    assert "already format 2" in repack_policies.repack(new, tmp_path / "again.zip")
+
+
+# --- nothing from the file is executed
+
+
+def test_the_pickle_payload_is_live(tmp_path):
+    """Sanity check of the payload the next tests plant: unpickling it does create the marker."""
+    marker = tmp_path / "fired"
+    pickle.loads(pickle.dumps(_Evil(marker)))
+    assert marker.exists()
+    from stable_baselines3.common.save_util import json_to_data
+
+    marker2 = tmp_path / "fired2"
+    json_to_data(_sb3_data_with_payload(marker2))  # what PPO.load does with the data member
+    assert marker2.exists()
+
+
+def test_pickled_object_array_is_refused(tmp_path):
+    marker = tmp_path / "fired"
+    _, a = _base()
+    a["W0"] = np.array([_Evil(marker)], dtype=object)
+    with pytest.raises(PolicyFileError, match="W0"):
+        load_policy(_write(tmp_path / "p.zip", arrays=a))
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("layout", ["format2", "format1"])
+def test_pickles_in_sb3_members_are_never_read(tmp_path, layout, opened):
+    marker = tmp_path / "fired"
+    evil = pickle.dumps(_Evil(marker))
+    sb3 = {"data": _sb3_data_with_payload(marker), "policy.pth": evil, "pytorch_variables.pth": evil,
+           "vecnormalize.pkl": evil, "_stable_baselines3_version": "2.9.2", "system_info.txt": "x"}
+    if layout == "format2":
+        path = _write(tmp_path / "p.zip", members=sb3)
+    else:
+        inner = io.BytesIO()
+        with zipfile.ZipFile(inner, "w") as z:
+            for n, d in sb3.items():
+                z.writestr(n, d)
+        path = _write(tmp_path / "p.zip", meta={**_base()[0], "format_version": 1},
+                      members={"sb3_model.zip": inner.getvalue(), "vecnormalize.pkl": evil})
+    opened.clear()
+    p = load_policy(path)
+    p.predict(np.zeros(4))
+    assert set(opened) <= {"metadata.json", "actor.npz", "W0.npy", "b0.npy", "W1.npy", "b1.npy", "log_std.npy",
+                           "obs_mean.npy", "obs_var.npy"}
+    for trust in (False, 1, "yes"):
+        with pytest.raises(ValueError, match="trust=True"):
+            p.sb3_model(trust=trust)
+    assert not marker.exists()
+
+
+def test_env_id_must_be_registered_by_this_package(tmp_path, monkeypatch):
+    """An env_id 'module:Env-v0' would make gym.make import `module`: refused at load and in make_env."""
+    marker = tmp_path / "imported"
+    (tmp_path / "evil_policy_mod.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert registered_env_ids() >= {"ASVFormation-v0", "ASVFormationResidual-v0"}
+    assert all(gym.registry[i].entry_point.startswith("asv_envs.") for i in registered_env_ids())
+    for env_id in ("evil_policy_mod:Evil-v0", "CartPole-v1", "asv_envs:ASVFormation-v0", 5, None, ["ASVFormation-v0"]):
+        with pytest.raises(PolicyFileError, match="env_id"):
+            load_policy(_write(tmp_path / "p.zip", meta={**_base()[0], "env_id": env_id}))
+    meta = _base()[0]
+    del meta["env_id"]
+    with pytest.raises(PolicyFileError, match="env_id"):
+        load_policy(_write(tmp_path / "p.zip", meta=meta))
+    p = load_policy(_write(tmp_path / "p.zip"))
+    p.env_id = "evil_policy_mod:Evil-v0"
+    with pytest.raises(ValueError, match="env_id"):
+        p.make_env()
+    assert not marker.exists()
+    with pytest.raises(Exception):  # sanity: gym itself would import the module
+        gym.make("evil_policy_mod:Evil-v0")
+    assert marker.exists()
+
+
+# --- sizes are checked before reading
+
+
+def _zeros_member(z, name, n_bytes):
+    with z.open(name, "w", force_zip64=True) as f:
+        chunk = bytes(1 << 20)
+        for _ in range(n_bytes >> 20):
+            f.write(chunk)
+
+
+def test_zip_bomb_is_refused_before_decompressing(tmp_path, opened):
+    path = tmp_path / "bomb.zip"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("metadata.json", json.dumps(_base()[0]))
+        _zeros_member(z, "actor.npz", 400 << 20)  # 400 MiB of zeros in a few hundred KB
+    assert path.stat().st_size < 1 << 20
+    opened.clear()
+    with pytest.raises(PolicyFileError, match="actor.npz is 419430400 bytes"):
+        load_policy(path)
+    assert "actor.npz" not in opened
+
+
+def test_highly_compressed_members_are_refused(tmp_path):
+    path = tmp_path / "ratio.zip"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("metadata.json", json.dumps(_base()[0]) + " " * (900 << 10))  # 900 KiB, < the 1 MiB cap
+        z.writestr("actor.npz", _npz(_base()[1]))
+    with pytest.raises(PolicyFileError, match="metadata.json compresses"):
+        load_policy(path)
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("metadata.json", json.dumps(_base()[0]) + " " * (2 << 20))
+        z.writestr("actor.npz", _npz(_base()[1]))
+    with pytest.raises(PolicyFileError, match="metadata.json is 2097"):
+        load_policy(path)
+
+
+def test_junk_and_bombs_inside_actor_npz_are_refused(tmp_path, opened):
+    _, a = _base()
+    inner = io.BytesIO()
+    with zipfile.ZipFile(inner, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for k, v in a.items():
+            z.writestr(f"{k}.npy", _npy_bytes(v))
+        _zeros_member(z, "junk.npy", 8 << 20)
+    opened.clear()
+    with pytest.raises(PolicyFileError, match="unexpected member 'junk.npy'"):
+        load_policy(_write(tmp_path / "p.zip", arrays=inner.getvalue()))
+    assert "junk.npy" not in opened
+    # an allowed name whose data is a bomb
+    inner = io.BytesIO()
+    with zipfile.ZipFile(inner, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for k, v in a.items():
+            if k != "W0":
+                z.writestr(f"{k}.npy", _npy_bytes(v))
+        z.writestr("W0.npy", _npy_bytes(np.zeros((3, 1 << 20))))  # 24 MiB of zeros
+    with pytest.raises(PolicyFileError, match="W0.npy compresses"):
+        load_policy(_write(tmp_path / "p.zip", arrays=inner.getvalue()))
+    # a header claiming 8 TB with 32 bytes of data: refused before allocating
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": (10 ** 12, 4)})
+    with pytest.raises(PolicyFileError, match="does not match"):
+        load_policy(_write(tmp_path / "p.zip", arrays=_npz_raw({**a, "W0": None}, W0=buf.getvalue() + bytes(32))))
+
+
+def _npy_bytes(arr):
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    return buf.getvalue()
+
+
+def _npz_raw(arrays, **raw):
+    """An npz whose members are arrays (None = left out) plus raw .npy bytes."""
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as z:
+        for k, v in arrays.items():
+            if v is not None:
+                z.writestr(f"{k}.npy", _npy_bytes(v))
+        for k, v in raw.items():
+            z.writestr(f"{k}.npy", v)
+    return out.getvalue()
+
+
+def test_lying_size_header_is_caught(tmp_path):
+    """A central directory that understates a member's size: reading stops there and the CRC check fails."""
+    path = _write(tmp_path / "p.zip", compression=zipfile.ZIP_DEFLATED)
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo("metadata.json")
+    cd = data.find(b"PK\x01\x02")  # the first central directory entry (metadata.json was written first)
+    assert data[cd + 46: cd + 46 + len("metadata.json")] == b"metadata.json"
+    assert int.from_bytes(data[cd + 24: cd + 28], "little") == info.file_size
+    data[cd + 24: cd + 28] = (10).to_bytes(4, "little")
+    path.write_bytes(bytes(data))
+    with pytest.raises(PolicyFileError):
+        load_policy(path)
+
+
+# --- malformed content: one error type, naming the defect
+
+
+def _mutated(change):
+    meta, a = _base()
+    change(meta, a)
+    return meta, a
+
+
+MALFORMED_ARRAYS = {
+    "3-D weight": (lambda m, a: a.update(W0=a["W0"][..., None]), "W0"),
+    "empty weight": (lambda m, a: a.update(W0=np.zeros((0, 4)), b0=np.zeros(0)), "W0"),
+    "layer shapes do not chain": (lambda m, a: a.update(W1=np.ones((2, 5))), "W1"),
+    "bias shape": (lambda m, a: a.update(b0=np.ones(4)), "b0"),
+    "scalar variance": (lambda m, a: a.update(obs_var=np.float64(1.0)), "obs_var"),
+    "negative variance": (lambda m, a: a["obs_var"].__setitem__(0, -1e-12), "obs_var"),  # var + eps > 0 still
+    "zero std": (lambda m, a: (a.update(obs_var=np.zeros(4)), m["obs_norm"].update(epsilon=0.0)), "obs_var"),
+    "NaN weight": (lambda m, a: a["W1"].__setitem__((0, 0), np.nan), "W1"),
+    "inf mean": (lambda m, a: a["obs_mean"].__setitem__(1, np.inf), "obs_mean"),
+    "mean of the wrong size": (lambda m, a: a.update(obs_mean=np.zeros(5)), "obs_mean"),
+    "log_std shape": (lambda m, a: a.update(log_std=np.zeros(3)), "log_std"),
+    "integer weight": (lambda m, a: a.update(W0=np.ones((3, 4), dtype=np.int64)), "W0"),
+    "complex weight": (lambda m, a: a.update(W0=np.ones((3, 4), dtype=complex)), "W0"),
+    "unknown array": (lambda m, a: a.update(extra=np.zeros(2)), "extra"),
+    "missing layer": (lambda m, a: (a.pop("W1"), a.pop("b1")), "W1"),
+    "missing variance": (lambda m, a: a.pop("obs_var"), "obs_var"),
+    "statistics without obs_norm": (lambda m, a: m.update(obs_norm=None), "obs_mean"),
+    "more layers declared than stored": (lambda m, a: m["actor"].update(activations=["tanh", "tanh", "identity"]), "W2"),
+}
+
+
+@pytest.mark.parametrize("case", MALFORMED_ARRAYS)
+def test_malformed_arrays_are_refused(tmp_path, case):
+    change, name = MALFORMED_ARRAYS[case]
+    meta, a = _mutated(change)
+    with pytest.raises(PolicyFileError, match=name):
+        load_policy(_write(tmp_path / "p.zip", meta, a))
+    with pytest.raises(PolicyFileError, match=name):  # the constructor checks alike
+        asv_envs.adapters.policy_file.Policy(meta, a)
+
+
+MALFORMED_META = {
+    "bad JSON": (b"{not json", "JSONDecodeError"),
+    "bad UTF-8": (b'\xff\xfe{"a": 1}', "UnicodeDecodeError"),
+    "not an object": (b"[]", "JSON object"),
+    "deeply nested": (b"[" * 100_000 + b"]" * 100_000, "RecursionError"),
+    "newer format": ({"format_version": 3}, "format version 3"),
+    "format version a string": ({"format_version": "2"}, "format_version"),
+    "format version a bool": ({"format_version": True}, "format_version"),
+    "unknown algo": ({"algo": "evil"}, "algo"),
+    "no algo": ({"algo": None}, "algo"),
+    "unknown activation": ({"actor": {"activations": ["sigmoid", "identity"]}}, "activations"),
+    "activations a string": ({"actor": {"activations": "tanh"}}, "activations"),
+    "no layers": ({"actor": {"activations": []}}, "activations"),
+    "squash not a bool": ({"actor": {"activations": ["tanh", "identity"], "squash": "yes"}}, "squash"),
+    "no actor": ({"actor": None}, "actor"),
+    "negative clip": ({"obs_norm": {"clip_obs": -1.0, "epsilon": 1e-8}}, "clip_obs"),
+    "NaN clip": ({"obs_norm": {"clip_obs": float("nan"), "epsilon": 1e-8}}, "clip_obs"),
+    "epsilon a string": ({"obs_norm": {"clip_obs": 10.0, "epsilon": "x"}}, "epsilon"),
+    "obs_norm a list": ({"obs_norm": [10.0]}, "obs_norm"),
+    "env_kwargs a list": ({"env_kwargs": [1]}, "env_kwargs"),
+    "unknown control parameter": ({"env_kwargs": {"control_params": {"no_such": 1.0}}}, "control_params"),
+}
+
+
+@pytest.mark.parametrize("case", MALFORMED_META)
+def test_malformed_metadata_is_refused(tmp_path, case):
+    change, match = MALFORMED_META[case]
+    meta = change if isinstance(change, bytes) else {**_base()[0], **change}
+    with pytest.raises(PolicyFileError, match=match):
+        load_policy(_write(tmp_path / "p.zip", meta=meta))
+
+
+def test_broken_archives_raise_policy_file_error(tmp_path):
+    good = _write(tmp_path / "good.zip")
+    raw = good.read_bytes()
+    cases = {
+        "not a zip": b"not a policy",
+        "empty file": b"",
+        "truncated": raw[: len(raw) // 2],
+    }
+    for name, data in cases.items():
+        (tmp_path / "x.zip").write_bytes(data)
+        with pytest.raises(PolicyFileError, match="zip"):
+            load_policy(tmp_path / "x.zip")
+    with pytest.raises(PolicyFileError, match="no metadata.json"):
+        load_policy(_write(tmp_path / "x.zip", meta=False))
+    with pytest.raises(PolicyFileError, match="no actor.npz"):
+        load_policy(_write(tmp_path / "x.zip", arrays=False))
+    with pytest.raises(PolicyFileError, match="no metadata.json and no actor.npz"):
+        load_policy(_write(tmp_path / "x.zip", meta=False, arrays=False))
+    with pytest.raises(PolicyFileError, match="npz"):
+        load_policy(_write(tmp_path / "x.zip", arrays=b"junk"))
+    with pytest.raises(PolicyFileError, match="two members"):
+        load_policy(_write(tmp_path / "x.zip", members={"metadata.json": json.dumps(_base()[0])}))
+    with pytest.raises(PolicyFileError, match="members"):
+        load_policy(_write(tmp_path / "x.zip", members={f"m{k}": b"" for k in range(70)}))
+    assert issubclass(PolicyFileError, ValueError)
+    with pytest.raises(FileNotFoundError):  # not a broken file: an I/O error
+        load_policy(tmp_path / "missing.zip")
+    load_policy(good)  # and the untouched file loads
