@@ -393,7 +393,7 @@ def opened(monkeypatch):
 
 def test_numpy_actor_is_the_documented_network(tmp_path):
     """predict == clip(W1 tanh(W0 clip((o - mean) / sqrt(var + eps), +-clip) + b0) + b1, +-1), computed here."""
-    meta, a = _base()
+    _, a = _base()
     p = load_policy(_write(tmp_path / "p.zip"))
     obs = np.random.default_rng(1).standard_normal((6, 4)) * 3
     x = np.clip((obs - a["obs_mean"]) / np.sqrt(a["obs_var"] + 1e-8), -10, 10)
@@ -407,7 +407,8 @@ def test_observation_clip_is_applied(tmp_path):
     """A normalised observation beyond clip_obs is clipped before the actor (fails if normalize_obs drops the clip)."""
     meta = {**_base()[0], "actor": {"activations": ["identity"], "squash": False},
             "obs_norm": {"clip_obs": 2.0, "epsilon": 0.0}}
-    arrays = {"W0": 0.25 * np.eye(2), "b0": np.zeros(2), "obs_mean": np.array([1.0, -1.0]), "obs_var": np.array([4.0, 0.25])}
+    arrays = {"W0": 0.25 * np.eye(2), "b0": np.zeros(2),
+              "obs_mean": np.array([1.0, -1.0]), "obs_var": np.array([4.0, 0.25])}
     p = load_policy(_write(tmp_path / "c.zip", meta, arrays))
     obs = np.array([101.0, -1.25])  # normalised: (100 / 2, -0.25 / 0.5) = (50, -0.5) -> clipped (2, -0.5)
     np.testing.assert_array_equal(p.normalize_obs(obs), [2.0, -0.5])
@@ -706,7 +707,7 @@ MALFORMED_ARRAYS = {
     "missing layer": (lambda m, a: (a.pop("W1"), a.pop("b1")), "W1"),
     "missing variance": (lambda m, a: a.pop("obs_var"), "obs_var"),
     "statistics without obs_norm": (lambda m, a: m.update(obs_norm=None), "obs_mean"),
-    "more layers declared than stored": (lambda m, a: m["actor"].update(activations=["tanh", "tanh", "identity"]), "W2"),
+    "more layers declared than stored": (lambda m, a: m["actor"].update(activations=["tanh"] * 2 + ["identity"]), "W2"),
 }
 
 
@@ -729,7 +730,7 @@ MALFORMED_META = {
     "format version a string": ({"format_version": "2"}, "format_version"),
     "format version a bool": ({"format_version": True}, "format_version"),
     "unknown algo": ({"algo": "evil"}, "algo"),
-    "no algo": ({"algo": None}, "algo"),
+    "algo not a string": ({"algo": ["ppo"]}, "algo"),
     "unknown activation": ({"actor": {"activations": ["sigmoid", "identity"]}}, "activations"),
     "activations a string": ({"actor": {"activations": "tanh"}}, "activations"),
     "no layers": ({"actor": {"activations": []}}, "activations"),
@@ -760,7 +761,7 @@ def test_broken_archives_raise_policy_file_error(tmp_path):
         "empty file": b"",
         "truncated": raw[: len(raw) // 2],
     }
-    for name, data in cases.items():
+    for data in cases.values():
         (tmp_path / "x.zip").write_bytes(data)
         with pytest.raises(PolicyFileError, match="zip"):
             load_policy(tmp_path / "x.zip")
@@ -780,3 +781,12 @@ def test_broken_archives_raise_policy_file_error(tmp_path):
     with pytest.raises(FileNotFoundError):  # not a broken file: an I/O error
         load_policy(tmp_path / "missing.zip")
     load_policy(good)  # and the untouched file loads
+
+
+def test_hand_written_actor_without_sb3_part(tmp_path):
+    """algo null and no SB3 members (as baselines' zero policy): loads; sb3_model says there is none."""
+    meta = {**_base()[0], "algo": None, "format_version": 1}
+    p = load_policy(_write(tmp_path / "p.zip", meta=meta))
+    assert p.algo is None and p.predict(np.zeros((2, 4))).shape == (2, 2)
+    with pytest.raises(ValueError, match="no SB3 model"):
+        p.sb3_model(trust=True)

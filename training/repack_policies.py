@@ -19,7 +19,6 @@ and its predictions against the numpy actor.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import pathlib
 import sys
@@ -73,7 +72,8 @@ def repack(src, dst, check_sb3: bool = False) -> str:
     if a_old.keys() != a_new.keys() or not all(np.array_equal(a_old[k], a_new[k]) for k in a_old):
         raise ValueError(f"{dst}: arrays differ from {src}")
     drop = ("format_version", "repacked")
-    if {k: v for k, v in new.metadata.items() if k not in drop} != {k: v for k, v in old.metadata.items() if k not in drop}:
+    if ({k: v for k, v in new.metadata.items() if k not in drop}
+            != {k: v for k, v in old.metadata.items() if k not in drop}):
         raise ValueError(f"{dst}: metadata differs from {src}")
     if not same_predictions(old, new):
         raise ValueError(f"{dst}: predictions differ from {src}")
@@ -95,7 +95,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="+", type=pathlib.Path)
     ap.add_argument("--out-dir", type=pathlib.Path, help="write here (same file names) instead of in place")
-    ap.add_argument("--check-sb3", action="store_true", help="also PPO.load each new file (unpickles: trusted files only)")
+    ap.add_argument("--check-sb3", action="store_true",
+                    help="also PPO.load each new file (unpickles: trusted files only)")
     args = ap.parse_args(argv)
     rc = 0
     for f in args.files:

@@ -137,8 +137,8 @@ def _check_metadata(meta) -> None:
     if not isinstance(kw, dict) or not all(isinstance(k, str) for k in kw):
         raise PolicyFileError("metadata env_kwargs must be a JSON object")
     algo = meta.get("algo")
-    if algo not in ALGOS:
-        raise PolicyFileError(f"metadata algo {algo!r} is not one of {ALGOS}")
+    if algo is not None and (not isinstance(algo, str) or algo not in ALGOS):
+        raise PolicyFileError(f"metadata algo {algo!r} is not one of {ALGOS} (or null)")
     actor = meta.get("actor")
     if not isinstance(actor, dict):
         raise PolicyFileError("metadata actor (the layer layout) is missing or not an object")
@@ -189,7 +189,8 @@ def _check_arrays(meta, arrays: dict) -> None:
         if W.ndim != 2 or 0 in W.shape:
             raise PolicyFileError(f"array W{k} must be a non-empty 2-D (out, in) matrix, got shape {W.shape}")
         if n_in is not None and W.shape[1] != n_in:
-            raise PolicyFileError(f"array W{k} has shape {W.shape}: its input size must be {n_in} (the rows of W{k - 1})")
+            raise PolicyFileError(f"array W{k} has shape {W.shape}: its input size must be {n_in} "
+                                  f"(the rows of W{k - 1})")
         if b.shape != (W.shape[0],):
             raise PolicyFileError(f"array b{k} must have shape ({W.shape[0]},), got {b.shape}")
         n_in = W.shape[0]
@@ -237,7 +238,7 @@ class Policy:
         self.format_version = int(metadata.get("format_version", 0))
         self.env_id = metadata["env_id"]
         self.env_kwargs = env_kwargs
-        self.algo = metadata["algo"]
+        self.algo = metadata.get("algo")  # None: a hand-written actor without an SB3 model
         actor = metadata["actor"]
         self._acts = [_ACTIVATIONS[a] for a in actor["activations"]]
         self._layers = [(arrays[f"W{k}"], arrays[f"b{k}"]) for k in range(len(self._acts))]
@@ -338,7 +339,7 @@ class Policy:
         if trust is not True:
             raise ValueError("sb3_model() unpickles the file's SB3 part, which can execute code: "
                              "call sb3_model(trust=True) only for a policy file you trust")
-        if self._sb3_layout is None or self._source is None:
+        if self._sb3_layout is None or self._source is None or self.algo is None:
             raise ValueError("this policy holds no SB3 model")
         import stable_baselines3
 
@@ -390,9 +391,9 @@ def _read_npy(raw: bytes, name: str) -> np.ndarray:
     fp = io.BytesIO(raw)
     version = np.lib.format.read_magic(fp)
     if version == (1, 0):
-        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+        shape, _, dtype = np.lib.format.read_array_header_1_0(fp)
     elif version == (2, 0):
-        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+        shape, _, dtype = np.lib.format.read_array_header_2_0(fp)
     else:
         raise PolicyFileError(f"array {name}: unsupported .npy version {version}")
     if dtype.hasobject or dtype.kind != "f" or dtype.itemsize not in (4, 8):
