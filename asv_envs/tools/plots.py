@@ -110,18 +110,27 @@ def _ship_colors(n: int) -> list:
     return [cmap(i / n) for i in range(n)]
 
 
-def _new_figure(width_in: float, height_in: float) -> Figure:
-    """Create a pyplot-free figure with an Agg canvas attached.
+def _new_figure(width_in: float, height_in: float, hspace: float = 0.08, top: float = 0.35) -> Figure:
+    """Create a pyplot-free figure with an Agg canvas attached and fixed margins.
+
+    Fixed margins (in inches, sized for the tick labels, y labels and title
+    these figures carry) replace constrained layout, which measured every text
+    extent again on each save and was about half of the drawing time.
 
     Args:
         width_in: figure width in inches.
         height_in: figure height in inches.
+        hspace: vertical gap between stacked axes (fraction of the mean axes height).
+        top: top margin in inches (title space).
 
     Returns:
         A :class:`~matplotlib.figure.Figure` ready for ``savefig``.
     """
-    fig = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
     FigureCanvasAgg(fig)
+    left, right, bottom = 0.9, 0.15, 0.5  # [in]
+    fig.subplots_adjust(left=left / width_in, right=1.0 - right / width_in, bottom=bottom / height_in,
+                        top=1.0 - top / height_in, hspace=hspace)
     return fig
 
 
@@ -575,7 +584,7 @@ def _fig7_distances(traj: Mapping, rad: dict, path: pathlib.Path) -> pathlib.Pat
     obstacles = _obstacles(traj)
     colors = _ship_colors(n)
 
-    fig = _new_figure(9.0, 10.5)
+    fig = _new_figure(9.0, 10.5, hspace=0.16, top=0.65)  # room for the panel titles and suptitle
     axes = _time_axes(fig, 3)
 
     # (a) all pairs

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
+import shutil
 import time
+import uuid
 
 import numpy as np
 
@@ -15,6 +18,11 @@ from ..task.presets import make_scenario
 
 PHASES = ((0.0, 30.0, "convergence"), (30.0, 100.0, "connectivity"), (100.0, 130.0, "cruise"),
           (130.0, 180.0, "obstacles"), (180.0, 210.0, "reshaping"), (210.0, math.inf, "static line"))
+
+SAMPLE_DT = 0.05  # [s] recording interval of simulate()'s default (trajectory.npz rows)
+#: a run may last at most this many times its scenario's duration (peng2020: 2500 s, about 50 MB of arrays);
+#: it bounds memory (7 arrays of duration/SAMPLE_DT x N x 3 floats) and run time (about 1.3 s per 1000 s)
+MAX_DURATION_FACTOR = 10.0
 
 
 def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_dt=0.005, sample_dt=0.05,
@@ -115,12 +123,25 @@ def _progress(total, enabled, desc):
 
 
 def metrics(traj, sc, wall) -> dict:
-    """Safety, formation, observer and force figures of a recorded run (spec section 5)."""
+    """Safety, formation, observer and force figures of a recorded run (spec section 5).
+
+    Args:
+        traj: the arrays of simulate() (t at a fixed sample interval).
+        sc: the Scenario that was run (its duration is the requested one).
+        wall: simulation wall time [s].
+    Returns:
+        dict as in metrics.json. "completed" means the run recorded every sample it
+        was asked for (round(duration / sample interval) steps), i.e. it was not cut
+        short by divergence or termination -- a run shorter than the paper's 250 s
+        is complete if it ran its own requested duration. Figures that the run is
+        too short to have (no sample after 5 s, 30 s or 210 s) are None.
+    """
     t = traj["t"]
     err = np.linalg.norm(traj["eta"][..., :2] - traj["eta_des"][..., :2], axis=-1).max(axis=1)
     after5 = t >= 5.0
     ev = traj["nu"][after5] - traj["nu_hat"][after5]
     ez = traj["zeta"][after5] - traj["zeta_hat"][after5]
+    have5 = bool(after5.any())
     phases = {}
     for a, b, name in PHASES:
         m = (t >= a) & (t < b)
@@ -129,10 +150,13 @@ def metrics(traj, sc, wall) -> dict:
                             "rms_m": float(np.sqrt(np.mean(err[m] ** 2)))}
     i30 = int(np.searchsorted(t, 30.0))
     obst = traj["obstacles"]
+    dt = float(t[1] - t[0]) if len(t) > 1 else SAMPLE_DT  # [s] sample interval
+    planned_steps = int(round(sc.duration / dt))  # as simulate() computes its step count
     out = {
         "scenario": sc.name,
         "duration_s": float(t[-1]),
-        "completed": bool(t[-1] >= sc.duration - 1e-6),
+        "requested_duration_s": float(sc.duration),
+        "completed": bool(len(t) - 1 >= planned_steps),
         "diverged": bool(traj["diverged"]),
         "closest_pair_m": float(traj["min_pair"].min()),
         "collision_radius_R_m": sc.radii.R,
@@ -144,9 +168,11 @@ def metrics(traj, sc, wall) -> dict:
         "formation_error_at_30s_m": float(err[i30]) if i30 < len(err) else None,
         "formation_error_max_after_210s_m": float(err[t >= 210.0].max()) if np.any(t >= 210.0) else None,
         "formation_error_by_phase": phases,
-        "observer_velocity_error_rms_after_5s": [float(x) for x in np.sqrt(np.mean(ev**2, axis=(0, 1)))],
-        "observer_velocity_error_rms_after_5s_total": float(np.sqrt(np.mean(ev**2))),
-        "disturbance_estimate_error_rms_after_5s": [float(x) for x in np.sqrt(np.mean(ez**2, axis=(0, 1)))],
+        "observer_velocity_error_rms_after_5s": ([float(x) for x in np.sqrt(np.mean(ev**2, axis=(0, 1)))]
+                                                 if have5 else None),
+        "observer_velocity_error_rms_after_5s_total": float(np.sqrt(np.mean(ev**2))) if have5 else None,
+        "disturbance_estimate_error_rms_after_5s": ([float(x) for x in np.sqrt(np.mean(ez**2, axis=(0, 1)))]
+                                                    if have5 else None),
         "peak_forces": [float(x) for x in np.abs(traj["tau"]).max(axis=(0, 1))],
         "actuator_limits": list(sc.actuator_limits) if sc.actuator_limits else None,
         "wall_time_s": wall,
@@ -156,6 +182,9 @@ def metrics(traj, sc, wall) -> dict:
 
 def check_claims(m: dict) -> tuple[dict, dict]:
     """The paper's claims (spec section 5) as pass/fail.
+
+    A claim about a time the run did not reach (30 s, 210 s, after 5 s) is left
+    out rather than failed.
 
     Returns:
         (claims, informational): with actuator limits the paper makes only the
@@ -172,7 +201,8 @@ def check_claims(m: dict) -> tuple[dict, dict]:
         checks["formation error < 0.01 m at 30 s"] = m["formation_error_at_30s_m"] < 0.01
     if m["formation_error_max_after_210s_m"] is not None:
         checks["formation error < 0.01 m after 210 s"] = m["formation_error_max_after_210s_m"] < 0.01
-    checks["observer velocity error RMS < 1e-3 m/s after 5 s"] = m["observer_velocity_error_rms_after_5s_total"] < 1e-3
+    if m["observer_velocity_error_rms_after_5s_total"] is not None:
+        checks["observer velocity error RMS < 1e-3 m/s after 5 s"] = m["observer_velocity_error_rms_after_5s_total"] < 1e-3
     safety = ("no pair closer than R", "every edge shorter than R_bar_m", "every ship outside the obstacles",
               "completed without divergence")
     if m["actuator_limits"] is None:
@@ -180,27 +210,134 @@ def check_claims(m: dict) -> tuple[dict, dict]:
     return {k: checks[k] for k in safety}, {k: v for k, v in checks.items() if k not in safety}
 
 
-def reproduce(out_dir, scenario="peng2020", actuator_limits=None, duration=None, progress=True, figures=True):
-    """Run, write trajectory.npz, metrics.json and the paper's Figures 3-8 to out_dir.
+def check_arguments(scenario="peng2020", actuator_limits=None, duration=None):
+    """Validate reproduce()'s run arguments without running or writing anything.
+
+    Args:
+        scenario: preset name or Scenario.
+        actuator_limits: None, or three finite positive limits [N, N, N m].
+        duration: None, or [s] finite, at least SAMPLE_DT (one recorded sample) and at
+            most MAX_DURATION_FACTOR times the scenario's own duration.
+    Returns:
+        the Scenario (before duration/limits are applied).
+    Raises:
+        ValueError / TypeError naming the argument.
+    """
+    sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
+    if duration is not None:
+        if isinstance(duration, bool) or not isinstance(duration, (int, float, np.integer, np.floating)):
+            raise TypeError(f"duration must be a number of seconds or None, got {type(duration).__name__}")
+        d, cap = float(duration), MAX_DURATION_FACTOR * sc.duration
+        if not (math.isfinite(d) and SAMPLE_DT <= d <= cap):
+            raise ValueError(f"duration must be a finite number of seconds from {SAMPLE_DT:g} (one sample) to "
+                             f"{cap:g} ({MAX_DURATION_FACTOR:g} x the scenario's {sc.duration:g} s), got {duration!r}")
+    if actuator_limits is not None:
+        try:
+            lim = np.asarray(actuator_limits, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"actuator_limits must be None or three numbers [N, N, N m], got {actuator_limits!r}") from None
+        if lim.shape != (3,) or not np.all(np.isfinite(lim)) or np.any(lim <= 0):
+            raise ValueError(f"actuator_limits must be three finite positive numbers [N, N, N m], got {actuator_limits!r}")
+    return sc
+
+
+def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
+    """Check that out_dir can become the result directory, without touching the disk.
+
+    It must be absent (its nearest existing ancestor a directory) or an existing
+    directory that is empty, or any directory when overwrite is true.
 
     Returns:
-        the metrics dict (with a "claims" entry of pass/fail checks).
+        out_dir as a Path.
+    Raises:
+        ValueError naming out_dir; OSError if the path cannot even be inspected.
     """
     out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists():
+        if not out.is_dir():
+            raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
+        if not overwrite and next(out.iterdir(), None) is not None:
+            raise ValueError(f"output directory {str(out)!r} is not empty; pass --overwrite (overwrite=True) "
+                             f"to replace it")
+    else:
+        anc = out.absolute().parent
+        while not anc.exists():
+            anc = anc.parent
+        if not anc.is_dir():
+            raise ValueError(f"cannot create output directory {str(out)!r}: {str(anc)!r} is not a directory")
+    return out
+
+
+def _write_atomically(out: pathlib.Path, write, overwrite: bool) -> None:
+    """Fill a fresh directory beside out with write(tmp_dir), then rename it to out.
+
+    Either out ends up holding exactly what write() produced, or (on any error)
+    out is left as it was and the temporary directory is removed.
+    """
+    out = out.resolve() if out.is_symlink() else out.absolute()  # replace the directory, not a link to it
+    parent = out.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp = parent / f".{out.name}.tmp-{tag}"
+    tmp.mkdir()  # same filesystem as out, so the renames below are atomic
+    try:
+        write(tmp)
+        if out.exists():
+            check_output_dir(out, overwrite)  # again: it may have changed while the simulation ran
+            old = parent / f".{out.name}.old-{tag}"
+            os.rename(out, old)
+            try:
+                os.rename(tmp, out)
+            except BaseException:
+                os.rename(old, out)
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def reproduce(out_dir, scenario="peng2020", actuator_limits=None, duration=None, progress=True, figures=True,
+              overwrite=False):
+    """Run, write trajectory.npz, metrics.json and (figures=True) the paper's Figures 3-8 to out_dir.
+
+    Every argument is checked before anything runs or is written (check_arguments,
+    check_output_dir). The files are written into a temporary directory beside
+    out_dir that is then renamed to out_dir, so a failure leaves out_dir as it was.
+
+    Args:
+        out_dir: result directory; must be absent or empty unless overwrite.
+        scenario, actuator_limits, duration: as in simulate() (see check_arguments for the ranges).
+        progress: show a progress bar.
+        figures: also draw fig3..fig8 PNGs (about 1-2 s).
+        overwrite: replace a non-empty out_dir (its old contents are removed).
+    Returns:
+        the metrics dict (with "claims" and "informational" pass/fail entries, as in
+        metrics.json, and "figures", the paths of the written PNGs).
+    """
+    check_arguments(scenario, actuator_limits, duration)
+    out = check_output_dir(out_dir, overwrite)
     traj, wall, sc = simulate(scenario, actuator_limits=actuator_limits, duration=duration, progress=progress)
     if actuator_limits is not None and sc.name == "peng2020":
         sc = sc.replace(name=f"{sc.name} (limits {','.join(f'{x:g}' for x in actuator_limits)})")
-    np.savez_compressed(out / "trajectory.npz", **traj)
     m = metrics(traj, sc, wall)
     m["claims"], m["informational"] = check_claims(m)
-    (out / "metrics.json").write_text(json.dumps(m, indent=2))
-    if figures:
-        from .plots import write_paper_figures
+    names = []
 
-        r = sc.radii
-        m["figures"] = [str(p) for p in write_paper_figures(traj, out, {
-            "R": r.R, "R_bar": r.R_bar, "R_m": r.R_m, "R_bar_m": r.R_bar_m,
-            "R_o": float(sc.obstacles[0, 2]) if len(sc.obstacles) else 6.0,
-            "R_bar_o": float(sc.obstacles[0, 2] + r.obstacle_margin) if len(sc.obstacles) else 7.0})]
+    def write(tmp):
+        np.savez(tmp / "trajectory.npz", **traj)  # uncompressed: 4.4 MB instead of 3.8 MB, 0.15 s faster
+        (tmp / "metrics.json").write_text(json.dumps(m, indent=2))
+        if figures:
+            from .plots import write_paper_figures
+
+            r = sc.radii
+            names.extend(p.name for p in write_paper_figures(traj, tmp, {
+                "R": r.R, "R_bar": r.R_bar, "R_m": r.R_m, "R_bar_m": r.R_bar_m,
+                "R_o": float(sc.obstacles[0, 2]) if len(sc.obstacles) else 6.0,
+                "R_bar_o": float(sc.obstacles[0, 2] + r.obstacle_margin) if len(sc.obstacles) else 7.0}))
+
+    _write_atomically(out, write, overwrite)
+    m["figures"] = [str(out / name) for name in names]
     return m
