@@ -178,33 +178,199 @@ def _cli():
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "asv_envs.tools.cli"]
 
 
-@pytest.mark.parametrize("extra", [[], ["--actuator-limits", "2,2,1.5"]], ids=["nominal", "saturated"])
-def test_cli_reproduce_exit_code_follows_the_claims(tmp_path, extra):
+def _run(*args, timeout=600):
+    return subprocess.run(_cli() + list(args), capture_output=True, text=True, timeout=timeout)
+
+
+def _no_traceback(res):
+    assert "Traceback" not in res.stderr, res.stderr
+
+
+def test_cli_reproduce_passing_run_exits_0_and_writes_figures_only_on_request(tmp_path):
     out = tmp_path / "cli"
-    res = subprocess.run(_cli() + ["reproduce", "peng2020", "--out", str(out), "--duration", "10", "--quiet"] + extra,
-                         capture_output=True, text=True, timeout=600)
-    assert res.returncode in (0, 1), res.stderr
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "10", "--quiet")
+    assert res.returncode == 0, res.stderr
     claims = json.loads((out / "metrics.json").read_text())["claims"]
-    assert res.returncode == (0 if all(claims.values()) else 1)
-    assert (out / "trajectory.npz").exists() and all((out / f).exists() for f in FIGURES)
-    assert "PASS" in res.stdout or "FAIL" in res.stdout
-    assert "closest pair" in res.stdout
+    assert claims and all(claims.values())
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "trajectory.npz"]  # no figures by default
+    assert "closest pair" in res.stdout and "[PASS] completed without divergence" in res.stdout
+    res = _run("reproduce", "peng2020", "--out", str(tmp_path / "fig"), "--duration", "10", "--quiet", "--figures",
+               "--actuator-limits", "2,2,1.5")
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in (tmp_path / "fig").iterdir()) == sorted(FIGURES + ("metrics.json", "trajectory.npz"))
+    assert "6 figures" in res.stdout
 
 
-@pytest.mark.parametrize("limits", ["2,2", "2,2,-1", "a,b,c", "2,2,1.5,1"])
-def test_cli_rejects_bad_actuator_limits(tmp_path, limits):
+def test_cli_failed_claim_exits_1(tmp_path):
+    # with 0.05 N limits the fleet cannot keep up with the leader: an edge stretches beyond R_bar_m = 6 m
+    out = tmp_path / "weak"
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "60", "--quiet",
+               "--actuator-limits", "0.05,0.05,0.05")
+    assert res.returncode == 1, res.stderr
+    _no_traceback(res)
+    with np.load(out / "trajectory.npz") as z:
+        p = z["eta"][..., :2]
+        edge = max(np.linalg.norm(p[:, i] - p[:, j], axis=-1).max() for i, j in z["edges"])
+    assert edge > 6.0  # independent of the package's metrics
+    claims = json.loads((out / "metrics.json").read_text())["claims"]
+    assert claims["every edge shorter than R_bar_m"] is False
+    assert "[FAIL] every edge shorter than R_bar_m" in res.stdout
+
+
+@pytest.mark.parametrize("limits", ["2,2", "2,2,-1", "a,b,c", "2,2,1.5,1", "nan,2,2", "inf,2,2", "2,0,2"])
+def test_cli_rejects_bad_actuator_limits_before_touching_the_disk(tmp_path, limits):
     out = tmp_path / "bad"
-    res = subprocess.run(_cli() + ["reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet",
-                                   f"--actuator-limits={limits}"], capture_output=True, text=True, timeout=300)
-    assert res.returncode != 0
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet", f"--actuator-limits={limits}")
+    assert res.returncode == 2
+    _no_traceback(res)
     assert "actuator-limits" in res.stderr
-    assert not (out / "metrics.json").exists()
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("duration", ["0", "-5", "nan", "inf", "1e12", "2500.1", "0.01", "ten"])
+def test_cli_rejects_bad_durations_before_touching_the_disk(tmp_path, duration):
+    out = tmp_path / "bad"
+    res = _run("reproduce", "peng2020", "--out", str(out), f"--duration={duration}", "--quiet")
+    assert res.returncode == 2, res.stderr
+    _no_traceback(res)
+    assert "duration" in res.stderr
+    assert not out.exists()
 
 
 def test_cli_rejects_an_unknown_paper(tmp_path):
-    res = subprocess.run(_cli() + ["reproduce", "peng2021", "--out", str(tmp_path / "x"), "--duration", "1", "--quiet"],
-                         capture_output=True, text=True, timeout=300)
-    assert res.returncode != 0 and "peng2021" in res.stderr
+    res = _run("reproduce", "peng2021", "--out", str(tmp_path / "x"), "--duration", "1", "--quiet")
+    assert res.returncode == 2 and "peng2021" in res.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_rejects_an_out_that_is_a_file_or_under_a_file(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("keep")
+    for out in (f, f / "sub"):
+        res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet")
+        assert res.returncode == 2, res.stderr
+        _no_traceback(res)
+        assert "not a directory" in res.stderr
+    assert f.read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_cli_refuses_a_non_empty_out_unless_overwrite(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet")
+    assert res.returncode == 2 and "--overwrite" in res.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet", "--overwrite")
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "trajectory.npz"]  # replaced, not merged
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary directory left behind
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert _run("reproduce", "peng2020", "--out", str(empty), "--duration", "1", "--quiet").returncode == 0
+
+
+def test_cli_io_error_while_writing_exits_3_with_one_line_and_leaves_nothing(tmp_path):
+    # a 255-byte name is valid for --out itself, so the checks pass, but the temporary directory
+    # beside it (".<name>.tmp-...") is too long for the filesystem: a real I/O error at write time
+    out = tmp_path / ("x" * 255)
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet")
+    assert res.returncode == 3, (res.stdout, res.stderr)
+    _no_traceback(res)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("asv-envs: error: OSError") and "--debug" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet", "--debug")
+    assert res.returncode == 3 and "Traceback" in res.stderr
+
+
+def test_cli_crash_exits_3_one_line_and_debug_shows_the_traceback(tmp_path, monkeypatch, capsys):
+    import asv_envs.tools.reproduce as rep
+    from asv_envs.tools import cli
+
+    def boom(*a, **k):
+        raise RuntimeError("kernel exploded\nsecond line")
+
+    monkeypatch.setattr(rep, "simulate", boom)
+    argv = ["reproduce", "peng2020", "--out", str(tmp_path / "o"), "--duration", "1", "--quiet"]
+    assert cli.main(argv) == cli.EXIT_ERROR == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "RuntimeError: kernel exploded second line" in err and "Traceback" not in err
+    assert cli.main(argv + ["--debug"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "kernel exploded" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_help_documents_the_exit_codes():
+    res = _run("reproduce", "--help")
+    assert res.returncode == 0
+    text = " ".join(res.stdout.split())
+    for code, what in (("0", "ok"), ("1", "a claim failed"), ("2", "usage error"), ("3", "crash or I/O error")):
+        assert f"{code} {what}" in text, text
+    assert "--overwrite" in text and "--figures" in text and "--debug" in text
+
+
+def test_cli_short_run_is_complete_when_it_ran_its_requested_duration(tmp_path):
+    # 0.07 s rounds to one 0.05 s sample step; nothing diverged, so the run is complete
+    out = tmp_path / "short"
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "0.07", "--quiet")
+    assert res.returncode == 0, res.stdout
+    assert "[PASS] completed without divergence" in res.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["completed"] is True and m["diverged"] is False
+    assert m["duration_s"] == pytest.approx(0.05) and m["requested_duration_s"] == pytest.approx(0.07)
+    # no sample after 5 s: the observer claim is left out, not failed
+    assert m["observer_velocity_error_rms_after_5s_total"] is None
+    assert set(m["claims"]) == {"no pair closer than R", "every edge shorter than R_bar_m",
+                                "every ship outside the obstacles", "completed without divergence"}
+
+
+def test_a_run_cut_short_is_not_complete(short_run):
+    _, traj, wall, sc = short_run  # 40 s requested
+    cut = {k: (v[:400] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == len(traj["t"]) else v)
+           for k, v in traj.items()}  # as if the loop had stopped at 19.95 s
+    m = metrics(cut, sc, wall)
+    assert m["completed"] is False and m["duration_s"] == pytest.approx(19.95)
+    claims, informational = check_claims(m)
+    assert claims["completed without divergence"] is False
+    assert metrics(traj, sc, wall)["completed"] is True
+
+
+@pytest.mark.parametrize("kw, name", [({"duration": math.inf}, "duration"), ({"duration": math.nan}, "duration"),
+                                      ({"duration": 1e12}, "duration"), ({"duration": -1.0}, "duration"),
+                                      ({"actuator_limits": (math.nan, 2, 2)}, "actuator_limits"),
+                                      ({"actuator_limits": (2, 2)}, "actuator_limits")])
+def test_reproduce_validates_before_creating_the_directory(tmp_path, kw, name):
+    out = tmp_path / "a" / "b"
+    with pytest.raises(ValueError, match=name):
+        reproduce(out, progress=False, figures=False, **kw)
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_failed_write_leaves_the_old_results_untouched(tmp_path, monkeypatch):
+    import asv_envs.tools.reproduce as rep
+
+    out = tmp_path / "run"
+    reproduce(out, duration=1.0, progress=False, figures=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real = pathlib.Path.write_text
+
+    def unwritable(self, *a, **k):
+        if self.name == "metrics.json":
+            raise PermissionError(13, "Permission denied", str(self))
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(pathlib.Path, "write_text", unwritable)
+    with pytest.raises(PermissionError):
+        rep.reproduce(out, duration=2.0, progress=False, figures=False, overwrite=True)  # trajectory.npz was written first
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # the temporary directory is gone
+    monkeypatch.undo()
+    m = rep.reproduce(out, duration=2.0, progress=False, figures=False, overwrite=True)
+    with np.load(out / "trajectory.npz") as z:
+        assert z["t"][-1] == pytest.approx(2.0) and m["duration_s"] == pytest.approx(2.0)
 
 
 # ----------------------------------------------------------------------------- the full run

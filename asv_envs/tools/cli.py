@@ -68,7 +68,7 @@ def _print_summary(m):
     if m["closest_obstacle_clearance_m"] is not None:
         print(f"  closest obstacle      {m['closest_obstacle_clearance_m']:.3f} m clearance to the disc")
     for name, ph in m["formation_error_by_phase"].items():
-        print(f"  formation error {name:<13s} {ph['from_s']:5.0f}-{ph['to_s']:5.0f} s: max {ph['max_m']:.4f} m, rms {ph['rms_m']:.4f} m")
+        print(f"  formation error {name:<13s} {ph['from_s']:5.0f}-{ph['to_s']:5.4g} s: max {ph['max_m']:.4f} m, rms {ph['rms_m']:.4f} m")
     if m["observer_velocity_error_rms_after_5s_total"] is not None:
         print(f"  observer velocity error RMS after 5 s: {m['observer_velocity_error_rms_after_5s_total']:.2e} m/s")
     print(f"  peak |tau|: {', '.join(f'{x:.2f}' for x in m['peak_forces'])} (N, N, N m)")
@@ -86,15 +86,16 @@ def _cmd_bench(args):
 
 def _parser():
     fmt = argparse.RawDescriptionHelpFormatter
-    p = argparse.ArgumentParser(prog="asv-envs", description=__doc__, epilog=EXIT_CODES, formatter_class=fmt)
+    p = argparse.ArgumentParser(prog="asv-envs", description=__doc__, formatter_class=fmt,
+                                epilog="reproduce " + EXIT_CODES + "(bench: 0 every speed target met, 1 one missed)")
     sub = p.add_subparsers(dest="cmd", required=True)
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", help="on a crash, print the traceback too")
     r = sub.add_parser("reproduce", parents=[common], formatter_class=fmt, epilog=EXIT_CODES,
                        help="reproduce a paper's simulation (trajectory.npz, metrics.json, optional figures)",
-                       description="Run the paper's simulation and check its claims. Writes trajectory.npz and "
-                                   "metrics.json (and with --figures the paper's Figs 3-8 as PNG) into a "
-                                   "temporary directory beside --out that is then renamed to --out.")
+                       description="Run the paper's simulation and check its claims. Writes trajectory.npz and\n"
+                                   "metrics.json (and with --figures the paper's Figs 3-8 as PNG) into a temporary\n"
+                                   "directory beside --out that is then renamed to --out.")
     r.add_argument("paper", choices=["peng2020"], help="which paper: peng2020")
     r.add_argument("--out", required=True, help="output directory; must be absent or empty unless --overwrite")
     r.add_argument("--overwrite", action="store_true", help="replace a non-empty --out (its old files are removed)")
