@@ -257,18 +257,38 @@ def test_cli_rejects_an_out_that_is_a_file_or_under_a_file(tmp_path):
 
 def test_cli_refuses_a_non_empty_out_unless_overwrite(tmp_path):
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
-    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet")
+    assert _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet", "--figures").returncode == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert len(before) == 8
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "2", "--quiet")
     assert res.returncode == 2 and "--overwrite" in res.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
-    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet", "--overwrite")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # not silently overwritten
+    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "2", "--quiet", "--overwrite")
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "trajectory.npz"]  # replaced, not merged
+    assert json.loads((out / "metrics.json").read_text())["duration_s"] == pytest.approx(2.0)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary directory left behind
     empty = tmp_path / "empty"
     empty.mkdir()
     assert _run("reproduce", "peng2020", "--out", str(empty), "--duration", "1", "--quiet").returncode == 0
+
+
+def test_overwrite_never_replaces_a_directory_that_is_not_an_earlier_result(tmp_path, monkeypatch):
+    other = tmp_path / "home"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    (other / "metrics.json").write_text("{}")
+    res = _run("reproduce", "peng2020", "--out", str(other), "--duration", "1", "--quiet", "--overwrite")
+    assert res.returncode == 2 and "notes.txt" in res.stderr
+    assert sorted(p.name for p in other.iterdir()) == ["metrics.json", "notes.txt"]
+    from asv_envs.tools.reproduce import check_output_dir
+
+    (other / "notes.txt").unlink()
+    monkeypatch.chdir(other)  # an earlier result, but the current directory
+    with pytest.raises(ValueError, match="current directory"):
+        check_output_dir(".", overwrite=True)
+    monkeypatch.chdir(tmp_path)
+    assert check_output_dir(other, overwrite=True) == other  # the same directory, from elsewhere
 
 
 def test_cli_io_error_while_writing_exits_3_with_one_line_and_leaves_nothing(tmp_path):

@@ -97,8 +97,9 @@ def _parser():
                                    "metrics.json (and with --figures the paper's Figs 3-8 as PNG) into a temporary\n"
                                    "directory beside --out that is then renamed to --out.")
     r.add_argument("paper", choices=["peng2020"], help="which paper: peng2020")
-    r.add_argument("--out", required=True, help="output directory; must be absent or empty unless --overwrite")
-    r.add_argument("--overwrite", action="store_true", help="replace a non-empty --out (its old files are removed)")
+    r.add_argument("--out", required=True, help="output directory; must be absent or empty (or see --overwrite)")
+    r.add_argument("--overwrite", action="store_true", help="replace an earlier result in --out (a directory holding only trajectory.npz, metrics.json, "
+                        "fig*.png; those are removed)")
     r.add_argument("--figures", action="store_true", help="also draw the paper's Figs 3-8 as PNG (about 1-2 s more)")
     r.add_argument("--actuator-limits", type=_limits, default=None, metavar="U,V,R",
                    help="clip tau to these finite positive limits [N,N,N m], e.g. 2,2,1.5 "

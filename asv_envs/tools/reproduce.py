@@ -241,11 +241,20 @@ def check_arguments(scenario="peng2020", actuator_limits=None, duration=None):
     return sc
 
 
+def _is_result_file(path: pathlib.Path) -> bool:
+    """True for a file reproduce() writes: trajectory.npz, metrics.json, fig*.png."""
+    return path.is_file() and (path.name in ("trajectory.npz", "metrics.json")
+                               or (path.name.startswith("fig") and path.suffix == ".png"))
+
+
 def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     """Check that out_dir can become the result directory, without touching the disk.
 
     It must be absent (its nearest existing ancestor a directory) or an existing
-    directory that is empty, or any directory when overwrite is true.
+    empty directory. With overwrite it may also be an earlier result directory:
+    one holding only files reproduce() writes (trajectory.npz, metrics.json,
+    fig*.png), so that a mistyped --out (a home or source directory) is never
+    deleted; the current directory is never replaced.
 
     Returns:
         out_dir as a Path.
@@ -256,9 +265,20 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     if out.exists():
         if not out.is_dir():
             raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
-        if not overwrite and next(out.iterdir(), None) is not None:
+        entries = list(out.iterdir())
+        if entries and not overwrite:
             raise ValueError(f"output directory {str(out)!r} is not empty; pass --overwrite (overwrite=True) "
-                             f"to replace it")
+                             f"to replace an earlier result there")
+        if entries:
+            other = sorted(e.name for e in entries if not _is_result_file(e))
+            if other:
+                raise ValueError(f"output directory {str(out)!r} holds files reproduce does not write "
+                                 f"({', '.join(other[:5])}{', ...' if len(other) > 5 else ''}); "
+                                 f"refusing to replace it even with --overwrite")
+            cwd, real = pathlib.Path.cwd().resolve(), out.resolve()
+            if cwd == real or real in cwd.parents:
+                raise ValueError(f"output directory {str(out)!r} is or contains the current directory; "
+                                 f"refusing to replace it")
     else:
         anc = out.absolute().parent
         while not anc.exists():
@@ -312,7 +332,7 @@ def reproduce(out_dir, scenario="peng2020", actuator_limits=None, duration=None,
         scenario, actuator_limits, duration: as in simulate() (see check_arguments for the ranges).
         progress: show a progress bar.
         figures: also draw fig3..fig8 PNGs (about 1-2 s).
-        overwrite: replace a non-empty out_dir (its old contents are removed).
+        overwrite: replace an earlier result in out_dir (see check_output_dir; its old files are removed).
     Returns:
         the metrics dict (with "claims" and "informational" pass/fail entries, as in
         metrics.json, and "figures", the paths of the written PNGs).
