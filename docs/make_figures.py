@@ -31,8 +31,8 @@ def frame():
 if __name__ == "__main__":
     OUT.mkdir(parents=True, exist_ok=True)
     frame()
-    reproduce(OUT / "peng2020", progress=False)
-    reproduce(OUT / "peng2020-saturated", actuator_limits=(2.0, 2.0, 1.5), progress=False)
+    reproduce(OUT / "peng2020", progress=False, overwrite=True)
+    reproduce(OUT / "peng2020-saturated", actuator_limits=(2.0, 2.0, 1.5), progress=False, overwrite=True)
     for p in OUT.rglob("trajectory.npz"):
         p.unlink()  # keep the repository small; the figures and metrics stay
     print("wrote", sorted(str(p.relative_to(OUT.parent)) for p in OUT.rglob("*.png")))

@@ -14,7 +14,6 @@ from asv_envs.control import ControlParams, ObserverBackstepping, control_law, c
 from asv_envs.core.actuation import actuate_force
 from asv_envs.core.state import FleetTask as asv_task
 from asv_envs.core.state import LawParams, zero_state
-from asv_envs.task.guidance import PATH_LEN
 from asv_envs.dynamics import PRESETS
 from asv_envs.sim.fleet_sim import FleetSim
 from asv_envs.scenarios import Formation, Path, Radii, make_scenario
