@@ -212,8 +212,12 @@ def test_random_scenario_fleet_size(n):
 
 
 def test_random_scenario_rejects_fleet_size():
-    with pytest.raises(ValueError, match="n_vessels"):
-        random_scenario(seed=0, n_vessels=17)
+    # the first release refused n_vessels > 16; fleets of any size up to MAX_VESSELS are served now
+    from asv_envs.task.random_scenario import MAX_VESSELS
+
+    for bad in (0, -3, MAX_VESSELS + 1):
+        with pytest.raises(ValueError, match="n_vessels"):
+            random_scenario(seed=0, n_vessels=bad)
 
 
 # ----------------------------------------------------------------------------- validation
@@ -303,3 +307,333 @@ def test_gauss_markov_step_is_stationary_with_the_right_correlation():
     phi = math.exp(-dt / tau_c)
     corr = np.mean(b0 * b1, axis=0) / sigma**2
     np.testing.assert_allclose(corr, phi, atol=0.01)
+
+
+# ----------------------------------------------------------------------------- fleets of any size
+
+import hashlib  # noqa: E402
+
+from asv_envs.core.dynamics import CYBERSHIP2_LIMITS  # noqa: E402
+from asv_envs.task import random_scenario as rs_module  # noqa: E402
+from asv_envs.task.formations import ALL_FAMILIES, FAMILIES, formation_offsets  # noqa: E402
+from asv_envs.task.guidance import path_eval  # noqa: E402
+
+
+def _reference_family_offsets(family, n):
+    """The first release's `_family_offsets`, copied verbatim (the reference of bit-identity)."""
+    if family == "line":
+        pts = [(0.0, k - (n - 1) / 2) for k in range(n)]
+    elif family == "wedge":
+        pts = [(0.0, 0.0)]
+        for k in range(1, n):
+            side = 1 if k % 2 else -1
+            rank = (k + 1) // 2
+            pts.append((-rank * 0.8, side * rank * 0.8))
+    elif family == "diamond":
+        base = [(0, 0), (-1, 1), (-1, -1), (-2, 0), (-2, 2), (-2, -2), (-3, 1), (-3, -1)]
+        pts = [(0.8 * x, 0.8 * y) for x, y in base[:n]]
+    elif family == "circle":
+        rad = 0.5 / math.sin(math.pi / n) if n > 1 else 0.0
+        pts = [(rad * math.cos(2 * math.pi * k / n), rad * math.sin(2 * math.pi * k / n)) for k in range(n)]
+    return np.array(pts, dtype=np.float64)
+
+
+def _reference_random_scenario(seed=None, n_vessels=None, rng=None):
+    """The first release's `random_scenario` (n <= 8), copied verbatim but for the error type."""
+    rng = np.random.default_rng(seed) if rng is None else rng
+    radii = Radii()
+    for _ in range(1000):
+        n = int(rng.integers(3, 9)) if n_vessels is None else int(n_vessels)
+        family = FAMILIES[int(rng.integers(len(FAMILIES)))]
+        heading = rng.uniform(-math.pi, math.pi)
+        c, s = math.cos(heading), math.sin(heading)
+        local = _reference_family_offsets(family, n)
+        local = local[rng.permutation(n)] if n > 1 else local
+        pts = np.stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1]], axis=1)
+        pts -= pts[0]
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) if n > 1 else np.zeros((1, 1))
+        w = d * rng.uniform(1.0, 1.6, size=d.shape)
+        w = np.minimum(w, w.T)
+        in_tree, edges = {0}, []
+        while len(in_tree) < n:
+            best = min(((w[i, j], i, j) for i in in_tree for j in range(n) if j not in in_tree))
+            edges.append((best[1], best[2]))
+            in_tree.add(best[2])
+        min_pair = d[np.triu_indices(n, 1)].min() if n > 1 else 1.0
+        max_edge = max((d[i, j] for i, j in edges), default=1.0)
+        a_lo, a_hi = 2.4 / min_pair, 4.5 / max_edge
+        if a_lo > a_hi:
+            continue
+        if rng.random() < 0.5:
+            scale, params = "constant", (float(rng.uniform(a_lo, a_hi)), 0.0, 0.0)
+        else:
+            mid, amp = 0.5 * (a_lo + a_hi), 0.5 * (a_hi - a_lo) * rng.uniform(0.3, 1.0)
+            scale, params = "sinusoid", (mid, amp, float(rng.uniform(0.02, 0.08)))
+        formation = Formation(offsets=np.c_[pts, np.zeros(n)], scale=scale, params=params)
+        speed = rng.uniform(0.2, 0.32)
+        u_s = 2.0
+        dvec = (speed / u_s) * np.array([c, s])
+        if rng.random() < 0.5:
+            amplitude, omega = 0.0, 0.0
+        else:
+            wavelength = rng.uniform(50.0, 100.0)
+            amplitude = float(rng.uniform(3.0, 8.0))
+            omega = float(2 * math.pi * (speed / u_s) / wavelength)
+        path = Path(origin=tuple(rng.uniform(-5, 5, size=2)), direction=tuple(dvec), amplitude=amplitude, omega=omega)
+        duration = 150.0
+        n_lead = 1 if n < 4 else int(rng.integers(1, 3))
+        leader = tuple(int(i) for i in rng.choice(n, size=n_lead, replace=False))
+        pp = path.vector()
+        a0 = formation.offsets_at(0.0)
+        x0, y0, psi0 = path_eval(pp, 0.0)[:3]
+        eta_init = np.c_[a0[:, :2] + [x0, y0] + rng.uniform(-1.5, 1.5, size=(n, 2)), psi0 + rng.uniform(-0.8, 0.8, size=n)]
+        p = eta_init[:, :2]
+        dd = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        if n > 1 and dd[np.triu_indices(n, 1)].min() <= radii.R_bar:
+            continue
+        if any(dd[i, j] >= radii.R_m for i, j in edges):
+            continue
+        obstacles = []
+        for _k in range(int(rng.integers(0, 5))):
+            th = rng.uniform(0.25, 0.85) * duration * u_s
+            ox, oy, _, xt, yt, _ = path_eval(pp, th)
+            nrm = np.array([-yt, xt]) / math.hypot(xt, yt)
+            rad = rng.uniform(2.0, 4.5)
+            off = rng.choice([-1.0, 1.0]) * rng.uniform(rad + 3.0, rad + 8.0)
+            obstacles.append([ox + off * nrm[0], oy + off * nrm[1], rad])
+        obstacles = np.array(obstacles).reshape(-1, 3)
+        if len(obstacles) and np.min(np.hypot(p[:, None, 0] - obstacles[None, :, 0], p[:, None, 1] - obstacles[None, :, 1]) - obstacles[None, :, 2]) <= radii.obstacle_margin + 1:
+            continue
+        kind = ("none", "sinusoid", "gauss_markov")[int(rng.integers(3))]
+        dist = Disturbance(kind=kind, scale=float(rng.uniform(0.5, 1.5)),
+                           sigma=tuple(float(x) for x in rng.uniform(0.05, 0.25) * np.array([1.0, 1.0, 0.5])))
+        level = int(rng.integers(3))
+        sensor = Sensor(position_noise=(0.0, 0.005, 0.01)[level], heading_noise=(0.0, 0.0025, 0.005)[level])
+        return Scenario(name="random", edges=tuple(edges), leader=leader, path=path, formation=formation,
+                        initial_eta=eta_init, obstacles=obstacles, radii=radii, u_s=u_s, duration=duration,
+                        disturbance=dist, sensor=sensor, actuator_limits=CYBERSHIP2_LIMITS)
+    raise ValueError("no feasible draw")
+
+
+def _draw_bytes(sc):
+    """Every drawn number of a scenario, exactly (float64 bytes)."""
+    f = lambda xs: np.asarray(xs, dtype=np.float64).tobytes().hex()  # noqa: E731
+    p, dist, sen = sc.path, sc.disturbance, sc.sensor
+    parts = [repr([list(e) for e in sc.edges]), repr(list(sc.leader)), f([*p.origin, *p.direction, p.amplitude, p.omega]),
+             sc.formation.scale, f(sc.formation.params), f(sc.formation.offsets), f(sc.initial_eta), f(sc.obstacles),
+             dist.kind, f([dist.scale, *dist.sigma]), f([sen.position_noise, sen.heading_noise]), f([sc.u_s, sc.duration])]
+    return "|".join(parts)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_formation_offsets_bit_identical_to_the_first_release_for_n_up_to_8(family):
+    for n in range(1, 9):
+        ref = _reference_family_offsets(family, n)
+        got = formation_offsets(family, n)
+        assert got.shape == ref.shape == (n, 2)
+        assert got.tobytes() == ref.tobytes(), (family, n)
+
+
+@pytest.mark.parametrize("n", [None, 1, 2, 3, 4, 5, 6, 7, 8])
+def test_random_scenario_bit_identical_to_the_first_release(n):
+    for seed in range(40):
+        assert _draw_bytes(random_scenario(seed=seed, n_vessels=n)) == _draw_bytes(_reference_random_scenario(seed, n)), seed
+    # successive draws from one Generator (the envs' resets) consume the same numbers
+    rng_a, rng_b = np.random.default_rng(77), np.random.default_rng(77)
+    for _ in range(8):
+        assert _draw_bytes(random_scenario(n_vessels=n, rng=rng_a)) == _draw_bytes(_reference_random_scenario(None, n, rng_b))
+    assert rng_a.bit_generator.state == rng_b.bit_generator.state
+
+
+# sha256 of seeds 0..59 and ten draws from default_rng(2024), computed from the first release's code
+# before formations.py existed (independent of the reference copy above, which shares path_eval etc.)
+FIRST_RELEASE_HASHES = {None: "cd899c67dc622a4e", 1: "ed9fb96d3ee8fd16", 2: "abeee5cbb2e898e8", 3: "2a9089c3a631f9da",
+                        4: "2d79741736baff24", 5: "b03dd964c0a67243", 6: "fc2510181fd576a1", 7: "738625bf14713782",
+                        8: "86ee9a10b57dcc3c"}
+
+
+@pytest.mark.parametrize("n", list(FIRST_RELEASE_HASHES))
+def test_random_scenario_matches_stored_first_release_hashes(n):
+    h = hashlib.sha256()
+    for seed in range(60):
+        h.update(hashlib.sha256(_draw_bytes(random_scenario(seed=seed, n_vessels=n)).encode()).hexdigest().encode())
+    rng = np.random.default_rng(2024)
+    for _ in range(10):
+        h.update(hashlib.sha256(_draw_bytes(random_scenario(n_vessels=n, rng=rng)).encode()).hexdigest().encode())
+    h.update(repr(int(rng.integers(2**62))).encode())
+    assert h.hexdigest()[:16] == FIRST_RELEASE_HASHES[n]
+
+
+def _min_spacing_graph_connected(pts, tol=1e-9):
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    n = len(pts)
+    if n == 1:
+        return True
+    m = d[np.triu_indices(n, 1)].min()
+    adj = d <= m + tol
+    seen, stack = {0}, [0]
+    while stack:
+        for j in np.flatnonzero(adj[stack.pop()]):
+            if int(j) not in seen:
+                seen.add(int(j))
+                stack.append(int(j))
+    return len(seen) == n
+
+
+SPACING = {"line": 1.0, "wedge": 0.8 * math.sqrt(2), "diamond": 0.8 * math.sqrt(2), "circle": 1.0, "grid": 1.0}
+
+
+@pytest.mark.parametrize("family", ALL_FAMILIES)
+def test_formation_offsets_any_size_spacing_and_connectivity(family):
+    for n in [1, 2, 3, 7, 9, 10, 15, 16, 17, 50, 64, 100, 257]:
+        pts = formation_offsets(family, n)
+        assert pts.shape == (n, 2) and pts.dtype == np.float64
+        if n > 1:
+            d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+            assert d[np.triu_indices(n, 1)].min() == pytest.approx(SPACING[family], rel=1e-9), (family, n)
+        # the min-spacing graph is connected: a short-link spanning tree never needs a long edge
+        assert _min_spacing_graph_connected(pts), (family, n)
+
+
+@pytest.mark.parametrize("r", [1, 2, 3, 4, 7])
+def test_diamond_fills_the_l1_diamond_at_square_sizes(r):
+    pts = formation_offsets("diamond", (r + 1) ** 2) / 0.8
+    x, y = np.round(pts[:, 0]).astype(int), np.round(pts[:, 1]).astype(int)
+    np.testing.assert_allclose(pts, np.c_[x, y], atol=1e-12)
+    want = {(u - r, v) for u in range(-r, r + 1) for v in range(-r, r + 1) if abs(u) + abs(v) <= r and (u + v - r) % 2 == 0}
+    assert set(zip(x.tolist(), y.tolist())) == want and len(want) == (r + 1) ** 2
+    # rows front to back; a larger diamond keeps the first release's 8-point prefix
+    assert np.all(np.diff(x) <= 0)
+    np.testing.assert_array_equal(formation_offsets("diamond", 40)[:8], _reference_family_offsets("diamond", 8))
+
+
+def test_grid_hand_values():
+    np.testing.assert_array_equal(formation_offsets("grid", 5),
+                                  [[0, -1], [0, 0], [0, 1], [-1, -1], [-1, 0]])
+    np.testing.assert_array_equal(formation_offsets("grid", 4), [[0, -0.5], [0, 0.5], [-1, -0.5], [-1, 0.5]])
+
+
+def test_formation_offsets_rejects_bad_input():
+    with pytest.raises(ValueError, match="unknown formation family 'star'"):
+        formation_offsets("star", 4)
+    with pytest.raises(ValueError, match="n must be >= 1"):
+        formation_offsets("line", 0)
+    with pytest.raises(TypeError, match="n must be an integer"):
+        formation_offsets("line", 2.0)
+
+
+def _old_prim(w):
+    n = len(w)
+    in_tree, edges = {0}, []
+    while len(in_tree) < n:
+        best = min(((w[i, j], i, j) for i in in_tree for j in range(n) if j not in in_tree))
+        edges.append((best[1], best[2]))
+        in_tree.add(best[2])
+    return edges
+
+
+def test_spanning_tree_equals_the_first_release_loop_including_ties():
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n = int(rng.integers(1, 14))
+        if trial % 2:  # heavy ties: small integer weights
+            w = rng.integers(0, 3, size=(n, n)).astype(float)
+        else:
+            w = rng.uniform(0, 10, size=(n, n))
+        w = np.minimum(w, w.T)
+        assert rs_module.spanning_tree(w) == _old_prim(w), trial
+
+
+def test_spanning_tree_is_minimal():
+    # total weight equals scipy-free Kruskal on random points
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        n = int(rng.integers(2, 60))
+        x = rng.normal(size=(n, 2))
+        w = np.linalg.norm(x[:, None] - x[None], axis=-1)
+        edges = rs_module.spanning_tree(w)
+        parent = list(range(n))
+
+        def find(a):
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        total = 0.0
+        for k in np.argsort(w[np.triu_indices(n, 1)], kind="stable"):
+            i, j = np.triu_indices(n, 1)[0][k], np.triu_indices(n, 1)[1][k]
+            if find(i) != find(j):
+                parent[find(i)] = find(j)
+                total += w[i, j]
+        assert len(edges) == n - 1
+        assert sum(w[i, j] for i, j in edges) == pytest.approx(total, rel=1e-12)
+
+
+def _assert_feasible(sc, n):
+    assert sc.n_vessels == n
+    assert len(sc.edges) == n - 1
+    assert _reachable_from_leader(n, sc.edges, sc.leader) == set(range(n))
+    p = sc.initial_eta[:, :2]
+    d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+    if n > 1:
+        assert d[np.triu_indices(n, 1)].min() > sc.radii.R_bar
+    assert all(d[i, j] < sc.radii.R_m for i, j in sc.edges)
+    for ox, oy, rad in sc.obstacles:
+        assert np.hypot(p[:, 0] - ox, p[:, 1] - oy).min() - rad > sc.radii.obstacle_margin + 1
+    assert len(sc.obstacles) <= 4
+    assert sc.formation.offsets.shape == (n, 3)
+    # the formation at t = 0 is the jittered start's centre: each start within the 1.5 m jitter box
+    a0 = sc.formation.offsets_at(0.0)[:, :2]
+    x0, y0 = path_eval(sc.path.vector(), 0.0)[:2]
+    assert np.abs(p - a0 - [x0, y0]).max() <= 1.5
+
+
+@pytest.mark.parametrize("n", [9, 12, 16, 17, 33, 64, 128, 256])
+def test_random_scenario_large_fleets_are_feasible(n):
+    draws = []
+    for seed in range(6 if n <= 64 else 2):
+        sc = make_scenario("random", seed=seed, n_vessels=n)
+        _assert_feasible(sc, n)
+        assert _fields(random_scenario(seed=seed, n_vessels=n)) == _fields(sc)  # deterministic
+        draws.append(sc.initial_eta.tobytes())
+    assert len(set(draws)) == len(draws)  # seeds differ
+
+
+def test_random_scenario_scale_bounds_hold_for_every_family_at_large_n():
+    # scale bounds a_lo = 2.4 / min pair <= a_hi = 4.5 / max edge for every family at large N:
+    # the formation's scaled closest pair is >= 2.4 m and its longest tree edge <= 4.5 m
+    rng = np.random.default_rng(11)
+    for family in ALL_FAMILIES:
+        for n in [9, 40, 200]:
+            pts = formation_offsets(family, n)
+            d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+            for _ in range(3):
+                w = d * rng.uniform(1.0, 1.6, size=d.shape)
+                edges = rs_module.spanning_tree(np.minimum(w, w.T))
+                ratio = max(d[i, j] for i, j in edges) / d[np.triu_indices(n, 1)].min()
+                assert ratio <= 1.6 + 1e-9 < 4.5 / 2.4, (family, n)
+
+
+@pytest.mark.parametrize("n", [np.int64(12), np.int32(5), 1])
+def test_random_scenario_accepts_numpy_integers(n):
+    assert random_scenario(seed=3, n_vessels=n).n_vessels == int(n)
+
+
+@pytest.mark.parametrize("bad, exc", [(True, TypeError), (2.7, TypeError), (5.0, TypeError), ("5", TypeError),
+                                      (np.float64(4), TypeError), (0, ValueError), (-1, ValueError)])
+def test_random_scenario_validates_n_vessels(bad, exc):
+    with pytest.raises(exc, match="n_vessels"):
+        random_scenario(seed=0, n_vessels=bad)
+    with pytest.raises(exc, match="n_vessels"):
+        make_scenario("random", seed=0, n_vessels=bad)
+
+
+def test_random_scenario_bounded_redraws_raise_naming_the_reason(monkeypatch):
+    monkeypatch.setattr(rs_module, "MAX_ATTEMPTS", 15)
+    monkeypatch.setattr(rs_module, "_JITTER", 40.0)  # starts scattered over 80 m: edges break
+    with pytest.raises(ValueError, match=r"n_vessels=5 in 15 attempts.*R_"):
+        random_scenario(seed=0, n_vessels=5)
+    monkeypatch.setattr(rs_module, "_VESSEL_TRIES", 2)
+    with pytest.raises(ValueError, match=r"n_vessels=40 in 15 attempts.*not placeable in 2 jitter draws"):
+        random_scenario(seed=0, n_vessels=40)
