@@ -268,3 +268,13 @@ def test_property_equal_to_all_pairs(points, cutoff, lattice):
     if lattice:  # snap to a lattice of the cutoff's size: many exact-boundary pairs and duplicates
         xy = np.round(xy / cutoff / 1e5) * cutoff
     _check_all(xy, cutoff)
+
+
+@pytest.mark.parametrize("cutoff, xi, xj", [(0.1, 999700.4, 999700.4999999999), (0.3, 999100.9999999998, 999101.2999999997),
+                                              (1.3, 996101.9, 996103.2), (2.0 / 3, 998001.3333333331, 998001.9999999998)])
+def test_cell_size_margin_catches_rounding_at_cell_edges(cutoff, xi, xj):
+    # found by search: with cells of exactly the cutoff, (x - x_min) / h rounds x_i and x_j (closer than
+    # the cutoff) into cells two apart; the module's cells are larger by a relative 1e-6 + 4 ulp
+    xy = np.array([[-1e6, 0.0], [xi, 0.0], [xj, 0.0]])
+    assert (xj - xi) ** 2 < cutoff**2 and math.floor((xj + 1e6) / cutoff) - math.floor((xi + 1e6) / cutoff) == 2
+    assert _check_all(xy, cutoff) == [[], [2], [1]]
