@@ -38,8 +38,16 @@ def _brute_rows(xy, cutoff):
 
 
 def _check_all(xy, cutoff, cells=None):
-    """Every query of the module equals the all-pairs computation exactly."""
+    """Every query of the module equals the all-pairs computation exactly (cell list and scan)."""
     xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+    if cells is None:
+        rows = _check_one(xy, cutoff, make_cells(len(xy), brute_max=0))  # always the cell list
+        assert _check_one(xy, cutoff, make_cells(len(xy), brute_max=len(xy))) == rows  # always the scan
+        return rows
+    return _check_one(xy, cutoff, cells)
+
+
+def _check_one(xy, cutoff, cells):
     n = len(xy)
     rows = _brute_rows(xy, cutoff)
     s = _s(xy)
@@ -48,7 +56,6 @@ def _check_all(xy, cutoff, cells=None):
     assert off.shape == (n + 1,) and off[0] == 0
     assert [idx[off[i]:off[i + 1]].tolist() for i in range(n)] == rows
     # pairs i < j in (i, j) order
-    cells = make_cells(n) if cells is None else cells
     want = [(i, j) for i in range(n) for j in rows[i] if j > i]
     oi, oj = np.full(len(want) + 3, -1, np.int64), np.full(len(want) + 3, -1, np.int64)
     assert pairs_within(xy, cutoff, cells, oi, oj) == len(want)
@@ -101,7 +108,7 @@ def test_duplicates_and_a_single_cell():
 
 
 def _built(xy, cutoff):
-    c = make_cells(len(xy))
+    c = make_cells(len(xy), brute_max=0)
     build_cells(np.asarray(xy, dtype=np.float64), cutoff, c)
     return c
 
@@ -154,13 +161,13 @@ def test_tiny_hash_table_still_exact():
     # 2 buckets for 150 points: nearly every cell collides; stored cell coordinates reject strangers
     rng = np.random.default_rng(2)
     xy = rng.uniform(-30, 30, size=(150, 2))
-    tiny = Cells(np.zeros((150, 2), np.int64), np.zeros(3, np.int64), np.zeros(150, np.int64), np.zeros(5))
+    tiny = Cells(np.zeros((150, 2), np.int64), np.zeros(3, np.int64), np.zeros(150, np.int64), np.zeros(6))
     _check_all(xy, 3.0, cells=tiny)
 
 
 def test_workspace_reuse_smaller_query_cutoff_and_errors():
     rng = np.random.default_rng(6)
-    cells = make_cells(300)
+    cells = make_cells(300)  # builds of 40, 0, 1 points scan; 300 and 120 use the cells
     nbr = np.zeros(300, np.int64)
     for n in (300, 40, 0, 1, 120):
         xy = rng.uniform(-15, 15, size=(n, 2))
@@ -187,7 +194,7 @@ def test_output_overflow_counts_and_retries():
     rng = np.random.default_rng(3)
     xy = rng.uniform(0, 10, size=(80, 2))
     rows = _brute_rows(xy, 3.0)
-    cells = make_cells(80)
+    cells = make_cells(80, brute_max=0)
     pairs = sum(len(r) for r in rows) // 2
     oi, oj = np.zeros(5, np.int64), np.zeros(5, np.int64)
     assert pairs_within(xy, 3.0, cells, oi, oj) == pairs > 5
@@ -252,8 +259,10 @@ def test_collision_sums_inside_a_kernel_are_bit_identical_to_all_pairs():
         xy = rng.uniform(-1, 1, size=(n, 2)) * 2.2 * math.sqrt(n)
         a, b = np.zeros((n, 2)), np.zeros((n, 2))
         _repulsive_sums_all_pairs(xy, 1.0, 2.0, a)
-        _repulsive_sums_cells(xy, 1.0, 2.0, make_cells(n), np.zeros(n, np.int64), b)
-        assert a.tobytes() == b.tobytes()
+        for brute_max in (0, 32):
+            b[:] = np.nan
+            _repulsive_sums_cells(xy, 1.0, 2.0, make_cells(n, brute_max), np.zeros(n, np.int64), b)
+            assert a.tobytes() == b.tobytes()
         assert n < 16 or np.count_nonzero(a) > 0  # the band R < |p| < R_bar is populated
 
 
@@ -278,3 +287,11 @@ def test_cell_size_margin_catches_rounding_at_cell_edges(cutoff, xi, xj):
     xy = np.array([[-1e6, 0.0], [xi, 0.0], [xj, 0.0]])
     assert (xj - xi) ** 2 < cutoff**2 and math.floor((xj + 1e6) / cutoff) - math.floor((xi + 1e6) / cutoff) == 2
     assert _check_all(xy, cutoff) == [[], [2], [1]]
+
+
+def test_make_cells_validates():
+    with pytest.raises(ValueError, match="n_max"):
+        make_cells(-1)
+    with pytest.raises(ValueError, match="brute_max"):
+        make_cells(4, brute_max=2.5)
+    assert make_cells(0).start.shape == (3,) and make_cells(5).start.shape == (17,)

@@ -4,7 +4,9 @@ Points are bucketed into square cells a little larger than the cutoff; a pair cl
 cutoff always lies in the same or adjacent cells, so a query visits the 3 x 3 cells around a
 point. Cells are hashed into a table of 2N (a power of two) buckets, so memory and build time are
 O(N) however spread the points are (two clusters 1e6 m apart cost the same as one); hash
-collisions only add candidates, which are rejected on their stored cell coordinates.
+collisions only add candidates, which are rejected on their stored cell coordinates. Fleets of at
+most `brute_max` points (default 32, where visiting 9 hashed cells costs more than a scan) skip
+the cells: queries scan all points, with the same results.
 
 The predicate, everywhere in this module: j is a neighbour of i (j != i) when
 
@@ -44,7 +46,9 @@ class Cells(NamedTuple):
     cell: (N_max, 2) int64 -- cell coordinates of each point (>= 0)
     start: (M + 1,) int64 -- bucket b holds items[start[b]:start[b + 1]]; M a power of two >= 2 N_max
     items: (N_max,) int64 -- point indices grouped by bucket, ascending within a bucket
-    geom: (5,) float64 -- cell size h [m], x_min, y_min [m], build cutoff [m], number of points
+    geom: (6,) float64 -- cell size h [m], x_min, y_min [m], build cutoff [m], number of points N,
+        brute_max: with N <= brute_max the build only records N and queries scan all j (cheaper
+        than 9 hashed cells for small fleets; same results)
     """
 
     cell: np.ndarray
@@ -58,12 +62,24 @@ def table_size(n_max: int) -> int:
     return 1 << max(1, (2 * max(1, int(n_max)) - 1).bit_length())
 
 
-def make_cells(n_max: int) -> Cells:
-    """Allocate a `Cells` workspace for up to n_max points (reusable across builds)."""
-    if isinstance(n_max, bool) or not isinstance(n_max, (int, np.integer)) or n_max < 0:
-        raise ValueError(f"make_cells: n_max must be a non-negative integer, got {n_max!r}")
-    n = max(int(n_max), 0)
-    return Cells(np.zeros((n, 2), np.int64), np.zeros(table_size(n) + 1, np.int64), np.zeros(n, np.int64), np.zeros(5))
+BRUTE_MAX = 32  # default: fleets up to this size are scanned, not hashed (see the module docstring)
+
+
+def make_cells(n_max: int, brute_max: int = BRUTE_MAX) -> Cells:
+    """Allocate a `Cells` workspace for up to n_max points (reusable across builds).
+
+    Args:
+        n_max: largest number of points a build will hold.
+        brute_max: builds of at most this many points skip the cells and queries scan every
+            point (0 forces the cell list, n_max forces the scan).
+    """
+    for name, v in (("n_max", n_max), ("brute_max", brute_max)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"make_cells: {name} must be a non-negative integer, got {v!r}")
+    n = int(n_max)
+    geom = np.zeros(6)
+    geom[5] = brute_max
+    return Cells(np.zeros((n, 2), np.int64), np.zeros(table_size(n) + 1, np.int64), np.zeros(n, np.int64), geom)
 
 
 # cells per axis are capped at 2^30 (the cell grows instead) so floor((x - x_min) / h) is exact to
@@ -95,6 +111,10 @@ def build_cells(xy, cutoff, cells):
         raise ValueError("build_cells: cutoff must be > 0")
     if n > cells.items.shape[0]:
         raise ValueError("build_cells: more points than the workspace holds (make_cells(n_max))")
+    cells.geom[3] = cutoff
+    cells.geom[4] = n
+    if n <= cells.geom[5]:
+        return  # small fleet: queries scan all points
     mask = cells.start.shape[0] - 2  # M - 1
     x_min = math.inf
     y_min = math.inf
@@ -113,8 +133,6 @@ def build_cells(xy, cutoff, cells):
     cells.geom[0] = h
     cells.geom[1] = x_min if n > 0 else 0.0
     cells.geom[2] = y_min if n > 0 else 0.0
-    cells.geom[3] = cutoff
-    cells.geom[4] = n
     for b in range(mask + 2):
         cells.start[b] = 0
     for i in range(n):
@@ -141,11 +159,22 @@ def _gather(xy, cells, i, cutoff, j_min, out):
     """Indices j >= j_min, j != i, with s_ij < cutoff^2 into out[:count], ascending; returns count."""
     if cutoff > cells.geom[3]:
         raise ValueError("neighbour query: cutoff larger than the one the cells were built with")
-    mask = cells.start.shape[0] - 2
     c2 = cutoff * cutoff
     xi, yi = xy[i, 0], xy[i, 1]
-    cx, cy = cells.cell[i, 0], cells.cell[i, 1]
     count = 0
+    n = np.int64(cells.geom[4])
+    if n <= cells.geom[5]:  # scan: ascending by construction
+        for j in range(j_min, n):
+            if j == i:
+                continue
+            dx = xi - xy[j, 0]
+            dy = yi - xy[j, 1]
+            if dx * dx + dy * dy < c2:
+                out[count] = j
+                count += 1
+        return count
+    mask = cells.start.shape[0] - 2
+    cx, cy = cells.cell[i, 0], cells.cell[i, 1]
     for ox in range(-1, 2):
         for oy in range(-1, 2):
             qx, qy = cx + ox, cy + oy
