@@ -176,8 +176,11 @@ def test_workspace_reuse_smaller_query_cutoff_and_errors():
         for i in range(n):  # ... queried with R_bar
             m = neighbours_of(xy, cells, i, 2.0, nbr)
             assert nbr[:m].tolist() == rows[i]
-    with pytest.raises(ValueError, match="cutoff larger"):
-        neighbours_of(xy, cells, 0, 10.5, nbr)
+    # a query above the build cutoff scans (still exact)
+    big = _brute_rows(xy, 25.0)
+    for i in range(len(xy)):
+        m = neighbours_of(xy, cells, i, 25.0, nbr)
+        assert nbr[:m].tolist() == big[i]
     with pytest.raises(ValueError, match="cutoff must be > 0"):
         build_cells(xy, 0.0, cells)
     with pytest.raises(ValueError, match="more points than the workspace"):

@@ -27,7 +27,7 @@ Typical use inside a kernel (one workspace per fleet / per thread; see `make_cel
             ...
 
 A query may use a smaller cutoff than the one the cells were built with (build once with the
-detection radius, query collisions with R_bar); a larger one raises ValueError.
+detection radius, query collisions with R_bar); a larger one is answered by scanning all points.
 Coordinates must be finite (NaN/inf points are not detected).
 """
 
@@ -154,16 +154,16 @@ def build_cells(xy, cutoff, cells):
     cells.start[0] = 0
 
 
-@njit(cache=True)
+# The queries are inlined into the caller's loop and never raise (a `raise` there measured much
+# slower); a cutoff above the build cutoff is answered by the scan instead.
+@njit(cache=True, inline="always")
 def _gather(xy, cells, i, cutoff, j_min, out):
     """Indices j >= j_min, j != i, with s_ij < cutoff^2 into out[:count], ascending; returns count."""
-    if cutoff > cells.geom[3]:
-        raise ValueError("neighbour query: cutoff larger than the one the cells were built with")
     c2 = cutoff * cutoff
     xi, yi = xy[i, 0], xy[i, 1]
     count = 0
     n = np.int64(cells.geom[4])
-    if n <= cells.geom[5]:  # scan: ascending by construction
+    if n <= cells.geom[5] or cutoff > cells.geom[3]:  # scan: ascending by construction
         for j in range(j_min, n):
             if j == i:
                 continue
@@ -196,13 +196,14 @@ def _gather(xy, cells, i, cutoff, j_min, out):
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def neighbours_of(xy, cells, i, cutoff, out):
     """Neighbours of point i: every j != i with |p_i - p_j| < cutoff, ascending.
 
     Args:
         xy: (N, 2) positions [m] the cells were built from; cells: built `Cells`.
-        i: point index; cutoff: radius [m] <= the build cutoff.
+        i: point index; cutoff: radius [m]; above the build cutoff the query scans all points
+            (correct, O(N)).
         out: (>= N - 1,) int64 scratch; out[:count] receives the indices.
     Returns:
         count.
@@ -261,12 +262,12 @@ def neighbour_csr(xy, cutoff, cells, offsets, indices):
     return offsets[n]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def nearest_k_within(xy, cells, i, cutoff, k, scratch, out_idx, out_s):
     """The (at most) k nearest j != i with |p_i - p_j| < cutoff, nearest first (ties: lower index).
 
     Args:
-        xy: (N, 2) positions [m]; cells: built `Cells`; i: point; cutoff [m] <= build cutoff; k >= 0.
+        xy: (N, 2) positions [m]; cells: built `Cells`; i: point; cutoff [m] (as `neighbours_of`); k >= 0.
         scratch: (>= N - 1,) int64 workspace.
         out_idx: (>= k,) int64 indices; out_s: (>= k,) float64 squared distances s [m^2].
     Returns:
