@@ -13,6 +13,7 @@ from asv_envs.core.neighbours import (
     Cells,
     build_cells,
     make_cells,
+    make_fleet_cells,
     min_pair_distance,
     min_pair_within,
     nearest_k_within,
@@ -298,3 +299,24 @@ def test_make_cells_validates():
     with pytest.raises(ValueError, match="brute_max"):
         make_cells(4, brute_max=2.5)
     assert make_cells(0).start.shape == (3,) and make_cells(5).start.shape == (17,)
+
+
+@njit(cache=True)
+def _fleet_counts(xy, cutoff, ws, nbr, out):
+    for f in range(xy.shape[0]):
+        cells = Cells(ws.cell[f], ws.start[f], ws.items[f], ws.geom[f])
+        build_cells(xy[f], cutoff, cells)
+        for i in range(xy.shape[1]):
+            out[f, i] = neighbours_of(xy[f], cells, i, cutoff, nbr[f])
+
+
+@pytest.mark.parametrize("n", [5, 100])
+def test_fleet_workspaces_inside_a_kernel(n):
+    rng = np.random.default_rng(n)
+    xy = rng.uniform(0, 30, (3, n, 2))
+    ws = make_fleet_cells(3, n)
+    assert ws.geom.shape == (3, 6) and np.all(ws.geom[:, 5] == 32) and ws.start.shape == (3, table_size(n) + 1)
+    out = np.zeros((3, n), np.int64)
+    _fleet_counts(xy, 3.0, ws, np.zeros((3, n), np.int64), out)
+    for f in range(3):
+        assert out[f].tolist() == [len(r) for r in _brute_rows(xy[f], 3.0)]

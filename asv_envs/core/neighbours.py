@@ -82,6 +82,15 @@ def make_cells(n_max: int, brute_max: int = BRUTE_MAX) -> Cells:
     return Cells(np.zeros((n, 2), np.int64), np.zeros(table_size(n) + 1, np.int64), np.zeros(n, np.int64), geom)
 
 
+def make_fleet_cells(n_fleets: int, n_max: int, brute_max: int = BRUTE_MAX) -> Cells:
+    """`make_cells` with a leading fleet axis: each field (F, ...); fleet f's workspace inside a
+    kernel is ``Cells(ws.cell[f], ws.start[f], ws.items[f], ws.geom[f])`` (safe under prange)."""
+    one = make_cells(n_max, brute_max)
+    if isinstance(n_fleets, bool) or not isinstance(n_fleets, (int, np.integer)) or n_fleets < 0:
+        raise ValueError(f"make_fleet_cells: n_fleets must be a non-negative integer, got {n_fleets!r}")
+    return Cells(*(np.repeat(a[None], int(n_fleets), axis=0) for a in one))
+
+
 # cells per axis are capped at 2^30 (the cell grows instead) so floor((x - x_min) / h) is exact to
 # ~2^-22 cell; h exceeds the cutoff by a relative 1e-6 plus 4 ulp of the coordinates, more than
 # these roundings, so a pair passing the predicate is never two cells apart.
