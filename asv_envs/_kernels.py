@@ -20,6 +20,7 @@ KERNEL_MODULES = (
     "asv_envs.core.dynamics",
     "asv_envs.core.disturbances",
     "asv_envs.core.actuation",
+    "asv_envs.core.neighbours",
     "asv_envs.core.plant",
     "asv_envs.task.guidance",
     "asv_envs.task.safety",
