@@ -43,6 +43,11 @@ KWARG_DOCS = {
     "sensor_period": ("None", "seconds between pose measurements (sample and hold); None: every control_dt"),
     "disturbance": ("None", '"none", "sinusoid", "gauss_markov" or a dict of `Disturbance` fields'),
     "mismatch": ("None", "(mass scale, damping scale) of the plant; controllers keep the nominal model"),
+    "comm": ("None", 'link model, a dict or `Comm`, e.g. {"period": 0.1, "delay": 0.2, "loss": 0.3, "burst": 4.0, '
+             '"range": 30.0}; None: perfect, instantaneous exchange (the paper)'),
+    "faults": ("None", "list of fault events (dicts, see the README), e.g. "
+               '[{"kind": "actuator", "vessel": 2, "start": 40.0, "effectiveness": [0.5, 0.5, 0.5]}]'),
+    "fault_rate": ("None", 'random scenarios: draw random faults at this rate per vessel [1/s] at every reset'),
     "dt": ("0.1", "agent step [s]"),
     "control_dt": ("0.005", "inner control and physics step [s]; dt must be a multiple"),
     "actuator_limits": ("None", 'None: the scenario\'s limits (none for "peng2020"); "none"; or three numbers [N, N, N m]'),
@@ -100,6 +105,9 @@ class EnvConfig:
     sensor_period: float | None = None
     disturbance: object = None
     mismatch: tuple | None = None
+    comm: object = None
+    faults: object = None
+    fault_rate: float | None = None
     # interface
     dt: float = 0.1
     control_dt: float = 0.005
@@ -152,6 +160,17 @@ class EnvConfig:
         s("disturbance", d)
         if self.mismatch is not None:
             s("mismatch", V.vector("mismatch", self.mismatch, 2, positive=True))
+        from .core.comm import as_comm
+
+        s("comm", as_comm(self.comm))
+        if self.faults is not None:
+            if isinstance(self.faults, (str, bytes, dict)) or not hasattr(self.faults, "__iter__"):
+                raise TypeError(f"faults must be a list of dict events, got {type(self.faults).__name__}")
+            s("faults", tuple(self.faults))  # checked against the scenario (vessels, edges) when it is built
+        if self.fault_rate is not None:
+            if not self.is_random:
+                raise ValueError("fault_rate applies only to scenario='random' (give scheduled faults with faults=[...])")
+            s("fault_rate", V.real("fault_rate", self.fault_rate, nonneg=True))
         s("dt", V.real("dt", self.dt, positive=True))
         s("control_dt", V.real("control_dt", self.control_dt, positive=True))
         lim = self.actuator_limits
@@ -203,6 +222,10 @@ class EnvConfig:
             out["disturbance"] = self.disturbance
         if self.mismatch is not None:
             out["mismatch"] = Mismatch(mass_scale=self.mismatch[0], damping_scale=self.mismatch[1])
+        if self.comm is not None:
+            out["comm"] = self.comm
+        if self.faults is not None:
+            out["faults"] = self.faults
         return out
 
     def _make_first(self) -> Scenario:
@@ -225,6 +248,10 @@ class EnvConfig:
         err = None
         for _ in range(MAX_REDRAWS if ov else 1):
             sc = random_scenario(n_vessels=n, rng=rng)
+            if self.fault_rate:  # seeded random faults of this draw
+                from .task.faults import random_faults
+
+                sc = sc.replace(faults=random_faults(rng, sc.n_vessels, sc.edges, sc.duration, self.fault_rate))
             if not ov:
                 return sc
             try:

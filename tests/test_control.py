@@ -15,7 +15,7 @@ from asv_envs.core.actuation import actuate_force
 from asv_envs.core.state import FleetTask as asv_task
 from asv_envs.core.state import LawParams, zero_state
 from asv_envs.dynamics import PRESETS
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, perfect_net
 from asv_envs.scenarios import Formation, Path, Radii, make_scenario
 
 PNOM = PRESETS["cybership2"].vector()
@@ -179,7 +179,7 @@ def _bundles(eta_m, t, theta, u_s, k, gains, initialised, obst=None):
 def _law(eta_m, t, theta, u_s, k, initialised):
     """The reference law at one instant: (z1, q, nu_c, tau_ref)."""
     st, task, law = _bundles(eta_m, t, theta, u_s, k, k["gains"], initialised)
-    control_law(0, st, task, law)
+    control_law(0, st, task, law, perfect_net())
     return st.z1[0], st.q[0], st.nu_c[0], st.tau_ref[0]
 
 
@@ -268,7 +268,7 @@ def test_control_step_clips_and_advances_observer_and_td_as_the_spec(spec, gains
     lim = np.median(np.abs(rtau), axis=0)  # some vessels saturate, some do not
     st, task, law = _bundles(cfg["eta"], 37.0, 20.0, 2.0, k, k["gains"], True)
     # the residual envs' control instant: law, actuate (unit action scale: the action is the residual force), update
-    control_law(0, st, task, law)
+    control_law(0, st, task, law, perfect_net())
     actuate_force(residual, st.tau_ref[0], True, np.ones(3), np.ones(3), lim, st.tau[0])
     control_update(0, st, law, DT)
     tau_ref, tau = st.tau_ref[0], st.tau[0]

@@ -28,8 +28,8 @@ import math
 from numba import njit
 
 from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, to_earth, wrap
-from ..core.state import (CTRL_LEN, ETA_HAT, NU_HAT, NUC_HAT, NUCD_HAT, R_BAR, R_BAR_M, R_COLLISION, R_M,
-                          R_OBSTACLE_MARGIN, ZETA_HAT)
+from ..core.state import (CTRL_LEN, ETA_HAT, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR, R_BAR_M,
+                          R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT)
 from ..task.guidance import formation_scale, path_eval
 from .params import ControlParams  # noqa: F401  (re-exported: the law's gains)
 from .potentials import connectivity_factor, repulsive_factor
@@ -54,13 +54,18 @@ def _sig(x, a):
 
 
 @njit(cache=True)
-def formation_errors(b, st, task):
-    """z1_i (eq. 22) and q_i = z1_i + R_i^T z3_i (spec section 4) of fleet b from measured poses.
+def formation_errors(b, st, task, net):
+    """z1_i (eq. 22) and q_i = z1_i + R_i^T z3_i (spec section 4) of fleet b.
 
     Reads st.eta_m[b], st.t[b], st.theta[b] and the fleet's task; writes st.z1[b] and
     st.q[b] (N, 3), body frame of each vessel. z3 sums the gradients of the collision
     potential over every other vessel, of the connectivity potential over graph
     neighbours and of the obstacle potential (weight 2) over the obstacles.
+
+    Information: a vessel senses the others' positions (potentials: their measured
+    poses); what it knows of a neighbour for the consensus term, and of theta where
+    a_i0 = 1, is what it *received* (net.links.held) when `net.on`, else the perfect
+    exchange of the paper. Edges incident to a lost vessel are dropped.
     """
     eta_m, adj, a0, base, obst = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b]
     z1, q = st.z1[b], st.q[b]
@@ -69,6 +74,7 @@ def formation_errors(b, st, task):
     x0, y0, psi0, _, _, _ = path_eval(task.path[b], st.theta[b])
     radii = task.radii[b]
     R, Rb, Rm, Rbm, margin = radii[R_COLLISION], radii[R_BAR], radii[R_M], radii[R_BAR_M], radii[R_OBSTACLE_MARGIN]
+    held, lost = net.links.held, net.faults.lost
     for i in range(n):
         ex = 0.0
         ey = 0.0
@@ -81,10 +87,15 @@ def formation_errors(b, st, task):
                 continue
             dx = xi - eta_m[j, 0]
             dy = yi - eta_m[j, 1]
-            if adj[i, j] != 0.0:  # consensus term of eq. (22)
-                ex += adj[i, j] * (dx - (base[i, 0] - base[j, 0]) * a)
-                ey += adj[i, j] * (dy - (base[i, 1] - base[j, 1]) * a)
-                ep += adj[i, j] * wrap(pi_ - eta_m[j, 2] - (base[i, 2] - base[j, 2]) * a)
+            if adj[i, j] != 0.0 and not (net.on and (lost[b, i] or lost[b, j])):  # consensus term of eq. (22)
+                rx, ry, pj = dx, dy, eta_m[j, 2]
+                if net.on:  # what vessel i received from j
+                    rx = xi - held[b, i, j, PK_POSE]
+                    ry = yi - held[b, i, j, PK_POSE + 1]
+                    pj = held[b, i, j, PK_POSE + 2]
+                ex += adj[i, j] * (rx - (base[i, 0] - base[j, 0]) * a)
+                ey += adj[i, j] * (ry - (base[i, 1] - base[j, 1]) * a)
+                ep += adj[i, j] * wrap(pi_ - pj - (base[i, 2] - base[j, 2]) * a)
                 k = connectivity_factor(dx * dx + dy * dy, Rm, Rbm)  # eqs. (5)-(6)
                 zx += k * dx
                 zy += k * dy
@@ -92,6 +103,8 @@ def formation_errors(b, st, task):
             zx += k * dx
             zy += k * dy
         if a0[i] != 0.0:  # leader term of eq. (22)
+            if net.on:  # at the theta vessel i received from the virtual leader
+                x0, y0, psi0, _, _, _ = path_eval(task.path[b], held[b, i, n, PK_THETA])
             ex += a0[i] * (xi - x0 - base[i, 0] * a)
             ey += a0[i] * (yi - y0 - base[i, 1] * a)
             ep += a0[i] * wrap(pi_ - psi0 - base[i, 2] * a)
@@ -114,15 +127,17 @@ def formation_errors(b, st, task):
 
 
 @njit(cache=True)
-def control_law(b, st, task, law):
+def control_law(b, st, task, law, net):
     """Reference law of fleet b at one control instant.
 
     Fills st.z1[b], st.q[b], st.nu_c[b] and st.tau_ref[b] (unclipped) [N, N, N m]
     from the measured poses and the controller state st.ctrl[b]; when
     st.ctrl_init[b] is False the TD is started at nu_c_hat = nu_c, nu_cd_hat = 0
-    (spec section 2) in place.
+    (spec section 2) in place. Neighbours' headings and velocity estimates nu_hat_j
+    (eq. 25) and theta are the received ones when `net.on` (see `formation_errors`).
     """
-    formation_errors(b, st, task)
+    formation_errors(b, st, task, net)
+    held, lost = net.links.held, net.faults.lost
     eta_m, adj, a0, base, cs = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b]
     q, nu_c, tau = st.q[b], st.nu_c[b], st.tau_ref[b]
     u_s = task.u_s[b]
@@ -142,19 +157,27 @@ def control_law(b, st, task, law):
         sy = 0.0
         sp = 0.0
         for j in range(n):
-            if j == i or adj[i, j] == 0.0:
+            if j == i or adj[i, j] == 0.0 or (net.on and (lost[b, i] or lost[b, j])):
                 continue
             a_s += adj[i, j]
-            cj = math.cos(eta_m[j, 2])
-            sj = math.sin(eta_m[j, 2])
-            ux, uy = to_earth(cj, sj, cs[j, NU_HAT], cs[j, NU_HAT + 1])  # R_j nu_hat_j
+            pj, uj, vj, rj = eta_m[j, 2], cs[j, NU_HAT], cs[j, NU_HAT + 1], cs[j, NU_HAT + 2]
+            if net.on:  # what vessel i received from j
+                pj = held[b, i, j, PK_POSE + 2]
+                uj, vj, rj = held[b, i, j, PK_NU_HAT], held[b, i, j, PK_NU_HAT + 1], held[b, i, j, PK_NU_HAT + 2]
+            cj = math.cos(pj)
+            sj = math.sin(pj)
+            ux, uy = to_earth(cj, sj, uj, vj)  # R_j nu_hat_j
             sx += adj[i, j] * (ux + (base[i, 0] - base[j, 0]) * adot)
             sy += adj[i, j] * (uy + (base[i, 1] - base[j, 1]) * adot)
-            sp += adj[i, j] * (cs[j, NU_HAT + 2] + (base[i, 2] - base[j, 2]) * adot)
+            sp += adj[i, j] * (rj + (base[i, 2] - base[j, 2]) * adot)
         if a0[i] != 0.0:  # leader terms: eta_0^theta u_s and eta_0d_dot = 0
+            if net.on:
+                _, _, _, xt, yt, _pt = path_eval(task.path[b], held[b, i, n, PK_THETA])
             sx += a0[i] * (xt * u_s + base[i, 0] * adot)
             sy += a0[i] * (yt * u_s + base[i, 1] * adot)
             sp += a0[i] * (_pt * u_s + base[i, 2] * adot)
+        if a_s == 0.0:  # cut off from every neighbour and the leader (faults): a_s = 1 keeps eq. (25) finite
+            a_s = 1.0
         nq = math.sqrt(q[i, 0] ** 2 + q[i, 1] ** 2 + q[i, 2] ** 2 + delta1 ** 2)
         nu_c[i, 0] = (-k1u * q[i, 0] / nq + c * sx + s * sy) / a_s  # eq. (25)
         nu_c[i, 1] = (-k1v * q[i, 1] / nq - s * sx + c * sy) / a_s
@@ -216,7 +239,7 @@ def control_update(b, st, law, dt):
 
 
 @njit(cache=True)
-def path_update(b, st, task, dt):
+def path_update(b, st, task, net, dt):
     """Path update law of the virtual leader, eq. (27), over one control step dt [s].
 
     vartheta_dot = -lambda (vartheta + mu sum_i a_i0 (eta_0^theta)^T R_i q_i),
@@ -229,7 +252,7 @@ def path_update(b, st, task, dt):
     eta_m, q, a0 = st.eta_m[b], st.q[b], task.a0[b]
     acc = 0.0
     for i in range(eta_m.shape[0]):
-        if a0[i] != 0.0:
+        if a0[i] != 0.0 and not (net.on and net.faults.lost[b, i]):
             c = math.cos(eta_m[i, 2])
             s = math.sin(eta_m[i, 2])
             rqx, rqy = to_earth(c, s, q[i, 0], q[i, 1])  # R_i q_i

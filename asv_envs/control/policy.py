@@ -93,7 +93,7 @@ class ObserverBackstepping:
             st.ctrl[0] = 0.0
             st.ctrl[0, :, ETA_HAT:ETA_HAT + 3] = st.eta_m[0]  # eta_hat(0) = measured eta(0)
         lim = np.minimum(s.task.limits[0], s.task.action_scale[0])  # what the env can apply through a normalised action
-        control_law(0, st, s.task, self._law)  # the same law, stages and bundles as the residual env
+        control_law(0, st, s.task, self._law, s.net)  # the same law, stages and bundles as the residual env
         actuate_force(self._zero, st.tau_ref[0], True, np.zeros(3), s.task.action_scale[0], lim, st.tau[0])
         control_update(0, st, self._law, self.dt)
         st.ctrl_init[0] = True

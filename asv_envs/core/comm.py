@@ -196,11 +196,12 @@ sent, delivered (B, N, S) int64: packets sent on / delivered over each directed 
 """
 
 
-def alloc_links(n_fleets: int, n_vessels: int, capacity: int) -> LinkState:
+def alloc_links(n_fleets: int, n_vessels: int, capacity: int, width: int = 3) -> LinkState:
     """Zeroed LinkState for B fleets of N vessels with C in-flight slots per link.
 
     Args:
         n_fleets: B. n_vessels: N. capacity: C, at least max(c.capacity for each fleet's Comm).
+        width: P, numbers per packet (3: a pose; the simulator sends 6: pose and the observer's nu_hat).
     Returns:
         LinkState (fields as documented there; S = N + 1).
     """
@@ -210,10 +211,10 @@ def alloc_links(n_fleets: int, n_vessels: int, capacity: int) -> LinkState:
     f = np.float64
     return LinkState(
         params=np.zeros((B, COMM_LEN), f), topo=np.zeros((B, N, S), np.bool_),
-        held=np.zeros((B, N, S, 3), f), stamp=np.zeros((B, N, S), f), age=np.zeros((B, N, S), f),
+        held=np.zeros((B, N, S, int(width)), f), stamp=np.zeros((B, N, S), f), age=np.zeros((B, N, S), f),
         next_send=np.zeros((B, S), f), ge_bad=np.zeros((B, N, S), np.bool_),
         slot_on=np.zeros((B, N, S, C), np.bool_), slot_arrive=np.zeros((B, N, S, C), f),
-        slot_stamp=np.zeros((B, N, S, C), f), slot_payload=np.zeros((B, N, S, C, 3), f),
+        slot_stamp=np.zeros((B, N, S, C), f), slot_payload=np.zeros((B, N, S, C, int(width)), f),
         sent=np.zeros((B, N, S), np.int64), delivered=np.zeros((B, N, S), np.int64),
     )
 
@@ -235,8 +236,8 @@ def reset_links(links: LinkState, b: int, comm: Comm, adj, a0, payload0, rng: np
     if comm.capacity > links.slot_on.shape[3]:
         raise ValueError(f"LinkState capacity {links.slot_on.shape[3]} < Comm.capacity {comm.capacity}")
     adj, a0, payload0 = np.asarray(adj), np.asarray(a0), np.asarray(payload0, dtype=np.float64)
-    if adj.shape != (N, N) or a0.shape != (N,) or payload0.shape != (N + 1, 3):
-        raise ValueError(f"reset_links: adj (N, N), a0 (N,), payload0 (N + 1, 3) with N = {N}; "
+    if adj.shape != (N, N) or a0.shape != (N,) or payload0.shape != (N + 1, links.held.shape[3]):
+        raise ValueError(f"reset_links: adj (N, N), a0 (N,), payload0 (N + 1, P) with N = {N}; "
                          f"got {adj.shape}, {a0.shape}, {payload0.shape}")
     links.params[b] = comm.vector()
     topo = np.zeros((N, N + 1), dtype=bool)
@@ -271,7 +272,7 @@ def comm_step(b, links, t, payload, pos, link_up, leader_up, u):
         b: fleet index into `links`.
         links: LinkState (batched), updated in place for fleet b.
         t: current control instant [s].
-        payload: (S, 3) what each sender sends now (S = N + 1; row N the leader's theta, ...).
+        payload: (S, P) what each sender sends now (S = N + 1; row N the leader's theta, ...).
         pos: (N, >=2) true positions x, y [m] for the range check.
         link_up: (N, N) bool, link between vessels i and j up (faults; lost vessels down).
         leader_up: bool, the virtual leader's link up.
@@ -285,6 +286,7 @@ def comm_step(b, links, t, payload, pos, link_up, leader_up, u):
     N = links.topo.shape[1]
     S = N + 1
     C = links.slot_on.shape[3]
+    P = links.held.shape[3]
     for j in range(S):
         if links.next_send[b, j] > t + COMM_EPS:
             continue
@@ -301,7 +303,7 @@ def comm_step(b, links, t, payload, pos, link_up, leader_up, u):
                 up = leader_up
                 if up:
                     links.delivered[b, i, j] += 1
-                    for d in range(3):
+                    for d in range(P):
                         links.held[b, i, j, d] = payload[j, d]
                     links.stamp[b, i, j] = t
                 continue
@@ -334,7 +336,7 @@ def comm_step(b, links, t, payload, pos, link_up, leader_up, u):
                     links.slot_on[b, i, j, c] = True
                     links.slot_arrive[b, i, j, c] = t + delay + extra
                     links.slot_stamp[b, i, j, c] = t
-                    for d in range(3):
+                    for d in range(P):
                         links.slot_payload[b, i, j, c, d] = payload[j, d]
                     break
             # no free slot: the packet is dropped (capacity is sized so this needs > 1e-6 tail jitter)
@@ -350,7 +352,7 @@ def comm_step(b, links, t, payload, pos, link_up, leader_up, u):
                         links.delivered[b, i, j] += 1
                         if links.slot_stamp[b, i, j, c] >= links.stamp[b, i, j]:
                             links.stamp[b, i, j] = links.slot_stamp[b, i, j, c]
-                            for d in range(3):
+                            for d in range(P):
                                 links.held[b, i, j, d] = links.slot_payload[b, i, j, c, d]
             links.age[b, i, j] = t - links.stamp[b, i, j]
 

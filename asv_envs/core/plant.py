@@ -13,17 +13,21 @@ DIVERGENCE_POSITION = 1e6  # [m]
 
 
 @njit(cache=True)
-def plant_step(b, st, task, t, dt):
+def plant_step(b, st, task, net, t, dt):
     """One RK4 step of every vessel of fleet b with tau and w held over dt [s]; True if it diverged.
 
-    w = the scenario's time-varying disturbance at t (the same for every vessel) plus
-    each vessel's slowly varying force st.bias[b, i]; the plant uses the true
-    (possibly mismatched) parameters task.plant[b, i].
+    The plant receives st.tau_plant[b] (the applied force through any actuator fault).
+    w = the scenario's time-varying disturbance at t (the same for every vessel), plus
+    a current step (faults) when `net.on`, plus each vessel's slowly varying force
+    st.bias[b, i]; the plant uses the true (possibly mismatched) parameters task.plant[b, i].
     """
     w0, w1, w2 = 0.0, 0.0, 0.0
     if task.dist_kind[b] == DIST_SINUSOID:
         w0, w1, w2 = sinusoid_force(t, task.dist_scale[b])
-    eta, nu, tau, bias = st.eta[b], st.nu[b], st.tau[b], st.bias[b]
+    if net.on:
+        cur = net.faults.current[b]
+        w0, w1, w2 = w0 + cur[0], w1 + cur[1], w2 + cur[2]
+    eta, nu, tau, bias = st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b]
     bad = False
     for i in range(eta.shape[0]):
         rk4_vessel(eta[i], nu[i], tau[i, 0] + w0 + bias[i, 0], tau[i, 1] + w1 + bias[i, 1],
@@ -35,10 +39,12 @@ def plant_step(b, st, task, t, dt):
 
 
 @njit(cache=True)
-def measure(b, k, st, task, noise):
+def measure(b, k, st, task, net, noise):
     """Pose measurement of fleet b after control step k: sample and hold every meas_every steps.
 
     noise is the pre-drawn (n_inner, B, N, 3) sensor noise, or an empty (0, B, N, 3) array.
+    With faults (`net.on`): a vessel in sensor dropout keeps its last measurement (a GNSS
+    outage), an outlier adds its offset.
     """
     st.meas_count[b] += 1
     if st.meas_count[b] >= task.meas_every[b]:
@@ -46,5 +52,9 @@ def measure(b, k, st, task, noise):
         has_noise = noise.shape[0] > 0
         eta, eta_m = st.eta[b], st.eta_m[b]
         for i in range(eta.shape[0]):
+            if net.on and net.faults.sensor_dropout[b, i]:
+                continue
             for d in range(3):
                 eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
+                if net.on:
+                    eta_m[i, d] += net.faults.outlier[b, i, d]

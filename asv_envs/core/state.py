@@ -56,7 +56,8 @@ class FleetState(NamedTuple):
     q: np.ndarray  # (B, N, 3) z1 + R^T z3 (potential terms)
     nu_c: np.ndarray  # (B, N, 3) virtual control, eqs. (25)-(26)
     tau_ref: np.ndarray  # (B, N, 3) the reference law's unclipped output [N, N, N m]
-    tau: np.ndarray  # (B, N, 3) applied forces [N, N, N m]
+    tau: np.ndarray  # (B, N, 3) applied forces: the clipped command the law and its observer know [N, N, N m]
+    tau_plant: np.ndarray  # (B, N, 3) forces the plant receives (tau through actuator faults; = tau when healthy)
     bias: np.ndarray  # (B, N, 3) slowly varying disturbance force (Gauss-Markov or constant) [N, N, N m]
     eta_des: np.ndarray  # (B, N, 3) formation targets eta_0(theta) + eta_id(t)
     stats: np.ndarray  # (B, N, N_STATS) figures of the last agent step (columns above)
@@ -98,6 +99,26 @@ class StepInputs(NamedTuple):
     active: np.ndarray  # (B,) bool: fleets to advance
 
 
+# packet payload of a vessel over a link: its measured pose, then its observer's nu_hat; the virtual
+# leader (sender N) sends its path variable theta in column PK_THETA
+PK_POSE, PK_NU_HAT, PK_THETA, PACKET_LEN = 0, 3, 0, 6
+
+
+class Net(NamedTuple):
+    """Communication links and faults of every fleet (`asv_envs.core.comm`, `asv_envs.task.faults`).
+
+    on is False when no scenario has a comm model or faults: then every kernel takes the
+    perfect-information path of the paper (the arrays are then tiny placeholders).
+    """
+
+    on: bool
+    links: tuple  # LinkState
+    table: tuple  # FaultTable
+    faults: tuple  # FaultState at the current control instant
+    uniforms: np.ndarray  # (n_inner, B, N, N + 1, 2) pre-drawn uniforms of the link model
+    payload: np.ndarray  # (B, N + 1, PACKET_LEN) scratch: what each sender sends now
+
+
 class StepConfig(NamedTuple):
     n_inner: int  # control steps per agent step
     dt: float  # control step [s]
@@ -110,5 +131,5 @@ def zero_state(B: int, N: int) -> FleetState:
     return FleetState(eta=z((B, N, 3)), nu=z((B, N, 3)), eta_m=z((B, N, 3)), eta_prev=z((B, N, 3)),
                       meas_count=z(B, dtype=np.int64), t=z(B), theta=z(B), vartheta=z(B), ctrl=z((B, N, CTRL_LEN)),
                       ctrl_init=z(B, dtype=np.bool_), z1=z((B, N, 3)), q=z((B, N, 3)), nu_c=z((B, N, 3)),
-                      tau_ref=z((B, N, 3)), tau=z((B, N, 3)), bias=z((B, N, 3)), eta_des=z((B, N, 3)),
+                      tau_ref=z((B, N, 3)), tau=z((B, N, 3)), tau_plant=z((B, N, 3)), bias=z((B, N, 3)), eta_des=z((B, N, 3)),
                       stats=z((B, N, N_STATS)), diverged=z(B, dtype=np.bool_))

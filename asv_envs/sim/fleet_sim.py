@@ -30,6 +30,10 @@ from ..task.observation import OBS_CLIP, kernel_layout, observation_layout, obse
 from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, rewards, weight_vector
 from ..task.safety import accumulate_safety, reset_safety, safety_figures
 from ..task.scenario import Scenario
+from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
+from ..core.state import PACKET_LEN, PK_POSE, Net
+from ..task.faults import KINDS as FAULT_KINDS
+from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
 from .step import advance_parallel, advance_serial, refresh_errors
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
@@ -48,6 +52,12 @@ def resolve_limits(actuator_limits, scenario: Scenario) -> np.ndarray:
     if actuator_limits is None:
         return resolve_limits("scenario", scenario)
     return np.array(va.vector("actuator_limits", actuator_limits, 3, positive=True), dtype=np.float64)
+
+
+def perfect_net() -> Net:
+    """The Net of the paper's perfect information (`on` False; typed placeholder arrays, never read)."""
+    return Net(False, alloc_links(1, 1, 1, PACKET_LEN), compile_faults([], 1, [], rows=1), alloc_fault_state(1, 1),
+               np.zeros((1, 1, 1, 2, 2)), np.zeros((1, 2, PACKET_LEN)))
 
 
 def _ctrl_params(control_params):
@@ -115,9 +125,11 @@ class FleetSim:
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 if parallel is None else bool(parallel)
         self.K = max(self.max_obstacles, max(len(s.obstacles) for s in scenarios))
-        self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual)
-        self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual)
-        self._lay = kernel_layout(self.max_vessels, self.max_obstacles, self.residual)
+        # links and faults: on when any scenario has a comm model or faults (else the paper's perfect exchange)
+        self.links_on = any(s.comm is not None or len(s.faults) > 0 for s in scenarios)
+        self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
+        self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
+        self._lay = kernel_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
         self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual)
         B, N, K = self.B, self.N, self.K
         z = np.zeros
@@ -128,6 +140,16 @@ class FleetSim:
                               meas_every=np.ones(B, dtype=np.int64), duration=z(B))
         self.state = zero_state(B, N)
         self.law = None
+        self._perfect = Comm(period=control_dt)  # links of a scenario with faults but no comm model
+        if self.links_on:
+            cap = max(max((s.comm or self._perfect).capacity for s in scenarios), 4)
+            self._fault_rows = max(16, max(len(s.faults) for s in scenarios))
+            self.net = Net(True, alloc_links(B, N, cap, PACKET_LEN),
+                           stack_fault_tables([compile_faults([], N, [], rows=self._fault_rows)] * B),  # filled per fleet
+                           alloc_fault_state(B, N), np.zeros((self.n_inner, B, N, N + 1, 2)), z((B, N + 1, PACKET_LEN)))
+        else:
+            self.net = perfect_net()
+        self._draw_uniforms = False
         # Python-side noise and Gauss-Markov parameters (drawn here, outside the kernels)
         self._noise_std, self._gm_on = z((B, 3)), z(B, dtype=bool)
         self._gm_sigma, self._gm_tau, self._gm_mean = z((B, 3)), np.ones(B), z((B, 3))
@@ -167,6 +189,17 @@ class FleetSim:
             raise ValueError("all fleets of a FleetSim must share the controller's nominal vessel model "
                              f"(scenario {sc.name!r} uses vessel {sc.vessel!r})")
         plant = params.vector(sc.mismatch.mass_scale, sc.mismatch.damping_scale)
+        table = None
+        if (sc.comm is not None or len(sc.faults) > 0) and not self.links_on:
+            raise ValueError(f"scenario {sc.name!r} has a comm model or faults, but this simulator was built without "
+                             "links (give the first scenario a comm model or faults)")
+        if self.links_on:
+            if len(sc.faults) > self._fault_rows:
+                raise ValueError(f"scenario {sc.name!r} has {len(sc.faults)} fault events; at most {self._fault_rows} fit")
+            if (sc.comm or self._perfect).capacity > self.net.links.slot_on.shape[3]:
+                raise ValueError(f"scenario {sc.name!r}: its comm model needs {sc.comm.capacity} in-flight packets per "
+                                 f"link, more than the {self.net.links.slot_on.shape[3]} this simulator holds")
+            table = compile_faults(list(sc.faults), self.N, sc.edges, seed=0, rows=self._fault_rows)
         d = sc.disturbance
         obst = np.zeros((self.K, 3))
         obst[: len(sc.obstacles)] = sc.obstacles
@@ -184,6 +217,11 @@ class FleetSim:
         self._gm_on[b] = d.kind == "gauss_markov"
         self._gm_sigma[b], self._gm_tau[b], self._gm_mean[b] = d.sigma, d.tau_c, d.bias
         self._noise_std[b] = (sc.sensor.position_noise, sc.sensor.position_noise, sc.sensor.heading_noise)
+        if table is not None:
+            for name, arr in table._asdict().items():
+                getattr(self.net.table, name)[b] = arr[0]
+        self._draw_uniforms = self.links_on and any(
+            s is not None and s.comm is not None and (s.comm.loss > 0 or s.comm.jitter > 0) for s in self.scenarios)
 
     def check_reset_pose(self, name, value):
         """A validated (N, 3) float64 copy of a reset pose or velocity option."""
@@ -204,6 +242,7 @@ class FleetSim:
             sc = self.scenarios[b]
             st.eta[b] = sc.initial_eta if eta is None else eta
             st.nu[b] = sc.initial_nu if nu is None else nu
+            self.task.adj[b], self.task.a0[b] = sc.adjacency, sc.leader_weights  # lost vessels (faults) cut edges
         st.t[fleets] = 0.0
         st.theta[fleets] = 0.0
         st.vartheta[fleets] = 0.0
@@ -227,18 +266,25 @@ class FleetSim:
             st.bias[g] = self._gm_mean[g, None] + self._gm_sigma[g, None] * rng.standard_normal((len(g), self.N, 3))
         for b in fleets:
             st.bias[b] += 0.0 if self._gm_on[b] else self._gm_mean[b]
-        refresh_errors(fleets, st, self.task)
+        if self.links_on:  # every receiver starts holding its neighbours' first measurements (a handshake)
+            for b in fleets:
+                sc = self.scenarios[b]
+                payload0 = np.zeros((self.N + 1, PACKET_LEN))
+                payload0[: self.N, PK_POSE:PK_POSE + 3] = st.eta_m[b]
+                reset_links(self.net.links, b, sc.comm or self._perfect, sc.adjacency, sc.leader_weights, payload0, rng)
+                fault_state_at(b, self.net.table, 0.0, self.net.faults)
+        refresh_errors(fleets, st, self.task, self.net)
         if self.residual:  # the reference law's first output, for the observation
             for b in fleets:
                 ctrl = st.ctrl[b].copy()
-                control_law(b, st, self.task, self.law)
+                control_law(b, st, self.task, self.law, self.net)
                 st.ctrl[b] = ctrl
         self._observe()
         return self.obs
 
     def _observe(self):
         for b in range(self.B):
-            observe_fleet(b, self.state, self.task, self.dt, self._lay, self.obs)
+            observe_fleet(b, self.state, self.task, self.net, self.dt, self._lay, self.obs)
 
     # -- stepping -------------------------------------------------------------------
     def check_action(self, action) -> np.ndarray:
@@ -280,15 +326,17 @@ class FleetSim:
         else:
             noise = self._no_noise
         inp = StepInputs(a, self.residual_scale if self.residual else np.ones(3), noise, active)
+        if self._draw_uniforms:  # the link model's loss and jitter draws of this agent step
+            self.net.uniforms[:] = rng.random(self.net.uniforms.shape)
         kernel = advance_parallel if self.parallel else advance_serial
-        kernel(self._cfg, inp, st, self.task, self.law)
+        kernel(self._cfg, inp, st, self.task, self.law, self.net)
         div = st.diverged & active
         if div.any():  # keep the last finite state (the start of the step) so observations stay finite
             for k, v in snapshot.items():
                 getattr(st, k)[div] = v[div]
             st.eta_m[div] = st.eta_prev[div]
             st.stats[div] = np.nan_to_num(st.stats[div], nan=0.0, posinf=1e3, neginf=-1e3)
-            refresh_errors(np.flatnonzero(div), st, self.task)
+            refresh_errors(np.flatnonzero(div), st, self.task, self.net)
         self._observe()
         return self.obs, *self._rewards(active, theta0)
 
@@ -298,7 +346,7 @@ class FleetSim:
             self._w_src = w
             self._w = weight_vector(w)
         out = self._out
-        rewards(self.state, self.task, self.dt, theta0, active, self._w, out, self.done)
+        rewards(self.state, self.task, self.net, self.dt, theta0, active, self._w, out, self.done)
         terms = {name: out.terms[k].copy() for k, name in enumerate(REWARD_TERMS)}
         terms["formation_error"] = out.terms[len(REWARD_TERMS)].copy()
         terms["collision_flag"], terms["obstacle_flag"], terms["broken_edges"] = (out.flags[0].copy(), out.flags[1].copy(),
@@ -310,6 +358,8 @@ class FleetSim:
         out = {f"state.{k}": v.copy() for k, v in self.state._asdict().items()}
         out.update({f"task.{k}": v.copy() for k, v in self.task._asdict().items()})
         out.update({f"law.{k}": v.copy() for k, v in self.law._asdict().items()})
+        for part in ("links", "table", "faults"):
+            out.update({f"net.{part}.{k}": np.array(v, copy=True) for k, v in getattr(self.net, part)._asdict().items()})
         out.update({k: v.copy() for k, v in vars(self).items() if isinstance(v, np.ndarray)})
         return out
 
@@ -341,4 +391,21 @@ class FleetSim:
             "max_edge_step": stats[:, ST_MAX_EDGE].copy(),
             "saturation": stats[:, ST_SATURATION].copy(),
             "diverged": bool(st.diverged[b]),
+            **(self._link_info(b) if self.links_on else {}),
+        }
+
+    def _link_info(self, b: int) -> dict:
+        """Faults active and what the links delivered (fleet b), fixed keys and shapes."""
+        fs, links = self.net.faults, self.net.links
+        ratio = delivered_ratio(links, b)
+        table = self.net.table
+        t = self.state.t[b]
+        on = (table.kind[b] >= 0) & (table.start[b] <= t + 1e-7) & (t + 1e-7 < table.end[b])
+        return {
+            "faults_active": np.array([bool(np.any(on & (table.kind[b] == k))) for k in range(len(FAULT_KINDS))]),
+            "lost": fs.lost[b].copy(),
+            "sensor_dropout": fs.sensor_dropout[b].copy(),
+            "actuator_effectiveness": fs.eff[b].copy(),
+            "link_age": np.where(links.topo[b], links.age[b], 0.0),
+            "delivered_ratio": float(ratio["total"]) if np.isfinite(ratio["total"]) else 1.0,
         }

@@ -3,10 +3,12 @@
 Each of the `n_inner = dt / control_dt` control steps of one agent step reads like the
 paper's loop:
 
+0. faults and links (only with a comm model or faults): the fault state at t, then
+   every due packet sent and every arrived one delivered (`asv_envs.core.comm`);
 1. law: the reference law on the measured poses (residual mode), else only the
    formation errors q that the path update needs (`asv_envs.control.law`);
 2. actuate: action (and tau_ref) -> applied tau, scaling and clipping in one place
-   (`asv_envs.core.actuation`);
+   (`asv_envs.core.actuation`), then actuator faults -> the force the plant receives;
 3. observer and TD, driven by the applied tau (residual mode);
 4. path update law of the virtual leader, eq. (27);
 5. plant: RK4 with tau and w held (`asv_envs.core.plant`);
@@ -26,7 +28,9 @@ from numba import njit, prange
 from ..control.law import control_law, control_update, formation_errors, path_update
 from ..core.actuation import actuate_force, effort_figures
 from ..core.plant import measure, plant_step
-from ..core.state import ST_EFFORT, ST_SATURATION
+from ..core.comm import comm_step
+from ..core.state import Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
+from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
 from ..task.safety import accumulate_safety, reset_safety
 
@@ -52,7 +56,38 @@ _prefer_workqueue()
 
 
 @njit(cache=True)
-def advance_fleet(b, cfg, inp, st, task, law):
+def links_and_faults(b, k, t, st, task, net):
+    """Stage 0: the fault state at t and the link model's sends and deliveries of fleet b."""
+    fault_state_at(b, net.table, t, net.faults)
+    pay = net.payload[b]
+    n = st.eta.shape[1]
+    for i in range(n):  # a lost vessel leaves the graph for good: its incident edges drop (the reset restores them)
+        if net.faults.lost[b, i]:
+            task.a0[b, i] = 0.0
+            for j in range(n):
+                task.adj[b, i, j] = 0.0
+                task.adj[b, j, i] = 0.0
+    for j in range(n):  # each vessel sends what it measures and its observer's velocity estimate
+        for d in range(3):
+            pay[j, PK_POSE + d] = st.eta_m[b, j, d]
+            pay[j, PK_NU_HAT + d] = st.ctrl[b, j, NU_HAT + d]
+    pay[n, PK_THETA] = st.theta[b]  # the virtual leader sends theta
+    comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])
+
+
+@njit(cache=True)
+def faulty_actuators(b, st, net):
+    """Stage 2b: the force each vessel's actuators deliver (effectiveness, stuck DOFs; lost vessels 0)."""
+    for i in range(st.tau.shape[1]):
+        for d in range(3):
+            if net.on:
+                st.tau_plant[b, i, d] = 0.0 if net.faults.lost[b, i] else actuated(net.faults, b, i, d, st.tau[b, i, d])
+            else:
+                st.tau_plant[b, i, d] = st.tau[b, i, d]
+
+
+@njit(cache=True)
+def advance_fleet(b, cfg, inp, st, task, law, net):
     """Advance fleet b by one agent step (cfg.n_inner control steps of cfg.dt)."""
     stats = st.stats[b]
     reset_safety(stats)
@@ -61,53 +96,63 @@ def advance_fleet(b, cfg, inp, st, task, law):
         stats[i, ST_SATURATION] = 0.0
     for k in range(cfg.n_inner):
         t = st.t[b]
-        # 1. law at the control instant, from measured poses
+        # 0. faults and links
+        if net.on:
+            links_and_faults(b, k, t, st, task, net)
+        # 1. law at the control instant, from measured and received values
         if cfg.residual:
-            control_law(b, st, task, law)
+            control_law(b, st, task, law, net)
         else:
-            formation_errors(b, st, task)
+            formation_errors(b, st, task, net)
         # 2. actuate
         actuate_force(inp.action[b], st.tau_ref[b], cfg.residual, inp.residual_scale, task.action_scale[b],
                       task.limits[b], st.tau[b])
-        # 3. observer and TD with the force actually applied
+        faulty_actuators(b, st, net)
+        # 3. observer and TD with the force the law applied
         if cfg.residual:
             control_update(b, st, law, cfg.dt)
             st.ctrl_init[b] = True
         # 4. path update law, eq. (27)
-        path_update(b, st, task, cfg.dt)
+        path_update(b, st, task, net, cfg.dt)
         # 5. plant
-        bad = plant_step(b, st, task, t, cfg.dt)
+        bad = plant_step(b, st, task, net, t, cfg.dt)
         effort_figures(st.tau[b], task.action_scale[b], task.limits[b], cfg.n_inner, stats, ST_EFFORT, ST_SATURATION)
         st.t[b] = t + cfg.dt
         if bad:
             st.diverged[b] = True
             return
         # 6. measure
-        measure(b, k, st, task, inp.noise)
+        measure(b, k, st, task, net, inp.noise)
         # 7. safety figures on the true state
         accumulate_safety(st.eta[b], task.adj[b], task.obstacles[b], stats)
     formation_targets(b, st, task)
 
 
 @njit(cache=True)
-def advance_serial(cfg, inp, st, task, law):
+def advance_serial(cfg, inp, st, task, law, net):
     """advance_fleet for every active fleet, one after the other."""
     for b in range(st.eta.shape[0]):
         if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law)
-
-
-@njit(cache=True, parallel=True)
-def advance_parallel(cfg, inp, st, task, law):
-    """advance_fleet for every active fleet, fleets spread over numba's threads."""
-    for b in prange(st.eta.shape[0]):
-        if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law)
+            advance_fleet(b, cfg, inp, st, task, law, net)
 
 
 @njit(cache=True)
-def refresh_errors(fleets, st, task):
+def advance_parallel(cfg, inp, st, task, law, net):
+    """advance_fleet for every active fleet, fleets spread over numba's threads."""
+    _advance_parallel(cfg, inp, st, task, law, net.on, net.links, net.table, net.faults, net.uniforms, net.payload)
+
+
+@njit(cache=True, parallel=True)
+def _advance_parallel(cfg, inp, st, task, law, on, links, table, faults, uniforms, payload):
+    # numba's parallel loops cannot take a namedtuple of namedtuples: Net is passed in parts and rebuilt
+    for b in prange(st.eta.shape[0]):
+        if inp.active[b]:
+            advance_fleet(b, cfg, inp, st, task, law, Net(on, links, table, faults, uniforms, payload))
+
+
+@njit(cache=True)
+def refresh_errors(fleets, st, task, net):
     """Formation errors z1, q and targets eta_des of the given fleets (after a reset)."""
     for b in fleets:
-        formation_errors(b, st, task)
+        formation_errors(b, st, task, net)
         formation_targets(b, st, task)

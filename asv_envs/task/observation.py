@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from ..core.kinematics import to_body, wrap
-from ..core.state import NU_HAT, R_DETECTION, ZETA_HAT
+from ..core.state import NU_HAT, PK_POSE, PK_THETA, R_DETECTION, ZETA_HAT
 from .guidance import formation_scale, path_eval
 
 POS_SCALE = 10.0  # [m] relative positions are divided by this
@@ -34,6 +34,8 @@ OTHER_FEATURES = ("valid", "neighbour", "rel_x", "rel_y", "sin_rel_psi", "cos_re
 OBSTACLE_FEATURES = ("valid", "rel_x", "rel_y", "clearance")
 RESIDUAL_FEATURES = ("nu_hat_u", "nu_hat_v", "nu_hat_r", "zeta_hat_u", "zeta_hat_v", "zeta_hat_r",
                      "tau_ref_u", "tau_ref_v", "tau_ref_r", "q_x", "q_y", "q_psi")
+LINK_FEATURES = ("age",)  # per other-vessel slot, then one for the leader's theta
+AGE_SCALE = 1.0  # [s] packet ages are divided by this
 
 # what each block means, for the generated tables: (features, quantity, unit and scaling)
 BLOCK_DOCS = {
@@ -51,6 +53,8 @@ BLOCK_DOCS = {
                    "valid, relative centre, clearance", "m / 10")],
     "reference": [(RESIDUAL_FEATURES, "residual mode only: the law's nu_hat, zeta_hat, tau_ref / action scale, q",
                    "m/s / 0.5, -, m / 5")],
+    "links": [(LINK_FEATURES, "with a comm model or faults only: age of the held packet of each other-vessel slot "
+               "(0 for vessels only sensed), then of the leader's theta (0 unless a_i0 = 1)", "s")],
 }
 
 
@@ -62,18 +66,21 @@ def _check_slots(max_vessels, max_obstacles):
             raise ValueError(f"{name} must be in {lo}..4096, got {v!r}")
 
 
-def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: bool = False) -> dict:
+def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: bool = False, links: bool = False) -> dict:
     """Layout of one agent's observation vector: name -> (start, stop, feature names).
 
     Blocks: "self", "leader" (zeros unless a_i0 = 1), "others" (max_vessels - 1 slots,
-    nearest first), "obstacles" (max_obstacles slots, nearest first) and, in residual
-    mode, "reference" (the reference law's own estimates and outputs).
+    nearest first), "obstacles" (max_obstacles slots, nearest first), in residual
+    mode "reference" (the reference law's own estimates and outputs) and, with a
+    comm model or faults, "links" (ages of the received values).
     """
     _check_slots(max_vessels, max_obstacles)
     blocks = [("self", SELF_FEATURES, 1), ("leader", LEADER_FEATURES, 1),
               ("others", OTHER_FEATURES, int(max_vessels) - 1), ("obstacles", OBSTACLE_FEATURES, int(max_obstacles))]
     if residual:
         blocks.append(("reference", RESIDUAL_FEATURES, 1))
+    if links:
+        blocks.append(("links", tuple(f"{k}.age" for k in range(int(max_vessels) - 1)) + ("leader.age",), 1))
     out, start = {}, 0
     for name, feats, slots in blocks:
         stop = start + len(feats) * slots
@@ -82,14 +89,14 @@ def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: b
     return out
 
 
-def observation_size(max_vessels=8, max_obstacles=4, residual=False) -> int:
+def observation_size(max_vessels=8, max_obstacles=4, residual=False, links=False) -> int:
     """Length of one agent's observation vector."""
-    return list(observation_layout(max_vessels, max_obstacles, residual).values())[-1][1]
+    return list(observation_layout(max_vessels, max_obstacles, residual, links).values())[-1][1]
 
 
-def observation_table(max_vessels=8, max_obstacles=4, residual=True) -> str:
+def observation_table(max_vessels=8, max_obstacles=4, residual=True, links=True) -> str:
     """The Markdown table of the observation (README, env docstrings), generated from the layout."""
-    lay = observation_layout(max_vessels, max_obstacles, residual)
+    lay = observation_layout(max_vessels, max_obstacles, residual, links)
     rows = ["| index | quantity (body frame of the vessel) | unit, scaling |", "|---|---|---|"]
     for name, (start, stop, _) in lay.items():
         slots = {"others": max_vessels - 1, "obstacles": max_obstacles}.get(name, 1)
@@ -97,7 +104,7 @@ def observation_table(max_vessels=8, max_obstacles=4, residual=True) -> str:
             continue
         k = start
         for feats, what, unit in BLOCK_DOCS[name]:
-            width = len(feats) * slots
+            width = len(feats) * slots if name != "links" else stop - start
             rows.append(f"| {k}–{k + width - 1} | {what.format(slots=slots)} | {unit} |")
             k += width
     return "\n".join(rows)
@@ -112,12 +119,13 @@ class ObsLayout(NamedTuple):
     obstacles: int
     n_obstacles: int
     reference: int  # -1 without the reference block
+    links: int  # -1 without the links block
 
 
-def kernel_layout(max_vessels, max_obstacles, residual) -> ObsLayout:
-    lay = observation_layout(max_vessels, max_obstacles, residual)
+def kernel_layout(max_vessels, max_obstacles, residual, links=False) -> ObsLayout:
+    lay = observation_layout(max_vessels, max_obstacles, residual, links)
     return ObsLayout(lay["leader"][0], lay["others"][0], int(max_vessels) - 1, lay["obstacles"][0],
-                     int(max_obstacles), lay["reference"][0] if residual else -1)
+                     int(max_obstacles), lay["reference"][0] if residual else -1, lay["links"][0] if links else -1)
 
 
 # feature columns inside the blocks
@@ -148,21 +156,30 @@ def sort_nearest(dist, order, m):
 
 
 @njit(cache=True)
-def observe_fleet(b, st, task, dt, lay, out):
-    """Observations of fleet b into out[b] (N, D), from measured poses only (see the module docstring)."""
+def observe_fleet(b, st, task, net, dt, lay, out):
+    """Observations of fleet b into out[b] (N, D), from measured and received values only.
+
+    With a comm model or faults (`net.on`) a graph neighbour's slot holds what the vessel
+    received from it (pose, with the packet's age in the "links" block) and the leader
+    block uses the received theta; vessels that are only sensed (within the detection
+    radius) keep their measured poses. A lost vessel's own observation is all zeros.
+    """
     eta_m, eta_prev, z1, adj, a0, base, obst = (st.eta_m[b], st.eta_prev[b], st.z1[b], task.adj[b], task.a0[b],
                                                 task.offsets[b], task.obstacles[b])
     n = eta_m.shape[0]
     a, adot = formation_scale(task.scale_fn[b], st.t[b])
     x0, y0, psi0, xt, yt, _ = path_eval(task.path[b], st.theta[b])
-    tn = math.hypot(xt, yt)
     det = task.radii[b, R_DETECTION]
     scale = task.action_scale[b]
+    held, age = net.links.held, net.links.age
     dist = np.empty(max(n, obst.shape[0]))
     order = np.empty(max(n, obst.shape[0]), dtype=np.int64)
+    rel = np.empty((n, 3))  # what vessel i knows of each other vessel j (received or sensed)
     for i in range(n):
         o = out[b, i]
         o[:] = 0.0
+        if net.on and net.faults.lost[b, i]:
+            continue
         xi, yi, psii = eta_m[i, 0], eta_m[i, 1], eta_m[i, 2]
         c = math.cos(psii)
         s = math.sin(psii)
@@ -179,6 +196,9 @@ def observe_fleet(b, st, task, dt, lay, out):
         o[S_POSE_RATE + 1] = py / dt / RATE_SCALE
         o[S_POSE_RATE + 2] = wrap(psii - eta_prev[i, 2]) / dt
         if a0[i] != 0.0:
+            if net.on:  # the path at the theta this vessel received
+                x0, y0, psi0, xt, yt, _ = path_eval(task.path[b], held[b, i, n, PK_THETA])
+            tn = math.hypot(xt, yt)
             g = lay.leader
             gx, gy = to_body(c, s, x0 + base[i, 0] * a - xi, y0 + base[i, 1] * a - yi)
             o[g + L_FLAG] = 1.0
@@ -193,7 +213,10 @@ def observe_fleet(b, st, task, dt, lay, out):
         for j in range(n):
             if j == i:
                 continue
-            dd = math.hypot(eta_m[j, 0] - xi, eta_m[j, 1] - yi)
+            rel[j, 0], rel[j, 1], rel[j, 2] = eta_m[j, 0], eta_m[j, 1], eta_m[j, 2]
+            if net.on and adj[i, j] != 0.0:
+                rel[j, 0], rel[j, 1], rel[j, 2] = held[b, i, j, PK_POSE], held[b, i, j, PK_POSE + 1], held[b, i, j, PK_POSE + 2]
+            dd = math.hypot(rel[j, 0] - xi, rel[j, 1] - yi)
             if adj[i, j] != 0.0 or dd < det:
                 dist[m] = dd
                 order[m] = j
@@ -202,9 +225,9 @@ def observe_fleet(b, st, task, dt, lay, out):
         off = lay.others
         for u in range(min(m, lay.n_others)):
             j = order[u]
-            rx, ry = to_body(c, s, eta_m[j, 0] - xi, eta_m[j, 1] - yi)
+            rx, ry = to_body(c, s, rel[j, 0] - xi, rel[j, 1] - yi)
             ox, oy = to_body(c, s, (base[j, 0] - base[i, 0]) * a, (base[j, 1] - base[i, 1]) * a)
-            dp = eta_m[j, 2] - psii
+            dp = rel[j, 2] - psii
             o[off + O_VALID] = 1.0
             o[off + O_NEIGHBOUR] = adj[i, j]
             o[off + O_REL] = rx / POS_SCALE
@@ -213,7 +236,11 @@ def observe_fleet(b, st, task, dt, lay, out):
             o[off + O_COS] = math.cos(dp)
             o[off + O_DESIRED] = ox / POS_SCALE
             o[off + O_DESIRED + 1] = oy / POS_SCALE
+            if lay.links >= 0 and adj[i, j] != 0.0:
+                o[lay.links + u] = age[b, i, j] / AGE_SCALE
             off += O_WIDTH
+        if lay.links >= 0 and a0[i] != 0.0:
+            o[lay.links + lay.n_others] = age[b, i, n] / AGE_SCALE
         # obstacles within detection range, nearest first
         m = 0
         for k in range(obst.shape[0]):

@@ -82,11 +82,14 @@ def formation_error(eta, eta_des, out):
 
 
 @njit(cache=True)
-def rewards(st, task, agent_dt, theta0, active, w, out, done):
+def rewards(st, task, net, agent_dt, theta0, active, w, out, done):
     """Per-vessel reward terms (see `TERM_DOCS`), termination and truncation of every fleet.
 
+    A lost vessel (faults) has no formation or edge terms (its edges dropped); it still
+    collides: it stays a physical obstacle.
+
     Args:
-        st, task: the FleetState and FleetTask after the agent step.
+        st, task: the FleetState and FleetTask after the agent step; net: links and faults.
         agent_dt: agent step [s]; theta0: (B,) theta at its start; active: (B,) bool.
         w: (len(REWARD_TERMS),) weights; out: RewardOut to fill; done: (B,) bool, updated.
     """
@@ -111,6 +114,10 @@ def rewards(st, task, agent_dt, theta0, active, w, out, done):
                 nb = 1
             out.broken[b, i] = nb
             e = err[i]
+            if net.on and net.faults.lost[b, i]:
+                e = 0.0
+                nb = 0
+                out.broken[b, i] = 0
             effort = stats[ST_EFFORT]
             out.terms[0, b, i] = -w[0] * (FORMATION_CAP if e > FORMATION_CAP else e)
             out.terms[1, b, i] = -w[1] * path_err

@@ -207,6 +207,8 @@ class Scenario:
     actuator_limits: tuple | None = None  # [N, N, N m]
     vessel: str = "cybership2"
     path_gains: tuple = (10.0, 10.0)  # (lambda, mu) of the path update law, eq. (27)
+    comm: object = None  # asv_envs.core.comm.Comm (or its dict); None: perfect, instantaneous exchange
+    faults: tuple = ()  # scheduled fault events (JSON dicts, `asv_envs.task.faults`)
 
     def __post_init__(self):
         _set(self, "name", V.string("Scenario.name", self.name))
@@ -240,6 +242,11 @@ class Scenario:
             )
         if np.any(self.obstacles[:, 2] <= 0):
             raise ValueError(f"Scenario {self.name!r}: obstacle radii must be positive, got {self.obstacles[:, 2].tolist()}")
+        from ..core.comm import as_comm
+        from .faults import validate_faults
+
+        _set(self, "comm", as_comm(self.comm))
+        _set(self, "faults", tuple(validate_faults(self.faults, n, self.edges)))
         self._check_connected()
         self.check_pose_feasible(self.initial_eta)
 
