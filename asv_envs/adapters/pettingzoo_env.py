@@ -164,10 +164,13 @@ class ASVFormationParallelEnv(ParallelEnv):
         obs = self._obs_dict()
         infos = self._infos()
         rewards = {a: float(reward[0, self._index[a]]) for a in self.agents}
-        terminations = {a: term for a in self.agents}
+        lost = self.sim.net.faults.lost[0] if self.sim.links_on else np.zeros(self.n_vessels, dtype=bool)
+        terminations = {a: term or bool(lost[self._index[a]]) for a in self.agents}  # a lost vessel's agent ends
         truncations = {a: trunc for a in self.agents}
         if term or trunc:
             self.agents = []
+        else:
+            self.agents = [a for a in self.agents if not terminations[a]]
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos

@@ -53,7 +53,7 @@ def _sig(x, a):
     return math.copysign(abs(x) ** a, x)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def formation_errors(b, st, task, net):
     """z1_i (eq. 22) and q_i = z1_i + R_i^T z3_i (spec section 4) of fleet b.
 
@@ -64,7 +64,7 @@ def formation_errors(b, st, task, net):
 
     Information: a vessel senses the others' positions (potentials: their measured
     poses); what it knows of a neighbour for the consensus term, and of theta where
-    a_i0 = 1, is what it *received* (net.links.held) when `net.on`, else the perfect
+    a_i0 = 1, is what it *received* (net.links.held) when `net` is given, else (None) the perfect
     exchange of the paper. Edges incident to a lost vessel are dropped.
     """
     eta_m, adj, a0, base, obst = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b]
@@ -74,7 +74,6 @@ def formation_errors(b, st, task, net):
     x0, y0, psi0, _, _, _ = path_eval(task.path[b], st.theta[b])
     radii = task.radii[b]
     R, Rb, Rm, Rbm, margin = radii[R_COLLISION], radii[R_BAR], radii[R_M], radii[R_BAR_M], radii[R_OBSTACLE_MARGIN]
-    held, lost = net.links.held, net.faults.lost
     for i in range(n):
         ex = 0.0
         ey = 0.0
@@ -87,12 +86,12 @@ def formation_errors(b, st, task, net):
                 continue
             dx = xi - eta_m[j, 0]
             dy = yi - eta_m[j, 1]
-            if adj[i, j] != 0.0 and not (net.on and (lost[b, i] or lost[b, j])):  # consensus term of eq. (22)
+            if adj[i, j] != 0.0:  # consensus term of eq. (22); a lost vessel's edges are 0 (sim.step)
                 rx, ry, pj = dx, dy, eta_m[j, 2]
-                if net.on:  # what vessel i received from j
-                    rx = xi - held[b, i, j, PK_POSE]
-                    ry = yi - held[b, i, j, PK_POSE + 1]
-                    pj = held[b, i, j, PK_POSE + 2]
+                if net is not None:  # what vessel i received from j
+                    rx = xi - net.links.held[b, i, j, PK_POSE]
+                    ry = yi - net.links.held[b, i, j, PK_POSE + 1]
+                    pj = net.links.held[b, i, j, PK_POSE + 2]
                 ex += adj[i, j] * (rx - (base[i, 0] - base[j, 0]) * a)
                 ey += adj[i, j] * (ry - (base[i, 1] - base[j, 1]) * a)
                 ep += adj[i, j] * wrap(pi_ - pj - (base[i, 2] - base[j, 2]) * a)
@@ -103,8 +102,8 @@ def formation_errors(b, st, task, net):
             zx += k * dx
             zy += k * dy
         if a0[i] != 0.0:  # leader term of eq. (22)
-            if net.on:  # at the theta vessel i received from the virtual leader
-                x0, y0, psi0, _, _, _ = path_eval(task.path[b], held[b, i, n, PK_THETA])
+            if net is not None:  # at the theta vessel i received from the virtual leader
+                x0, y0, psi0, _, _, _ = path_eval(task.path[b], net.links.held[b, i, n, PK_THETA])
             ex += a0[i] * (xi - x0 - base[i, 0] * a)
             ey += a0[i] * (yi - y0 - base[i, 1] * a)
             ep += a0[i] * wrap(pi_ - psi0 - base[i, 2] * a)
@@ -126,7 +125,7 @@ def formation_errors(b, st, task, net):
         q[i, 2] = z1[i, 2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def control_law(b, st, task, law, net):
     """Reference law of fleet b at one control instant.
 
@@ -134,10 +133,9 @@ def control_law(b, st, task, law, net):
     from the measured poses and the controller state st.ctrl[b]; when
     st.ctrl_init[b] is False the TD is started at nu_c_hat = nu_c, nu_cd_hat = 0
     (spec section 2) in place. Neighbours' headings and velocity estimates nu_hat_j
-    (eq. 25) and theta are the received ones when `net.on` (see `formation_errors`).
+    (eq. 25) and theta are the received ones when `net` is given (see `formation_errors`).
     """
     formation_errors(b, st, task, net)
-    held, lost = net.links.held, net.faults.lost
     eta_m, adj, a0, base, cs = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b]
     q, nu_c, tau = st.q[b], st.nu_c[b], st.tau_ref[b]
     u_s = task.u_s[b]
@@ -157,13 +155,14 @@ def control_law(b, st, task, law, net):
         sy = 0.0
         sp = 0.0
         for j in range(n):
-            if j == i or adj[i, j] == 0.0 or (net.on and (lost[b, i] or lost[b, j])):
+            if j == i or adj[i, j] == 0.0:
                 continue
             a_s += adj[i, j]
             pj, uj, vj, rj = eta_m[j, 2], cs[j, NU_HAT], cs[j, NU_HAT + 1], cs[j, NU_HAT + 2]
-            if net.on:  # what vessel i received from j
-                pj = held[b, i, j, PK_POSE + 2]
-                uj, vj, rj = held[b, i, j, PK_NU_HAT], held[b, i, j, PK_NU_HAT + 1], held[b, i, j, PK_NU_HAT + 2]
+            if net is not None:  # what vessel i received from j
+                h = net.links.held
+                pj = h[b, i, j, PK_POSE + 2]
+                uj, vj, rj = h[b, i, j, PK_NU_HAT], h[b, i, j, PK_NU_HAT + 1], h[b, i, j, PK_NU_HAT + 2]
             cj = math.cos(pj)
             sj = math.sin(pj)
             ux, uy = to_earth(cj, sj, uj, vj)  # R_j nu_hat_j
@@ -171,8 +170,8 @@ def control_law(b, st, task, law, net):
             sy += adj[i, j] * (uy + (base[i, 1] - base[j, 1]) * adot)
             sp += adj[i, j] * (rj + (base[i, 2] - base[j, 2]) * adot)
         if a0[i] != 0.0:  # leader terms: eta_0^theta u_s and eta_0d_dot = 0
-            if net.on:
-                _, _, _, xt, yt, _pt = path_eval(task.path[b], held[b, i, n, PK_THETA])
+            if net is not None:
+                _, _, _, xt, yt, _pt = path_eval(task.path[b], net.links.held[b, i, n, PK_THETA])
             sx += a0[i] * (xt * u_s + base[i, 0] * adot)
             sy += a0[i] * (yt * u_s + base[i, 1] * adot)
             sp += a0[i] * (_pt * u_s + base[i, 2] * adot)
@@ -199,7 +198,7 @@ def control_law(b, st, task, law, net):
         tau[i, 2] = m32 * g1 + m33 * g2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def control_update(b, st, law, dt):
     """Forward-Euler advance of the observer (eq. 16) and the TD (eq. 31) of fleet b over dt [s].
 
@@ -238,7 +237,7 @@ def control_update(b, st, law, dt):
             cs[i, NUCD_HAT + d] = x2 + dt * (-gam * gam * (k1 * _sig(x1 - nu_c[i, d], rho1) + k2 * _sig(x2 / gam, rho2)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def path_update(b, st, task, net, dt):
     """Path update law of the virtual leader, eq. (27), over one control step dt [s].
 
@@ -252,7 +251,7 @@ def path_update(b, st, task, net, dt):
     eta_m, q, a0 = st.eta_m[b], st.q[b], task.a0[b]
     acc = 0.0
     for i in range(eta_m.shape[0]):
-        if a0[i] != 0.0 and not (net.on and net.faults.lost[b, i]):
+        if a0[i] != 0.0:  # a lost vessel's a_i0 is 0 (sim.step)
             c = math.cos(eta_m[i, 2])
             s = math.sin(eta_m[i, 2])
             rqx, rqy = to_earth(c, s, q[i, 0], q[i, 1])  # R_i q_i

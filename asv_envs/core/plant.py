@@ -12,19 +12,19 @@ DIVERGENCE_SPEED = 100.0  # [m/s] or [rad/s]: a state beyond this is numerically
 DIVERGENCE_POSITION = 1e6  # [m]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_step(b, st, task, net, t, dt):
     """One RK4 step of every vessel of fleet b with tau and w held over dt [s]; True if it diverged.
 
     The plant receives st.tau_plant[b] (the applied force through any actuator fault).
     w = the scenario's time-varying disturbance at t (the same for every vessel), plus
-    a current step (faults) when `net.on`, plus each vessel's slowly varying force
+    a current step (faults) when `net` is given, plus each vessel's slowly varying force
     st.bias[b, i]; the plant uses the true (possibly mismatched) parameters task.plant[b, i].
     """
     w0, w1, w2 = 0.0, 0.0, 0.0
     if task.dist_kind[b] == DIST_SINUSOID:
         w0, w1, w2 = sinusoid_force(t, task.dist_scale[b])
-    if net.on:
+    if net is not None:
         cur = net.faults.current[b]
         w0, w1, w2 = w0 + cur[0], w1 + cur[1], w2 + cur[2]
     eta, nu, tau, bias = st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b]
@@ -38,12 +38,12 @@ def plant_step(b, st, task, net, t, dt):
     return bad
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def measure(b, k, st, task, net, noise):
     """Pose measurement of fleet b after control step k: sample and hold every meas_every steps.
 
     noise is the pre-drawn (n_inner, B, N, 3) sensor noise, or an empty (0, B, N, 3) array.
-    With faults (`net.on`): a vessel in sensor dropout keeps its last measurement (a GNSS
+    With faults (`net` given): a vessel in sensor dropout keeps its last measurement (a GNSS
     outage), an outlier adds its offset.
     """
     st.meas_count[b] += 1
@@ -52,9 +52,11 @@ def measure(b, k, st, task, net, noise):
         has_noise = noise.shape[0] > 0
         eta, eta_m = st.eta[b], st.eta_m[b]
         for i in range(eta.shape[0]):
-            if net.on and net.faults.sensor_dropout[b, i]:
-                continue
+            if net is not None:
+                if net.faults.sensor_dropout[b, i]:
+                    continue
             for d in range(3):
                 eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
-                if net.on:
+            if net is not None:
+                for d in range(3):
                     eta_m[i, d] += net.faults.outlier[b, i, d]

@@ -107,8 +107,9 @@ PK_POSE, PK_NU_HAT, PK_THETA, PACKET_LEN = 0, 3, 0, 6
 class Net(NamedTuple):
     """Communication links and faults of every fleet (`asv_envs.core.comm`, `asv_envs.task.faults`).
 
-    on is False when no scenario has a comm model or faults: then every kernel takes the
-    perfect-information path of the paper (the arrays are then tiny placeholders).
+    The kernels take `net=None` when no scenario has a comm model or faults: numba then
+    compiles them without the links-and-faults branches (dead-branch pruning on
+    `net is None`), exactly the paper's perfect-information loop.
     """
 
     on: bool

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from .. import _validate as va
@@ -27,14 +28,14 @@ from ..core.state import (DIST_KINDS, ETA_HAT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST
                           ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, zero_state)
 from ..task.guidance import PATH_LEN, SCALE_LEN
 from ..task.observation import OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
-from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, rewards, weight_vector
+from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, weight_vector
 from ..task.safety import accumulate_safety, reset_safety, safety_figures
 from ..task.scenario import Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
 from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
-from .step import advance_parallel, advance_serial, refresh_errors
+from .step import Post, finish, observe_all, refresh_errors, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
 
@@ -54,10 +55,9 @@ def resolve_limits(actuator_limits, scenario: Scenario) -> np.ndarray:
     return np.array(va.vector("actuator_limits", actuator_limits, 3, positive=True), dtype=np.float64)
 
 
-def perfect_net() -> Net:
-    """The Net of the paper's perfect information (`on` False; typed placeholder arrays, never read)."""
-    return Net(False, alloc_links(1, 1, 1, PACKET_LEN), compile_faults([], 1, [], rows=1), alloc_fault_state(1, 1),
-               np.zeros((1, 1, 1, 2, 2)), np.zeros((1, 2, PACKET_LEN)))
+def perfect_net():
+    """The `net` of the paper's perfect information: None (the kernels then skip links and faults)."""
+    return None
 
 
 def _ctrl_params(control_params):
@@ -161,6 +161,8 @@ class FleetSim:
         self._no_noise = z((0, B, N, 3))
         self._w_src, self._w = None, None  # reward weights as the kernel's vector, rebuilt if reward_weights changes
         self._out = reward_out(B, N)
+        self._entry = {}  # kernel -> compiled entry point (see _call)
+        self._rs = self.residual_scale if self.residual else np.ones(3)
 
     # -- scenario and reset ---------------------------------------------------------
     def set_scenario(self, b: int, sc: Scenario):
@@ -283,8 +285,7 @@ class FleetSim:
         return self.obs
 
     def _observe(self):
-        for b in range(self.B):
-            observe_fleet(b, self.state, self.task, self.net, self.dt, self._lay, self.obs)
+        observe_all(self.state, self.task, self.net, self.dt, self._lay, self.obs)
 
     # -- stepping -------------------------------------------------------------------
     def check_action(self, action) -> np.ndarray:
@@ -325,11 +326,16 @@ class FleetSim:
             noise = rng.standard_normal((self.n_inner, self.B, self.N, 3)) * self._noise_std[None, :, None, :]
         else:
             noise = self._no_noise
-        inp = StepInputs(a, self.residual_scale if self.residual else np.ones(3), noise, active)
         if self._draw_uniforms:  # the link model's loss and jitter draws of this agent step
             self.net.uniforms[:] = rng.random(self.net.uniforms.shape)
-        kernel = advance_parallel if self.parallel else advance_serial
-        kernel(self._cfg, inp, st, self.task, self.law, self.net)
+        inp = StepInputs(a, self._rs, noise, np.ascontiguousarray(active))
+        w = self.reward_weights
+        if self._w_src is not w:
+            self._w_src = w
+            self._w = weight_vector(w)
+        post = Post(self._lay, self.dt, self.obs, theta0, inp.active, self._w, self._out, self.done)
+        args = (self._cfg, inp, st, self.task, self.law, self.net, post)
+        self._call(step_parallel if self.parallel else step_serial, args)  # advance, observe, reward: one call
         div = st.diverged & active
         if div.any():  # keep the last finite state (the start of the step) so observations stay finite
             for k, v in snapshot.items():
@@ -337,16 +343,28 @@ class FleetSim:
             st.eta_m[div] = st.eta_prev[div]
             st.stats[div] = np.nan_to_num(st.stats[div], nan=0.0, posinf=1e3, neginf=-1e3)
             refresh_errors(np.flatnonzero(div), st, self.task, self.net)
-        self._observe()
-        return self.obs, *self._rewards(active, theta0)
+            finish(st, self.task, self.net, post)
+        return self.obs, *self._reward_results()
 
-    def _rewards(self, active, theta0):
-        w = self.reward_weights
-        if self._w_src is not w:
-            self._w_src = w
-            self._w = weight_vector(w)
+    def _call(self, kernel, args):
+        """Call a compiled kernel; after its first call, through its compiled entry point.
+
+        numba's dispatcher resolves the type of every array in the bundles at every call
+        (about 17 us for a step's 70 arrays); the bundles' types never change, so the
+        overload is looked up once per kernel and simulator.
+        """
+        fn = self._entry.get(kernel)
+        if fn is None:
+            kernel(*args)
+            sig = tuple(numba.typeof(a) for a in args)
+            ov = kernel.overloads.get(sig)
+            if ov is not None:
+                self._entry[kernel] = ov.entry_point
+            return
+        fn(*args)
+
+    def _reward_results(self):
         out = self._out
-        rewards(self.state, self.task, self.net, self.dt, theta0, active, self._w, out, self.done)
         terms = {name: out.terms[k].copy() for k, name in enumerate(REWARD_TERMS)}
         terms["formation_error"] = out.terms[len(REWARD_TERMS)].copy()
         terms["collision_flag"], terms["obstacle_flag"], terms["broken_edges"] = (out.flags[0].copy(), out.flags[1].copy(),
@@ -358,7 +376,7 @@ class FleetSim:
         out = {f"state.{k}": v.copy() for k, v in self.state._asdict().items()}
         out.update({f"task.{k}": v.copy() for k, v in self.task._asdict().items()})
         out.update({f"law.{k}": v.copy() for k, v in self.law._asdict().items()})
-        for part in ("links", "table", "faults"):
+        for part in ("links", "table", "faults") if self.net is not None else ():
             out.update({f"net.{part}.{k}": np.array(v, copy=True) for k, v in getattr(self.net, part)._asdict().items()})
         out.update({k: v.copy() for k, v in vars(self).items() if isinstance(v, np.ndarray)})
         return out

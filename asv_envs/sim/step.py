@@ -21,8 +21,10 @@ After the last control step the formation targets eta_des are updated.
 from __future__ import annotations
 
 import os
+from typing import NamedTuple
 
 import numba
+import numpy as np
 from numba import njit, prange
 
 from ..control.law import control_law, control_update, formation_errors, path_update
@@ -32,6 +34,8 @@ from ..core.comm import comm_step
 from ..core.state import Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
+from ..task.observation import observe_fleet
+from ..task.reward import rewards
 from ..task.safety import accumulate_safety, reset_safety
 
 
@@ -55,7 +59,7 @@ def _prefer_workqueue():
 _prefer_workqueue()
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def links_and_faults(b, k, t, st, task, net):
     """Stage 0: the fault state at t and the link model's sends and deliveries of fleet b."""
     fault_state_at(b, net.table, t, net.faults)
@@ -75,15 +79,14 @@ def links_and_faults(b, k, t, st, task, net):
     comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def faulty_actuators(b, st, net):
     """Stage 2b: the force each vessel's actuators deliver (effectiveness, stuck DOFs; lost vessels 0)."""
     for i in range(st.tau.shape[1]):
         for d in range(3):
-            if net.on:
+            st.tau_plant[b, i, d] = st.tau[b, i, d]
+            if net is not None:
                 st.tau_plant[b, i, d] = 0.0 if net.faults.lost[b, i] else actuated(net.faults, b, i, d, st.tau[b, i, d])
-            else:
-                st.tau_plant[b, i, d] = st.tau[b, i, d]
 
 
 @njit(cache=True)
@@ -97,7 +100,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
     for k in range(cfg.n_inner):
         t = st.t[b]
         # 0. faults and links
-        if net.on:
+        if net is not None:
             links_and_faults(b, k, t, st, task, net)
         # 1. law at the control instant, from measured and received values
         if cfg.residual:
@@ -139,11 +142,21 @@ def advance_serial(cfg, inp, st, task, law, net):
 @njit(cache=True)
 def advance_parallel(cfg, inp, st, task, law, net):
     """advance_fleet for every active fleet, fleets spread over numba's threads."""
-    _advance_parallel(cfg, inp, st, task, law, net.on, net.links, net.table, net.faults, net.uniforms, net.payload)
+    if net is None:
+        _advance_parallel_perfect(cfg, inp, st, task, law)
+    else:
+        _advance_parallel_net(cfg, inp, st, task, law, net.on, net.links, net.table, net.faults, net.uniforms, net.payload)
 
 
 @njit(cache=True, parallel=True)
-def _advance_parallel(cfg, inp, st, task, law, on, links, table, faults, uniforms, payload):
+def _advance_parallel_perfect(cfg, inp, st, task, law):
+    for b in prange(st.eta.shape[0]):
+        if inp.active[b]:
+            advance_fleet(b, cfg, inp, st, task, law, None)
+
+
+@njit(cache=True, parallel=True)
+def _advance_parallel_net(cfg, inp, st, task, law, on, links, table, faults, uniforms, payload):
     # numba's parallel loops cannot take a namedtuple of namedtuples: Net is passed in parts and rebuilt
     for b in prange(st.eta.shape[0]):
         if inp.active[b]:
@@ -156,3 +169,44 @@ def refresh_errors(fleets, st, task, net):
     for b in fleets:
         formation_errors(b, st, task, net)
         formation_targets(b, st, task)
+
+
+class Post(NamedTuple):
+    """What the step kernel computes after advancing: observations and rewards (see `finish`)."""
+
+    lay: tuple  # ObsLayout of the observation kernel
+    agent_dt: float  # agent step [s]
+    obs: np.ndarray  # (B, N, D) observations, written
+    theta0: np.ndarray  # (B,) theta at the start of the agent step
+    active: np.ndarray  # (B,) bool fleets that advanced
+    weights: np.ndarray  # reward weights in REWARD_TERMS order
+    out: tuple  # RewardOut, written
+    done: np.ndarray  # (B,) bool, updated
+
+
+@njit(cache=True)
+def observe_all(st, task, net, agent_dt, lay, obs):
+    """Observations of every fleet (asv_envs.task.observation.observe_fleet)."""
+    for b in range(st.eta.shape[0]):
+        observe_fleet(b, st, task, net, agent_dt, lay, obs)
+
+
+@njit(cache=True)
+def finish(st, task, net, post):
+    """After advancing: observations of every fleet, then rewards, terminations and truncations."""
+    observe_all(st, task, net, post.agent_dt, post.lay, post.obs)
+    rewards(st, task, net, post.agent_dt, post.theta0, post.active, post.weights, post.out, post.done)
+
+
+@njit(cache=True)
+def step_serial(cfg, inp, st, task, law, net, post):
+    """One agent step of every active fleet, serially, then observations and rewards: one compiled call."""
+    advance_serial(cfg, inp, st, task, law, net)
+    finish(st, task, net, post)
+
+
+@njit(cache=True)
+def step_parallel(cfg, inp, st, task, law, net, post):
+    """As step_serial, with the fleets spread over numba's threads."""
+    advance_parallel(cfg, inp, st, task, law, net)
+    finish(st, task, net, post)

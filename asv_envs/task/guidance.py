@@ -53,7 +53,7 @@ def formation_scale(fs, t):
 
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def formation_targets(b, st, task):
     """Formation targets of fleet b: st.eta_des[b] = eta_0(theta) + a(t) * offsets (N, 3)."""
     a, _ = formation_scale(task.scale_fn[b], st.t[b])

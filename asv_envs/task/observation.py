@@ -159,7 +159,7 @@ def sort_nearest(dist, order, m):
 def observe_fleet(b, st, task, net, dt, lay, out):
     """Observations of fleet b into out[b] (N, D), from measured and received values only.
 
-    With a comm model or faults (`net.on`) a graph neighbour's slot holds what the vessel
+    With a comm model or faults (`net` given) a graph neighbour's slot holds what the vessel
     received from it (pose, with the packet's age in the "links" block) and the leader
     block uses the received theta; vessels that are only sensed (within the detection
     radius) keep their measured poses. A lost vessel's own observation is all zeros.
@@ -171,15 +171,15 @@ def observe_fleet(b, st, task, net, dt, lay, out):
     x0, y0, psi0, xt, yt, _ = path_eval(task.path[b], st.theta[b])
     det = task.radii[b, R_DETECTION]
     scale = task.action_scale[b]
-    held, age = net.links.held, net.links.age
     dist = np.empty(max(n, obst.shape[0]))
     order = np.empty(max(n, obst.shape[0]), dtype=np.int64)
     rel = np.empty((n, 3))  # what vessel i knows of each other vessel j (received or sensed)
     for i in range(n):
         o = out[b, i]
         o[:] = 0.0
-        if net.on and net.faults.lost[b, i]:
-            continue
+        if net is not None:
+            if net.faults.lost[b, i]:
+                continue
         xi, yi, psii = eta_m[i, 0], eta_m[i, 1], eta_m[i, 2]
         c = math.cos(psii)
         s = math.sin(psii)
@@ -196,8 +196,8 @@ def observe_fleet(b, st, task, net, dt, lay, out):
         o[S_POSE_RATE + 1] = py / dt / RATE_SCALE
         o[S_POSE_RATE + 2] = wrap(psii - eta_prev[i, 2]) / dt
         if a0[i] != 0.0:
-            if net.on:  # the path at the theta this vessel received
-                x0, y0, psi0, xt, yt, _ = path_eval(task.path[b], held[b, i, n, PK_THETA])
+            if net is not None:  # the path at the theta this vessel received
+                x0, y0, psi0, xt, yt, _ = path_eval(task.path[b], net.links.held[b, i, n, PK_THETA])
             tn = math.hypot(xt, yt)
             g = lay.leader
             gx, gy = to_body(c, s, x0 + base[i, 0] * a - xi, y0 + base[i, 1] * a - yi)
@@ -214,8 +214,10 @@ def observe_fleet(b, st, task, net, dt, lay, out):
             if j == i:
                 continue
             rel[j, 0], rel[j, 1], rel[j, 2] = eta_m[j, 0], eta_m[j, 1], eta_m[j, 2]
-            if net.on and adj[i, j] != 0.0:
-                rel[j, 0], rel[j, 1], rel[j, 2] = held[b, i, j, PK_POSE], held[b, i, j, PK_POSE + 1], held[b, i, j, PK_POSE + 2]
+            if net is not None:
+                if adj[i, j] != 0.0:
+                    h = net.links.held
+                    rel[j, 0], rel[j, 1], rel[j, 2] = h[b, i, j, PK_POSE], h[b, i, j, PK_POSE + 1], h[b, i, j, PK_POSE + 2]
             dd = math.hypot(rel[j, 0] - xi, rel[j, 1] - yi)
             if adj[i, j] != 0.0 or dd < det:
                 dist[m] = dd
@@ -236,11 +238,13 @@ def observe_fleet(b, st, task, net, dt, lay, out):
             o[off + O_COS] = math.cos(dp)
             o[off + O_DESIRED] = ox / POS_SCALE
             o[off + O_DESIRED + 1] = oy / POS_SCALE
-            if lay.links >= 0 and adj[i, j] != 0.0:
-                o[lay.links + u] = age[b, i, j] / AGE_SCALE
+            if net is not None:
+                if lay.links >= 0 and adj[i, j] != 0.0:
+                    o[lay.links + u] = net.links.age[b, i, j] / AGE_SCALE
             off += O_WIDTH
-        if lay.links >= 0 and a0[i] != 0.0:
-            o[lay.links + lay.n_others] = age[b, i, n] / AGE_SCALE
+        if net is not None:
+            if lay.links >= 0 and a0[i] != 0.0:
+                o[lay.links + lay.n_others] = net.links.age[b, i, n] / AGE_SCALE
         # obstacles within detection range, nearest first
         m = 0
         for k in range(obst.shape[0]):

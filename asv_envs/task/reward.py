@@ -114,10 +114,11 @@ def rewards(st, task, net, agent_dt, theta0, active, w, out, done):
                 nb = 1
             out.broken[b, i] = nb
             e = err[i]
-            if net.on and net.faults.lost[b, i]:
-                e = 0.0
-                nb = 0
-                out.broken[b, i] = 0
+            if net is not None:
+                if net.faults.lost[b, i]:
+                    e = 0.0
+                    nb = 0
+                    out.broken[b, i] = 0
             effort = stats[ST_EFFORT]
             out.terms[0, b, i] = -w[0] * (FORMATION_CAP if e > FORMATION_CAP else e)
             out.terms[1, b, i] = -w[1] * path_err
