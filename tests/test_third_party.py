@@ -171,3 +171,61 @@ CASES = list(itertools.product(CHECKERS, (False, True), SCENARIOS))
                          ids=[f"{c.__name__}-{'residual' if r else 'pure'}-{s}" for c, r, s in CASES])
 def test_third_party_checker(checker, residual, scenario):
     checker(residual, scenario)
+
+
+# ----------------------------------------------------------------------------- the BenchMARL task
+
+def test_benchmarl_task_specs_and_config():
+    pytest.importorskip("benchmarl")
+    from torchrl.envs.utils import check_env_specs
+
+    from asv_envs.adapters.benchmarl_task import DEFAULT_INFO_KEYS, AsvTask
+
+    task = AsvTask.RANDOM_FORMATION_RESIDUAL.get_task(config={"scenario": "random", "residual": True, "max_cycles": 30,
+                                                              "n_vessels": 3})
+    make = task.get_env_fun(num_envs=2, continuous_actions=True, seed=4, device="cpu")
+    env0, env1 = make(), make()
+    assert (env0.seed, env1.seed) == (4, 5)  # copy k of one get_env_fun is seeded seed + k
+    check_env_specs(env0, seed=0)
+    assert task.group_map(env0) == {"asv": ["asv_0", "asv_1", "asv_2"]}
+    assert task.max_steps(env0) == 30
+    assert task.observation_spec(env0)["asv", "observation"].shape == (3, 100)  # residual observation, 3 vessels
+    assert task.state_spec(env0)["state"].shape == (300,)
+    assert list(task.info_spec(env0)["asv", "info"].keys()) == list(DEFAULT_INFO_KEYS)
+    assert task.action_spec(env0)["asv", "action"].shape == (3, 3)
+    # copy 0 is the env reset with seed 4
+    ref = asv_envs.parallel_env(scenario="random", residual=True, n_vessels=3)
+    ref.reset(seed=4)
+    np.testing.assert_array_equal(env0.reset(seed=4)["state"].numpy(), ref.state())
+    # episodes are truncated at max_cycles
+    td = env1.rollout(100, break_when_any_done=True)
+    assert td.batch_size[0] <= 30 and bool(td[-1]["next", "done"])
+    with pytest.raises(TypeError, match="bogus"):
+        AsvTask.FORMATION.get_task(config={"bogus": 1})
+    with pytest.raises(ValueError, match="max_cycles"):
+        AsvTask.FORMATION.get_task(config={"max_cycles": 0})
+    with pytest.raises(ValueError, match="continuous"):
+        task.get_env_fun(num_envs=1, continuous_actions=False, seed=0, device="cpu")
+
+
+@pytest.mark.parametrize("algo", ["mappo", "ippo", "masac"])
+def test_benchmarl_trains_a_few_frames(algo, tmp_path):
+    pytest.importorskip("benchmarl")
+    import json
+    import pathlib
+    import sys
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
+    try:
+        import train_benchmarl
+    finally:
+        sys.path.pop(0)
+    summary = train_benchmarl.main(["--algo", algo, "--frames", "200", "--frames-per-batch", "100", "--n-envs", "2",
+                                    "--max-cycles", "40", "--minibatch-size", "50", "--epochs", "1", "--sac-steps", "2",
+                                    "--sac-batch", "32", "--hidden", "16", "--out", str(tmp_path)])
+    assert summary["frames"] == 200 and [i["frames"] for i in summary["iterations"]] == [100, 200]
+    # 2 envs x 50 steps per batch, episodes of 40 steps: each batch ends at least 2 episodes
+    assert all(i["episodes_ended"] >= 2 for i in summary["iterations"])
+    ev = summary["evaluations"][0]["episodes"][0]
+    assert ev["length"] == 40 and np.isfinite(ev["return_per_vessel"])
+    assert json.loads((tmp_path / "summary.json").read_text())["algo"] == algo

@@ -40,6 +40,7 @@ def parse_args(argv=None):
     a("--frames-per-batch", type=int, default=1000, help="frames collected per iteration")
     a("--n-envs", type=int, default=2, help="env copies per collector (BenchMARL n_envs_per_worker)")
     a("--max-cycles", type=int, default=200, help="episode length [agent steps] (0: the scenario's duration)")
+    a("--all-infos", action="store_true", help="carry every per-agent info (default: DEFAULT_INFO_KEYS; ~40%% slower steps)")
     a("--minibatch-size", type=int, default=250, help="on-policy minibatch size [frames]")
     a("--epochs", type=int, default=4, help="on-policy passes over each batch (on_policy_n_minibatch_iters)")
     a("--sac-steps", type=int, default=50, help="off-policy optimiser steps per iteration")
@@ -90,6 +91,8 @@ def build(args):
     if name not in AsvTask.__members__:
         raise SystemExit(f"unknown --task {args.task!r}; known: {[m.lower() for m in AsvTask.__members__]}")
     task_cfg = {**default_config(name), **args.env_kwargs, "max_cycles": args.max_cycles or None}
+    if args.all_infos:
+        task_cfg["info_keys"] = "all"
     task = AsvTask[name].get_task(config=task_cfg)
 
     algo = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig}[args.algo].get_from_yaml()
@@ -123,7 +126,7 @@ def build(args):
     cfg.checkpoint_interval = 0
     cfg.checkpoint_at_end = True
 
-    rec = Recorder()
+    rec = Recorder(args.threads)
     exp = Experiment(task=task, algorithm_config=algo, model_config=model, seed=args.seed, config=cfg,
                      callbacks=[rec])
     return exp, rec, task_cfg
@@ -132,13 +135,19 @@ def build(args):
 class Recorder(Callback):
     """Per-iteration and evaluation statistics from BenchMARL callbacks (plain floats; picklable)."""
 
-    def __init__(self):
+    def __init__(self, threads: int = 1):
         super().__init__()
+        self.threads = threads
         self.iterations, self.evaluations = [], []
         self.t0 = time.perf_counter()
         self.frames = 0
 
     def on_batch_collected(self, batch):
+        import torch
+
+        # TorchRL's SerialEnv.close() (run when the collector has its last batch) raises torch's thread
+        # count to threads + n_envs; on a shared 2-core machine that made the last training step ~40x slower
+        torch.set_num_threads(self.threads)
         nxt = batch.get("next")
         self.frames += batch.numel()
         err = nxt.get(("asv", "info", "formation_error"))

@@ -18,7 +18,8 @@ centralised critics such as MAPPO's and MASAC's):
     RANDOM_FORMATION_RESIDUAL   scenario="random", residual=True
 
 A task config is a flat dict: max_cycles (episode length in agent steps; None: the
-scenario's duration) and any env keyword argument (`EnvConfig`, e.g. n_vessels,
+scenario's duration), info_keys (the per-agent infos carried into the tensordicts, default
+DEFAULT_INFO_KEYS; "all" for every info: about 40 % slower TorchRL steps) and any env keyword argument (`EnvConfig`, e.g. n_vessels,
 disturbance, reward_weights); unknown keys are errors naming the key. The env is not
 vectorised: BenchMARL runs n_envs_per_worker copies in a SerialEnv (or ParallelEnv).
 Copy k made by one `get_env_fun` is seeded with seed + k, so copies do not repeat each
@@ -36,6 +37,7 @@ from benchmarl.environments.common import Task, TaskClass
 from torchrl.data import Composite
 
 from ..config import EnvConfig
+from ..task.reward import REWARD_TERMS
 from .torchrl_env import GROUP, pettingzoo_env
 
 ENV_NAME = "asv_envs"
@@ -47,7 +49,10 @@ _DEFAULTS = {
     "RANDOM_FORMATION": {"scenario": "random"},
     "RANDOM_FORMATION_RESIDUAL": {"scenario": "random", "residual": True},
 }
-TASK_KEYS = ("max_cycles",)  # task-level keys; every other key is an env keyword argument
+TASK_KEYS = ("max_cycles", "info_keys")  # task-level keys; every other key is an env keyword argument
+# per-agent infos BenchMARL carries (and logs as batch means): the safety figures and every reward term
+DEFAULT_INFO_KEYS = ("formation_error", "closest_vessel", "closest_obstacle", "longest_edge", "saturation",
+                     *(f"reward_{k}" for k in REWARD_TERMS))
 
 
 def default_config(name: str) -> dict:
@@ -55,20 +60,27 @@ def default_config(name: str) -> dict:
     key = str(name).upper()
     if key not in _DEFAULTS:
         raise ValueError(f"unknown asv-envs task {name!r}; known: {sorted(_DEFAULTS)}")
-    return {"max_cycles": DEFAULT_MAX_CYCLES, **_DEFAULTS[key]}
+    return {"max_cycles": DEFAULT_MAX_CYCLES, "info_keys": list(DEFAULT_INFO_KEYS), **_DEFAULTS[key]}
 
 
-def split_config(config: dict) -> tuple[int | None, EnvConfig]:
-    """(max_cycles, EnvConfig) of a task config; unknown env keys raise TypeError naming them."""
+def split_config(config: dict) -> tuple[int | None, list | None, EnvConfig]:
+    """(max_cycles, info_keys, EnvConfig) of a task config; unknown env keys raise TypeError naming them."""
     if not isinstance(config, dict):
         raise TypeError(f"an asv-envs task config must be a dict, got {type(config).__name__}")
     cfg = dict(config)
     max_cycles = cfg.pop("max_cycles", DEFAULT_MAX_CYCLES)
+    info_keys = cfg.pop("info_keys", list(DEFAULT_INFO_KEYS))
+    if info_keys == "all":
+        info_keys = None
+    elif isinstance(info_keys, str) or not isinstance(info_keys, (list, tuple)) or not all(isinstance(k, str) for k in info_keys):
+        raise TypeError(f"info_keys must be 'all' or a list of info key names, got {info_keys!r}")
+    else:
+        info_keys = list(info_keys)
     if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1):
         raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
     if cfg.get("render_mode") is not None:
         raise ValueError("render_mode is not supported in BenchMARL tasks (has_render is False)")
-    return max_cycles, EnvConfig.from_kwargs(**cfg)
+    return max_cycles, info_keys, EnvConfig.from_kwargs(**cfg)
 
 
 class AsvTaskClass(TaskClass):
@@ -82,14 +94,14 @@ class AsvTaskClass(TaskClass):
     def get_env_fun(self, num_envs, continuous_actions, seed, device):
         if not continuous_actions:
             raise ValueError("asv-envs tasks have continuous actions only")
-        max_cycles, env_cfg = split_config(self.config)
+        max_cycles, info_keys, env_cfg = split_config(self.config)
         kwargs = env_cfg.to_json()
         copies = itertools.count()
 
         def make():
             k = next(copies)
             return pettingzoo_env(return_state=True, seed=None if seed is None else seed + k, device=device,
-                                  max_cycles=max_cycles, **kwargs)
+                                  max_cycles=max_cycles, info_keys=info_keys, **kwargs)
 
         return make
 
@@ -103,7 +115,7 @@ class AsvTaskClass(TaskClass):
         return False
 
     def max_steps(self, env) -> int:
-        max_cycles, env_cfg = split_config(self.config)
+        max_cycles, _, env_cfg = split_config(self.config)
         steps = math.ceil(env_cfg.first_scenario.duration / env_cfg.dt - 1e-9)
         return steps if max_cycles is None else min(max_cycles, steps)
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import GymWrapper, PettingZooWrapper
+from pettingzoo.utils import BaseParallelWrapper
 from torchrl.envs.gym_like import BaseInfoDictReader
 
 GROUP = "asv"  # TorchRL's group of the agents asv_0 ... asv_{N-1} (the name before the last "_")
@@ -75,7 +76,39 @@ class GymInfoReader(BaseInfoDictReader):
         return self._spec
 
 
-def pettingzoo_env(*, return_state: bool = True, seed=None, device="cpu", max_cycles=None, **kwargs) -> PettingZooWrapper:
+class InfoSubset(BaseParallelWrapper):
+    """A PettingZoo parallel env whose per-agent infos keep only `keys` (in that order).
+
+    TorchRL's PettingZooWrapper writes every info value of every agent as its own tensor at
+    every step; with all ~23 keys that is about 40 % of a TorchRL step. Keys are checked
+    against the env's infos at the first reset (an unknown key is a ValueError naming it).
+    """
+
+    def __init__(self, env, keys):
+        super().__init__(env)
+        self.keys = tuple(keys)
+        self._checked = False
+
+    def _filter(self, infos):
+        if not self._checked and infos:
+            have = next(iter(infos.values()))
+            bad = [k for k in self.keys if k not in have]
+            if bad:
+                raise ValueError(f"info_keys {bad} are not infos of the env; infos: {sorted(have)}")
+            self._checked = True
+        return {a: {k: info[k] for k in self.keys} for a, info in infos.items()}
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return obs, self._filter(infos)
+
+    def step(self, actions):
+        obs, rew, term, trunc, infos = self.env.step(actions)
+        return obs, rew, term, trunc, self._filter(infos)
+
+
+def pettingzoo_env(*, return_state: bool = True, seed=None, device="cpu", max_cycles=None, info_keys=None,
+                   **kwargs) -> PettingZooWrapper:
     """`asv_envs.parallel_env(max_cycles=max_cycles, **kwargs)` as a TorchRL env (agents grouped as "asv").
 
     Args:
@@ -83,12 +116,17 @@ def pettingzoo_env(*, return_state: bool = True, seed=None, device="cpu", max_cy
         seed: seed of the first reset (later resets continue the generator).
         device: torch device of the tensordicts.
         max_cycles: truncate episodes after this many steps (None: the scenario's duration).
+        info_keys: None (every info) or the per-agent info keys to keep (faster steps; see `InfoSubset`).
         **kwargs: env keyword arguments (`EnvConfig`).
     """
     from . import pettingzoo_env as pz
 
-    return PettingZooWrapper(pz.ASVFormationParallelEnv(max_cycles=max_cycles, **kwargs), return_state=return_state,
-                             use_mask=False, seed=seed, device=device)
+    env = pz.ASVFormationParallelEnv(max_cycles=max_cycles, **kwargs)
+    if info_keys is not None:
+        if isinstance(info_keys, str) or not all(isinstance(k, str) for k in info_keys):
+            raise TypeError(f"info_keys must be None or a list of info key names, got {info_keys!r}")
+        env = InfoSubset(env, info_keys)
+    return PettingZooWrapper(env, return_state=return_state, use_mask=False, seed=seed, device=device)
 
 
 def gym_env(env_id: str = "ASVFormation-v0", *, infos: bool = True, seed=None, device="cpu", **kwargs) -> GymWrapper:
