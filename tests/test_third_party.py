@@ -8,6 +8,7 @@ with the env they wrap, step by step, so a wrong agent order or a dropped info f
 """
 
 import itertools
+import pathlib
 import types
 import warnings
 
@@ -200,6 +201,9 @@ def test_benchmarl_task_specs_and_config():
     # episodes are truncated at max_cycles
     td = env1.rollout(100, break_when_any_done=True)
     assert td.batch_size[0] <= 30 and bool(td[-1]["next", "done"])
+    from_yaml = AsvTask.FORMATION_RESIDUAL.get_from_yaml(pathlib.Path(__file__).parents[1] / "training" / "benchmarl_task.yaml")
+    assert from_yaml.config["scenario"] == "peng2020-saturated" and from_yaml.config["info_keys"] == list(DEFAULT_INFO_KEYS)
+    assert from_yaml.max_steps(None) == 500
     with pytest.raises(TypeError, match="bogus"):
         AsvTask.FORMATION.get_task(config={"bogus": 1})
     with pytest.raises(ValueError, match="max_cycles"):
@@ -212,7 +216,6 @@ def test_benchmarl_task_specs_and_config():
 def test_benchmarl_trains_a_few_frames(algo, tmp_path):
     pytest.importorskip("benchmarl")
     import json
-    import pathlib
     import sys
 
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
