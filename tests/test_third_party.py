@@ -20,7 +20,7 @@ import asv_envs
 
 ENV_IDS = {False: "ASVFormation-v0", True: "ASVFormationResidual-v0"}
 SCENARIOS = ("peng2020", "random")
-NOISY = dict(sensor_noise=(0.01, 0.005), disturbance="gauss_markov")  # so the seed test covers the step noise
+NOISY = {"sensor_noise": (0.01, 0.005), "disturbance": "gauss_markov"}  # so the seed test covers the step noise
 
 
 @pytest.fixture(autouse=True)
@@ -69,7 +69,7 @@ def pettingzoo_seed_test(residual, scenario):
 def pettingzoo_state_test(residual, scenario):
     from pettingzoo.test import state_test
 
-    kw = dict(residual=residual, scenario=scenario)
+    kw = {"residual": residual, "scenario": scenario}
     state_test(_aec(**kw), asv_envs.parallel_env(**kw), num_cycles=10)
     env = asv_envs.parallel_env(**kw)  # the state is the agents' observations, concatenated in agent order
     obs, _ = env.reset(seed=1)
@@ -82,7 +82,7 @@ def pettingzoo_state_test(residual, scenario):
 def pettingzoo_max_cycles_test(residual, scenario):
     from pettingzoo.test import max_cycles_test
 
-    kw = dict(residual=residual, scenario=scenario)
+    kw = {"residual": residual, "scenario": scenario}
     max_cycles_test(types.SimpleNamespace(parallel_env=lambda max_cycles: asv_envs.parallel_env(max_cycles=max_cycles, **kw),
                                           env=lambda max_cycles: _aec(max_cycles=max_cycles, **kw)))
 
@@ -152,7 +152,7 @@ def torchrl_gym(residual, scenario):
         step = td[k]
         np.testing.assert_array_equal(step["observation"].numpy(), obs)
         np.testing.assert_allclose(step["closest_vessel"].numpy(), info["closest_vessel"], rtol=1e-6)
-        obs, rew, term, trunc, info = ref.step(np.zeros(3 * n, np.float32))
+        obs, rew, _, _, info = ref.step(np.zeros(3 * n, np.float32))
         nxt = step["next"]
         np.testing.assert_allclose(float(nxt["reward"]), rew, rtol=1e-6)
         np.testing.assert_allclose(nxt["eta"].numpy(), info["eta"], rtol=1e-6)

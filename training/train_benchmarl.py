@@ -214,13 +214,13 @@ def main(argv=None):
 
 
 def _versions() -> dict:
-    from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
     out = {}
     for pkg in ("asv-envs", "torch", "torchrl", "tensordict", "benchmarl", "gymnasium", "pettingzoo", "numpy"):
         try:
             out[pkg] = version(pkg)
-        except Exception:
+        except PackageNotFoundError:
             out[pkg] = None
     return out
 

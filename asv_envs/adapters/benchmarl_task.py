@@ -129,7 +129,7 @@ class AsvTaskClass(TaskClass):
             for key in list(part.keys()):
                 if key != keep:
                     del part[key]
-        if "state" in spec.keys():
+        if "state" in spec:
             del spec["state"]
         return spec
 

@@ -11,7 +11,8 @@ into one group "asv" (observation (N, D), action (N, 3), reward (N, 1), and the 
 infos under ("asv", "info"), every value float32). All agents end together (the fleet
 terminates or is truncated as a whole), so no agent mask is needed (use_mask=False).
 closest_obstacle is +inf in a scenario without obstacles (no clearance to measure);
-TorchRL carries it as it is.
+TorchRL carries it as it is. TorchRL writes each info value of each agent as its own tensor
+at every step; `info_keys=[...]` keeps only those infos (`InfoSubset`) for faster steps.
 
 TorchRL's default Gym info reader needs every info value to be a numpy array and fails on
 the Gym env's Python floats and its nested reward_terms dict; `GymInfoReader` reads the
@@ -23,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from pettingzoo.utils import BaseParallelWrapper
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import GymWrapper, PettingZooWrapper
-from pettingzoo.utils import BaseParallelWrapper
 from torchrl.envs.gym_like import BaseInfoDictReader
 
 GROUP = "asv"  # TorchRL's group of the agents asv_0 ... asv_{N-1} (the name before the last "_")
