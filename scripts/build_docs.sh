@@ -19,6 +19,9 @@ PY="$VENV/bin/python"
 "$PY" -m pip install -q torch==2.13.0
 "$PY" -m pip install -q -e ".[train]" "mkdocs>=1.6,<2" "mkdocs-material>=9.5" \
     "mkdocstrings[python]>=0.26" "markdown-exec[ansi]>=1.9" "pillow>=10"
+# the tutorials' bash blocks run `python ...`: the venv's
+export PATH="$(cd "$VENV" && pwd)/bin:$PATH"
 export NUMBA_NUM_THREADS=${NUMBA_NUM_THREADS:-1}
+export NO_MKDOCS_2_WARNING=1  # Material's banner about its successor
 "$PY" -m mkdocs build --strict --clean --site-dir "$SITE"
 echo "site written to $SITE/"
