@@ -283,7 +283,6 @@ def write_policy_file(path, module, env_id: str, env_kwargs: dict, obs_dim: int,
 def check_policy_file(path, module, obs_dim: int, act_dim: int, n: int = 512, seed: int = 0) -> float:
     """Max |load_policy(path).predict(obs) - module's deterministic action| over n random observations."""
     from asv_envs.rl import load_policy
-
     from asv_envs.task.observation import OBS_CLIP
 
     rng = np.random.default_rng(seed)
