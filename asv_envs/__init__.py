@@ -15,7 +15,8 @@ __version__ = "0.1.0"
 
 for _id, _kwargs in (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True})):
     if _id not in registry:
-        register(id=_id, entry_point="asv_envs.adapters.gymnasium_env:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False)
+        register(id=_id, entry_point="asv_envs.adapters.gymnasium_env:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False,
+                 vector_entry_point="asv_envs.adapters.gym_vector_env:ASVFormationVectorEnv")
 
 
 def parallel_env(**kwargs):
