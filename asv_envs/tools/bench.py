@@ -4,6 +4,7 @@
     asv-envs bench --quick         # shorter measurements (a smoke run, figures are noisier)
     asv-envs bench --peers         # also VMAS navigation and MPE2 simple_spread, same process
     asv-envs bench --json          # the same figures as JSON
+    asv-envs bench --compare 2710a36   # also run another commit's own `bench --json`, side by side
 
 Method. Every figure is measured after a warm-up (so numba compilation, or loading the
 compiled kernels from numba's cache, is excluded) as `reps` repetitions of a timed
@@ -16,6 +17,17 @@ timed; episode ends are handled (reset) inside the timed loop, as a user's loop 
 The one-time compilation is measured apart, in fresh interpreters: cold with an empty
 NUMBA_CACHE_DIR (everything compiled), then warm with that cache (what every later run
 pays): import, first reset and first step of each env.
+
+Fleet size. The per-vessel cost of `FleetSim.step` is measured at N = 5, 16, 64 and 128
+vessels (random scenarios, `make_scenario("random", seed=0, n_vessels=N)` copied into
+B = 1280 / N fleets, so every figure steps about 1,280 vessels), serial kernel, pure RL and
+residual; the target is that N = 128 keeps at least half the per-vessel throughput of N = 5.
+
+Comparing commits. `--compare REV` extracts the tree of commit REV (`git archive`, so the
+repository's worktree list is not touched) into a temporary directory and runs that
+commit's own `bench --json` there in a subprocess (`python -m asv_envs.tools.cli` for this
+layout, `python -m asv_envs.cli` for the first release's), after this commit's figures, in
+the same run; the two sets of rows are merged by key into one side-by-side table.
 
 `main` returns 0 when every target is met and 1 otherwise; tests never assert times.
 """
@@ -208,6 +220,114 @@ def _vec_env(residual, target, q):
                 f"parameter-sharing vec env (`FleetVecEnv`), {VEC_FLEETS} fleets × 5 vessels, {mode}", per,
                 "vessel-steps/s", venv.num_envs, target, ">=", "SB3 VecEnv.step, agent steps")
 
+SCALE_SIZES = (5, 16, 64, 128)  # fleet sizes N of the cost-against-fleet-size figures
+SCALE_VESSELS = 1280  # B * N ~ this many vessels per step in each of them
+
+
+def _gym_vector_env(residual, q):
+    """The native Gymnasium vector env (`gym.make_vec`, vector entry point), VEC_FLEETS sub-envs."""
+    import gymnasium as gym
+
+    import asv_envs  # noqa: F401  (registers the ids)
+
+    env_id = "ASVFormationResidual-v0" if residual else "ASVFormation-v0"
+    venv = gym.make_vec(env_id, num_envs=VEC_FLEETS, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    rng = np.random.default_rng(6)
+    act = _cycle([rng.uniform(-1.0, 1.0, venv.action_space.shape).astype(np.float32) for _ in range(8)])
+
+    def block(n):
+        t0 = time.perf_counter()
+        for k in range(n):
+            venv.step(act(k))  # next-step autoreset inside
+        return time.perf_counter() - t0
+
+    block(3)
+    per = _repeat(block, max(5, int((60 if residual else 120) * q["scale"])), q["reps"])
+    venv.close()
+    mode = "residual" if residual else "pure RL"
+    row = _row(f"gym_vector_env_{'residual' if residual else 'pure'}",
+               f"Gymnasium vector env (`gym.make_vec`, vector entry point), {VEC_FLEETS} sub-envs × 5 vessels, {mode}",
+               per, "vessel-steps/s", VEC_FLEETS * N_VESSELS, None, ">=", "")
+    row["env_steps_per_s"] = row["best"] / N_VESSELS
+    row["note"] = f"{_fmt(row['env_steps_per_s'], '/s')} env steps/s (sub-env = one fleet); infos included"
+    return row
+
+
+def _sync_vector_env(residual, q, native=None):
+    """SyncVectorEnv of VEC_FLEETS single envs (`gym.make_vec(..., vectorization_mode="sync")`), fewer steps."""
+    import gymnasium as gym
+
+    import asv_envs  # noqa: F401
+
+    env_id = "ASVFormationResidual-v0" if residual else "ASVFormation-v0"
+    venv = gym.make_vec(env_id, num_envs=VEC_FLEETS, vectorization_mode="sync")
+    venv.reset(seed=0)
+    rng = np.random.default_rng(6)
+    act = _cycle([rng.uniform(-1.0, 1.0, venv.action_space.shape).astype(np.float32) for _ in range(4)])
+
+    def block(n):
+        t0 = time.perf_counter()
+        for k in range(n):
+            venv.step(act(k))
+        return time.perf_counter() - t0
+
+    block(1)
+    per = _repeat(block, max(2, int((10 if residual else 20) * q["scale"])), max(2, q["reps"] - 2))
+    venv.close()
+    mode = "residual" if residual else "pure RL"
+    row = _row(f"sync_vector_env_{'residual' if residual else 'pure'}",
+               f"`SyncVectorEnv` of {VEC_FLEETS} × `gym.make`, 5 vessels each, {mode}", per, "vessel-steps/s",
+               VEC_FLEETS * N_VESSELS, None, ">=", "")
+    row["env_steps_per_s"] = row["best"] / N_VESSELS
+    row["note"] = f"{_fmt(row['env_steps_per_s'], '/s')} env steps/s; fewer steps ({row['reps']} reps)"
+    if native is not None and "best" in native:
+        row["note"] += f"; the native vector env is {native['best'] / row['best']:.1f}× faster"
+    return row
+
+
+def _fleet_size_scaling(residual, q):
+    """Per-vessel throughput of `FleetSim.step` (serial kernel) at fleet sizes SCALE_SIZES, and the N=128/N=5 verdict."""
+    from ..sim.fleet_sim import FleetSim
+    from ..task.presets import make_scenario
+
+    mode = "residual" if residual else "pure"
+    rows = []
+    for n_vessels in SCALE_SIZES:
+        n_fleets = max(1, round(SCALE_VESSELS / n_vessels))
+        sc = make_scenario("random", seed=0, n_vessels=n_vessels)
+        sim = FleetSim([sc] * n_fleets, residual=residual, parallel=False)
+        rng = np.random.default_rng(3)
+        sim.reset(rng)
+        act = _cycle([rng.uniform(-1.0, 1.0, (n_fleets, n_vessels, 3)) for _ in range(4)])
+
+        def block(n, sim=sim, act=act, rng=rng):
+            t0 = time.perf_counter()
+            for k in range(n):
+                sim.step(act(k), rng)
+                if sim.done.any():
+                    sim.reset(rng, fleets=np.flatnonzero(sim.done))
+            return time.perf_counter() - t0
+
+        block(2)
+        per = _repeat(block, max(3, int((15 if residual else 30) * q["scale"])), q["reps"])
+        rows.append(_row(f"fleet_size_{mode}_N{n_vessels}",
+                         f"`FleetSim.step` per vessel, N = {n_vessels} (random scenario) × {n_fleets} fleets, "
+                         f"{'residual' if residual else 'pure RL'}", per, "vessel-steps/s", n_fleets * n_vessels, None,
+                         ">=", f"serial kernel; {len(sc.obstacles)} obstacles, {len(sc.edges)} edges"))
+    rows.append(_ratio_row(f"fleet_size_{mode}_ratio", f"fleet size cost, {'residual' if residual else 'pure RL'}: "
+                           f"per-vessel throughput N = {SCALE_SIZES[-1]} / N = {SCALE_SIZES[0]}", rows[-1], rows[0],
+                           0.5, f"target: N = {SCALE_SIZES[-1]} keeps at least half the per-vessel throughput of "
+                           f"N = {SCALE_SIZES[0]}"))
+    return rows
+
+
+def _ratio_row(key, figure, num, den, target, note):
+    """A verdict row: num / den of two rate rows (best over best; median over median)."""
+    best = num["best"] / den["best"]
+    return {"key": key, "figure": figure, "unit": "ratio", "best": best, "median": num["median"] / den["median"],
+            "reps": min(num["reps"], den["reps"]), "target": target, "op": ">=", "pass": best >= target, "note": note}
+
 
 def _reproduce(q):
     from .reproduce import simulate
@@ -380,6 +500,68 @@ def _peers(rows, q):
     return out
 
 
+# ----------------------------------------------------------------------------- another commit
+
+
+def _package_root():
+    """The repository directory that holds this package (for git)."""
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _run_other_commit(rev, quick):
+    """Run commit rev's own `bench --json` in a temporary copy of its tree; returns its JSON (or {"error"})."""
+    root = _package_root()
+    res = subprocess.run(["git", "-C", root, "rev-parse", "--verify", f"{rev}^{{commit}}"], capture_output=True, text=True,
+                         check=False)
+    if res.returncode != 0:
+        raise ValueError(f"--compare: {rev!r} is not a commit of the repository at {root}: {res.stderr.strip()}")
+    sha = res.stdout.strip()
+    with tempfile.TemporaryDirectory(prefix="asv_bench_compare_") as tree:
+        archive = subprocess.run(["git", "-C", root, "archive", "--format=tar", sha], capture_output=True, check=False)
+        if archive.returncode != 0:
+            return {"commit": sha, "error": f"git archive failed: {archive.stderr.decode(errors='replace')[-300:]}"}
+        subprocess.run(["tar", "-x", "-C", tree], input=archive.stdout, check=True)
+        # the first release had asv_envs/cli.py; this layout has asv_envs/tools/cli.py
+        module = "asv_envs.tools.cli" if os.path.exists(os.path.join(tree, "asv_envs", "tools", "cli.py")) else "asv_envs.cli"
+        cmd = [sys.executable, "-m", module, "bench", "--json"] + (["--quick"] if quick else [])
+        env = dict(os.environ, PYTHONPATH=tree)
+        t0 = time.perf_counter()
+        out = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - t0
+    if not out.stdout.strip():
+        return {"commit": sha, "command": " ".join(cmd[1:]), "error": f"exit code {out.returncode}: "
+                f"{out.stderr.strip()[-500:]}"}
+    try:
+        data = json.loads(out.stdout[out.stdout.index("{"):])
+    except ValueError as err:
+        return {"commit": sha, "command": " ".join(cmd[1:]), "error": f"unreadable JSON ({err}): {out.stdout[-300:]}"}
+    data.update({"commit": sha, "command": " ".join(cmd[1:]), "exit_code": out.returncode, "wall_s": wall})
+    return data
+
+
+def _compare_table(rows, other, rev):
+    """Rows of this run and of commit rev merged by key: best and median of each, and this / rev of the bests."""
+    theirs = {r["key"]: r for r in other.get("results", [])}
+    ours = {r["key"]: r for r in rows}
+    keys = [r["key"] for r in rows] + [k for k in theirs if k not in ours]
+    lines = [f"| figure | unit | this: best | median | {rev}: best | median | this / {rev} (best) |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for k in keys:
+        a, b = ours.get(k, {}), theirs.get(k, {})
+        ref = a if "best" in a else b
+        unit = ref.get("unit", "")
+        if unit and "best" in b and b.get("unit") != unit:
+            lines.append(f"| {ref.get('figure', k)} | {unit} vs {b.get('unit')} | | | | | units differ |")
+            continue
+        ratio = "—"
+        if "best" in a and "best" in b and b["best"]:
+            r = a["best"] / b["best"]
+            ratio = f"{r:.2f}×" + ("" if unit.endswith("/s") or unit == "ratio" else " (time: lower is better)")
+        lines.append(f"| {ref.get('figure', k)} | {unit} | {_fmt(a.get('best'), unit)} | {_fmt(a.get('median'), unit)} "
+                     f"| {_fmt(b.get('best'), unit)} | {_fmt(b.get('median'), unit)} | {ratio} |")
+    return "\n".join(lines)
+
+
 # ----------------------------------------------------------------------------- report
 
 
@@ -410,6 +592,10 @@ def _fmt(v, unit):
     if unit.endswith("/s"):
         return f"{v:,.0f}" if v < 1e6 else f"{v / 1e6:,.2f} M"
     return f"{v:.3g}" if v < 100 else f"{v:,.0f}"
+
+
+def _fmt_load(v):
+    return "?" if v is None else f"{v:.2f}"
 
 
 def _table(rows):
@@ -460,7 +646,7 @@ def _compile_table(c):
 
 
 def main(args=None) -> int:
-    """Run the benchmark; args has .json, .peers, .quick (the `asv-envs bench` options) or is an argv list.
+    """Run the benchmark; args has .json, .peers, .quick, .compare (the `asv-envs bench` options) or is an argv list.
 
     Returns:
         0 if every figure meets its target, 1 otherwise.
@@ -472,6 +658,7 @@ def main(args=None) -> int:
         p.add_argument("--json", action="store_true")
         p.add_argument("--peers", action="store_true")
         p.add_argument("--quick", action="store_true")
+        p.add_argument("--compare", metavar="REV", default=None)
         args = p.parse_args(args)
     from ..sim import fleet_sim  # noqa: F401  (the package's numba threading-layer default, as every env user gets it)
 
@@ -491,6 +678,14 @@ def main(args=None) -> int:
         rows.append(_vec_env(residual, target, q))
         rows.append(_fleet_sim(residual, target, q))
         rows.append(_fleet_sim(residual, None, q, parallel=False))
+    log("bench: Gymnasium vector env and SyncVectorEnv ...")
+    for residual in (False, True):
+        native = _gym_vector_env(residual, q)
+        rows.append(native)
+        rows.append(_sync_vector_env(residual, q, native))
+    log("bench: cost against fleet size ...")
+    for residual in (False, True):
+        rows += _fleet_size_scaling(residual, q)
     log("bench: reproduction ...")
     rows += _reproduce(q)
     import numba
@@ -503,12 +698,18 @@ def main(args=None) -> int:
     log("bench: one-time compilation (fresh interpreters) ...")
     compile_cost = _compile_cost(q)
     machine["load_avg_end"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    rev = getattr(args, "compare", None)
+    other = None
+    if rev:
+        log(f"bench: commit {rev}'s own benchmark in a subprocess (this takes a while: it compiles its kernels) ...")
+        other = _run_other_commit(rev, quick)
     scored = [r for r in rows if r.get("pass") is not None]
     ok = all(r["pass"] for r in scored)
     if args.json:
         print(json.dumps({"machine": machine, "quick": quick, "method": "best and median of reps timed repetitions "
                           "after warm-up; pass/fail on the best", "results": rows, "peers": peers,
-                          "compile": compile_cost, "all_targets_met": ok}, indent=2))
+                          "compile": compile_cost, "all_targets_met": ok,
+                          **({"compare": {"rev": rev, **other}} if other is not None else {})}, indent=2))
     else:
         print(f"## asv_envs benchmark{' (--quick)' if quick else ''}\n")
         print(f"Machine: {machine['nproc']} cores ({machine['cpu_model']}), Python {machine['python']}, numpy "
@@ -523,6 +724,17 @@ def main(args=None) -> int:
             print(_peer_table(peers))
         print("\n### One-time compilation\n")
         print(_compile_table(compile_cost))
+        if other is not None:
+            print(f"\n### Against {rev}\n")
+            if "error" in other:
+                print(f"Commit {other.get('commit', rev)} could not be measured: {other['error']}")
+            else:
+                m = other.get("machine", {})
+                print(f"`{other['command']}` of commit {other['commit'][:10]}, run after this one in a copy of its tree "
+                      f"({other['wall_s']:.0f} s, exit code {other['exit_code']}); load average "
+                      f"{_fmt_load(m.get('load_avg_start'))} at its start, {_fmt_load(m.get('load_avg_end'))} at its "
+                      "end. Rows merged by key; — where a commit has no such figure.\n")
+                print(_compare_table(rows, other, rev))
         print(f"\n{len([r for r in scored if r['pass']])}/{len(scored)} targets met.")
     return 0 if ok else 1
 
