@@ -113,6 +113,8 @@ def _parser():
     b.add_argument("--json", action="store_true", help="print JSON instead of a table")
     b.add_argument("--peers", action="store_true", help="also measure VMAS navigation and MPE2 simple_spread")
     b.add_argument("--quick", action="store_true", help="shorter measurements")
+    b.add_argument("--compare", metavar="REV", default=None,
+                   help="also run commit REV's own `bench --json` (same run, a copy of its tree) and print both side by side")
     b.set_defaults(func=_cmd_bench, parser=b)
     return p
 
