@@ -19,6 +19,8 @@ KERNEL_MODULES = (
     "asv_envs.core.kinematics",
     "asv_envs.core.dynamics",
     "asv_envs.core.disturbances",
+    "asv_envs.core.waves",
+    "asv_envs.core.actuators",
     "asv_envs.task.guidance",
     "asv_envs.control.potentials",
     "asv_envs.control.law",
