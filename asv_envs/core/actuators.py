@@ -31,23 +31,29 @@ motors and an RC servo, not identified values (the Froude-scaled IMO rudder-rate
 2.32 deg/s x sqrt(70), would be 0.34 rad/s).
 
 Thrust allocation: virtual forces f = (T1, T2, T3, L1, L2), tau = B f with B constant
-(geometry). For a given u the thrusts have box bounds from the shaft-speed limits; the rudder
-lift is bounded by the slipstream of its own propeller, |L_i| <= c_max u_rud(T_i)^2, which
-is concave in T_i (linear at u = 0), so the feasible set is convex. `allocate` solves
+(geometry). For a given u the thrusts have box bounds from the shaft-speed limits; a rudder's
+lift is bounded by the slipstream of its own propeller, |L_i| <= cap(T_i) = c_max u_rud(T_i)^2.
+cap is concave in T_i >= 0 (linear at u = 0) and small and nearly flat for T_i <= 0, so the
+feasible set is a union of four convex pieces, one per sign pattern of (T1, T2). `allocate`
+solves on each piece
 
-    min_f  (B f - tau)' W (B f - tau) + eps |f|^2,   thrust boxes,  |L_i| <= a_i + s_i T_i
+    min_f  (B f - tau)' W (B f - tau) + eps |f|^2,   thrust boxes,  |L_i| <= a_k + s_k T_i
 
-(the lift bound's tangent at the last thrust, refreshed over `A_ITER` passes from the thrust
-of the current actuator state; exact at u = 0) with a primal active-set QP method (finite and
-exact for a strictly convex QP, Nocedal and Wright 2006, Numerical Optimization, alg. 16.3;
-5 variables, 10 constraints). Why not a clipped pseudo-inverse: it neither reproduces a
-feasible tau near the limits nor minimises the residual when saturated, and it cannot see
-that a rudder needs thrust on its propeller (a box bound on L from the previous thrust makes
-the fixed point oscillate: the minimum-norm solution drops the thrust that enabled the lift).
-Then n and delta follow from closed-form inverses of the maps above.
+(T_i >= 0: tangents of cap at six fixed thrusts and at the last solution's thrust, a tight
+outer bound, exact at u = 0; T_i <= 0: |L_i| <= cap(t_lo)), keeps the best piece, and at
+u > 0 repeats `passes` times with the new tangent point. Each QP is solved exactly by a
+primal active-set method (finite for a strictly convex QP, Nocedal and Wright 2006, Numerical
+Optimization, alg. 16.3; 5 variables, 32 rows). Why not a clipped pseudo-inverse: it neither
+reproduces a feasible tau near the limits nor minimises the residual when saturated, and it
+cannot see that a rudder needs thrust on its propeller (a box bound on L taken from the
+previous thrust makes the iteration oscillate: the minimum-norm solution drops the thrust that
+enabled the lift). Then n and delta follow from closed-form inverses of the maps above.
 The unproduced part tau_cmd - tau(commands) is computed with the forward model itself, so it
-is exact for the returned commands whether or not the fixed point converged. eps = 1e-8 picks
-the minimum-norm f among exact solutions (residual of a feasible tau ~1e-8 N).
+is exact for the returned commands. eps = 1e-8 picks the minimum-norm f among exact
+solutions (residual of a feasible tau < 1e-6 N, ~1e-8 N typically). Against a multi-start
+bounded optimisation over (n, delta) the residual matches the global optimum (tests).
+Cost ~15 us (u <= 0) to ~30 us (u > 0) per call on this machine, so call it once per
+control step, not per RK4 stage.
 
 Underactuated variant: no bow thruster (n3 limits 0); sway then comes only from the rudders.
 
@@ -113,7 +119,7 @@ class Actuators:
     delta_rate_max: float = 1.0  # [rad/s]
     weights: tuple = (1.0, 1.0, 1.0)  # allocation residual weights (X [1/N^2], Y, N [1/(N m)^2])
     eps: float = 1e-8  # regularisation on |f|^2
-    passes: int = 2  # passes: the second adds a tangent of the lift bound at the first's thrust
+    passes: int = 3  # passes; each adds a tangent of the lift bound at the previous thrust (u > 0)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -407,7 +413,9 @@ def qp_active_set(H, g, Ac, b, x):
     Primal active-set method (Nocedal and Wright 2006, Numerical Optimization, alg. 16.3):
     each iteration solves the equality-constrained subproblem on the working set through its
     KKT system; a blocking constraint is added, a negative multiplier's constraint dropped.
-    Returns the number of iterations.
+    Returns the number of iterations; negative if it stopped early at a degenerate (linearly
+    dependent) working set, x then feasible but maybe not optimal (the allocation removes
+    repeated rows so that this does not happen there).
     """
     n = H.shape[0]
     m = Ac.shape[0]
@@ -476,8 +484,20 @@ def qp_active_set(H, g, Ac, b, x):
             x[c] += alpha * sol[c]
         if block >= 0:
             if nw >= n:
-                return -it  # would make the working set dependent: x is feasible, stop
+                return -1000 - it  # would make the working set dependent: x is feasible, stop
             work[block] = True
+            continue
+        # full step: x is the minimiser on the working set and sol[n:] its multipliers
+        # (checked here rather than re-solving, whose round-off step would never reach 0)
+        worst = -1e-12
+        drop = -1
+        for a in range(nw):
+            if sol[n + a] < worst:
+                worst = sol[n + a]
+                drop = idx[a]
+        if drop < 0:
+            return it
+        work[drop] = False
     return it
 
 
@@ -545,6 +565,14 @@ def _pair_rows(Ac, b, r0, ct, cl, positive, t_lo, t_hi, T_ref, a_rev, u, p):
                 Tk = min(max(T_ref, 0.0), t_hi)
             a, sl = _lift_bound_line(Tk, u, p)
             a = max(a, tiny)
+            # a (nearly) repeated line would make the working set degenerate: keep the first
+            dup = False
+            for kk in range(k):
+                rr = r0 + 2 + 2 * kk
+                if abs(-Ac[rr, ct] - sl) <= 1e-9 * (1.0 + sl) and abs(b[rr] - a) <= 1e-9 * (1.0 + a):
+                    dup = True
+            if dup:
+                continue
             r = r0 + 2 + 2 * k
             Ac[r, cl], Ac[r, ct], b[r] = 1.0, -sl, a
             Ac[r + 1, cl], Ac[r + 1, ct], b[r + 1] = -1.0, -sl, a
