@@ -314,3 +314,34 @@ def test_validation():
     a = A.Actuators(bow_thruster=False, weights=(1.0, 2.0, 4.0))
     assert A.Actuators.from_dict(a.to_dict()) == a
     assert A.Actuators().vector().shape == (A.N_ACT_PARAMS,)
+
+
+def test_callable_from_a_numba_kernel_and_pure_python():
+    from numba import njit
+
+    @njit
+    def control_step(tau_cmd, nu, x, p, dt, cmds, unproduced, tau):
+        # what the step kernel does per vessel: allocate -> lag/rate -> produced tau
+        for i in range(x.shape[0]):
+            r = A.allocate(tau_cmd[i], nu[i], x[i], p, cmds[i])
+            unproduced[i, 0], unproduced[i, 1], unproduced[i, 2] = r
+            A.actuate_step(cmds[i], x[i], dt, p)
+            tau[i, 0], tau[i, 1], tau[i, 2] = A.produced_tau(x[i], nu[i], p)
+
+    rng = np.random.default_rng(3)
+    nv = 4
+    tau_cmd = rng.normal(size=(nv, 3)) * np.array([2.0, 1.0, 0.5])
+    nu = np.column_stack([rng.uniform(-0.2, 0.8, nv), rng.normal(size=nv) * 0.05, rng.normal(size=nv) * 0.1])
+    x = np.zeros((nv, 5))
+    cmds, unp, tau = np.empty((nv, 5)), np.empty((nv, 3)), np.empty((nv, 3))
+    for _ in range(100):
+        control_step(tau_cmd, nu, x, P, 0.05, cmds, unp, tau)
+    # after the lag has settled the produced force is the allocated one
+    np.testing.assert_allclose(tau, tau_cmd - unp, atol=1e-9)
+    # the pure-Python versions give the same answer (the package's pure-Python test mode)
+    out_py, out_nb = np.empty(5), np.empty(5)
+    for i in range(nv):
+        r_nb = A.allocate(tau_cmd[i], nu[i], np.zeros(5), P, out_nb)
+        r_py = A.allocate.py_func(tau_cmd[i], nu[i], np.zeros(5), P, out_py)
+        np.testing.assert_allclose(out_py, out_nb, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(r_py, r_nb, rtol=1e-9, atol=1e-9)

@@ -263,3 +263,21 @@ def test_validation_and_dict_round_trip():
         W.Waves.from_dict({"kind": "wind"})
     with pytest.raises(TypeError, match="seed"):
         W.Waves(seed=1.5)
+
+
+def test_callable_from_a_numba_kernel_and_pure_python():
+    from numba import njit
+
+    @njit
+    def fleet_wave_forces(wp, t, eta, w):
+        for i in range(eta.shape[0]):
+            w[i, 0], w[i, 1], w[i, 2] = W.wave_force_at(wp, t, eta[i, 0], eta[i, 1], eta[i, 2])
+
+    wp_ = W.Waves(hs=0.05, tp=1.0, direction=0.5, seed=8).vector()
+    eta = np.array([[0.0, 0.0, 0.1], [3.0, -1.0, 1.2], [-2.0, 4.0, -2.0]])
+    w = np.empty((3, 3))
+    fleet_wave_forces(wp_, 7.3, eta, w)
+    for i in range(3):
+        np.testing.assert_allclose(w[i], W.wave_force_at.py_func(wp_, 7.3, *eta[i]), rtol=1e-12, atol=1e-12)
+    # vessels at different positions feel different phases of the same sea
+    assert not np.allclose(w[0], w[1])
