@@ -23,6 +23,8 @@ KERNEL_MODULES = (
     "asv_envs.core.neighbours",
     "asv_envs.core.plant",
     "asv_envs.core.comm",
+    "asv_envs.core.waves",
+    "asv_envs.core.actuators",
     "asv_envs.task.guidance",
     "asv_envs.task.faults",
     "asv_envs.task.safety",
