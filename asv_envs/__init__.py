@@ -11,7 +11,7 @@ from . import _kernels
 
 _kernels.check_cache()  # before any compiled kernel is loaded: never run stale machine code
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 for _id, _kwargs in (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True})):
     if _id not in registry:

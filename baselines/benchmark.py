@@ -53,10 +53,9 @@ if str(HERE) not in sys.path:
 import suite as suite_mod  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
-from asv_envs.core.state import ST_EFFORT  # noqa: E402
+from asv_envs.metrics import TRANSIENT, episode_metrics, stack, step_record  # noqa: E402,F401
 
 MODELS_DIR = HERE / "models"
-TRANSIENT = 20.0  # [s] formation metrics use t > TRANSIENT only
 
 # Gains of `reference-tuned`: the result of `python baselines/tune_gains.py` (see baselines/README.md).
 # Search: omega, K2 scale, K1 on the noise case, training seeds 0-2, safe also on nominal and saturated;
@@ -225,109 +224,35 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
     policy = _get_policy(ctrl.path) if ctrl.kind == "policy" else None
     zero = np.zeros((n, 3), dtype=np.float32)
     w_effort = env.unwrapped.sim.reward_weights.effort
-    steps = [_step_record(info, None, w_effort, env)]
+    steps = [step_record(info, None, w_effort, env)]
     trajs = [(info["eta"], info["eta_des"])] if record else None
     term = trunc = False
     while not (term or trunc):
         if policy is None:
             act = zero
         else:
-            per_vessel = getattr(policy, "obs_dim", d) == d  # else a centralised policy on the joint observation
-            act = policy.predict(obs.reshape(n, d) if per_vessel else obs, deterministic=True)
+            pd = getattr(policy, "obs_dim", d)
+            if pd <= d:  # per vessel; with links the policy reads its own prefix of the layout (blocks appended)
+                act = policy.predict(obs.reshape(n, d)[:, :pd], deterministic=True)
+            else:  # a centralised policy on the joint observation
+                act = policy.predict(obs, deterministic=True)
             act = act[0] if isinstance(act, tuple) else act
             act = np.asarray(act, dtype=np.float32).reshape(n, 3)
         obs, _, term, trunc, info = env.step(act)
-        steps.append(_step_record(info, info.get("reward_terms"), w_effort, env))
+        steps.append(step_record(info, info.get("reward_terms"), w_effort, env))
         if record:
             trajs.append((info["eta"], info["eta_des"]))
     wall = time.perf_counter() - t0
     env.close()
-    m = episode_metrics(_stack(steps), sc, env.unwrapped.dt, terminated=term)
+    m = episode_metrics(stack(steps), sc, env.unwrapped.dt, terminated=term)
     m.update({"case": case.name, "controller": ctrl.name, "seed": seed, "n_vessels": n, "wall_s": wall})
     out = {"metrics": m}
     if record:
-        st = _stack(steps)
+        st = stack(steps)
         out["traj"] = {"t": st["t"], "eta": np.array([e for e, _ in trajs]), "eta_des": np.array([e for _, e in trajs]),
                        "formation_error": st["formation_error"], "obstacles": np.array(sc.obstacles).reshape(-1, 3),
                        "edges": np.array(sc.edges, dtype=np.int64).reshape(-1, 2)}
     return out
-
-
-def _step_record(info, terms, w_effort, env):
-    if terms is None:
-        effort = np.zeros(len(info["formation_error"]))
-    elif w_effort > 0:
-        effort = -np.asarray(terms["effort"], dtype=np.float64) / w_effort
-    else:  # weight 0: the kernel's figure is not in the reward; read it where the reward reads it
-        effort = env.unwrapped.sim.state.stats[0, :, ST_EFFORT].copy()
-    return {
-        "t": info["t"], "theta": info["theta"], "formation_error": np.asarray(info["formation_error"], dtype=np.float64),
-        "min_pair": float(np.min(info["min_pair_step"])), "min_clear": float(np.min(info["min_obstacle_clearance_step"])),
-        "max_edge": float(np.max(info["max_edge_step"])), "saturation": float(np.mean(info["saturation"])),
-        "effort": float(np.mean(effort)), "diverged": bool(info["diverged"]), "first": terms is None,
-    }
-
-
-def _stack(steps):
-    return {k: np.array([s[k] for s in steps]) for k in steps[0]}
-
-
-def episode_metrics(st: dict, sc, dt: float, terminated: bool) -> dict:
-    """Metrics of one episode from per-step ground truth.
-
-    Args:
-        st: per agent step (index 0 = the reset): t, theta, formation_error (T, N)
-            [m], min_pair, min_clear, max_edge (extrema over the step's inner
-            control steps, on the true state) [m], saturation and effort (fleet
-            mean over the step), diverged.
-        sc: the episode's Scenario (radii, u_s, obstacles, edges).
-        dt: agent step [s].
-    Returns:
-        dict: success (no collision: pair < R; no obstacle entry: clearance < 0; no
-        broken edge: edge > R_bar_m; no divergence; i.e. the episode ran to its
-        end without ever breaking a constraint), failure (reasons), formation_rms,
-        formation_max (over vessels and steps with t > TRANSIENT; NaN if the
-        episode ended before), path_speed_error (mean over steps of
-        |theta_dot - u_s|, theta_dot the step's finite difference), closest_pair,
-        closest_obstacle (min clearance to the discs; inf without obstacles),
-        longest_edge, effort (time and fleet mean of mean_d (tau_d / limit_d)^2,
-        over inner control steps), saturation (time mean fraction of saturated
-        DOF), duration reached, terminated.
-    """
-    t = st["t"]
-    after = t > TRANSIENT + 1e-6  # strictly after (t accumulates control_dt: 20 s may read 20.000000000004)
-    err = st["formation_error"]
-    closest_pair = float(np.min(st["min_pair"]))
-    closest_obst = float(np.min(st["min_clear"])) if len(sc.obstacles) else math.inf
-    longest = float(np.max(st["max_edge"])) if sc.edges else 0.0
-    diverged = bool(np.any(st["diverged"]))
-    reasons = []
-    if closest_pair < sc.radii.R:
-        reasons.append("collision")
-    if len(sc.obstacles) and closest_obst < 0.0:
-        reasons.append("obstacle")
-    if sc.edges and longest > sc.radii.R_bar_m:
-        reasons.append("edge")
-    if diverged:
-        reasons.append("diverged")
-    if terminated and not reasons:
-        reasons.append("terminated")
-    theta_dot = np.diff(st["theta"]) / dt
-    later = ~st["first"]
-    return {
-        "success": int(not reasons),
-        "failure": "+".join(reasons),
-        "duration": float(t[-1]),
-        "terminated": int(bool(terminated)),
-        "formation_rms": float(np.sqrt(np.mean(err[after] ** 2))) if after.any() else math.nan,
-        "formation_max": float(np.max(err[after])) if after.any() else math.nan,
-        "path_speed_error": float(np.mean(np.abs(theta_dot - sc.u_s))) if len(theta_dot) else math.nan,
-        "closest_pair": closest_pair,
-        "closest_obstacle": closest_obst,
-        "longest_edge": longest,
-        "effort": float(np.mean(st["effort"][later])) if later.any() else math.nan,
-        "saturation": float(np.mean(st["saturation"][later])) if later.any() else math.nan,
-    }
 
 
 def _task(args):

@@ -53,6 +53,13 @@ INIT_JITTER = (0.3, 0.1)  # ([m] x/y, [rad] heading) half-widths of the uniform 
 NOISE = (0.01, 0.005)  # ([m], [rad]) pose-noise std of the noisy cases (spec section 5)
 CURRENTS = {"kind": "gauss_markov", "sigma": (1.0, 1.0, 0.5), "tau_c": 10.0, "bias": (0.5, -0.3, 0.0)}
 LOW_RATE_PERIOD = 0.1  # [s]
+# communication and faults (the regimes where the law's assumptions break)
+COMM_LOSS = {"period": 0.1, "delay": 0.2, "loss": 0.3}  # 10 Hz packets, 0.2 s delay, 30 % independent loss
+COMM_BURST = {"period": 0.1, "delay": 0.05, "loss": 0.3, "burst": 4.0}  # bursts of 4 lost packets on average
+GNSS_OUTAGE = [{"kind": "sensor_dropout", "vessel": 1, "start": 60.0, "end": 80.0}]
+THRUST_LOSS = [{"kind": "actuator", "vessel": 2, "start": 40.0, "effectiveness": [0.5, 0.5, 0.5]}]
+VESSEL_LOST = [{"kind": "vessel_lost", "vessel": 4, "start": 100.0}]
+CURRENT_STEP = [{"kind": "current_step", "start": 120.0, "force": [0.5, -0.3, 0.0]}]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,7 +115,7 @@ class Case:
 
 
 TASK_KEYS = frozenset({"scenario", "sensor_noise", "sensor_period", "disturbance", "mismatch", "scenario_overrides",
-                       "n_vessels", "actuator_limits"})
+                       "n_vessels", "actuator_limits", "comm", "faults"})
 
 
 def jittered_poses(scenario: str, seed: int, jitter=INIT_JITTER) -> np.ndarray:
@@ -149,6 +156,18 @@ def _cases(seeds, random_duration=RANDOM_DURATION, paper_duration=PAPER_DURATION
              f"saturated, poses every {LOW_RATE_PERIOD} s", j),
         Case("random", {"scenario": "random"}, random_duration, seeds,
              f"random fleets of 3-8, graphs, paths, obstacles ({random_duration:g} s)", random_fleet=True),
+        Case("comm-loss", {**sat, "comm": dict(COMM_LOSS)}, paper_duration, seeds,
+             "saturated, links at 10 Hz, 0.2 s delay, 30 % packet loss", j),
+        Case("comm-burst", {**sat, "comm": dict(COMM_BURST)}, paper_duration, seeds,
+             "saturated, links at 10 Hz, 0.05 s delay, 30 % loss in bursts of 4", j),
+        Case("gnss-outage", {**sat, "faults": list(GNSS_OUTAGE)}, paper_duration, seeds,
+             "saturated, vessel 1 without pose measurements 60-80 s", j),
+        Case("thrust-loss", {**sat, "faults": list(THRUST_LOSS)}, paper_duration, seeds,
+             "saturated, vessel 2 at 50 % thrust from 40 s", j),
+        Case("vessel-lost", {**sat, "faults": list(VESSEL_LOST)}, paper_duration, seeds,
+             "saturated, vessel 4 lost at 100 s (drifts, stays an obstacle)", j),
+        Case("current-step", {**sat, "faults": list(CURRENT_STEP)}, paper_duration, seeds,
+             "saturated, a current step of 0.5/-0.3/0 N at 120 s", j),
     ]
 
 

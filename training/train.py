@@ -69,6 +69,15 @@ DEFAULTS = {
 }
 
 
+def actual_total(cfg, n_envs: int) -> int:
+    """The vessel steps SB3 actually trains: PPO rounds the budget up to whole rollouts of n_steps x n_envs."""
+    total = int(cfg["total_timesteps"])
+    if cfg.get("algo", "ppo") == "ppo":
+        per = int(cfg["n_steps"]) * int(n_envs)
+        total = -(-total // per) * per
+    return total
+
+
 def _pair(text):
     try:
         vals = [float(x) for x in text.split(",")]
@@ -303,8 +312,8 @@ def progress_callback(cfg, base_env):
             if not cfg["quiet"]:
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=cfg["total_timesteps"], unit="step", unit_scale=True, smoothing=0.05,
-                                dynamic_ncols=True, file=sys.stderr)
+                self.bar = tqdm(total=actual_total(cfg, self.training_env.num_envs), unit="step", unit_scale=True,
+                                smoothing=0.05, dynamic_ncols=True, file=sys.stderr)
 
         def _on_step(self):
             if self.bar is not None:
@@ -394,6 +403,10 @@ def train(cfg: dict, command: str | None = None) -> dict:
         callbacks = CallbackList(callbacks)
     else:
         callbacks = callbacks[0]
+    total = actual_total(cfg, venv.num_envs)
+    if total != cfg["total_timesteps"] and not cfg["quiet"]:
+        print(f"PPO collects whole rollouts of {cfg['n_steps']} x {venv.num_envs} vessel steps: "
+              f"--total-timesteps {cfg['total_timesteps']:,} trains {total:,} steps", file=sys.stderr)
     model.learn(total_timesteps=cfg["total_timesteps"], callback=callbacks)
     wall = time.time() - t0
     meta = save(cfg["out"], wall)

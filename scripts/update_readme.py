@@ -1,0 +1,50 @@
+"""Regenerate the README's generated tables from the code (observation layout, reward terms, env keywords).
+
+    python scripts/update_readme.py          # rewrite README.md in place
+    python scripts/update_readme.py --check  # exit 1 if README.md is out of date (tests/test_docs.py does this)
+
+Each table sits between `<!-- generated:NAME -->` and `<!-- end:NAME -->` markers.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import re
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+
+
+def tables() -> dict:
+    from asv_envs.config import kwargs_table
+    from asv_envs.task.observation import observation_table
+    from asv_envs.task.reward import reward_table
+
+    return {"observation": observation_table(), "reward": reward_table(), "kwargs": kwargs_table()}
+
+
+def render(text: str) -> str:
+    for name, table in tables().items():
+        pat = re.compile(rf"(<!-- generated:{name} -->\n).*?(\n<!-- end:{name} -->)", re.S)
+        if not pat.search(text):
+            raise SystemExit(f"README.md has no <!-- generated:{name} --> ... <!-- end:{name} --> block")
+        text = pat.sub(lambda m: m.group(1) + table + m.group(2), text)
+    return text
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    old = README.read_text()
+    new = render(old)
+    if "--check" in argv:
+        if new != old:
+            print("README.md tables are out of date: run python scripts/update_readme.py", file=sys.stderr)
+            return 1
+        return 0
+    README.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
