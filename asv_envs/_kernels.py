@@ -33,6 +33,7 @@ KERNEL_MODULES = (
     "asv_envs.control.potentials",
     "asv_envs.control.law",
     "asv_envs.sim.step",
+    "asv_envs.adapters.gym_vector_env",
 )
 
 _PACKAGE = pathlib.Path(__file__).resolve().parent

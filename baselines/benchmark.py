@@ -266,10 +266,6 @@ def _task(args):
                             "failure": f"error: {type(err).__name__}: {err}", "traceback": traceback.format_exc()}}
 
 
-def _worker_init():
-    pass  # the thread limits are set through the environment at import time
-
-
 def run(cases, controllers, workers=2, record=None, progress=True):
     """Run every (case, seed, controller) episode.
 
@@ -289,7 +285,6 @@ def run(cases, controllers, workers=2, record=None, progress=True):
     bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=not progress) if tqdm else None
     results = []
     if workers <= 1:
-        _worker_init()
         for t in tasks:
             results.append(_task(t))
             if bar:
@@ -298,7 +293,7 @@ def run(cases, controllers, workers=2, record=None, progress=True):
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # torch and numba are not fork-safe after use
-        with ctx.Pool(workers, initializer=_worker_init) as pool:
+        with ctx.Pool(workers) as pool:
             for r in pool.imap_unordered(_task, tasks, chunksize=1):
                 results.append(r)
                 if bar:

@@ -20,7 +20,7 @@ from numba import njit
 
 @njit(cache=True, inline="always")
 def repulsive_factor(s, R, R_bar):
-    """dV/dp = k p for the collision/obstacle potential (eqs. 1-2, 5-6); s = |p|^2."""
+    """dV/dp = k p for the collision (eqs. 1-2) and obstacle (eqs. 3-4) potential; s = |p|^2."""
     R2 = R * R
     Rb2 = R_bar * R_bar
     if s <= R2 or s >= Rb2:
@@ -31,7 +31,7 @@ def repulsive_factor(s, R, R_bar):
 
 @njit(cache=True, inline="always")
 def connectivity_factor(s, R_m, R_bar_m):
-    """dV_m/dp = k p for the connectivity potential (eqs. 3-4); s = |p|^2."""
+    """dV_m/dp = k p for the connectivity potential (eqs. 5-6); s = |p|^2."""
     if s <= R_m * R_m or s >= R_bar_m * R_bar_m:
         return 0.0
     d = R_bar_m * R_bar_m - s
