@@ -1,0 +1,375 @@
+"""Regression tests: the planted bugs of the review and the defects of issue 10.
+
+Each test checks numbers against an independent computation (numpy, the conftest `spec`
+transcription) or checks that a bad input is refused with a clear error and changes
+nothing. Every one of them fails on the first release or on the planted mutant it names.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import asv_envs  # noqa: F401  (registers the env ids)
+from asv_envs.adapters.gymnasium_env import ASVFormationEnv
+from asv_envs.adapters.pettingzoo_env import ASVFormationParallelEnv
+from asv_envs.config import EnvConfig
+from asv_envs.control.params import ControlParams
+from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.task.presets import make_scenario
+from asv_envs.task.reward import EFFORT_CAP, FORMATION_CAP, PATH_CAP, RewardWeights
+from asv_envs.task.scenario import Disturbance, Mismatch, Path, Scenario
+from asv_envs.tools.reproduce import metrics
+
+# ------------------------------------------------------------------------------------------ helpers
+
+
+def lower_bound(w: RewardWeights, n_vessels: int) -> float:
+    """The documented least per-vessel reward: every term at its cap, every incident edge broken."""
+    return -(w.formation * FORMATION_CAP + w.path * PATH_CAP + w.effort * EFFORT_CAP + w.collision + w.obstacle
+             + w.edge * (n_vessels - 1) + w.divergence)
+
+
+def snapshot(sim: FleetSim) -> dict:
+    return sim.arrays()
+
+
+def assert_same(a: dict, b: dict):
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def rk4_scaled(spec, eta, nu, f, dt, ms, ds):
+    """RK4 of the plant with M scaled by ms (C follows M) and D by ds, typed from spec section 1."""
+    M = spec.M * ms
+    Minv = np.linalg.inv(M)
+
+    def C(n):
+        u, v, r = n
+        c13 = -M[1, 1] * v - M[1, 2] * r
+        c23 = M[0, 0] * u
+        return np.array([[0, 0, c13], [0, 0, c23], [-c13, -c23, 0]])
+
+    def deriv(x):
+        n = x[3:]
+        return np.concatenate([spec.R(x[2]) @ n, Minv @ (f - C(n) @ n - ds * spec.D(n) @ n)])
+
+    x = np.concatenate([eta, nu])
+    k1 = deriv(x)
+    k2 = deriv(x + 0.5 * dt * k1)
+    k3 = deriv(x + 0.5 * dt * k2)
+    k4 = deriv(x + dt * k3)
+    x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x[:3], x[3:]
+
+
+# ------------------------------------------------------------------------- planted bugs of the review
+
+
+@pytest.mark.parametrize("ms, ds", [(1.2, 0.8), (0.7, 1.5)])
+def test_mismatched_plant_uses_scaled_mass_and_damping(spec, ms, ds):
+    """One control step of FleetSim under a mismatch equals an independent RK4 with M*ms, C(M*ms), D*ds."""
+    sc = make_scenario("peng2020", disturbance=Disturbance(kind="none"), mismatch=Mismatch(ms, ds))
+    sim = FleetSim([sc], dt=0.005, control_dt=0.005, actuator_limits="none", parallel=False)
+    nu0 = np.array([[0.5, -0.2, 0.3], [0.1, 0.4, -0.5], [-0.3, 0.1, 0.2], [0.8, 0.0, 0.1], [0.2, -0.6, -0.3]])
+    sim.reset(np.random.default_rng(0), nu=nu0)
+    a = np.array([[0.5, -0.3, 0.8], [-1, 1, 0.2], [0.1, 0.1, -1], [1, 0, 0], [0.3, 0.7, -0.4]])
+    sim.step(a[None], np.random.default_rng(0))
+    tau = a * np.array([2.0, 2.0, 1.5])
+    for i in range(5):
+        eta1, nu1 = rk4_scaled(spec, sc.initial_eta[i], nu0[i], tau[i], 0.005, ms, ds)
+        np.testing.assert_allclose(sim.state.nu[0, i], nu1, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(sim.state.eta[0, i], eta1, rtol=1e-10, atol=1e-13)
+        # and it is not the nominal plant
+        _, nu_nom = spec.rk4(sc.initial_eta[i], nu0[i], tau[i], 0.005)
+        assert np.abs(nu_nom - nu1).max() > 1e-6
+
+
+def test_saturation_counts_forces_exactly_at_the_limit():
+    """tau = limit exactly (action 1, action_scale = limits) is saturated: the statistic uses >=, not >."""
+    env = ASVFormationEnv(scenario="peng2020-saturated")
+    env.reset(seed=0)
+    n = env.n_vessels
+    a = np.tile([1.0, 0.5, -1.0], (n, 1))  # tau = (2, 1, -1.5): two of three DOFs at the limit
+    _, r, _, _, info = env.step(a.reshape(-1))
+    np.testing.assert_allclose(info["saturation"], np.full(n, 2.0 / 3.0), rtol=1e-12)
+    np.testing.assert_allclose(np.abs(info["tau"]), np.tile([2.0, 1.0, 1.5], (n, 1)), rtol=0, atol=0)
+    # effort: mean (tau / scale)^2 = (1 + 0.25 + 1) / 3
+    np.testing.assert_allclose(info["reward_terms"]["effort"], -0.01 * 0.75, rtol=1e-12)
+    env.step(np.zeros(3 * n))
+    assert np.all(env.unwrapped.sim.fleet_info(0)["saturation"] == 0.0)
+
+
+def _synthetic_traj(t, err):
+    """A trajectory dict for metrics(): vessel 0 off its target by err(t) along x, the others on it."""
+    T, N = len(t), 3
+    eta = np.zeros((T, N, 3))
+    eta[:, 0, 0] = err
+    z = np.zeros((T, N, 3))
+    return {"t": t, "theta": t.copy(), "eta": eta, "eta_des": z.copy(), "nu": z.copy(), "nu_hat": z.copy(),
+            "zeta": z.copy(), "zeta_hat": z.copy(), "tau": z.copy(), "obstacles": np.zeros((0, 3)),
+            "edges": np.zeros((0, 2), dtype=np.int64), "min_pair": np.full(T, 3.0), "max_edge": np.full(T, 4.0),
+            "min_obstacle_clearance": np.full(T, np.inf), "diverged": np.array(False)}
+
+
+def test_metrics_max_after_210s_is_a_maximum():
+    t = np.arange(0, 250.0 + 1e-9, 0.05)
+    err = np.where(t >= 210.0, 0.5, 2.0)
+    err[np.searchsorted(t, 220.0)] = 3.0  # one spike after 210 s
+    err[np.searchsorted(t, 30.0)] = 1.25
+    sc = make_scenario("peng2020")
+    m = metrics(_synthetic_traj(t, err), sc, 1.0)
+    assert m["formation_error_max_after_210s_m"] == pytest.approx(3.0, abs=1e-12)
+    assert m["formation_error_at_30s_m"] == pytest.approx(1.25, abs=1e-12)
+    late = m["formation_error_by_phase"]["static line"]
+    assert late["max_m"] == pytest.approx(3.0) and late["rms_m"] == pytest.approx(
+        math.sqrt(np.mean(err[t >= 210] ** 2)), rel=1e-12)
+    assert m["completed"] and m["closest_pair_m"] == 3.0 and m["longest_edge_m"] == 4.0
+
+
+def test_policy_normalize_obs_clips(tmp_path):
+    """The clip of Policy.normalize_obs (tests/test_rl.py::test_observation_clip_is_applied covers it too)."""
+    pf = pytest.importorskip("asv_envs.adapters.policy_file")
+    p = pf.Policy.__new__(pf.Policy)
+    p.obs_mean, p.obs_var, p.clip_obs, p.epsilon = np.zeros(3), np.ones(3), 2.0, 0.0
+    p._obs_std = np.ones(3)
+    np.testing.assert_array_equal(p.normalize_obs(np.array([5.0, -7.0, 1.5])), [2.0, -2.0, 1.5])
+
+
+# --------------------------------------------------------------------------- issue 10, one test each
+
+
+@pytest.mark.parametrize("value", [-10, -1])
+def test_negative_max_obstacles_rejected(value):
+    with pytest.raises(ValueError, match="max_obstacles"):
+        gym.make("ASVFormation-v0", max_obstacles=value)
+    with pytest.raises(ValueError, match="max_obstacles"):
+        EnvConfig.from_kwargs(max_obstacles=value)
+
+
+@pytest.mark.parametrize("n", [9, 12, 16, 128])
+def test_random_fleets_of_any_size_reset_and_step(n):
+    env = ASVFormationEnv(scenario="random", n_vessels=n)
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (n * env.obs_dim,) and info["eta"].shape == (n, 3)
+    obs, r, term, trunc, info = env.step(np.zeros(3 * n))
+    assert np.all(np.isfinite(obs)) and np.isfinite(r) and np.abs(obs).max() <= 10.0
+    # the observed "others" slots hold the nearest vessels: slot 0 of vessel 0 is its nearest graph neighbour or vessel
+    lay = env.obs_layout
+    a = lay["others"][0]
+    d = np.linalg.norm(info["eta_meas"][:, :2] - info["eta_meas"][0, :2], axis=1)
+    d[0] = np.inf
+    rel = env.unwrapped.sim.obs[0, 0, a + 2:a + 4] * 10.0
+    assert np.hypot(*rel) == pytest.approx(d.min(), rel=1e-9)
+
+
+def test_rejected_reset_scenario_changes_nothing():
+    env = ASVFormationEnv()
+    env.reset(seed=0)
+    env.step(np.full(15, 0.3))
+    sim = env.unwrapped.sim
+    before = snapshot(sim)
+    state = env.unwrapped.np_random.bit_generator.state
+    bad = make_scenario("peng2020", vessel="cybership2_2004", obstacles=[[10, 40, 1.0]])
+    with pytest.raises(ValueError, match="nominal vessel model|vessel"):
+        env.reset(options={"scenario": bad})
+    assert_same(before, snapshot(sim))
+    assert env.unwrapped.np_random.bit_generator.state == state
+    assert env.unwrapped.scenario.vessel == "cybership2"
+
+
+def test_random_scenario_with_infeasible_override_redraws_or_fails_clearly():
+    env = ASVFormationEnv(scenario="random", scenario_overrides={"obstacles": [[0.0, 0.0, 2.0]]})
+    starts = []
+    for seed in range(6):
+        try:
+            env.reset(seed=seed)
+        except ValueError as e:
+            assert "obstacles" in str(e) and "scenario_overrides" in str(e)
+            continue
+        sc = env.unwrapped.scenario
+        np.testing.assert_array_equal(sc.obstacles, [[0.0, 0.0, 2.0]])
+        assert np.all(np.hypot(*sc.initial_eta[:, :2].T) > 2.0)  # the start avoids the override's obstacle
+        starts.append(sc.initial_eta.tobytes())
+    assert len(set(starts)) == len(starts)  # never the same draw again
+
+
+def test_vec_env_action_shape_step_before_reset_and_seed():
+    from asv_envs.adapters.sb3_vec_env import FleetVecEnv
+
+    venv = FleetVecEnv(n_fleets=2, seed=0)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros((venv.num_envs, 3), np.float32))
+    venv.reset()
+    before = snapshot(venv.sim)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, venv.num_envs), np.float32))
+    assert_same(before, snapshot(venv.sim))
+    for s in (-5, -1):
+        with pytest.raises(ValueError, match="seed"):
+            venv.seed(s)
+    with pytest.raises(ValueError, match="seed"):
+        FleetVecEnv(n_fleets=1, seed=-5)
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"sensor_noise": (float("nan"), 0.0)}, "sensor_noise"),
+    ({"sensor_noise": (0.0, float("inf"))}, "sensor_noise"),
+    ({"scenario_overrides": {"u_s": float("inf")}}, "u_s"),
+    ({"scenario_overrides": {"path_gains": (float("nan"), 1.0)}}, "path_gains"),
+    ({"scenario_overrides": {"path_gains": "ab"}}, "path_gains"),
+    ({"scenario_overrides": {"path_gains": (1.0,)}}, "path_gains"),
+    ({"scenario_overrides": {"path_gains": (-10.0, 10.0)}}, "path_gains"),
+    ({"scenario_overrides": {"path": Path(origin=(0, 0), direction=(1.0, 0.0))}}, None),  # a good one
+])
+def test_non_finite_and_malformed_task_values_rejected(kwargs, name):
+    if name is None:
+        ASVFormationEnv(**kwargs).reset(seed=0)
+        return
+    with pytest.raises((ValueError, TypeError), match=name):
+        ASVFormationEnv(**kwargs)
+
+
+def test_degenerate_path_direction_rejected():
+    with pytest.raises(ValueError, match="direction"):
+        Path(direction=(1e-300, 0.0))
+
+
+def test_effort_term_bounded_without_limits_near_collision():
+    """Two vessels 1.01 m apart, no actuator limits, residual (the law's force is huge near R)."""
+    w = RewardWeights()
+    env = ASVFormationParallelEnv(residual=True, actuator_limits="none")
+    eta = make_scenario("peng2020").initial_eta.copy()
+    eta[1, :2] = eta[0, :2] + [1.01, 0.0]
+    env.reset(seed=0, options={"eta": eta})
+    for _ in range(3):
+        if not env.agents:
+            break
+        _, rew, _, _, infos = env.step({a: np.zeros(3, np.float32) for a in env.agents})
+        for a, r in rew.items():
+            assert np.isfinite(r) and r >= lower_bound(w, 5) - 1e-9
+            assert infos[a]["reward_effort"] >= -w.effort * EFFORT_CAP - 1e-12
+
+
+def _diverging_sim(**kw):
+    sc = make_scenario("peng2020", disturbance=Disturbance(kind="none"))
+    sim = FleetSim([sc], dt=0.1, control_dt=0.005, actuator_limits="none", action_scale=(1e9, 1e9, 1e9),
+                   parallel=False, **kw)
+    sim.reset(np.random.default_rng(0))
+    return sim
+
+
+def test_divergence_penalised_at_least_as_much_as_collision():
+    w = RewardWeights()
+    assert w.divergence >= w.collision
+    sim = _diverging_sim()
+    _, r, term, trunc, terms = sim.step(np.ones((1, 5, 3)), np.random.default_rng(0))
+    assert sim.state.diverged[0] and term[0] and not trunc[0]
+    np.testing.assert_array_equal(terms["divergence"][0], -w.divergence)
+    assert np.all(r[0] <= -w.collision)
+
+
+def test_diverged_step_reports_the_last_finite_time_and_targets():
+    env = ASVFormationEnv(actuator_limits="none", action_scale=(1e9, 1e9, 1e9),
+                          disturbance="none")
+    env.reset(seed=0)
+    _, _, _, _, info0 = env.step(np.zeros(15))
+    t0, theta0 = info0["t"], info0["theta"]
+    _, r, term, trunc, info = env.step(np.ones(15))
+    assert info["diverged"] and term
+    assert info["t"] == pytest.approx(t0) and info["theta"] == pytest.approx(theta0)
+    sc = env.unwrapped.scenario
+    a = sc.formation.scale_at(info["t"])[0]
+    eta0, _ = sc.path.eta0(np.array([info["theta"]]))
+    np.testing.assert_allclose(info["eta_des"], eta0[0][None] + a * sc.formation.offsets, atol=1e-9)
+    assert np.all(np.isfinite(info["eta"])) and np.all(np.isfinite(info["nu"]))
+
+
+def test_render_after_reset_to_a_new_random_scenario_draws_its_path():
+    env = ASVFormationEnv(scenario="random", render_mode="rgb_array")
+    env.reset(seed=0)
+    f0 = env.render()
+    task = env.unwrapped.task
+    p0 = task._path_xy.copy()
+    env.reset(seed=1)
+    sc = env.unwrapped.scenario
+    f1 = env.render()
+    th = np.linspace(0.0, sc.u_s * sc.duration, 200)
+    expected = sc.path.eta0(th)[0][:, :2]
+    np.testing.assert_allclose(task._path_xy, expected, atol=1e-9)
+    assert not np.allclose(p0, task._path_xy) and not np.array_equal(f0, f1)
+    env.close()
+
+
+BAD_DTYPES = {"str": np.array(["a"] * 15), "datetime64": np.zeros(15, dtype="datetime64[s]"),
+              "complex": np.zeros(15, dtype=complex), "bool": np.zeros(15, dtype=bool)}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_DTYPES))
+def test_actions_of_non_real_dtype_rejected(kind):
+    from asv_envs.adapters.sb3_vec_env import FleetVecEnv
+
+    bad = BAD_DTYPES[kind]
+    env = ASVFormationEnv()
+    env.reset(seed=0)
+    before = snapshot(env.unwrapped.sim)
+    with pytest.raises(TypeError):
+        env.step(bad)
+    assert_same(before, snapshot(env.unwrapped.sim))
+    penv = ASVFormationParallelEnv()
+    penv.reset(seed=0)
+    with pytest.raises(TypeError):
+        penv.step({a: bad[:3] for a in penv.agents})
+    venv = FleetVecEnv(n_fleets=1, seed=0)
+    venv.reset()
+    with pytest.raises(TypeError):
+        venv.step(bad.reshape(5, 3))
+
+
+@pytest.mark.parametrize("kwargs, exc, name", [
+    ({"dt": True}, TypeError, "dt"),
+    ({"scenario": "random", "n_vessels": 2.7}, TypeError, "n_vessels"),
+    ({"scenario_overrides": {"duration": float("inf")}}, ValueError, "duration"),
+    ({"sensor_period": float("inf")}, ValueError, "sensor_period"),
+    ({"sensor_noise": 0.01}, (ValueError, TypeError), "sensor_noise"),
+    ({"mismatch": 0}, (ValueError, TypeError), "mismatch"),
+    ({"mismatch": (0.0, 1.0)}, ValueError, "mismatch"),
+])
+def test_bad_scalar_kwargs_raise_clear_errors(kwargs, exc, name):
+    with pytest.raises(exc, match=name):
+        ASVFormationEnv(**kwargs)
+
+
+def test_numpy_scalars_accepted():
+    env = ASVFormationEnv(dt=np.float64(0.1), max_vessels=np.int64(6), max_obstacles=np.int64(3),
+                          residual_scale=np.float32(0.5), mismatch=(np.float32(1.25), np.int64(1)))
+    env.reset(seed=0)  # (gymnasium itself wants a Python int seed)
+    env.step(np.zeros(15, np.float32))
+    assert env.obs_dim == EnvConfig.from_kwargs(max_vessels=6, max_obstacles=3).build_sim().obs_dim
+    env2 = ASVFormationEnv(scenario="random", n_vessels=np.int64(6))
+    assert env2.n_vessels == 6
+
+
+@pytest.mark.xfail(strict=True, reason="bug: dt = np.float32(0.1) is refused as not a multiple of control_dt "
+                   "(the 1e-9 relative tolerance is below float32 resolution; config.py __post_init__ and "
+                   "fleet_sim.py FleetSim.__init__)")
+def test_float32_agent_step_accepted():
+    """dt given as np.float32(0.1) (the float32 nearest 0.1, not a multiple of 0.005 to 1e-9) is accepted."""
+    env = ASVFormationEnv(dt=np.float32(0.1))
+    env.reset(seed=0)
+    env.step(np.zeros(15))
+    assert env.unwrapped.sim.n_inner == 20
+
+
+def test_reset_poses_far_away_rejected():
+    env = ASVFormationEnv()
+    env.reset(seed=0)
+    before = snapshot(env.unwrapped.sim)
+    eta = make_scenario("peng2020").initial_eta + [1e7, 0.0, 0.0]
+    with pytest.raises(ValueError, match="eta"):
+        env.reset(options={"eta": eta})
+    assert_same(before, snapshot(env.unwrapped.sim))
