@@ -148,14 +148,14 @@ def mutant_dicts():
 
 
 def _copy_tree(dst: pathlib.Path):
+    """The package, its tests and what they read (training scripts, shipped policies, docs), no caches."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache", "*.nbi", "*.nbc")
-    shutil.copytree(ROOT / "asv_envs", dst / "asv_envs", ignore=ignore)
-    shutil.copytree(ROOT / "tests", dst / "tests", ignore=ignore)
+    for name in ("asv_envs", "tests", "scripts", "training", "baselines", "docs"):
+        if (ROOT / name).is_dir():
+            shutil.copytree(ROOT / name, dst / name, ignore=ignore)
     for name in ("pyproject.toml", "README.md"):
         if (ROOT / name).exists():
             shutil.copy2(ROOT / name, dst / name)
-    if (ROOT / "scripts").is_dir():
-        shutil.copytree(ROOT / "scripts", dst / "scripts", ignore=ignore)
 
 
 def check_mutant(m) -> str | None:

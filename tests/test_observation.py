@@ -328,3 +328,18 @@ def test_observation_clipped_to_ten():
     ref = observation_ref(sc, sim.state.eta_m[0], sim.state.eta_m[0], 0.0, 0.0, 0.1, 8, 4, z1)
     assert_blocks(sim.obs[0], ref, sim.obs_layout)
     assert np.abs(sim.obs).max() <= CLIP
+
+
+def test_pose_rate_heading_wrapped_for_a_compass_reading():
+    """A heading measured one turn off (a compass reading in [-pi, pi)) gives the wrapped rate, not ~ 2 pi / dt."""
+    sc = make_scenario()
+    sim = sim_for(sc)
+    st = sim.state
+    st.eta_prev[0] = st.eta_m[0]
+    st.eta_prev[0, :, 2] = st.eta_m[0, :, 2] - 2 * math.pi * np.sign(st.eta_m[0, :, 2]) + 0.01  # 0.01 rad behind
+    st.eta_prev[0, :, 0] -= 0.02  # and 2 cm behind in x
+    sim._observe()
+    ref = observation_ref(sc, st.eta_m[0], st.eta_prev[0], 0.0, 0.0, 0.1, 8, 4, st.z1[0])
+    assert_blocks(sim.obs[0], ref, sim.obs_layout, blocks=("self",))
+    k = sim.obs_layout["self"][2].index("pose_rate_psi")
+    np.testing.assert_allclose(sim.obs[0, :, k], -0.01 / 0.1, atol=1e-9)

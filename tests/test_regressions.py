@@ -373,3 +373,89 @@ def test_reset_poses_far_away_rejected():
     with pytest.raises(ValueError, match="eta"):
         env.reset(options={"eta": eta})
     assert_same(before, snapshot(env.unwrapped.sim))
+
+
+@pytest.mark.xfail(strict=True, reason="bug: the 1e5 m bound of options['eta'] (FleetSim.check_reset_pose) is not "
+                   "applied to a Scenario's initial_eta; a start 1e7 m away is accepted and diverges at once")
+def test_scenario_start_far_away_rejected():
+    eta = make_scenario("peng2020").initial_eta + [1e7, 0.0, 0.0]
+    with pytest.raises(ValueError, match="initial_eta|eta"):
+        ASVFormationEnv(scenario_overrides={"initial_eta": eta})
+
+
+@pytest.mark.xfail(strict=True, reason="bug: reset headings are not bounded (check_reset_pose checks positions "
+                   "only); psi = 1e300 is accepted and the first step diverges")
+@pytest.mark.parametrize("where", ["option", "scenario"])
+def test_huge_reset_heading_rejected_or_harmless(where):
+    eta = make_scenario("peng2020").initial_eta.copy()
+    eta[:, 2] = 1e300
+    try:
+        if where == "option":
+            env = ASVFormationEnv()
+            env.reset(seed=0, options={"eta": eta})
+        else:
+            env = ASVFormationEnv(scenario_overrides={"initial_eta": eta})
+            env.reset(seed=0)
+    except ValueError as e:
+        assert "eta" in str(e)
+        return
+    *_, info = env.step(np.zeros(15))
+    assert not info["diverged"]
+
+
+# ------------------------------------------------------------- tests added for mutation-test survivors
+
+
+def test_path_term_is_the_relative_speed_error():
+    """path term = -w_path min(|theta_dot - u_s| / u_s, 10), theta_dot over the agent step (u_s = 2 here)."""
+    env = ASVFormationEnv()
+    _, info = env.reset(seed=0)
+    sc = env.unwrapped.scenario
+    assert sc.u_s == 2.0
+    th0 = info["theta"]
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.full(15, 0.2))
+        rel = min(abs((info["theta"] - th0) / 0.1 - sc.u_s) / sc.u_s, PATH_CAP)
+        assert rel > 1e-3  # the leader is not at its nominal speed: the term is non-zero
+        np.testing.assert_allclose(info["reward_terms"]["path"], -0.1 * rel, rtol=1e-9)
+        th0 = info["theta"]
+
+
+def _longest_incident_edge(eta, edges, n):
+    out = np.zeros(n)
+    for i, j in edges:
+        d = math.hypot(*(eta[i, :2] - eta[j, :2]))
+        out[i], out[j] = max(out[i], d), max(out[j], d)
+    return out
+
+
+def test_longest_edge_counts_graph_edges_only():
+    """peng2020 starts with vessels 3 and 4 about 10 m apart but not linked: no edge figure or penalty from them."""
+    env = ASVFormationEnv()
+    _, info = env.reset(seed=0)
+    sc = env.unwrapped.scenario
+    ref = _longest_incident_edge(info["eta"], sc.edges, 5)
+    np.testing.assert_allclose(info["longest_edge_each"], ref, rtol=1e-12)
+    np.testing.assert_allclose(info["max_edge_step"], ref, rtol=1e-12)
+    assert ref.max() < sc.radii.R_bar_m < np.linalg.norm(info["eta"][3, :2] - info["eta"][4, :2])
+    _, _, _, _, info = env.step(np.zeros(15))
+    assert np.all(info["max_edge_step"] >= _longest_incident_edge(info["eta"], sc.edges, 5) - 1e-12)
+    np.testing.assert_array_equal(info["reward_terms"]["edge"], 0.0)
+
+
+def test_residual_acts_on_the_clipped_reference_force():
+    """tau = clip(clip(tau_ref) + residual_scale * action_scale * a): the residual keeps its authority under saturation."""
+    env = ASVFormationEnv(scenario="peng2020-saturated", residual=True)
+    env.reset(seed=0)
+    lim, scale, rs = np.array([2.0, 2.0, 1.5]), np.array([2.0, 2.0, 1.5]), 0.5
+    rng = np.random.default_rng(1)
+    far = 0
+    for _ in range(3):
+        a = rng.uniform(-1, 1, (5, 3))
+        env.step(a.reshape(-1))
+        st = env.unwrapped.sim.state
+        tau_ref, tau = st.tau_ref[0], st.tau[0]  # the last control instant's law output and applied force
+        expected = np.clip(np.clip(tau_ref, -lim, lim) + rs * scale * a, -lim, lim)
+        np.testing.assert_allclose(tau, expected, rtol=0, atol=1e-12)
+        far += int(np.sum((np.abs(tau_ref) > lim + rs * scale) & (np.sign(a) == -np.sign(tau_ref))))
+    assert far > 0  # some residual pushes against a saturated law: the order of clip and sum matters there
