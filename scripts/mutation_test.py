@@ -14,6 +14,7 @@ Usage:
     python scripts/mutation_test.py --only 5        # mutant 5 alone (see --list)
     python scripts/mutation_test.py --list          # the mutants, no runs
     python scripts/mutation_test.py --json out.json # also write the results as JSON
+    python scripts/mutation_test.py --only 6 --tests tests/test_rl.py::test_observation_clip_is_applied
     python scripts/mutation_test.py --timeout 600 --no-baseline
 
 Exit code: 0 if every mutant run was killed, 1 if any survived, 2 on a setup error
@@ -165,9 +166,15 @@ def check_mutant(m) -> str | None:
     return None if n == 1 else f"original snippet found {n} times in {m['file']}"
 
 
-def run_one(m, timeout: float, python: str) -> dict:
-    """Apply mutant m (None: the baseline) in a fresh copy and run its tests; returns the record."""
-    tests = m["tests"] if m is not None else sorted({t for x in MUTANTS for t in x[4]})
+def run_one(m, timeout: float, python: str, tests=None) -> dict:
+    """Apply mutant m (None: the baseline) in a fresh copy and run its tests; returns the record.
+
+    The baseline runs `tests` (default: the union of every mutant's test files).
+    """
+    if m is not None:
+        tests = m["tests"]
+    elif tests is None:
+        tests = sorted({t for x in MUTANTS for t in x[4]})
     with tempfile.TemporaryDirectory(prefix="asv_mut_") as tmp:
         tmp = pathlib.Path(tmp)
         _copy_tree(tmp)
@@ -213,6 +220,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="PATH", help="write the results as JSON (updated after every mutant)")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per mutant run (default 600)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of every test set")
+    ap.add_argument("--tests", nargs="+", metavar="NODE", help="run these test files / node ids instead of each "
+                    "mutant's own set (e.g. to see whether one test alone kills a mutant)")
     ap.add_argument("--python", default=sys.executable)
     args = ap.parse_args(argv)
     muts = mutant_dicts()
@@ -231,8 +240,10 @@ def main(argv=None) -> int:
             print(f"--only: no mutant {unknown}; 0..{len(muts) - 1}", file=sys.stderr)
             return 2
         muts = [muts[k] for k in args.only]
+    if args.tests:
+        muts = [dict(m, tests=list(args.tests)) for m in muts]
     if not args.no_baseline:
-        base = run_one(None, args.timeout * 2, args.python)
+        base = run_one(None, args.timeout * 2, args.python, sorted({t for m in muts for t in m["tests"]}))
         print(f"baseline: {base['tail']} ({base['seconds']} s)", flush=True)
         if base["status"] != "survived":
             print("the unmutated tests fail; fix them first:", base["killed_by"], file=sys.stderr)
