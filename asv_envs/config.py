@@ -26,7 +26,7 @@ from . import _validate as V
 from .control.params import ControlParams
 from .core.dynamics import CYBERSHIP2_LIMITS
 from .task.presets import PRESET_NAMES, make_scenario
-from .task.random_scenario import random_scenario
+from .task.random_scenario import MAX_RANDOM_OBSTACLES, random_scenario
 from .task.reward import RewardWeights
 from .task.scenario import _PARTS, Disturbance, Mismatch, Scenario, Sensor
 
@@ -203,7 +203,7 @@ class EnvConfig:
         if self.render_mode is not None and self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {self.render_mode!r}")
         n_inner = self.dt / self.control_dt
-        if not (math.isfinite(n_inner) and round(n_inner) >= 1 and abs(round(n_inner) * self.control_dt - self.dt) <= 1e-9 * self.dt):
+        if not (math.isfinite(n_inner) and round(n_inner) >= 1 and abs(round(n_inner) * self.control_dt - self.dt) <= 1e-6 * self.dt):
             raise ValueError(f"dt = {self.dt} must be a positive integer multiple of control_dt = {self.control_dt}")
         object.__setattr__(self, "_first", self._make_first())
 
@@ -276,7 +276,8 @@ class EnvConfig:
                         residual=self.residual, residual_scale=self.residual_scale, control_params=self.control_params,
                         max_vessels=self.max_vessels, max_obstacles=self.max_obstacles,
                         reward_weights=self.reward_weights, parallel=parallel,
-                        action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale)
+                        action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,
+                        obstacle_capacity=MAX_RANDOM_OBSTACLES if self.is_random else 0)
 
     # -- JSON ---------------------------------------------------------------------------
     def to_json(self) -> dict:

@@ -305,9 +305,9 @@ def test_observation_after_steps_block_by_block():
     assert_blocks(sim.obs[0], ref, sim.obs_layout, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: after a step the observed z1 (and q) are those of the last control "
-                   "instant's poses, one control_dt older than every other entry (sim/step.py: formation_targets "
-                   "at the end of advance_fleet is not preceded by formation_errors)")
+@pytest.mark.xfail(strict=True, reason="known, kept in 0.2.0: after a step the observed z1 (and q) are those the law "
+                   "used at the last control instant, one control_dt older than the other entries; recomputing them "
+                   "would change what the shipped policies observe (see the README)")
 def test_observed_z1_matches_the_observed_poses_after_a_step():
     sc = make_scenario()
     sim = sim_for(sc)

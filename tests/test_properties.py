@@ -504,27 +504,17 @@ def test_gym_constructor_kwargs_heavy(kw, seed, act):
     test_gym_constructor_kwargs_fail_clearly_or_run_bounded.hypothesis.inner_test(kw, seed, act)
 
 
-# huge but finite values that are accepted today and then give NaN / -inf outputs (bugs, see the reasons)
+# huge but finite values: rejected by the validators' bounds (0.1.0 accepted them and gave NaN / -inf outputs)
 HUGE_BUGS = [
-    pytest.param({"scenario_overrides": {"path": {"amplitude": 1e300, "omega": 1e300}}}, id="path-amplitude-omega",
-                 marks=pytest.mark.xfail(strict=True, reason="bug: Path accepts amplitude * omega that overflows; "
-                                         "path_eval's tangent is inf, observations and reward NaN")),
+    pytest.param({"scenario_overrides": {"path": {"amplitude": 1e300, "omega": 1e300}}}, id="path-amplitude-omega"),
     pytest.param({"scenario_overrides": {"path": {"origin": [1e300, 0.0], "direction": [1e300, 1e300]}}},
-                 id="path-origin-direction",
-                 marks=pytest.mark.xfail(strict=True, reason="bug: Path accepts origin/direction of 1e300; "
-                                         "eta_0(theta) overflows to inf - inf, observations and reward NaN")),
+                 id="path-origin-direction",),
     pytest.param({"scenario_overrides": {"formation": {"offsets": [[0, 0, 0], [-1, -1, 0], [1, -1, 0], [-2, 2, 0],
                                                                    [2, -2, 0]],
                                                        "scale": "sinusoid", "params": [1e300, 1e299, 1e300]}}},
-                 id="formation-rate",
-                 marks=pytest.mark.xfail(strict=True, reason="bug: Formation accepts a sinusoid scale whose rate "
-                                         "a_dot = p1 p2 overflows; the offset-rate observation is NaN/inf")),
-    pytest.param({"mismatch": [1e-300, 1e300]}, id="mismatch-underflow",
-                 marks=pytest.mark.xfail(strict=True, reason="bug: Mismatch accepts mass_scale = 1e-300; det of M "
-                                         "underflows to 0 and step() raises ZeroDivisionError inside the kernel")),
-    pytest.param({"reward_weights": {"formation": 1e308}}, id="reward-weight",
-                 marks=pytest.mark.xfail(strict=True, reason="bug: RewardWeights accepts 1e308; the formation term "
-                                         "w * error overflows, the reward is -inf")),
+                 id="formation-rate"),
+    pytest.param({"mismatch": [1e-300, 1e300]}, id="mismatch-underflow",),
+    pytest.param({"reward_weights": {"formation": 1e308}}, id="reward-weight"),
 ]
 
 

@@ -354,9 +354,6 @@ def test_numpy_scalars_accepted():
     assert env2.n_vessels == 6
 
 
-@pytest.mark.xfail(strict=True, reason="bug: dt = np.float32(0.1) is refused as not a multiple of control_dt "
-                   "(the 1e-9 relative tolerance is below float32 resolution; config.py __post_init__ and "
-                   "fleet_sim.py FleetSim.__init__)")
 def test_float32_agent_step_accepted():
     """dt given as np.float32(0.1) (the float32 nearest 0.1, not a multiple of 0.005 to 1e-9) is accepted."""
     env = ASVFormationEnv(dt=np.float32(0.1))
@@ -375,16 +372,12 @@ def test_reset_poses_far_away_rejected():
     assert_same(before, snapshot(env.unwrapped.sim))
 
 
-@pytest.mark.xfail(strict=True, reason="bug: the 1e5 m bound of options['eta'] (FleetSim.check_reset_pose) is not "
-                   "applied to a Scenario's initial_eta; a start 1e7 m away is accepted and diverges at once")
 def test_scenario_start_far_away_rejected():
     eta = make_scenario("peng2020").initial_eta + [1e7, 0.0, 0.0]
     with pytest.raises(ValueError, match="initial_eta|eta"):
         ASVFormationEnv(scenario_overrides={"initial_eta": eta})
 
 
-@pytest.mark.xfail(strict=True, reason="bug: reset headings are not bounded (check_reset_pose checks positions "
-                   "only); psi = 1e300 is accepted and the first step diverges")
 @pytest.mark.parametrize("where", ["option", "scenario"])
 def test_huge_reset_heading_rejected_or_harmless(where):
     eta = make_scenario("peng2020").initial_eta.copy()

@@ -25,17 +25,18 @@ from asv_envs.task.scenario import Disturbance, Formation, Mismatch, Path, Radii
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # ----------------------------------------------------------------------------- the field table
-# kind of each numeric field: "real" any finite, "pos" > 0, "nonneg" >= 0, "unit" in (0, 1);
+# kind of each numeric field: "real" any finite, "pos" > 0, "nonneg" >= 0, "unit" in (0, 1), bounded kinds
+# "coord" |x| <= 1e5, "b4" |x| <= 1e4, "b3" |x| <= 1e3, "scale" in [1e-3, 1e3], "weight" in [0, 1e6];
 # vectors are ("vec", n, kind); a trailing "?" allows None.
 FIELDS = {
-    Path: {"origin": ("vec", 2, "real"), "amplitude": "real", "omega": "real"},
+    Path: {"origin": ("vec", 2, "coord"), "amplitude": "b4", "omega": "b3"},
     Disturbance: {"scale": "nonneg", "sigma": ("vec", 3, "nonneg"), "tau_c": "pos", "bias": ("vec", 3, "real")},
     Sensor: {"position_noise": "nonneg", "heading_noise": "nonneg", "period": "pos?"},
-    Mismatch: {"mass_scale": "pos", "damping_scale": "pos"},
+    Mismatch: {"mass_scale": "scale", "damping_scale": "scale"},
     Scenario: {"u_s": "pos", "duration": "pos", "path_gains": ("vec", 2, "pos"), "actuator_limits": ("vec", 3, "pos?")},
     ControlParams: {"K1": ("vec", 3, "pos"), "K2": ("vec", 3, "pos"), "Delta1": "pos", "Delta2": "pos", "omega": "pos",
                     "gamma": "pos", "k1": "pos", "k2": "pos", "rho1": "unit"},
-    RewardWeights: {f.name: "nonneg" for f in dataclasses.fields(RewardWeights)},
+    RewardWeights: {f.name: "weight" for f in dataclasses.fields(RewardWeights)},
 }
 CASES = [(cls, name, kind) for cls, fields in FIELDS.items() for name, kind in fields.items()]
 CASE_IDS = [f"{cls.__name__}.{name}" for cls, name, _ in CASES]
@@ -55,15 +56,21 @@ def _finite(lo=None, hi=None, exclude_min=False, exclude_max=False):
 def good_number(kind):
     """Valid numbers of a scalar kind, as Python floats/ints and numpy scalars."""
     base = {"real": _finite(-1e12, 1e12), "pos": _finite(0.0, 1e12, exclude_min=True), "nonneg": _finite(0.0, 1e12),
-            "unit": _finite(0.0, 1.0, exclude_min=True, exclude_max=True)}[kind.rstrip("?")]
+            "unit": _finite(0.0, 1.0, exclude_min=True, exclude_max=True), "coord": _finite(-1e5, 1e5),
+            "b4": _finite(-1e4, 1e4), "b3": _finite(-1e3, 1e3), "scale": _finite(1e-3, 1e3),
+            "weight": _finite(0.0, 1e6)}[kind.rstrip("?")]
     ints = {"real": st.integers(-10**6, 10**6), "pos": st.integers(1, 10**6), "nonneg": st.integers(0, 10**6),
-            "unit": st.nothing()}[kind.rstrip("?")]
+            "unit": st.nothing(), "coord": st.integers(-10**5, 10**5), "b4": st.integers(-10**4, 10**4),
+            "b3": st.integers(-10**3, 10**3), "scale": st.integers(1, 1000), "weight": st.integers(0, 10**6)}[kind.rstrip("?")]
     return st.one_of(base, base.map(np.float64), base.map(np.float32).filter(lambda x: _ok(kind, float(x))),
                      ints, ints.map(np.int64), ints.map(np.int32))
 
 
 def _ok(kind, x):
     k = kind.rstrip("?")
+    bounds = {"coord": (-1e5, 1e5), "b4": (-1e4, 1e4), "b3": (-1e3, 1e3), "scale": (1e-3, 1e3), "weight": (0.0, 1e6)}
+    if k in bounds:
+        return math.isfinite(x) and bounds[k][0] <= x <= bounds[k][1]
     return math.isfinite(x) and (k == "real" or (k == "pos" and x > 0) or (k == "nonneg" and x >= 0)
                                  or (k == "unit" and 0 < x < 1))
 
@@ -78,6 +85,13 @@ def bad_value_number(kind):
         out = out | _finite(hi=0.0, exclude_max=True) | st.integers(max_value=-1)
     elif k == "unit":
         out = out | _finite(hi=0.0) | _finite(lo=1.0)
+    elif k in ("coord", "b4", "b3"):
+        lim = {"coord": 1e5, "b4": 1e4, "b3": 1e3}[k]
+        out = out | _finite(lo=lim * 1.001) | _finite(hi=-lim * 1.001)
+    elif k == "scale":
+        out = out | _finite(hi=9.99e-4) | _finite(lo=1.001e3)
+    elif k == "weight":
+        out = out | _finite(hi=0.0, exclude_max=True) | _finite(lo=1.001e6)
     return out
 
 

@@ -30,7 +30,7 @@ from ..task.guidance import PATH_LEN, SCALE_LEN
 from ..task.observation import OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
 from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, weight_vector
 from ..task.safety import accumulate_safety, reset_safety, safety_figures
-from ..task.scenario import Scenario
+from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
 from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
@@ -84,11 +84,12 @@ class FleetSim:
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         parallel: use the multi-threaded kernel (default: B >= 16).
+        obstacle_capacity: obstacle slots to hold at least (scenarios drawn later may have more obstacles).
     """
 
     def __init__(self, scenarios, dt=0.1, control_dt=0.005, actuator_limits="scenario", residual=False,
                  residual_scale=(0.5, 0.5, 0.5), control_params=None, max_vessels=8, max_obstacles=4,
-                 reward_weights=None, parallel=None, action_scale=None):
+                 reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0):
         scenarios = list(scenarios)
         if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
             raise ValueError("FleetSim needs a non-empty list of Scenario objects")
@@ -98,7 +99,7 @@ class FleetSim:
         dt = va.real("dt", dt, positive=True)
         control_dt = va.real("control_dt", control_dt, positive=True)
         n_inner = round(dt / control_dt)
-        if n_inner < 1 or abs(n_inner * control_dt - dt) > 1e-9 * dt:
+        if n_inner < 1 or abs(n_inner * control_dt - dt) > 1e-6 * dt:
             raise ValueError(f"dt = {dt} must be a positive integer multiple of control_dt = {control_dt}")
         if n_inner > 100000:
             raise ValueError(f"dt / control_dt = {n_inner} inner steps per agent step is more than 100000")
@@ -119,12 +120,12 @@ class FleetSim:
         self.actuator_limits = actuator_limits
         self.action_scale = scale
         self.B, self.N = len(scenarios), n
-        self.dt, self.control_dt, self.n_inner = dt, control_dt, int(n_inner)
+        self.dt, self.control_dt, self.n_inner = n_inner * control_dt, control_dt, int(n_inner)  # dt snapped to the grid
         self.residual = bool(residual)
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 if parallel is None else bool(parallel)
-        self.K = max(self.max_obstacles, max(len(s.obstacles) for s in scenarios))
+        self.K = max(self.max_obstacles, int(obstacle_capacity), max(len(s.obstacles) for s in scenarios))
         # links and faults: on when any scenario has a comm model or faults (else the paper's perfect exchange)
         self.links_on = any(s.comm is not None or len(s.faults) > 0 for s in scenarios)
         self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
@@ -230,8 +231,9 @@ class FleetSim:
         a = np.array(value, dtype=np.float64) if not isinstance(value, np.ndarray) or value.dtype.kind in "fiu" else None
         if a is None or a.dtype.kind != "f" or a.shape != (self.N, 3) or not np.all(np.isfinite(a)):
             raise ValueError(f"options['{name}'] must be a finite real array of shape ({self.N}, 3)")
-        if name == "eta" and np.any(np.abs(a[:, :2]) > MAX_RESET_COORDINATE):
-            raise ValueError(f"options['eta'] positions must be within +-{MAX_RESET_COORDINATE:g} m")
+        if name == "eta" and (np.any(np.abs(a[:, :2]) > MAX_RESET_COORDINATE) or np.any(np.abs(a[:, 2]) > MAX_HEADING)):
+            raise ValueError(f"options['eta'] positions must be within +-{MAX_RESET_COORDINATE:g} m and headings within "
+                             f"+-{MAX_HEADING:g} rad")
         if name == "nu" and np.any(np.abs(a) >= 10.0):
             raise ValueError("options['nu'] velocities must be below 10 m/s (rad/s) in magnitude")
         return a

@@ -26,6 +26,7 @@ from .scenario import Disturbance, Formation, Path, Radii, Scenario, Sensor
 LEGACY_MAX_VESSELS = 8  # n <= this: the first release's draw sequence
 MAX_VESSELS = 1024  # the draw holds (N, N) distance matrices
 MAX_ATTEMPTS = 1000  # whole-scenario redraws before giving up
+MAX_RANDOM_OBSTACLES = 4  # a draw has 0-4 obstacles
 _VESSEL_TRIES = 50  # n > 8: jitter redraws of one vessel's start before the attempt is redrawn
 _OBSTACLE_TRIES = 20  # n > 8: redraws of one obstacle before it is dropped
 _JITTER = 1.5  # start position jitter per axis [m]
@@ -194,7 +195,7 @@ def random_scenario(seed: int | None = None, n_vessels: int | None = None, rng=N
             if any(dd[i, j] >= radii.R_m for i, j in edges):
                 reject("start edge not shorter than R_m")
                 continue
-            obstacles = np.array([_obstacle(pp, duration, u_s, rng) for _k in range(int(rng.integers(0, 5)))]).reshape(-1, 3)
+            obstacles = np.array([_obstacle(pp, duration, u_s, rng) for _k in range(int(rng.integers(0, MAX_RANDOM_OBSTACLES + 1)))]).reshape(-1, 3)
             if _clearance(p, obstacles) <= radii.obstacle_margin + 1:
                 reject("start within obstacle_margin + 1 of an obstacle")
                 continue
@@ -205,7 +206,7 @@ def random_scenario(seed: int | None = None, n_vessels: int | None = None, rng=N
                 continue
             eta_init = np.c_[p, psi0 + rng.uniform(-0.8, 0.8, size=n)]
             obstacles = []
-            for _k in range(int(rng.integers(0, 5))):
+            for _k in range(int(rng.integers(0, MAX_RANDOM_OBSTACLES + 1))):
                 for _t in range(_OBSTACLE_TRIES):
                     ob = _obstacle(pp, duration, u_s, rng)
                     if _clearance(p, np.array([ob])) > radii.obstacle_margin + 1:

@@ -29,7 +29,7 @@ class RewardWeights:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, V.real(f"RewardWeights.{f.name}", getattr(self, f.name), nonneg=True))
+            object.__setattr__(self, f.name, V.real(f"RewardWeights.{f.name}", getattr(self, f.name), nonneg=True, hi=1e6))
 
 
 # ----------------------------------------------------------------------------- the reward kernel

@@ -27,6 +27,9 @@ def _set(obj, name, value):
     object.__setattr__(obj, name, value)
 
 
+MAX_COORD = 1e5  # [m] start positions and the path origin stay within this (far below the divergence bound)
+MAX_HEADING = 1e3  # [rad] start headings
+
 @dataclasses.dataclass(frozen=True)
 class Path:
     """Leader path p(theta) = origin + theta * direction + amplitude sin(omega theta) n.
@@ -41,10 +44,10 @@ class Path:
     omega: float = 0.0  # [rad per theta unit]
 
     def __post_init__(self):
-        _set(self, "origin", V.vector("Path.origin", self.origin, 2))
-        _set(self, "direction", V.vector("Path.direction", self.direction, 2))
-        _set(self, "amplitude", V.real("Path.amplitude", self.amplitude))
-        _set(self, "omega", V.real("Path.omega", self.omega))
+        _set(self, "origin", V.vector("Path.origin", self.origin, 2, lo=-MAX_COORD, hi=MAX_COORD))
+        _set(self, "direction", V.vector("Path.direction", self.direction, 2, lo=-1e3, hi=1e3))
+        _set(self, "amplitude", V.real("Path.amplitude", self.amplitude, lo=-1e4, hi=1e4))
+        _set(self, "omega", V.real("Path.omega", self.omega, lo=-1e3, hi=1e3))
         if not math.hypot(*self.direction) > MIN_DIRECTION:
             raise ValueError(f"Path.direction must be non-zero (norm > {MIN_DIRECTION:g}), got {self.direction!r}")
 
@@ -77,7 +80,7 @@ class Formation:
     def __post_init__(self):
         _set(self, "offsets", V.array("Formation.offsets", self.offsets, (None, 3), min_rows=1))
         _set(self, "scale", V.choice("Formation.scale", self.scale, SCALE_KINDS, what="formation scale"))
-        _set(self, "params", V.vector("Formation.params", self.params, 3))
+        _set(self, "params", V.vector("Formation.params", self.params, 3, lo=-1e4, hi=1e4))
         p0, p1, _ = self.params
         if self.scale == "constant" and not p0 > 0:
             raise ValueError(f"Formation.params: a constant scale a = params[0] must be > 0, got {self.params!r}")
@@ -177,8 +180,8 @@ class Mismatch:
     damping_scale: float = 1.0
 
     def __post_init__(self):
-        _set(self, "mass_scale", V.real("Mismatch.mass_scale", self.mass_scale, positive=True))
-        _set(self, "damping_scale", V.real("Mismatch.damping_scale", self.damping_scale, positive=True))
+        _set(self, "mass_scale", V.real("Mismatch.mass_scale", self.mass_scale, lo=1e-3, hi=1e3))
+        _set(self, "damping_scale", V.real("Mismatch.damping_scale", self.damping_scale, lo=1e-3, hi=1e3))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -215,6 +218,9 @@ class Scenario:
         for field, cls in _PARTS.items():
             V.instance(f"Scenario.{field}", getattr(self, field), cls)
         eta0 = V.array("Scenario.initial_eta", self.initial_eta, (None, 3), min_rows=1)
+        if np.any(np.abs(eta0[:, :2]) > MAX_COORD) or np.any(np.abs(eta0[:, 2]) > MAX_HEADING):
+            raise ValueError(f"Scenario.initial_eta must have positions within +-{MAX_COORD:g} m and headings within "
+                             f"+-{MAX_HEADING:g} rad")
         n = eta0.shape[0]
         _set(self, "initial_eta", eta0)
         nu0 = np.zeros((n, 3)) if self.initial_nu is None else self.initial_nu
