@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 import os
 import subprocess
 import sys
@@ -31,7 +30,6 @@ from asv_envs.adapters.pettingzoo_env import ASVFormationParallelEnv
 from asv_envs.config import EnvConfig
 from asv_envs.task.presets import make_scenario
 from asv_envs.task.reward import EFFORT_CAP, FORMATION_CAP, PATH_CAP, RewardWeights
-from asv_envs.task.scenario import Formation, Radii, Scenario, Sensor
 
 OBS_BOUND = 10.0
 FAST = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow,

@@ -17,11 +17,10 @@ import asv_envs  # noqa: F401  (registers the env ids)
 from asv_envs.adapters.gymnasium_env import ASVFormationEnv
 from asv_envs.adapters.pettingzoo_env import ASVFormationParallelEnv
 from asv_envs.config import EnvConfig
-from asv_envs.control.params import ControlParams
 from asv_envs.sim.fleet_sim import FleetSim
 from asv_envs.task.presets import make_scenario
 from asv_envs.task.reward import EFFORT_CAP, FORMATION_CAP, PATH_CAP, RewardWeights
-from asv_envs.task.scenario import Disturbance, Mismatch, Path, Scenario
+from asv_envs.task.scenario import Disturbance, Mismatch, Path
 from asv_envs.tools.reproduce import metrics
 
 # ------------------------------------------------------------------------------------------ helpers
