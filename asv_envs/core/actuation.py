@@ -24,7 +24,7 @@ def clip(x, lim):
     return min(max(x, -lim), lim)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def actuate_force(action, tau_ref, residual, residual_scale, action_scale, limits, tau):
     """Applied forces of one fleet through the force box.
 
@@ -46,7 +46,7 @@ def actuate_force(action, tau_ref, residual, residual_scale, action_scale, limit
                 tau[i, d] = clip(action[i, d] * action_scale[d], limits[d])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def effort_figures(tau, action_scale, limits, n_inner, stats, effort_col, saturation_col):
     """Add one control step's share of the effort (mean (tau / action_scale)^2) and saturation
     (fraction of DOFs at a limit) to the running per-vessel stats (N, N_STATS)."""

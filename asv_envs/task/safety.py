@@ -28,7 +28,7 @@ def obstacle_clearance(eta, i, obst, k):
     return math.hypot(eta[i, 0] - obst[k, 0], eta[i, 1] - obst[k, 1]) - obst[k, 2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def accumulate_safety(eta, adj, obst, stats):
     """Fold the figures of poses eta (N, 3) into the running per-vessel stats (N, N_STATS).
 
