@@ -247,8 +247,14 @@ def path_update(b, st, task, net, dt):
     paper's runs (|vartheta| <= 3.3 there); near R the collision potential is singular
     and, under an RL policy, would otherwise send theta to -1e7.
     """
-    _, _, _, xt, yt, pt = path_eval(task.path[b], st.theta[b])
-    eta_m, q, a0 = st.eta_m[b], st.q[b], task.a0[b]
+    st.theta[b], st.vartheta[b] = path_speed(st.eta_m[b], st.q[b], task.a0[b], task.path[b], task.path_gains[b],
+                                             task.u_s[b], st.theta[b], st.vartheta[b], dt)
+
+
+@njit(cache=True)
+def path_speed(eta_m, q, a0, path, gains, u_s, theta, vartheta, dt):
+    """The worker of `path_update` on one fleet's arrays: returns the new (theta, vartheta)."""
+    _, _, _, xt, yt, pt = path_eval(path, theta)
     acc = 0.0
     for i in range(eta_m.shape[0]):
         if a0[i] != 0.0:  # a lost vessel's a_i0 is 0 (sim.step)
@@ -256,9 +262,6 @@ def path_update(b, st, task, net, dt):
             s = math.sin(eta_m[i, 2])
             rqx, rqy = to_earth(c, s, q[i, 0], q[i, 1])  # R_i q_i
             acc += a0[i] * (xt * rqx + yt * rqy + pt * q[i, 2])
-    lam, mu = task.path_gains[b, 0], task.path_gains[b, 1]
-    u_s = task.u_s[b]
-    vt = st.vartheta[b]
-    vt1 = vt + dt * (-lam * (vt + mu * acc))
-    st.vartheta[b] = min(max(vt1, -VARTHETA_BOUND * u_s), VARTHETA_BOUND * u_s)
-    st.theta[b] = st.theta[b] + dt * (u_s - vt)
+    lam, mu = gains[0], gains[1]
+    vt1 = vartheta + dt * (-lam * (vartheta + mu * acc))
+    return theta + dt * (u_s - vartheta), min(max(vt1, -VARTHETA_BOUND * u_s), VARTHETA_BOUND * u_s)

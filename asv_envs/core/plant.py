@@ -27,11 +27,20 @@ def plant_step(b, st, task, net, t, dt):
     if net is not None:
         cur = net.faults.current[b]
         w0, w1, w2 = w0 + cur[0], w1 + cur[1], w2 + cur[2]
-    eta, nu, tau, bias = st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b]
+    return rk4_fleet(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], w0, w1, w2, dt)
+
+
+@njit(cache=True)
+def rk4_fleet(eta, nu, tau, bias, plant, w0, w1, w2, dt):
+    """RK4 of every vessel of one fleet with tau + w + bias held; True if a state diverged.
+
+    (The worker of `plant_step`, on plain arrays: numba compiles a call with a few arrays
+    much better than an inlined stage over the whole bundles.)
+    """
     bad = False
     for i in range(eta.shape[0]):
         rk4_vessel(eta[i], nu[i], tau[i, 0] + w0 + bias[i, 0], tau[i, 1] + w1 + bias[i, 1],
-                   tau[i, 2] + w2 + bias[i, 2], dt, task.plant[b, i])
+                   tau[i, 2] + w2 + bias[i, 2], dt, plant[i])
         for d in range(3):
             if not (abs(nu[i, d]) < DIVERGENCE_SPEED and abs(eta[i, d]) < DIVERGENCE_POSITION):
                 bad = True
@@ -49,6 +58,9 @@ def measure(b, k, st, task, net, noise):
     st.meas_count[b] += 1
     if st.meas_count[b] >= task.meas_every[b]:
         st.meas_count[b] = 0
+        if net is None:
+            sample_poses(st.eta[b], st.eta_m[b], noise, k, b)
+            return
         has_noise = noise.shape[0] > 0
         eta, eta_m = st.eta[b], st.eta_m[b]
         for i in range(eta.shape[0]):
@@ -60,3 +72,12 @@ def measure(b, k, st, task, net, noise):
             if net is not None:
                 for d in range(3):
                     eta_m[i, d] += net.faults.outlier[b, i, d]
+
+
+@njit(cache=True)
+def sample_poses(eta, eta_m, noise, k, b):
+    """eta_m = eta + noise[k, b] (or + 0 without noise): one fleet's new measurement."""
+    has_noise = noise.shape[0] > 0
+    for i in range(eta.shape[0]):
+        for d in range(3):
+            eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
