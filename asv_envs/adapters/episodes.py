@@ -9,6 +9,7 @@ and PettingZoo envs use one fleet; the SB3 and Gymnasium vector envs use many.
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 
@@ -42,12 +43,20 @@ class FleetEpisodes:
         self.max_cycles = None if max_cycles is None else V.integer("max_cycles", max_cycles, 1)
         self.steps = np.zeros(self.sim.B, dtype=np.int64)
         self._renderer, self._path_xy, self._path_of = None, None, None
+        self._warned_headless = False
 
     @property
     def scenario(self) -> Scenario:
         return self.sim.scenarios[0]
 
     # -- reset ------------------------------------------------------------------------
+    @staticmethod
+    def warn_unknown_options(options):
+        """A warning, not an error, for reset options other than RESET_OPTIONS (checkers pass odd ones)."""
+        unknown = set(options or {}) - set(RESET_OPTIONS)
+        if unknown:
+            gym.logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
+
     def check_options(self, options) -> dict:
         """Validated reset options {"eta", "nu", "scenario"} (unknown keys are ignored with a warning by callers)."""
         options = dict(options or {})
@@ -113,10 +122,36 @@ class FleetEpisodes:
             leader=sc.leader_weights > 0, title=title or sc.name,
         )
 
+    def render(self, b: int = 0):
+        """The env's render(): an RGB frame (rgb_array), or shown in a window (human, returns None).
+
+        On a headless machine "human" keeps running and says once why nothing is shown.
+        """
+        mode = self.config.render_mode
+        if mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' or 'human'")
+            return None
+        frame = self.render_frame(b)
+        if mode != "human":
+            return frame
+        from ..tools.render import show_human
+
+        try:
+            show_human(frame)
+        except RuntimeError as err:
+            if not self._warned_headless:
+                gym.logger.warn(str(err))
+                self._warned_headless = True
+        return None
+
     def close(self):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if self.config.render_mode == "human":
+            from ..tools.render import close_human
+
+            close_human()
 
 
 def new_rng(seed=None):

@@ -10,7 +10,7 @@ from ..config import RENDER_MODES, EnvConfig
 from ..task.observation import OBS_CLIP
 from ..task.reward import REWARD_TERMS
 from .docs import ARGS_DOC, SPACES_DOC, VERSION_DOC
-from .episodes import RESET_OPTIONS, EpisodeEndedError, FleetEpisodes, new_rng
+from .episodes import EpisodeEndedError, FleetEpisodes, new_rng
 
 
 def check_action_array(action, shapes, what="action") -> np.ndarray:
@@ -86,7 +86,6 @@ class ASVFormationEnv(gym.Env):
         self._np_random = None
         self._terms = None
         self._ended = True
-        self._warned_headless = False
 
     # -- the task object's parts, by the names users reach today --------------------------
     @property
@@ -117,9 +116,7 @@ class ASVFormationEnv(gym.Env):
 
     # -- API ----------------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
-        unknown = set(options or {}) - set(RESET_OPTIONS)
-        if unknown:  # a warning, not an error (checkers pass odd options)
-            gym.logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
+        self.task.warn_unknown_options(options)
         rng = new_rng(seed) if seed is not None else self.np_random
         self.task.reset_fleet(0, rng, options)  # a rejected reset changes nothing, the generator included
         self._np_random = rng
@@ -154,25 +151,7 @@ class ASVFormationEnv(gym.Env):
         return info
 
     def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' or 'human'")
-            return None
-        frame = self.task.render_frame(0)
-        if self.render_mode == "human":
-            from ..tools.render import show_human
-
-            try:
-                show_human(frame)
-            except RuntimeError as err:  # headless machine: keep running, say why nothing is shown
-                if not self._warned_headless:
-                    gym.logger.warn(str(err))
-                    self._warned_headless = True
-            return None
-        return frame
+        return self.task.render(0)
 
     def close(self):
         self.task.close()
-        if self.render_mode == "human":
-            from ..tools.render import close_human
-
-            close_human()

@@ -11,7 +11,7 @@ from ..config import RENDER_MODES, EnvConfig
 from ..task.observation import OBS_CLIP
 from ..task.reward import REWARD_TERMS
 from .docs import ARGS_DOC, SPACES_DOC, VERSION_DOC
-from .episodes import RESET_OPTIONS, EpisodeEndedError, FleetEpisodes, new_rng
+from .episodes import EpisodeEndedError, FleetEpisodes, new_rng
 from .gymnasium_env import check_action_array
 
 INFO_ARRAYS = ("eta", "nu", "tau", "eta_meas", "eta_des")
@@ -74,7 +74,6 @@ class ASVFormationParallelEnv(ParallelEnv):
         self._np_random = None
         self._terms = None
         self._ended = True
-        self._warned_headless = False
 
     @property
     def sim(self):
@@ -111,9 +110,7 @@ class ASVFormationParallelEnv(ParallelEnv):
         if options is not None and not isinstance(options, dict):
             gym.logger.warn(f"ignoring reset options {options!r}: not a dict")
             options = None
-        unknown = set(options or {}) - set(RESET_OPTIONS)
-        if unknown:  # a warning, not an error: PettingZoo's parallel_api_test passes {"options": 1}
-            gym.logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
+        self.task.warn_unknown_options(options)
         rng = new_rng(seed) if seed is not None else self._rng()
         self.task.reset_fleet(0, rng, options)
         self._np_random = rng
@@ -176,28 +173,10 @@ class ASVFormationParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None")
-            return None
-        frame = self.task.render_frame(0)
-        if self.render_mode == "human":
-            from ..tools.render import show_human
-
-            try:
-                show_human(frame)
-            except RuntimeError as err:
-                if not self._warned_headless:
-                    gym.logger.warn(str(err))
-                    self._warned_headless = True
-            return None
-        return frame
+        return self.task.render(0)
 
     def close(self):
         self.task.close()
-        if self.render_mode == "human":
-            from ..tools.render import close_human
-
-            close_human()
 
     def state(self):
         """Global state for centralised critics: the concatenated agent observations."""

@@ -112,7 +112,6 @@ class Net(NamedTuple):
     `net is None`), exactly the paper's perfect-information loop.
     """
 
-    on: bool
     links: tuple  # LinkState
     table: tuple  # FaultTable
     faults: tuple  # FaultState at the current control instant

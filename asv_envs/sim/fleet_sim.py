@@ -125,7 +125,8 @@ class FleetSim:
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 if parallel is None else bool(parallel)
-        self.K = max(self.max_obstacles, int(obstacle_capacity), max(len(s.obstacles) for s in scenarios))
+        obstacle_capacity = va.integer("obstacle_capacity", obstacle_capacity, lo=0, hi=4096)
+        self.K = max(self.max_obstacles, obstacle_capacity, max(len(s.obstacles) for s in scenarios))
         # links and faults: on when any scenario has a comm model or faults (else the paper's perfect exchange)
         self.links_on = any(s.comm is not None or len(s.faults) > 0 for s in scenarios)
         self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
@@ -145,7 +146,7 @@ class FleetSim:
         if self.links_on:
             cap = max(max((s.comm or self._perfect).capacity for s in scenarios), 4)
             self._fault_rows = max(16, max(len(s.faults) for s in scenarios))
-            self.net = Net(True, alloc_links(B, N, cap, PACKET_LEN),
+            self.net = Net(alloc_links(B, N, cap, PACKET_LEN),
                            stack_fault_tables([compile_faults([], N, [], rows=self._fault_rows)] * B),  # filled per fleet
                            alloc_fault_state(B, N), np.zeros((self.n_inner, B, N, N + 1, 2)), z((B, N + 1, PACKET_LEN)))
         else:

@@ -145,7 +145,7 @@ def advance_parallel(cfg, inp, st, task, law, net):
     if net is None:
         _advance_parallel_perfect(cfg, inp, st, task, law)
     else:
-        _advance_parallel_net(cfg, inp, st, task, law, net.on, net.links, net.table, net.faults, net.uniforms, net.payload)
+        _advance_parallel_net(cfg, inp, st, task, law, net.links, net.table, net.faults, net.uniforms, net.payload)
 
 
 @njit(cache=True, parallel=True)
@@ -156,11 +156,11 @@ def _advance_parallel_perfect(cfg, inp, st, task, law):
 
 
 @njit(cache=True, parallel=True)
-def _advance_parallel_net(cfg, inp, st, task, law, on, links, table, faults, uniforms, payload):
+def _advance_parallel_net(cfg, inp, st, task, law, links, table, faults, uniforms, payload):
     # numba's parallel loops cannot take a namedtuple of namedtuples: Net is passed in parts and rebuilt
     for b in prange(st.eta.shape[0]):
         if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law, Net(on, links, table, faults, uniforms, payload))
+            advance_fleet(b, cfg, inp, st, task, law, Net(links, table, faults, uniforms, payload))
 
 
 @njit(cache=True)
