@@ -13,7 +13,9 @@ _kernels.check_cache()  # before any compiled kernel is loaded: never run stale 
 
 __version__ = "0.2.0"
 
-for _id, _kwargs in (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True})):
+_IDS = (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True}),
+        ("ASVFormationGainScheduled-v0", {"residual": True, "residual_mode": "gains"}))
+for _id, _kwargs in _IDS:
     if _id not in registry:
         register(id=_id, entry_point="asv_envs.adapters.gymnasium_env:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False,
                  vector_entry_point="asv_envs.adapters.gym_vector_env:ASVFormationVectorEnv")

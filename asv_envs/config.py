@@ -54,6 +54,10 @@ KWARG_DOCS = {
     "action_scale": ("None", "force of a unit normalised action [N, N, N m]; None: the CyberShip II limits 2, 2, 1.5"),
     "residual": ("False", "act as a correction on top of the reference law (the residual env ids set it)"),
     "residual_scale": ("0.5", "per-DOF residual authority as a fraction of the action scale (one or three numbers)"),
+    "residual_mode": ('"force"', 'residual action: "force" (a force correction on the law\'s clipped output) or "gains" '
+                      "(gain scheduling: per-vessel factors on the law's omega, K1, K2); a zero action is the law"),
+    "gain_range": ("(1/16, 2), (1/4, 4), (1/16, 2)", 'residual_mode="gains": (low, high) factors of omega, K1, K2 at '
+                   "actions -1 and +1 (geometric in between, 1 at 0)"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
     "max_vessels": ("8", "observation slots for other vessels are max_vessels - 1 (nearest first; any fleet size)"),
     "max_obstacles": ("4", "observation slots for obstacles (nearest first)"),
@@ -115,6 +119,8 @@ class EnvConfig:
     action_scale: tuple | None = None
     residual: bool = False
     residual_scale: object = 0.5
+    residual_mode: str = "force"
+    gain_range: object = None
     control_params: ControlParams | None = None
     max_vessels: int = 8
     max_obstacles: int = 4
@@ -186,6 +192,14 @@ class EnvConfig:
         rs = self.residual_scale
         s("residual_scale", V.real("residual_scale", rs, nonneg=True) if not hasattr(rs, "__len__")
           else V.vector("residual_scale", rs, 3, nonneg=True))
+        from .sim.fleet_sim import RESIDUAL_MODES, check_gain_range
+
+        s("residual_mode", V.choice("residual_mode", self.residual_mode, RESIDUAL_MODES, what="residual mode"))
+        if self.residual_mode == "gains" and not self.residual:
+            raise ValueError('residual_mode="gains" schedules the reference law\'s gains: it needs residual=True '
+                             "(the ASVFormationResidual-v0 id)")
+        if self.gain_range is not None:
+            s("gain_range", tuple(tuple(float(x) for x in row) for row in check_gain_range(self.gain_range)))
         cp = self.control_params
         if isinstance(cp, dict):
             cp = ControlParams(**cp)
@@ -274,6 +288,7 @@ class EnvConfig:
         return FleetSim([self._first] * n_fleets, dt=self.dt, control_dt=self.control_dt,
                         actuator_limits="scenario" if self.actuator_limits is None else self.actuator_limits,
                         residual=self.residual, residual_scale=self.residual_scale, control_params=self.control_params,
+                        residual_mode=self.residual_mode, gain_range=self.gain_range,
                         max_vessels=self.max_vessels, max_obstacles=self.max_obstacles,
                         reward_weights=self.reward_weights, parallel=parallel,
                         action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,

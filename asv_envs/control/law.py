@@ -7,6 +7,8 @@ bundles in `asv_envs.core.state` (`FleetState`, `FleetTask`, `LawParams`):
 - `formation_errors`: z1 (eq. 22), the potential term z3 and q = z1 + R^T z3;
 - `control_law`: virtual control nu_c (eqs. 25-26) and kinetic law tau (eq. 29),
   using the observer's estimates and the tracking differentiator's output;
+  K1, K2 (and omega in `control_update`) times each vessel's scheduled factors
+  `FleetState.gain_scale` (1 unless the gain-scheduling residual mode sets them);
 - `control_update`: forward-Euler advance of the extended-state observer
   (eq. 16) and the finite-time tracking differentiator (eq. 31) over one control
   period, driven by the tau that was actually *applied* (after the actuator
@@ -28,7 +30,7 @@ import math
 from numba import njit
 
 from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, to_earth, wrap
-from ..core.state import (CTRL_LEN, ETA_HAT, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR, R_BAR_M,
+from ..core.state import (CTRL_LEN, ETA_HAT, GS_K1, GS_K2, GS_OMEGA, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR, R_BAR_M,
                           R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT)
 from ..task.guidance import formation_scale, path_eval
 from .params import ControlParams  # noqa: F401  (re-exported: the law's gains)
@@ -146,10 +148,12 @@ def control_law(b, st, task, law, net):
     _, adot = formation_scale(task.scale_fn[b], st.t[b])
     _, _, _, xt, yt, _pt = path_eval(task.path[b], st.theta[b])
     m11, m22, m23, m32, m33 = pnom[P_M11], pnom[P_M22], pnom[P_M23], pnom[P_M32], pnom[P_M33]
+    gs = st.gain_scale[b]
     for i in range(n):
         c = math.cos(eta_m[i, 2])
         s = math.sin(eta_m[i, 2])
         a_s = a0[i]
+        g1, g2 = gs[i, GS_K1], gs[i, GS_K2]  # scheduled factors on K1 and K2 (1: the base gains)
         # earth-frame sums of eq. (25): neighbours' velocities R_j nu_hat_j and offset rates
         sx = 0.0
         sy = 0.0
@@ -178,9 +182,9 @@ def control_law(b, st, task, law, net):
         if a_s == 0.0:  # cut off from every neighbour and the leader (faults): a_s = 1 keeps eq. (25) finite
             a_s = 1.0
         nq = math.sqrt(q[i, 0] ** 2 + q[i, 1] ** 2 + q[i, 2] ** 2 + delta1 ** 2)
-        nu_c[i, 0] = (-k1u * q[i, 0] / nq + c * sx + s * sy) / a_s  # eq. (25)
-        nu_c[i, 1] = (-k1v * q[i, 1] / nq - s * sx + c * sy) / a_s
-        nu_c[i, 2] = (-k1r * q[i, 2] / nq + sp) / a_s
+        nu_c[i, 0] = (-g1 * k1u * q[i, 0] / nq + c * sx + s * sy) / a_s  # eq. (25)
+        nu_c[i, 1] = (-g1 * k1v * q[i, 1] / nq - s * sx + c * sy) / a_s
+        nu_c[i, 2] = (-g1 * k1r * q[i, 2] / nq + sp) / a_s
         if not st.ctrl_init[b]:
             for d in range(3):
                 cs[i, NUC_HAT + d] = nu_c[i, d]
@@ -190,12 +194,12 @@ def control_law(b, st, task, law, net):
         z2r = cs[i, NU_HAT + 2] - nu_c[i, 2]
         nz = math.sqrt(z2x * z2x + z2y * z2y + z2r * z2r + delta2 ** 2)
         # eq. (29): tau = M (-K2 z2 / sqrt(|z2|^2 + Delta2^2) - a_s q - zeta_hat + nu_cd_hat)
-        g0 = -k2u * z2x / nz - a_s * q[i, 0] - cs[i, ZETA_HAT] + cs[i, NUCD_HAT]
-        g1 = -k2v * z2y / nz - a_s * q[i, 1] - cs[i, ZETA_HAT + 1] + cs[i, NUCD_HAT + 1]
-        g2 = -k2r * z2r / nz - a_s * q[i, 2] - cs[i, ZETA_HAT + 2] + cs[i, NUCD_HAT + 2]
-        tau[i, 0] = m11 * g0
-        tau[i, 1] = m22 * g1 + m23 * g2
-        tau[i, 2] = m32 * g1 + m33 * g2
+        f0 = -g2 * k2u * z2x / nz - a_s * q[i, 0] - cs[i, ZETA_HAT] + cs[i, NUCD_HAT]
+        f1 = -g2 * k2v * z2y / nz - a_s * q[i, 1] - cs[i, ZETA_HAT + 1] + cs[i, NUCD_HAT + 1]
+        f2 = -g2 * k2r * z2r / nz - a_s * q[i, 2] - cs[i, ZETA_HAT + 2] + cs[i, NUCD_HAT + 2]
+        tau[i, 0] = m11 * f0
+        tau[i, 1] = m22 * f1 + m23 * f2
+        tau[i, 2] = m32 * f1 + m33 * f2
 
 
 @njit(cache=True, inline="always")
@@ -207,10 +211,12 @@ def control_update(b, st, law, dt):
     """
     eta_m, tau, nu_c, cs = st.eta_m[b], st.tau[b], st.nu_c[b], st.ctrl[b]
     gains, pnom = law.gains, law.plant_nominal
-    w = gains[G_OMEGA]
+    w0 = gains[G_OMEGA]
     gam = gains[G_GAMMA]
     k1, k2, rho1, rho2 = gains[G_TD_K1], gains[G_TD_K2], gains[G_RHO1], gains[G_RHO2]
+    gs = st.gain_scale[b]
     for i in range(eta_m.shape[0]):
+        w = w0 * gs[i, GS_OMEGA]  # scheduled bandwidth (factor 1: the base omega)
         c = math.cos(eta_m[i, 2])
         s = math.sin(eta_m[i, 2])
         ex = cs[i, ETA_HAT] - eta_m[i, 0]  # e = eta_hat - eta

@@ -37,6 +37,9 @@ ST_SATURATION = 4  # fraction of inner steps and DOFs at an actuator limit
 N_STATS = 5
 
 # ---- disturbance kinds, FleetTask.dist_kind[b]
+# ---- columns of FleetState.gain_scale[b, i]: factors on the law's base gains (gain-scheduling residual mode)
+GS_OMEGA, GS_K1, GS_K2 = 0, 1, 2  # observer bandwidth omega (eq. 16), K1 (eq. 25), K2 (eq. 29)
+
 DIST_NONE, DIST_SINUSOID, DIST_GAUSS_MARKOV = 0, 1, 2
 DIST_KINDS = {"none": DIST_NONE, "sinusoid": DIST_SINUSOID, "gauss_markov": DIST_GAUSS_MARKOV}
 
@@ -52,6 +55,7 @@ class FleetState(NamedTuple):
     vartheta: np.ndarray  # (B,) its speed error, eq. (27)
     ctrl: np.ndarray  # (B, N, CTRL_LEN) observer and TD states (columns above)
     ctrl_init: np.ndarray  # (B,) bool: the TD has been started
+    gain_scale: np.ndarray  # (B, N, 3) scheduled gain factors of the law per vessel (columns GS_*); 1 = the base gains
     z1: np.ndarray  # (B, N, 3) consensus errors, eq. (22), body frame
     q: np.ndarray  # (B, N, 3) z1 + R^T z3 (potential terms)
     nu_c: np.ndarray  # (B, N, 3) virtual control, eqs. (25)-(26)
@@ -126,10 +130,10 @@ class StepConfig(NamedTuple):
 
 
 def zero_state(B: int, N: int) -> FleetState:
-    """A FleetState of zeros for B fleets of N vessels."""
+    """A FleetState of zeros for B fleets of N vessels (gain factors 1: the base gains)."""
     z = np.zeros
     return FleetState(eta=z((B, N, 3)), nu=z((B, N, 3)), eta_m=z((B, N, 3)), eta_prev=z((B, N, 3)),
                       meas_count=z(B, dtype=np.int64), t=z(B), theta=z(B), vartheta=z(B), ctrl=z((B, N, CTRL_LEN)),
-                      ctrl_init=z(B, dtype=np.bool_), z1=z((B, N, 3)), q=z((B, N, 3)), nu_c=z((B, N, 3)),
+                      ctrl_init=z(B, dtype=np.bool_), gain_scale=np.ones((B, N, 3)), z1=z((B, N, 3)), q=z((B, N, 3)), nu_c=z((B, N, 3)),
                       tau_ref=z((B, N, 3)), tau=z((B, N, 3)), tau_plant=z((B, N, 3)), bias=z((B, N, 3)), eta_des=z((B, N, 3)),
                       stats=z((B, N, N_STATS)), diverged=z(B, dtype=np.bool_))

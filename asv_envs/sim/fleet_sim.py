@@ -60,6 +60,36 @@ def perfect_net():
     return None
 
 
+RESIDUAL_MODES = ("force", "gains")
+# default factors of the "gains" mode at actions -1 and +1: omega and K2 down to 1/16 (a quieter
+# observer and a softer kinetic law, where the measurement noise dominates) and up to 2; K1 x 1/4 .. 4
+GAIN_RANGE = ((1.0 / 16.0, 2.0), (0.25, 4.0), (1.0 / 16.0, 2.0))
+
+
+def check_gain_range(value) -> np.ndarray:
+    """The (3, 2) array of validated (low, high) factors of omega, K1 and K2 (None: GAIN_RANGE)."""
+    r = np.array(GAIN_RANGE if value is None else value, dtype=object)
+    try:
+        r = np.asarray(r.tolist(), dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"gain_range must be three (low, high) pairs for omega, K1, K2, got {value!r}") from None
+    if r.shape != (3, 2):
+        raise ValueError(f"gain_range must be three (low, high) pairs for omega, K1, K2, got shape {r.shape}")
+    if not (np.isfinite(r).all() and (r[:, 0] > 0).all() and (r[:, 0] <= 1).all() and (r[:, 1] >= 1).all()):
+        raise ValueError(f"gain_range needs finite 0 < low <= 1 <= high for each of omega, K1, K2, got {r.tolist()}")
+    return r
+
+
+def gain_factors(action, gain_range) -> np.ndarray:
+    """Factors on (omega, K1, K2) of normalised actions in [-1, 1], (..., 3) -> (..., 3).
+
+    Geometric in the action, exactly 1 at a = 0 (the base gains): high**a for a >= 0,
+    low**(-a) for a < 0; a = -1 gives `low`, a = +1 `high`.
+    """
+    lo, hi = gain_range[:, 0], gain_range[:, 1]
+    return np.where(action >= 0.0, hi ** action, lo ** (-action))
+
+
 def _ctrl_params(control_params):
     if control_params is None:
         return ControlParams()
@@ -81,6 +111,11 @@ class FleetSim:
         residual: run the reference law inside and treat actions as corrections.
         residual_scale: per-DOF residual authority as a fraction of the action scale.
         control_params: ControlParams of the reference law (residual mode and its observations).
+        residual_mode: what a residual action does: "force" (a force correction on top of the law's
+            clipped output) or "gains" (gain scheduling: factors on the law's omega, K1 and K2 per
+            vessel and step, see `gain_factors`); a zero action is exactly the reference law in both.
+        gain_range: ((low, high) of omega, (low, high) of K1, (low, high) of K2), 0 < low <= 1 <= high:
+            the factors that actions -1 and +1 give in the "gains" mode.
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         parallel: use the multi-threaded kernel (default: B >= 16).
@@ -89,7 +124,8 @@ class FleetSim:
 
     def __init__(self, scenarios, dt=0.1, control_dt=0.005, actuator_limits="scenario", residual=False,
                  residual_scale=(0.5, 0.5, 0.5), control_params=None, max_vessels=8, max_obstacles=4,
-                 reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0):
+                 reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0, residual_mode="force",
+                 gain_range=None):
         scenarios = list(scenarios)
         if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
             raise ValueError("FleetSim needs a non-empty list of Scenario objects")
@@ -122,6 +158,10 @@ class FleetSim:
         self.B, self.N = len(scenarios), n
         self.dt, self.control_dt, self.n_inner = n_inner * control_dt, control_dt, int(n_inner)  # dt snapped to the grid
         self.residual = bool(residual)
+        self.residual_mode = va.choice("residual_mode", residual_mode, RESIDUAL_MODES, what="residual mode")
+        if self.residual_mode == "gains" and not self.residual:
+            raise ValueError('residual_mode="gains" schedules the reference law\'s gains: it needs residual=True')
+        self.gain_range = check_gain_range(gain_range)
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 if parallel is None else bool(parallel)
@@ -165,6 +205,7 @@ class FleetSim:
         self._out = reward_out(B, N)
         self._entry = {}  # kernel -> compiled entry point (see _call)
         self._rs = self.residual_scale if self.residual else np.ones(3)
+        self._zero_action = z((B, N, 3))
 
     # -- scenario and reset ---------------------------------------------------------
     def set_scenario(self, b: int, sc: Scenario):
@@ -251,6 +292,7 @@ class FleetSim:
         st.t[fleets] = 0.0
         st.theta[fleets] = 0.0
         st.vartheta[fleets] = 0.0
+        st.gain_scale[fleets] = 1.0
         st.meas_count[fleets] = 0
         st.eta_m[fleets] = st.eta[fleets] + self._noise_std[fleets, None, :] * rng.standard_normal((len(fleets), self.N, 3))
         st.eta_prev[fleets] = st.eta_m[fleets]
@@ -331,6 +373,9 @@ class FleetSim:
             noise = self._no_noise
         if self._draw_uniforms:  # the link model's loss and jitter draws of this agent step
             self.net.uniforms[:] = rng.random(self.net.uniforms.shape)
+        if self.residual_mode == "gains":  # the action schedules the law's gains; no force correction
+            st.gain_scale[active] = gain_factors(a[active], self.gain_range)
+            a = self._zero_action
         inp = StepInputs(a, self._rs, noise, np.ascontiguousarray(active))
         w = self.reward_weights
         if self._w_src is not w:
