@@ -63,7 +63,9 @@ MODELS_DIR = HERE / "models"
 TUNED_GAINS = {"K1": (0.0881, 0.0881, 0.0881), "K2": (58.6407, 76.8239, 6.2732), "omega": 0.7539}
 
 # Keywords a policy brings from its training env (the rest comes from the case).
-INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "max_vessels", "max_obstacles", "control_params")
+INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "max_vessels", "max_obstacles",
+                  "control_params")
+RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0")
 # Policies the training issue promises; a missing one is reported, not an error.
 EXPECTED_POLICIES = {
     "residual PPO, peng2020-saturated + noise": ("residual", "saturated", "noise"),
@@ -124,14 +126,16 @@ def builtin_controllers() -> list:
 
 def _policy_interface(policy) -> dict:
     env_id = getattr(policy, "env_id", None)
-    if env_id not in ("ASVFormation-v0", "ASVFormationResidual-v0"):
+    if env_id not in ("ASVFormation-v0", *RESIDUAL_IDS):
         raise ValueError(f"unknown env_id {env_id!r}")
     kw = dict(getattr(policy, "env_kwargs", None) or {})
     out = {k: kw[k] for k in INTERFACE_KEYS if k in kw}
     if isinstance(out.get("control_params"), dict):
         out["control_params"] = ControlParams(**{k: tuple(v) if isinstance(v, list) else v
                                                  for k, v in out["control_params"].items()})
-    out["residual"] = bool(kw.get("residual", env_id == "ASVFormationResidual-v0"))
+    out["residual"] = bool(kw.get("residual", env_id in RESIDUAL_IDS))
+    if env_id == "ASVFormationGainScheduled-v0":
+        out["residual_mode"] = "gains"
     return out
 
 

@@ -39,6 +39,9 @@ DEFAULTS = {
     "sensor_noise": None,  # [pos m, heading rad]
     "actuator_limits": None,  # None: the scenario's; "none"; or [u, v, r]
     "residual_scale": 0.3,
+    "residual_mode": "force",  # "force" (a force correction) or "gains" (gain scheduling of the law), residual only
+    "gain_range": None,  # (low, high) factors of omega, K1, K2 in the "gains" mode (None: the env's default)
+    "distribution": None,  # "suite": train on training/distribution.py's mixture of the suite's kinds of case
     "dt": 0.1,
     "control_dt": 0.005,
     "control_params": None,  # dict of ControlParams fields for the internal reference law (residual mode)
@@ -124,6 +127,13 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
     a("--actuator-limits", type=_limits, default=S, metavar="U,V,R",
       help="actuator limits [N,N,N m], 'none' or 'scenario' (default: the scenario's)")
     a("--residual-scale", type=float, default=S, help=f"residual authority / limits (default {d['residual_scale']})")
+    a("--residual-mode", choices=["force", "gains"], default=S,
+      help=f"residual action: force correction or gain scheduling of the law (default {d['residual_mode']})")
+    a("--gain-range", type=json.loads, default=S, metavar="JSON",
+      help="gain-scheduling factors, [[lo, hi] of omega, [lo, hi] of K1, [lo, hi] of K2] (default: the env's)")
+    a("--distribution", choices=["suite"], default=S,
+      help="train on a mixture of the benchmark suite's kinds of case (training/distribution.py) instead of "
+           "one scenario; the saved env stays --scenario")
     a("--control-params", type=json.loads, default=S, metavar="JSON",
       help='gains of the internal reference law as JSON, e.g. \'{"omega": 5, "K2": [20, 20, 2]}\' (default: the paper\'s)')
     a("--reward-weights", type=json.loads, default=S, metavar="JSON",
@@ -191,6 +201,10 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
         kw["sensor_noise"] = list(cfg["sensor_noise"])
     if cfg["residual"]:
         kw["residual_scale"] = cfg["residual_scale"]
+        if cfg["residual_mode"] != "force":
+            kw["residual_mode"] = cfg["residual_mode"]
+        if cfg["gain_range"] is not None:
+            kw["gain_range"] = [list(r) for r in cfg["gain_range"]]
     if cfg["control_params"]:
         kw["control_params"] = dict(cfg["control_params"])
     if training and cfg["train_duration"] is not None:
@@ -201,7 +215,32 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
 
 
 def env_id_for(cfg) -> str:
-    return "ASVFormationResidual-v0" if cfg["residual"] else "ASVFormation-v0"
+    if cfg["residual"]:
+        return "ASVFormationGainScheduled-v0" if cfg["residual_mode"] == "gains" else "ASVFormationResidual-v0"
+    return "ASVFormation-v0"
+
+
+def prefix_obs(venv, dim: int):
+    """venv with each observation cut to its first `dim` entries (drops the appended "links" block)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+    from gymnasium import spaces
+
+    class PrefixObs(VecEnvWrapper):
+        def __init__(self, v):
+            box = v.observation_space
+            super().__init__(v, observation_space=spaces.Box(box.low[:dim], box.high[:dim], dtype=box.dtype))
+
+        def reset(self):
+            return self.venv.reset()[:, :dim]
+
+        def step_wait(self):
+            obs, rew, done, infos = self.venv.step_wait()
+            for info in infos:  # SB3 bootstraps from the terminal observation: cut it too
+                if "terminal_observation" in info:
+                    info["terminal_observation"] = info["terminal_observation"][:dim]
+            return obs[:, :dim], rew, done, infos
+
+    return PrefixObs(venv)
 
 
 def make_training_env(cfg):
@@ -223,8 +262,24 @@ def make_training_env(cfg):
     else:
         from asv_envs.vec_env import FleetVecEnv
 
-        venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True, **kw)
-    base = venv
+        if cfg["distribution"] == "suite":  # every reset draws a case kind; links on for the comm and fault kinds
+            from distribution import LINKS_COMM, N_VESSELS, SuiteDistribution
+
+            from asv_envs.task.observation import observation_size
+
+            if cfg["scenario"] == "random" or (cfg["n_vessels"] not in (None, N_VESSELS)):
+                raise SystemExit(f"--distribution suite draws fleets of {N_VESSELS}; use a peng2020 --scenario")
+            kw.update(comm=LINKS_COMM, scenario_overrides=None)
+            kw = {k: v for k, v in kw.items() if v is not None}
+            venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True,
+                               scenario_fn=SuiteDistribution(), **kw)
+            base = venv
+            venv = prefix_obs(venv, observation_size(base.sim.max_vessels, base.sim.max_obstacles, cfg["residual"]))
+        else:
+            venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True, **kw)
+            base = venv
+    if cfg["centralised"]:
+        base = venv
     if cfg["normalize"]:
         from stable_baselines3.common.vec_env import VecNormalize
 

@@ -31,12 +31,17 @@ class FleetEpisodes:
         config: the EnvConfig.
         n_fleets: number of fleets B.
         parallel: FleetSim's threaded kernel (default: n_fleets >= 16).
+        scenario_fn: optional callable rng -> Scenario used at every reset in place of the
+            config's scenario (a training distribution).
     """
 
-    def __init__(self, config: EnvConfig, n_fleets: int = 1, parallel=None, max_cycles=None):
+    def __init__(self, config: EnvConfig, n_fleets: int = 1, parallel=None, max_cycles=None, scenario_fn=None):
         if not isinstance(config, EnvConfig):
             raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
+        if scenario_fn is not None and not callable(scenario_fn):
+            raise TypeError(f"scenario_fn must be a callable rng -> Scenario, got {type(scenario_fn).__name__}")
         self.config = config
+        self.scenario_fn = scenario_fn
         self.sim = config.build_sim(n_fleets, parallel=False if n_fleets == 1 and parallel is None else parallel)
         from .. import _validate as V
 
@@ -78,7 +83,11 @@ class FleetEpisodes:
         opts = self.check_options(options)
         state = rng.bit_generator.state
         try:
-            sc = opts["scenario"] if opts["scenario"] is not None else self.config.draw_scenario(rng)
+            sc = opts["scenario"]
+            if sc is None:
+                sc = self.config.draw_scenario(rng) if self.scenario_fn is None else self.scenario_fn(rng)
+                if not isinstance(sc, Scenario):
+                    raise TypeError(f"scenario_fn must return a Scenario, got {type(sc).__name__}")
             if "eta" in opts:
                 sc.check_pose_feasible(opts["eta"])
             if sc is not self.sim.scenarios[b]:

@@ -84,15 +84,19 @@ class FleetVecEnv(VecEnv):
             drawn number of steps so that fleets do not all reach the same phase of
             their episodes at the same time (useful for PPO rollouts).
         parallel: FleetSim's multi-threaded kernel (default: n_fleets >= 16).
+        scenario_fn: optional callable rng -> Scenario drawing each fleet's scenario at every
+            reset from the fleet's generator (a training distribution, e.g.
+            `training/distribution.py`); the scenarios must have the env's fleet size, and
+            comm models or faults need an env built with links (a `comm` keyword).
     """
 
     render_mode = None
 
-    def __init__(self, n_fleets=16, seed=None, stagger=False, parallel=None, **kwargs):
+    def __init__(self, n_fleets=16, seed=None, stagger=False, parallel=None, scenario_fn=None, **kwargs):
         n_fleets = V.integer("n_fleets", n_fleets, 1, 1 << 20)
         self.config = EnvConfig.from_kwargs(**kwargs)
         self.n_fleets = n_fleets
-        self.task = FleetEpisodes(self.config, n_fleets, parallel=parallel)
+        self.task = FleetEpisodes(self.config, n_fleets, parallel=parallel, scenario_fn=scenario_fn)
         self.sim = self.task.sim
         self.n_vessels = self.sim.N
         self.obs_dim = self.sim.obs_dim

@@ -1,0 +1,94 @@
+"""The generalist training recipe: the suite-kind distribution, scenario_fn resets, the training CLI."""
+
+import json
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+from gymnasium.utils import seeding
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "training"))
+import distribution as dist  # noqa: E402
+import select_checkpoint as sel  # noqa: E402
+import train as train_script  # noqa: E402
+
+from asv_envs.rl import load_policy  # noqa: E402
+from asv_envs.task.observation import observation_size  # noqa: E402
+from asv_envs.task.presets import make_scenario  # noqa: E402
+from asv_envs.vec_env import FleetVecEnv  # noqa: E402
+
+
+def test_every_kind_is_drawn_with_its_ranges():
+    rng = np.random.default_rng(0)
+    seen = {}
+    for _ in range(600):
+        sc, kind = dist.draw_scenario(rng)
+        seen.setdefault(kind, []).append(sc)
+    assert set(seen) == set(dist.KINDS)
+    base = make_scenario("peng2020-saturated")
+    for sc in seen["noise"]:
+        assert 0.002 <= sc.sensor.position_noise <= 0.02 and sc.sensor.heading_noise == sc.sensor.position_noise / 2
+    for sc in seen["comm"]:
+        assert sc.comm.period == 0.1 and 0 <= sc.comm.loss <= 0.4 and 0 <= sc.comm.delay <= 0.3
+    for sc in seen["low-rate"]:
+        assert sc.sensor.period in (0.05, 0.1, 0.2)
+    for sc in seen["mismatch"]:
+        assert 0.75 <= sc.mismatch.mass_scale <= 1.25 and 0.75 <= sc.mismatch.damping_scale <= 1.25
+    for kind in ("gnss-outage", "thrust-loss", "vessel-lost", "current-step"):
+        assert all(len(sc.faults) == 1 for sc in seen[kind])
+    for sc in seen["saturated"]:  # the paper's scenario up to the jitter of the initial poses
+        assert sc.actuator_limits == base.actuator_limits and sc.duration == 250.0
+        d = np.abs(sc.initial_eta - base.initial_eta)
+        assert d[:, :2].max() <= 0.3 and d[:, 2].max() <= 0.1
+    assert all(sc.actuator_limits is None for sc in seen["nominal"])
+    assert all(sc.n_vessels == dist.N_VESSELS and sc.duration == 100.0 for sc in seen["random"])
+    noisy = np.mean([sc.sensor.position_noise > 0 for k in dist.KINDS if k not in ("noise", "random") for sc in seen[k]])
+    assert 0.4 < noisy < 0.6  # P_EXTRA_NOISE = 0.5 on top of the other kinds
+
+
+def test_vec_env_draws_each_fleet_from_its_own_generator():
+    fn = dist.SuiteDistribution()
+    v = FleetVecEnv(n_fleets=4, residual=True, residual_mode="gains", scenario="peng2020-saturated",
+                    comm=dist.LINKS_COMM, seed=7, scenario_fn=fn)
+    v.reset()
+    for b in range(4):  # an independent replay of fleet b's generator gives the same scenario
+        expect, _ = dist.draw_scenario(seeding.np_random(7 + b)[0])
+        got = v.sim.scenarios[b]
+        assert got.to_dict() == expect.to_dict()
+    assert sum(fn.counts.values()) == 4
+    obs, _, _, _ = v.step(np.zeros((v.num_envs, 3)))
+    assert np.isfinite(obs).all()
+
+
+def test_a_bad_scenario_fn_is_named_and_changes_nothing():
+    v = FleetVecEnv(n_fleets=2, scenario="peng2020-saturated", seed=1, scenario_fn=lambda rng: "peng2020")
+    with pytest.raises(TypeError, match="scenario_fn must return a Scenario"):
+        v.reset()
+    with pytest.raises(TypeError, match="scenario_fn must be a callable"):
+        FleetVecEnv(n_fleets=2, scenario_fn=3)
+
+
+def test_selection_rule_against_hand_computed_scores():
+    laws = {"paper": {"a": {"rms": 2.0, "success": 2}, "b": {"rms": 1.0, "success": 1}},
+            "tuned": {"a": {"rms": 1.0, "success": 1}, "b": {"rms": 4.0, "success": 2}}}
+    cand = {"a": {"rms": 0.5, "success": 1}, "b": {"rms": 1.5, "success": 1}}
+    s = sel.score(cand, laws)  # better law: tuned on a (1.0, 1 success), paper on b (1.0, 1 success)
+    assert s["score"] == pytest.approx((0.5 + 1.5) / 2) and s["eligible"]
+    s = sel.score({"a": {"rms": 0.5, "success": 0}, "b": {"rms": 0.2, "success": 1}}, laws)
+    assert s["missing_successes"] == 1 and not s["eligible"]
+
+
+def test_training_cli_gains_on_the_suite_distribution(tmp_path):
+    out = tmp_path / "g.zip"
+    cfg = train_script.resolve(["--residual", "--residual-mode", "gains", "--distribution", "suite",
+                                "--gain-range", "[[0.5, 2], [0.5, 2], [0.5, 2]]", "--n-fleets", "2", "--n-steps", "32",
+                                "--batch-size", "320", "--n-epochs", "1", "--total-timesteps", "320", "--quiet",
+                                "--out", str(out)])
+    train_script.train(cfg, command="test")
+    p = load_policy(out)
+    assert p.env_id == "ASVFormationGainScheduled-v0"
+    assert p.env_kwargs["residual_mode"] == "gains" and p.env_kwargs["gain_range"] == [[0.5, 2], [0.5, 2], [0.5, 2]]
+    assert p.obs_dim == observation_size(8, 4, residual=True)  # the links block is cut: the policy fits every case
+    assert json.loads(json.dumps(p.metadata["settings"]))["distribution"] == "suite"

@@ -1,0 +1,103 @@
+"""Pick a training run's checkpoint on validation seeds, by a rule fixed before training.
+
+    python training/select_checkpoint.py /work/runs/gen/seed0/*.zip --json /work/runs/gen/seed0/validation.json
+
+The rule (fixed in advance; the held-out benchmark seeds >= 10,000 are never used here):
+
+1. Validation episodes: every case of the benchmark's default suite (`baselines/suite.py`)
+   on seeds `VALIDATION_SEEDS` (500, 501: below the training limit of 1000, but not a
+   training env's fleet seed, which is seed + b < 100; the training draws' initial-pose
+   jitters come from seeds < 1000 and may coincide), full durations.
+2. On the same episodes, the paper's and the tuned law (`baselines/benchmark.py`); per
+   case, the *better law* is the one with the lower mean formation RMS (t > 20 s).
+3. A checkpoint is *eligible* if in no case it has fewer successful episodes than the
+   better law. Its *score* is the mean over cases of (its RMS / the better law's RMS).
+4. The pick is the eligible checkpoint with the lowest score; if none is eligible, the one
+   with the fewest missing successes, then the lowest score.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "baselines"))
+
+import benchmark as bm  # noqa: E402
+import suite as suite_mod  # noqa: E402
+
+VALIDATION_SEEDS = (500, 501)
+
+
+def validation_cases(cases=None):
+    return suite_mod.make_suite("default", episodes=len(VALIDATION_SEEDS), seed=VALIDATION_SEEDS[0],
+                                allow_training_seeds=True, cases=cases)
+
+
+def _per_case(rows, name):
+    out = {}
+    for r in rows:
+        if r["controller"] != name:
+            continue
+        c = out.setdefault(r["case"], {"rms": [], "success": 0})
+        c["rms"].append(r.get("formation_rms", math.nan))
+        c["success"] += int(r.get("success", 0))
+    return {k: {"rms": float(np.mean(v["rms"])), "success": v["success"]} for k, v in out.items()}
+
+
+def score(cand: dict, laws: dict) -> dict:
+    """Score of one candidate's per-case figures against the per-case better law (rule 2-3)."""
+    ratios, missing = [], 0
+    for case, c in cand.items():
+        best = min((law[case] for law in laws.values()), key=lambda x: x["rms"])
+        ratios.append(c["rms"] / best["rms"] if best["rms"] > 0 else math.inf)
+        missing += max(0, best["success"] - c["success"])
+    return {"score": float(np.mean(ratios)) if ratios else math.inf, "missing_successes": int(missing),
+            "eligible": missing == 0}
+
+
+def select(paths, workers=2, cases=None, progress=True) -> dict:
+    cs = validation_cases(cases)
+    laws = [c for c in bm.builtin_controllers() if c.name in ("reference-paper", "reference-tuned")]
+    ctrls = list(laws)
+    for p in paths:
+        policy = bm._get_policy(str(p))
+        ctrls.append(bm.Controller(pathlib.Path(p).stem, "policy", bm._policy_interface(policy), path=str(p)))
+    t0 = time.time()
+    rows, _ = bm.run(cs, ctrls, workers=workers, progress=progress)
+    law_fig = {c.name: _per_case(rows, c.name) for c in laws}
+    cands = []
+    for c in ctrls[len(laws):]:
+        fig = _per_case(rows, c.name)
+        cands.append({"name": c.name, "path": c.path, "cases": fig, **score(fig, law_fig)})
+    pick = min(cands, key=lambda x: (x["missing_successes"], x["score"]))
+    return {"rule": __doc__.split("The rule")[1].strip(), "validation_seeds": list(VALIDATION_SEEDS),
+            "laws": law_fig, "candidates": cands, "pick": pick["path"], "wall_s": round(time.time() - t0, 1)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("policies", nargs="+", type=pathlib.Path, help="checkpoint policy files of one run")
+    ap.add_argument("--json", type=pathlib.Path, default=None, help="write every figure and the pick here")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cases", nargs="*", default=None, help="subset of the suite's cases (default: all)")
+    args = ap.parse_args(argv)
+    out = select(args.policies, args.workers, args.cases)
+    for c in out["candidates"]:
+        print(f"{c['name']}: score {c['score']:.3f} (RMS / better law, mean over cases), "
+              f"missing successes {c['missing_successes']}")
+    print(f"pick: {out['pick']}")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
