@@ -41,7 +41,9 @@ KWARG_DOCS = {
     "scenario_overrides": ("None", "dict of Scenario fields to replace (objects or their JSON dicts)"),
     "sensor_noise": ("None", "(position std [m], heading std [rad]) of the pose measurements"),
     "sensor_period": ("None", "seconds between pose measurements (sample and hold); None: every control_dt"),
-    "disturbance": ("None", '"none", "sinusoid", "gauss_markov" or a dict of `Disturbance` fields'),
+    "disturbance": ("None", '"none", "sinusoid", "gauss_markov", "waves" or a dict of `Disturbance` fields, e.g. '
+                    '{"kind": "waves", "hs": 0.03, "tp": 1.0, "direction": 0.5} (JONSWAP sea at model scale: hs [m], '
+                    'tp [s], direction the waves travel to [rad]; "currents": True adds the Gauss-Markov force)'),
     "mismatch": ("None", "(mass scale, damping scale) of the plant; controllers keep the nominal model"),
     "comm": ("None", 'link model, a dict or `Comm`, e.g. {"period": 0.1, "delay": 0.2, "loss": 0.3, "burst": 4.0, '
              '"range": 30.0}; None: perfect, instantaneous exchange (the paper)'),

@@ -6,7 +6,8 @@ from numba import njit
 
 from .disturbances import sinusoid_force
 from .dynamics import rk4_vessel
-from .state import DIST_SINUSOID
+from .state import DIST_SINUSOID, DIST_WAVES
+from .waves import wave_force_at
 
 DIVERGENCE_SPEED = 100.0  # [m/s] or [rad/s]: a state beyond this is numerically diverged
 DIVERGENCE_POSITION = 1e6  # [m]
@@ -20,6 +21,9 @@ def plant_step(b, st, task, net, t, dt):
     w = the scenario's time-varying disturbance at t (the same for every vessel), plus
     a current step (faults) when `net` is given, plus each vessel's slowly varying force
     st.bias[b, i]; the plant uses the true (possibly mismatched) parameters task.plant[b, i].
+    A fleet with the waves kind adds each vessel's wave force (`asv_envs.core.waves`: first-order
+    Froude-Krylov plus slowly varying drift of the sea task.waves[b]) at its true pose and time t,
+    held over dt like the other forces (the waves' ~1 Hz against a 200 Hz control step).
     """
     w0, w1, w2 = 0.0, 0.0, 0.0
     if task.dist_kind[b] == DIST_SINUSOID:
@@ -27,6 +31,9 @@ def plant_step(b, st, task, net, t, dt):
     if net is not None:
         cur = net.faults.current[b]
         w0, w1, w2 = w0 + cur[0], w1 + cur[1], w2 + cur[2]
+    if task.dist_kind[b] == DIST_WAVES:
+        return rk4_fleet_waves(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], w0, w1, w2, dt,
+                               task.waves[b], t)
     return rk4_fleet(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], w0, w1, w2, dt)
 
 
@@ -45,6 +52,35 @@ def rk4_fleet(eta, nu, tau, bias, plant, w0, w1, w2, dt):
             if not (abs(nu[i, d]) < DIVERGENCE_SPEED and abs(eta[i, d]) < DIVERGENCE_POSITION):
                 bad = True
     return bad
+
+
+@njit(cache=True)
+def rk4_fleet_waves(eta, nu, tau, bias, plant, w0, w1, w2, dt, wp, t):
+    """`rk4_fleet` plus each vessel's wave force at its pose at the start of the step, held over dt.
+
+    wp: (W,) the fleet's `Waves.vector`; t: time at the start of the step [s]. The wave force
+    (X, Y, N) [N, N, N m] is in the body frame of eta[i] (`waves.wave_force_at`), like tau.
+    """
+    bad = False
+    for i in range(eta.shape[0]):
+        fx, fy, fn = wave_force_at(wp, t, eta[i, 0], eta[i, 1], eta[i, 2])
+        rk4_vessel(eta[i], nu[i], tau[i, 0] + w0 + bias[i, 0] + fx, tau[i, 1] + w1 + bias[i, 1] + fy,
+                   tau[i, 2] + w2 + bias[i, 2] + fn, dt, plant[i])
+        for d in range(3):
+            if not (abs(nu[i, d]) < DIVERGENCE_SPEED and abs(eta[i, d]) < DIVERGENCE_POSITION):
+                bad = True
+    return bad
+
+
+@njit(cache=True)
+def fleet_wave_forces(wp, t, eta, out):
+    """out[i] = the wave force (X, Y, N) [N, N, N m] on vessel i at pose eta[i] (N, 3) and time t [s].
+
+    The force `rk4_fleet_waves` applies over the step starting at t (ground truth for infos).
+    """
+    for i in range(eta.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = wave_force_at(wp, t, eta[i, 0], eta[i, 1], eta[i, 2])
+    return out
 
 
 @njit(cache=True, inline="always")

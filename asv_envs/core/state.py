@@ -37,8 +37,9 @@ ST_SATURATION = 4  # fraction of inner steps and DOFs at an actuator limit
 N_STATS = 5
 
 # ---- disturbance kinds, FleetTask.dist_kind[b]
-DIST_NONE, DIST_SINUSOID, DIST_GAUSS_MARKOV = 0, 1, 2
-DIST_KINDS = {"none": DIST_NONE, "sinusoid": DIST_SINUSOID, "gauss_markov": DIST_GAUSS_MARKOV}
+DIST_NONE, DIST_SINUSOID, DIST_GAUSS_MARKOV, DIST_WAVES = 0, 1, 2, 3
+DIST_KINDS = {"none": DIST_NONE, "sinusoid": DIST_SINUSOID, "gauss_markov": DIST_GAUSS_MARKOV, "waves": DIST_WAVES}
+NO_WAVES = np.zeros((0, 0))  # FleetTask.waves of a task built without wave slots (no fleet may have DIST_WAVES)
 
 
 class FleetState(NamedTuple):
@@ -81,6 +82,9 @@ class FleetTask(NamedTuple):
     plant: np.ndarray  # (B, N, N_PARAMS) true vessel parameters (mismatch applied)
     meas_every: np.ndarray  # (B,) int64 control steps between pose measurements
     duration: np.ndarray  # (B,) episode length [s]
+    # (B, W) `asv_envs.core.waves.Waves.vector` of each fleet's sea (read only where dist_kind is DIST_WAVES;
+    # drawn again at every reset; W = N_HEADER + 4 x the largest number of components; zeros elsewhere)
+    waves: np.ndarray = NO_WAVES
 
 
 # radii columns, FleetTask.radii[b]

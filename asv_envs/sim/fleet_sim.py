@@ -26,6 +26,7 @@ from ..core.disturbances import gauss_markov_step
 from ..core.dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS
 from ..core.state import (DIST_KINDS, ETA_HAT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR,
                           ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, zero_state)
+from ..core.waves import N_HEADER as WAVE_HEADER
 from ..task.guidance import PATH_LEN, SCALE_LEN
 from ..task.observation import OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
 from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, weight_vector
@@ -135,11 +136,14 @@ class FleetSim:
         self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual)
         B, N, K = self.B, self.N, self.K
         z = np.zeros
+        # wave slots: room for the default number of components, or the most any scenario asks for
+        n_wave = max([100] + [s.disturbance.n_components for s in scenarios if s.disturbance.kind == "waves"])
         self.task = FleetTask(adj=z((B, N, N)), a0=z((B, N)), path=z((B, PATH_LEN)), offsets=z((B, N, 3)),
                               scale_fn=z((B, SCALE_LEN)), obstacles=z((B, K, 3)), radii=z((B, 6)), u_s=z(B),
                               path_gains=z((B, 2)), limits=z((B, 3)), action_scale=np.tile(scale, (B, 1)),
                               dist_kind=z(B, dtype=np.int64), dist_scale=z(B), plant=z((B, N, N_PARAMS)),
-                              meas_every=np.ones(B, dtype=np.int64), duration=z(B))
+                              meas_every=np.ones(B, dtype=np.int64), duration=z(B),
+                              waves=z((B, WAVE_HEADER + 4 * n_wave)))
         self.state = zero_state(B, N)
         self.law = None
         self._perfect = Comm(period=control_dt)  # links of a scenario with faults but no comm model
@@ -155,6 +159,7 @@ class FleetSim:
         # Python-side noise and Gauss-Markov parameters (drawn here, outside the kernels)
         self._noise_std, self._gm_on = z((B, 3)), z(B, dtype=bool)
         self._gm_sigma, self._gm_tau, self._gm_mean = z((B, 3)), np.ones(B), z((B, 3))
+        self._waves = [None] * B  # each fleet's `Waves` (kind "waves"): its realisation is drawn at reset
         self.done = np.ones(B, dtype=bool)
         self.obs = z((B, N, self.obs_dim))
         self.scenarios = [None] * B
@@ -205,6 +210,10 @@ class FleetSim:
                                  f"link, more than the {self.net.links.slot_on.shape[3]} this simulator holds")
             table = compile_faults(list(sc.faults), self.N, sc.edges, seed=0, rows=self._fault_rows)
         d = sc.disturbance
+        waves = d.waves()
+        if waves is not None and WAVE_HEADER + 4 * waves.n_components > self.task.waves.shape[1]:
+            raise ValueError(f"scenario {sc.name!r}: its waves have {waves.n_components} components; at most "
+                             f"{(self.task.waves.shape[1] - WAVE_HEADER) // 4} fit (give the first scenarios as many)")
         obst = np.zeros((self.K, 3))
         obst[: len(sc.obstacles)] = sc.obstacles
         # -- everything validated: write
@@ -218,7 +227,9 @@ class FleetSim:
         tk.u_s[b], tk.path_gains[b], tk.limits[b] = sc.u_s, sc.path_gains, lim
         tk.dist_kind[b], tk.dist_scale[b] = DIST_KINDS[d.kind], d.scale
         tk.plant[b], tk.meas_every[b], tk.duration[b] = plant, every, sc.duration
-        self._gm_on[b] = d.kind == "gauss_markov"
+        self._gm_on[b] = d.gauss_markov
+        self._waves[b] = waves
+        tk.waves[b] = 0.0  # filled at reset
         self._gm_sigma[b], self._gm_tau[b], self._gm_mean[b] = d.sigma, d.tau_c, d.bias
         self._noise_std[b] = (sc.sensor.position_noise, sc.sensor.position_noise, sc.sensor.heading_noise)
         if table is not None:
@@ -271,6 +282,11 @@ class FleetSim:
             st.bias[g] = self._gm_mean[g, None] + self._gm_sigma[g, None] * rng.standard_normal((len(g), self.N, 3))
         for b in fleets:
             st.bias[b] += 0.0 if self._gm_on[b] else self._gm_mean[b]
+        for b in fleets:  # a new sea of every wave fleet, seeded from the reset's generator
+            if self._waves[b] is not None:
+                wv = self._waves[b].vector(int(rng.integers(2**63 - 1)))
+                self.task.waves[b] = 0.0
+                self.task.waves[b, : len(wv)] = wv
         if self.links_on:  # every receiver starts holding its neighbours' first measurements (a handshake)
             for b in fleets:
                 sc = self.scenarios[b]

@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import _validate as V
 from ..core.dynamics import CYBERSHIP2_LIMITS, PRESETS
+from ..core.waves import Waves
 from .guidance import SCALE_KINDS, formation_scale, path_eval
 
 MIN_DIRECTION = 1e-9  # [m per theta unit] least |Path.direction|, so that its unit normal is finite
@@ -133,9 +134,24 @@ class Disturbance:
     """Environmental forces w(t) [N, N, N m], seen by the plant only.
 
     kind: "none", "sinusoid" (the spec's w(t) times `scale`, same for every ship),
-    or "gauss_markov" (a first-order Gauss-Markov current/wave force per ship,
-    stationary std `sigma` per DOF and correlation time `tau_c`, plus `bias`).
+    "gauss_markov" (a first-order Gauss-Markov current/wave force per ship,
+    stationary std `sigma` per DOF and correlation time `tau_c`, around `bias`), or
+    "waves" (a seeded long-crested JONSWAP sea, `asv_envs.core.waves`: first-order
+    Froude-Krylov forces and slowly varying drift on each ship at its own position and
+    heading; a new realisation at every reset, drawn from the reset's generator).
     scale >= 0, sigma >= 0, tau_c > 0, bias any; all finite.
+
+    `bias` is a constant force with every kind (the mean of the Gauss-Markov force).
+    Waves (model scale, CyberShip II is 1:70: full-scale Hs = 70 hs, Tp = sqrt(70) tp):
+    hs [m] significant height >= 0, tp [s] peak period in [0.2, 10], direction [rad]
+    where the waves travel to (earth frame, measured like psi: psi = direction is a
+    following sea, direction - psi = pi a head sea, +-pi/2 a beam sea), gamma the JONSWAP
+    peak enhancement in [1, 20] (1: modified Pierson-Moskowitz), n_components the
+    number of sinusoids (1..MAX_WAVE_COMPONENTS), wf_gain >= 0 on the first-order force,
+    drift_coeff >= 0 the drift coefficient C_dr. These fields are validated with any kind
+    and used only with "waves". Currents with waves: `currents=True` (kind "waves" only)
+    adds the Gauss-Markov force of sigma, tau_c and bias to the waves, exactly as kind
+    "gauss_markov" would (same draws from the generator).
     """
 
     kind: str = "none"
@@ -143,8 +159,17 @@ class Disturbance:
     sigma: tuple = (0.2, 0.2, 0.1)  # [N, N, N m]
     tau_c: float = 20.0  # [s]
     bias: tuple = (0.0, 0.0, 0.0)  # [N, N, N m]
+    hs: float = 0.03  # [m] model scale (2.1 m full scale)
+    tp: float = 1.0  # [s] model scale (8.4 s full scale)
+    direction: float = 0.0  # [rad] earth frame, where the waves travel to
+    gamma: float = 3.3  # JONSWAP peak enhancement [-]
+    n_components: int = 100  # sinusoids of the realisation
+    wf_gain: float = 1.0  # gain on the first-order force [-]
+    drift_coeff: float = 0.2  # C_dr of the slowly varying drift [-]
+    currents: bool = False  # waves plus the Gauss-Markov force (sigma, tau_c, bias)
 
-    KINDS = ("none", "sinusoid", "gauss_markov")
+    KINDS = ("none", "sinusoid", "gauss_markov", "waves")
+    MAX_WAVE_COMPONENTS = 1000
 
     def __post_init__(self):
         _set(self, "kind", V.choice("Disturbance.kind", self.kind, self.KINDS, what="disturbance kind"))
@@ -152,6 +177,29 @@ class Disturbance:
         _set(self, "sigma", V.vector("Disturbance.sigma", self.sigma, 3, nonneg=True))
         _set(self, "tau_c", V.real("Disturbance.tau_c", self.tau_c, positive=True))
         _set(self, "bias", V.vector("Disturbance.bias", self.bias, 3))
+        _set(self, "hs", V.real("Disturbance.hs", self.hs, nonneg=True, hi=1.0))
+        _set(self, "tp", V.real("Disturbance.tp", self.tp, lo=0.2, hi=10.0))
+        _set(self, "direction", V.real("Disturbance.direction", self.direction, lo=-MAX_HEADING, hi=MAX_HEADING))
+        _set(self, "gamma", V.real("Disturbance.gamma", self.gamma, lo=1.0, hi=20.0))
+        _set(self, "n_components", V.integer("Disturbance.n_components", self.n_components, 1, self.MAX_WAVE_COMPONENTS))
+        _set(self, "wf_gain", V.real("Disturbance.wf_gain", self.wf_gain, nonneg=True, hi=1e3))
+        _set(self, "drift_coeff", V.real("Disturbance.drift_coeff", self.drift_coeff, nonneg=True, hi=1e3))
+        _set(self, "currents", V.flag("Disturbance.currents", self.currents))
+        if self.currents and self.kind != "waves":
+            raise ValueError(f"Disturbance.currents applies to kind 'waves' only (use kind 'gauss_markov' alone), "
+                             f"got kind {self.kind!r}")
+
+    def waves(self):
+        """The `asv_envs.core.waves.Waves` of kind "waves" (no seed: drawn at each reset), else None."""
+        if self.kind != "waves":
+            return None
+        return Waves(hs=self.hs, tp=self.tp, direction=self.direction, gamma=self.gamma,
+                     n_components=self.n_components, wf_gain=self.wf_gain, drift_coeff=self.drift_coeff)
+
+    @property
+    def gauss_markov(self) -> bool:
+        """True if the Gauss-Markov force (sigma, tau_c around bias) is on: that kind, or waves with currents."""
+        return self.kind == "gauss_markov" or self.currents
 
 
 @dataclasses.dataclass(frozen=True)
