@@ -637,3 +637,28 @@ def test_random_scenario_bounded_redraws_raise_naming_the_reason(monkeypatch):
     monkeypatch.setattr(rs_module, "_VESSEL_TRIES", 2)
     with pytest.raises(ValueError, match=r"n_vessels=40 in 15 attempts.*not placeable in 2 jitter draws"):
         random_scenario(seed=0, n_vessels=40)
+
+
+def test_waves_disturbance_json_round_trip_and_defaults():
+    import json
+
+    from asv_envs.core.waves import Waves
+
+    d = Disturbance(kind="waves", hs=0.05, tp=1.2, direction=-2.0, gamma=1.0, n_components=64, wf_gain=0.5,
+                    drift_coeff=0.3, currents=True, sigma=(0.1, 0.1, 0.02), tau_c=8.0, bias=(0.1, 0.0, 0.0))
+    sc = make_scenario("peng2020-saturated", disturbance=d)
+    back = Scenario.from_dict(json.loads(json.dumps(sc.to_dict(), allow_nan=False)))
+    assert back.disturbance == d and isinstance(back.disturbance.n_components, int)
+    assert back.disturbance.currents is True and back.disturbance.gauss_markov
+    assert sc.to_dict()["disturbance"]["hs"] == 0.05
+    # the sea it describes, for the standalone model
+    assert d.waves() == Waves(hs=0.05, tp=1.2, direction=-2.0, gamma=1.0, n_components=64, wf_gain=0.5, drift_coeff=0.3)
+    assert Disturbance(kind="gauss_markov").waves() is None and not Disturbance(kind="waves").gauss_markov
+    # defaults: a moderate model-scale sea (Hs 2.1 m, Tp 8.4 s at 1:70), JONSWAP gamma 3.3
+    w = Disturbance(kind="waves")
+    assert (w.hs, w.tp, w.direction, w.gamma, w.n_components, w.currents) == (0.03, 1.0, 0.0, 3.3, 100, False)
+    # the wave fields are validated with every kind, and old dicts (without them) still load
+    with pytest.raises(ValueError, match=r"Disturbance\.tp"):
+        Disturbance(kind="none", tp=-1.0)
+    old = {"kind": "gauss_markov", "scale": 1.0, "sigma": [0.2, 0.2, 0.1], "tau_c": 20.0, "bias": [0.0, 0.0, 0.0]}
+    assert Scenario.from_dict({**sc.to_dict(), "disturbance": old}).disturbance == Disturbance(kind="gauss_markov")

@@ -281,3 +281,243 @@ def test_callable_from_a_numba_kernel_and_pure_python():
         np.testing.assert_allclose(w[i], W.wave_force_at.py_func(wp_, 7.3, *eta[i]), rtol=1e-12, atol=1e-12)
     # vessels at different positions feel different phases of the same sea
     assert not np.allclose(w[0], w[1])
+
+
+# ----------------------------------------------------------------------------- waves in the simulator
+# Disturbance(kind="waves") through FleetSim and the Gymnasium env. The applied force is read back
+# from the trajectory by inverse dynamics with the spec's independent M, C(nu), D(nu) (conftest):
+# with the force f held over an RK4 step, (nu_{k+1} - nu_k) / dt = M^-1 f - avg M^-1 (C + D) nu,
+# the average taken by the trapezoid rule (error O(dt^2) of a term ~100 x smaller than f).
+
+from asv_envs.core.plant import fleet_wave_forces  # noqa: E402
+from asv_envs.sim.fleet_sim import FleetSim  # noqa: E402
+from asv_envs.task.scenario import Disturbance, Formation, Path, Scenario  # noqa: E402
+
+
+def _fleet(dist, eta=((0.0, 0.0, 0.0),)):
+    eta = np.array(eta, dtype=np.float64)
+    n = len(eta)
+    return Scenario(name="waves-test", edges=tuple((i, i + 1) for i in range(n - 1)), leader=(0,), path=Path(),
+                    formation=Formation(offsets=np.zeros((n, 3))), initial_eta=eta, duration=1e5, disturbance=dist)
+
+
+def _record(sim, n, seed):
+    """Reset with default_rng(seed), n zero-action steps: t (n+1,), eta, nu (n+1, N, 3), bias (n, N, 3)."""
+    rng = np.random.default_rng(seed)
+    sim.reset(rng)
+    st = sim.state
+    a = np.zeros((sim.B, sim.N, 3))
+    t, eta, nu, bias = np.empty(n + 1), np.empty((n + 1, sim.N, 3)), np.empty((n + 1, sim.N, 3)), np.empty((n, sim.N, 3))
+    t[0], eta[0], nu[0] = st.t[0], st.eta[0], st.nu[0]
+    for k in range(n):
+        sim.step(a, rng)
+        assert np.all(st.tau[0] == 0.0)  # zero action: the plant sees the disturbance only
+        t[k + 1], eta[k + 1], nu[k + 1], bias[k] = st.t[0], st.eta[0], st.nu[0], st.bias[0]
+    return t, eta, nu, bias
+
+
+def _applied_force(spec, nu, dt):
+    """(n, N, 3) force held over each step, by inverse dynamics of the recorded nu (n+1, N, 3)."""
+    cd = np.array([[(spec.C(x) + spec.D(x)) @ x for x in row] for row in nu])
+    return ((nu[1:] - nu[:-1]) / dt + 0.5 * (cd[1:] + cd[:-1]) @ spec.Minv.T) @ spec.M.T
+
+
+def _forces_at(wp, t, eta):
+    return np.array([fleet_wave_forces(wp, t[k], eta[k], np.empty((eta.shape[1], 3))) for k in range(len(t) - 1)])
+
+
+def test_simulator_applies_each_vessels_wave_force_at_its_pose_and_time(spec):
+    dt = 0.01  # one control step per agent step: every RK4 step is observable
+    d = Disturbance(kind="waves", hs=0.04, tp=0.9, direction=0.5)
+    sim = FleetSim([_fleet(d, ((0.0, 0.0, 0.3), (2.5, 0.5, -1.0), (5.0, -0.5, 2.0)))], dt=dt, control_dt=dt)
+    t, eta, nu, _ = _record(sim, 600, 3)
+    w = _applied_force(spec, nu, dt)
+    ref = _forces_at(sim.task.waves[0], t, eta)
+    scale = ref.std(axis=0)  # (N, 3) rms of each vessel's force
+    assert np.all(scale > 0.05)
+    np.testing.assert_array_less(np.abs(w - ref), 3e-3 * scale.max())
+    # held at the pose and time of the step's start: the force one step later is far off
+    late = _forces_at(sim.task.waves[0], t + dt, eta)
+    assert np.abs(w - late).max() > 0.05 * scale.max()
+    # each vessel feels its own phase of the sea
+    assert np.abs(ref[:, 0] - ref[:, 1]).max() > 0.5 * scale.max()
+
+
+def test_sway_force_spectrum_through_the_simulator_matches_the_target(spec):
+    """Welch PSD of the beam-sea sway force the plant receives vs (rho g c_y)^2 S_J, 2000 s record.
+
+    Tolerances: the realisation puts m0 / M of the elevation energy on each of M = 100 lines
+    (random frequencies inside equal-energy bins), so its cumulative force spectrum can lie one
+    line's force variance (`line`, 1.9 % here) off the target's anywhere, plus the realised total's
+    own offset (a weighted sum over the random line positions, ~2 %); Welch's Hann window
+    (resolution 0.06 rad/s) smears it by less than that. Cumulative spectra within 2 lines + 1 %
+    (4.8 %; seeds 1-3 give 1.8-3.3 %), total variance within 6 % (seeds 1-3: 1.2-2.2 %; the record
+    is 2000 peak periods long, statistical error < 1 %), the smoothed peak within 5 % of the target's.
+    """
+    hs, tp, gamma, dt = 0.03, 1.0, 3.3, 0.05  # 20 Hz > 2 x 4 wp / 2 pi
+    d = Disturbance(kind="waves", hs=hs, tp=tp, direction=math.pi / 2, gamma=gamma, drift_coeff=0.0)  # beam sea
+    sim = FleetSim([_fleet(d)], dt=dt, control_dt=dt)
+    t, eta, nu, _ = _record(sim, 40000, 1)
+    y = _applied_force(spec, nu, dt)[:, 0, 1]
+    wt, st = band_target(hs, tp, gamma)
+    cy = np.array([W.fk_coefficients(k, math.pi / 2, W.CS2_LENGTH, W.CS2_BEAM, W.CS2_DRAFT)[1] for k in wt**2 / 9.81])
+    target = (RHO_G * cy) ** 2 * st
+    var_t = np.trapezoid(target, wt)
+    w, p = welch(y, 1 / dt, nperseg=2048)
+    assert abs(y.var() / var_t - 1) < 0.06
+    assert abs(np.trapezoid(p, w) / var_t - 1) < 0.06
+    om, _, a, _ = W.Waves(hs=hs, tp=tp, gamma=gamma, seed=0).components()
+    line = np.max((RHO_G * np.interp(om, wt, cy)) ** 2 * a**2 / 2) / var_t  # largest line share of the variance
+    cdf_t = np.concatenate([[0], np.cumsum(0.5 * (target[1:] + target[:-1]) * np.diff(wt))]) / var_t
+    cdf_e = np.concatenate([[0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(w))]) / var_t
+    grid = np.linspace(0.3, 4.5, 400) * 2 * math.pi / tp
+    assert np.max(np.abs(np.interp(grid, w, cdf_e) - np.interp(grid, wt, cdf_t))) < 2 * line + 0.01
+    wpk = 2 * math.pi / tp
+    nsm = max(1, int(round(0.1 * wpk / (w[1] - w[0]))))
+    ps = np.convolve(p, np.ones(nsm) / nsm, mode="same")
+    peak_t = wt[np.argmax(target)]
+    assert abs(w[np.argmax(ps)] / peak_t - 1) < 0.05
+
+
+def test_beam_sea_sways_head_sea_surges_and_drift_follows_the_waves(spec):
+    dt, hs = 0.05, 0.03
+    out = {}
+    for name, direction in (("head", math.pi), ("beam", math.pi / 2)):  # vessels head along x (psi = 0)
+        sim = FleetSim([_fleet(Disturbance(kind="waves", hs=hs, tp=1.0, direction=direction))], dt=dt, control_dt=dt)
+        _, _, nu, _ = _record(sim, 4000, 2)
+        out[name] = _applied_force(spec, nu, dt)[:, 0]
+    assert out["beam"][:, 1].std() > 1e3 * out["head"][:, 1].std()  # a head sea has no sway force (symmetry)
+    assert out["beam"][:, 1].std() > 3.0 * out["head"][:, 0].std()  # the long side takes the beam sea
+    # the mean drift pushes along the waves: C_dr rho g m0 x projected length (B head on, L abeam)
+    m0 = hs**2 / 16
+    assert abs(out["head"][:, 0].mean() / (-0.2 * RHO_G * m0 * W.CS2_BEAM) - 1) < 0.1
+    assert abs(out["beam"][:, 1].mean() / (0.2 * RHO_G * m0 * W.CS2_LENGTH) - 1) < 0.15
+
+
+def test_sea_is_seeded_by_the_reset_and_new_every_episode():
+    import gymnasium as gym
+
+    kw = dict(disturbance={"kind": "waves", "hs": 0.03, "tp": 1.0, "direction": 0.5})
+    env = gym.make("ASVFormation-v0", **kw)
+    rows = []
+    for seed in (5, 5, 6, None):
+        env.reset(seed=seed)
+        a = np.zeros(env.action_space.shape, dtype=np.float32)
+        for _ in range(10):
+            env.step(a)
+        u = env.unwrapped
+        rows.append((u.sim.task.waves[0].copy(), u.sim.state.eta[0].copy()))
+    (w5, e5), (w5b, e5b), (w6, e6), (wn, _) = rows
+    assert np.array_equal(w5, w5b) and np.array_equal(e5, e5b)
+    assert not np.array_equal(w6[W.N_HEADER:], w5[W.N_HEADER:]) and not np.array_equal(e6, e5)
+    assert not np.array_equal(wn[W.N_HEADER:], w6[W.N_HEADER:])  # reset without a seed: the next sea of the stream
+    # the header is the scenario's sea, the lines a realisation of it
+    assert w5[W.W_M] == 100 and w5[W.W_BETA] == 0.5 and w5[W.W_GAIN] == 1.0
+    om, a = w5[W.N_HEADER:W.N_HEADER + 100], w5[W.N_HEADER + 200:W.N_HEADER + 300]
+    assert abs(0.5 * np.sum(a**2) - 0.03**2 / 16) < 1e-15 and np.all(np.diff(om) > 0)
+    # the same sea as the standalone model's for the seed the reset drew
+    rng = np.random.default_rng(77)
+    sim = FleetSim([_fleet(Disturbance(kind="waves", hs=0.03, tp=1.0, direction=0.5))])
+    sim.reset(rng)
+    rng2 = np.random.default_rng(77)
+    rng2.standard_normal((1, 1, 3))  # the reset's sensor-noise draw comes first
+    ref = W.Waves(hs=0.03, tp=1.0, direction=0.5).vector(int(rng2.integers(2**63 - 1)))
+    np.testing.assert_array_equal(sim.task.waves[0, : len(ref)], ref)
+    assert np.all(sim.task.waves[0, len(ref):] == 0.0)
+
+
+def test_waves_compose_with_currents_as_the_sum_of_the_parts(spec):
+    dt = 0.05
+    waves = dict(kind="waves", hs=0.03, tp=1.0, direction=1.0)
+    gm = dict(sigma=(0.3, 0.2, 0.05), tau_c=5.0, bias=(0.2, -0.1, 0.02))
+    both = FleetSim([_fleet(Disturbance(**waves, currents=True, **gm))], dt=dt, control_dt=dt)
+    t, eta, nu, bias = _record(both, 400, 9)
+    w = _applied_force(spec, nu, dt)
+    wave_part = _forces_at(both.task.waves[0], t, eta)
+    np.testing.assert_array_less(np.abs(w - (wave_part + bias)), 3e-3 * wave_part.std())
+    assert bias[:, 0].std() > 0.02  # the Gauss-Markov force varies
+    # the sea of a seed does not depend on the currents
+    alone = FleetSim([_fleet(Disturbance(**waves, **gm))], dt=dt, control_dt=dt)
+    ta, etaa, nua, biasa = _record(alone, 400, 9)
+    np.testing.assert_array_equal(alone.task.waves, both.task.waves)
+    # without currents, bias is the constant force it is with every kind
+    assert np.all(biasa == np.array(gm["bias"]))
+    np.testing.assert_array_less(np.abs(_applied_force(spec, nua, dt) - (_forces_at(alone.task.waves[0], ta, etaa) + biasa)),
+                                 3e-3 * wave_part.std())
+    # the currents are the Gauss-Markov kind's: stationary start of the same std (over many fleets)
+    many = FleetSim([_fleet(Disturbance(**waves, currents=True, **gm))] * 400)
+    many.reset(np.random.default_rng(1))
+    np.testing.assert_allclose(many.state.bias[:, 0].std(axis=0), gm["sigma"], rtol=0.15)
+    np.testing.assert_allclose(many.state.bias[:, 0].mean(axis=0), gm["bias"], atol=0.05)
+
+
+@pytest.mark.parametrize("kind", ["none", "sinusoid", "gauss_markov"])
+def test_other_kinds_draw_and_apply_what_they_did(spec, kind):
+    dt = 0.05
+    sim = FleetSim([_fleet(Disturbance(kind=kind, bias=(0.1, 0.2, -0.05)))], dt=dt, control_dt=dt)
+    rng = np.random.default_rng(4)
+    sim.reset(rng)
+    ref = np.random.default_rng(4)  # the reset draws the sensor noise, then the Gauss-Markov start, nothing else
+    ref.standard_normal((1, 1, 3))
+    if kind == "gauss_markov":
+        ref.standard_normal((1, 1, 3))
+    assert rng.bit_generator.state == ref.bit_generator.state
+    assert np.all(sim.task.waves == 0.0)
+    t, eta, nu, bias = _record(sim, 200, 4)
+    w = _applied_force(spec, nu, dt)
+    if kind == "sinusoid":
+        expect = np.array([spec.w(x) for x in t[:-1]])[:, None, :] + bias
+    else:
+        expect = bias
+    np.testing.assert_allclose(w, expect, atol=2e-5)
+
+
+def test_invalid_waves_raise_naming_the_field():
+    for bad, field, exc in (
+        ({"hs": -0.01}, "Disturbance.hs", ValueError),
+        ({"hs": float("nan")}, "Disturbance.hs", ValueError),
+        ({"tp": 0.0}, "Disturbance.tp", ValueError),
+        ({"tp": 50.0}, "Disturbance.tp", ValueError),
+        ({"direction": float("inf")}, "Disturbance.direction", ValueError),
+        ({"gamma": 0.5}, "Disturbance.gamma", ValueError),
+        ({"n_components": 0}, "Disturbance.n_components", ValueError),
+        ({"n_components": 2.5}, "Disturbance.n_components", TypeError),
+        ({"wf_gain": -1.0}, "Disturbance.wf_gain", ValueError),
+        ({"drift_coeff": -0.1}, "Disturbance.drift_coeff", ValueError),
+        ({"currents": 1}, "Disturbance.currents", TypeError),
+        ({"hs": "big"}, "Disturbance.hs", TypeError),
+    ):
+        with pytest.raises(exc, match=field.replace(".", r"\.")):
+            Disturbance(kind="waves", **bad)
+    with pytest.raises(ValueError, match="currents"):
+        Disturbance(kind="gauss_markov", currents=True)
+    import gymnasium as gym
+
+    with pytest.raises(TypeError, match="Hs"):
+        gym.make("ASVFormation-v0", disturbance={"kind": "waves", "Hs": 0.03})
+    # more components than the simulator holds: refused before anything is written
+    sim = FleetSim([_fleet(Disturbance(kind="waves", n_components=50))])
+    before = sim.task.waves.copy()
+    with pytest.raises(ValueError, match="components"):
+        sim.set_scenario(0, _fleet(Disturbance(kind="waves", n_components=101)))
+    assert np.array_equal(sim.task.waves, before) and sim.task.waves.shape[1] == W.N_HEADER + 400
+
+
+def test_gym_env_with_waves_passes_the_checker_and_keeps_forces_out_of_observations():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    kw = dict(disturbance={"kind": "waves", "hs": 0.03, "tp": 1.0, "direction": 0.5})
+    env = gym.make("ASVFormation-v0", **kw)
+    check_env(env.unwrapped)
+    obs_a, info = env.reset(seed=1)
+    assert "waves" not in info
+    wa = env.unwrapped.sim.task.waves.copy()
+    obs_b, _ = env.reset(seed=2)  # another sea, same start: the observation cannot tell them apart
+    assert not np.array_equal(wa, env.unwrapped.sim.task.waves)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    for _ in range(30):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs) and not term
+    res = gym.make("ASVFormationResidual-v0", disturbance=dict(kw["disturbance"], currents=True))
+    check_env(res.unwrapped)

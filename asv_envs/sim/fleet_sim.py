@@ -276,17 +276,17 @@ class FleetSim:
             reset_safety(st.stats[b])
             accumulate_safety(st.eta[b], self.task.adj[b], self.task.obstacles[b], st.stats[b])
             st.stats[b, :, 3:] = 0.0
+        for b in fleets:  # a new sea for every wave fleet, seeded from the reset's generator (before the
+            if self._waves[b] is not None:  # Gauss-Markov draws: adding currents leaves the sea of a seed as it was)
+                wv = self._waves[b].vector(int(rng.integers(2**63 - 1)))
+                self.task.waves[b] = 0.0
+                self.task.waves[b, : len(wv)] = wv
         g = fleets[self._gm_on[fleets]]
         st.bias[fleets] = 0.0
         if len(g):  # stationary start of the Gauss-Markov forces
             st.bias[g] = self._gm_mean[g, None] + self._gm_sigma[g, None] * rng.standard_normal((len(g), self.N, 3))
         for b in fleets:
             st.bias[b] += 0.0 if self._gm_on[b] else self._gm_mean[b]
-        for b in fleets:  # a new sea of every wave fleet, seeded from the reset's generator
-            if self._waves[b] is not None:
-                wv = self._waves[b].vector(int(rng.integers(2**63 - 1)))
-                self.task.waves[b] = 0.0
-                self.task.waves[b, : len(wv)] = wv
         if self.links_on:  # every receiver starts holding its neighbours' first measurements (a handshake)
             for b in fleets:
                 sc = self.scenarios[b]
