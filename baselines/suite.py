@@ -29,6 +29,8 @@ saturated scenario unless named otherwise):
 | currents | saturated, Gauss-Markov forces sigma (1.0, 1.0, 0.5) N, N, N m, tau_c 10 s, bias (0.5, -0.3, 0) instead of the sinusoid (peaks beyond the 2 N limit) |
 | low-rate | saturated, poses measured every 0.1 s (20 control steps, sample and hold) |
 | random | `random_scenario`: 3-8 vessels drawn from the seed, random tree graph, formation, path, 0-4 obstacles, disturbance and noise level; 100 s (shortened from 150 s) |
+| waves-moderate | saturated, a JONSWAP sea (gamma 3.3) instead of the sinusoid: hs 0.03 m, tp 1.0 s at model scale (Froude 1:70: Hs 2.1 m, Tp 8.4 s, a moderate sea), travelling at 3 pi / 4 rad, abeam of the path (heading pi / 4); a new sea from every episode seed |
+| waves-rough | the same with hs 0.05 m, tp 1.2 s (Hs 3.5 m, Tp 10.0 s, a rough sea) |
 
 The peng2020 cases start from the paper's initial poses plus a small jitter
 (uniform +-0.3 m in x and y, +-0.1 rad heading, redrawn until feasible), so that
@@ -60,6 +62,10 @@ GNSS_OUTAGE = [{"kind": "sensor_dropout", "vessel": 1, "start": 60.0, "end": 80.
 THRUST_LOSS = [{"kind": "actuator", "vessel": 2, "start": 40.0, "effectiveness": [0.5, 0.5, 0.5]}]
 VESSEL_LOST = [{"kind": "vessel_lost", "vessel": 4, "start": 100.0}]
 CURRENT_STEP = [{"kind": "current_step", "start": 120.0, "force": [0.5, -0.3, 0.0]}]
+# waves (model scale; Froude scaling at 1:70 gives Hs = 70 hs, Tp = sqrt(70) tp): beam seas on the path, heading pi / 4
+WAVES_DIRECTION = 3 * math.pi / 4  # [rad] where the waves travel to
+WAVES_MODERATE = {"kind": "waves", "hs": 0.03, "tp": 1.0, "direction": WAVES_DIRECTION}  # Hs 2.1 m, Tp 8.4 s
+WAVES_ROUGH = {"kind": "waves", "hs": 0.05, "tp": 1.2, "direction": WAVES_DIRECTION}  # Hs 3.5 m, Tp 10.0 s
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,6 +174,10 @@ def _cases(seeds, random_duration=RANDOM_DURATION, paper_duration=PAPER_DURATION
              "saturated, vessel 4 lost at 100 s (drifts, stays an obstacle)", j),
         Case("current-step", {**sat, "faults": list(CURRENT_STEP)}, paper_duration, seeds,
              "saturated, a current step of 0.5/-0.3/0 N at 120 s", j),
+        Case("waves-moderate", {**sat, "disturbance": dict(WAVES_MODERATE)}, paper_duration, seeds,
+             "saturated, JONSWAP beam sea hs 0.03 m, tp 1.0 s (1:70 of Hs 2.1 m, Tp 8.4 s)", j),
+        Case("waves-rough", {**sat, "disturbance": dict(WAVES_ROUGH)}, paper_duration, seeds,
+             "saturated, JONSWAP beam sea hs 0.05 m, tp 1.2 s (1:70 of Hs 3.5 m, Tp 10.0 s)", j),
     ]
 
 

@@ -521,3 +521,25 @@ def test_gym_env_with_waves_passes_the_checker_and_keeps_forces_out_of_observati
         assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs) and not term
     res = gym.make("ASVFormationResidual-v0", disturbance=dict(kw["disturbance"], currents=True))
     check_env(res.unwrapped)
+
+
+def test_benchmark_wave_cases_are_two_sea_states_with_their_full_scale_values():
+    import re
+
+    from baselines import suite
+
+    cases = suite.make_suite("default", episodes=1, cases=["waves-moderate", "waves-rough"])
+    names = [c.name for c in suite.make_suite("default", episodes=1)]
+    assert names[-2:] == ["waves-moderate", "waves-rough"] and names[:3] == ["nominal", "saturated", "noise"]
+    hs = []
+    for c in cases:
+        kw, _ = c.episode(c.seeds[0])
+        d = Disturbance(**kw["disturbance"])
+        assert kw["scenario"] == "peng2020-saturated" and d.kind == "waves"
+        # beam sea on the path (heading pi / 4): the direction is pi / 2 off it
+        assert abs(abs(d.direction - math.pi / 4) - math.pi / 2) < 1e-12
+        # the description's full-scale values are Froude-scaled (1:70) model values
+        full_hs, full_tp = (float(x) for x in re.search(r"Hs ([\d.]+) m, Tp ([\d.]+) s", c.description).groups())
+        assert abs(full_hs - 70 * d.hs) < 0.05 and abs(full_tp - math.sqrt(70) * d.tp) < 0.05
+        hs.append(d.hs)
+    assert hs[1] > hs[0]
