@@ -52,6 +52,11 @@ KWARG_DOCS = {
     "control_dt": ("0.005", "inner control and physics step [s]; dt must be a multiple"),
     "actuator_limits": ("None", 'None: the scenario\'s limits (none for "peng2020"); "none"; or three numbers [N, N, N m]'),
     "action_scale": ("None", "force of a unit normalised action [N, N, N m]; None: the CyberShip II limits 2, 2, 1.5"),
+    "actuators": ('"force"', '"force" (force box, the first release), "underactuated" (force box, sway force 0; the '
+                  'sway action is ignored), "cybership2" (two propellers, two rudders, bow thruster behind a QP thrust '
+                  'allocation, with shaft lag and rate limits) or "cybership2-underactuated" (no bow thruster)'),
+    "action_level": ('"force"', '"force": normalised tau, 3 per vessel; "actuator" (cybership2 actuators only): '
+                     'normalised (n1, n2, n3, delta1, delta2), 5 per vessel'),
     "residual": ("False", "act as a correction on top of the reference law (the residual env ids set it)"),
     "residual_scale": ("0.5", "per-DOF residual authority as a fraction of the action scale (one or three numbers)"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
@@ -113,6 +118,8 @@ class EnvConfig:
     control_dt: float = 0.005
     actuator_limits: object = None
     action_scale: tuple | None = None
+    actuators: str = "force"
+    action_level: str = "force"
     residual: bool = False
     residual_scale: object = 0.5
     control_params: ControlParams | None = None
@@ -186,6 +193,13 @@ class EnvConfig:
         rs = self.residual_scale
         s("residual_scale", V.real("residual_scale", rs, nonneg=True) if not hasattr(rs, "__len__")
           else V.vector("residual_scale", rs, 3, nonneg=True))
+        from .core.actuation import actuator_setup
+
+        actuator_setup(self.actuators, self.action_level)  # ValueError naming actuators / action_level
+        rs = self.residual_scale
+        if self.action_level == "actuator" and self.residual and hasattr(rs, "__len__") and len(set(rs)) > 1:
+            raise ValueError("residual_scale must be one number with action_level='actuator' (it scales the residual "
+                             f"on all five actuator commands), got {rs!r}")
         cp = self.control_params
         if isinstance(cp, dict):
             cp = ControlParams(**cp)
@@ -206,6 +220,11 @@ class EnvConfig:
         if not (math.isfinite(n_inner) and round(n_inner) >= 1 and abs(round(n_inner) * self.control_dt - self.dt) <= 1e-6 * self.dt):
             raise ValueError(f"dt = {self.dt} must be a positive integer multiple of control_dt = {self.control_dt}")
         object.__setattr__(self, "_first", self._make_first())
+
+    @property
+    def action_size(self) -> int:
+        """Action entries per vessel: 3 (force level) or 5 (actuator level)."""
+        return 5 if self.action_level == "actuator" else 3
 
     # -- scenarios --------------------------------------------------------------------
     @property
@@ -277,7 +296,8 @@ class EnvConfig:
                         max_vessels=self.max_vessels, max_obstacles=self.max_obstacles,
                         reward_weights=self.reward_weights, parallel=parallel,
                         action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,
-                        obstacle_capacity=MAX_RANDOM_OBSTACLES if self.is_random else 0)
+                        obstacle_capacity=MAX_RANDOM_OBSTACLES if self.is_random else 0,
+                        actuators=self.actuators, action_level=self.action_level)
 
     # -- JSON ---------------------------------------------------------------------------
     def to_json(self) -> dict:

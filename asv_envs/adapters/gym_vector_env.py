@@ -117,7 +117,8 @@ class ASVFormationVectorEnv(VectorEnv):
         self.obs_layout = self.sim.obs_layout
         n, d = self.n_vessels, self.obs_dim
         self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (n * d,), np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
+        self.act_dim = self.sim.act_dim  # 3 (force level) or 5 (actuator level) per vessel
+        self.single_action_space = spaces.Box(-1.0, 1.0, (self.act_dim * n,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         K = self.num_envs
@@ -188,8 +189,8 @@ class ASVFormationVectorEnv(VectorEnv):
         """Step every sub-env; those that ended on the previous step are reset instead (next-step autoreset).
 
         Args:
-            actions: (K, 3N) (or (K, N, 3)) normalised actions in [-1, 1]; the rows of sub-envs
-                being reset are ignored.
+            actions: (K, 3N) (or (K, N, 3)) normalised actions in [-1, 1] ((K, 5N) or (K, N, 5)
+                with action_level="actuator"); the rows of sub-envs being reset are ignored.
         Returns:
             observations (K, N*D) float32, rewards (K,) float64, terminations (K,) bool,
             truncations (K,) bool, infos (vector dict).
@@ -197,7 +198,8 @@ class ASVFormationVectorEnv(VectorEnv):
         if not self._was_reset:
             raise RuntimeError("step() called before reset()")
         K, n = self.num_envs, self.n_vessels
-        a = check_action_array(actions, [(K, 3 * n), (K, n, 3)], "actions").reshape(K, n, 3)
+        m = self.act_dim
+        a = check_action_array(actions, [(K, m * n), (K, n, m)], "actions").reshape(K, n, m)
         ar = self._autoreset.copy()
         a[ar] = 0.0  # ignored (those fleets are done and not advanced); zeros pass the action checks
         active = ~self.sim.done

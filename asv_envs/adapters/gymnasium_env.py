@@ -50,6 +50,10 @@ class ASVFormationEnv(gym.Env):
     clip(clip(tau_ref) + residual_scale * action_scale * a), with tau_ref the
     reference law run at control_dt inside the step (the residual acts on the
     force the law can apply, so it keeps its authority when the law saturates).
+    With `action_level="actuator"` (cybership2 actuators) the action is Box(-1, 1, (5N,))
+    instead, per vessel (n1, n2, n3, delta1, delta2) normalised (shaft speeds by their
+    forward/reverse limits, rudders by +-35 deg; residual mode: a correction on the law's
+    allocated commands); with `actuators="underactuated"` the sway entry is ignored.
 
     The joint observation is the N per-vessel vectors below, concatenated.
     """
@@ -58,6 +62,9 @@ class ASVFormationEnv(gym.Env):
     ## Info (ground truth for evaluation, never observed)
 
     t, theta (floats); eta, nu, tau (applied), eta_meas, eta_des (N, 3);
+    with `actuators` other than "force" also tau_cmd (commanded) and tau_unproduced
+    (tau_cmd - tau) (N, 3), and with the cybership2 actuators actuator_commands and
+    actuator_state (N, 5) (n1, n2, n3 [rps], delta1, delta2 [rad]);
     formation_error (N,); closest_vessel, closest_obstacle (clearance to the
     nearest disc), longest_edge [m]; per-step extrema; diverged; reward_terms
     (every term, (N,) each, from reset on).
@@ -82,7 +89,8 @@ class ASVFormationEnv(gym.Env):
         self.obs_dim = self.sim.obs_dim
         n, d = self.n_vessels, self.obs_dim
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (n * d,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
+        self.act_dim = self.sim.act_dim  # action entries per vessel: 3 (force level) or 5 (actuator level)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.act_dim * n,), np.float32)
         self._np_random = None
         self._terms = None
         self._ended = True
@@ -130,7 +138,8 @@ class ASVFormationEnv(gym.Env):
         if self._ended:
             raise EpisodeEndedError("step() called after the episode ended (terminated or truncated); call reset()")
         n = self.n_vessels
-        a = check_action_array(action, [(3 * n,), (n, 3)]).reshape(n, 3)
+        m = self.act_dim
+        a = check_action_array(action, [(m * n,), (n, m)]).reshape(n, m)
         _, reward, term, trunc, self._terms = self.task.step(a[None], self.np_random)
         self._ended = bool(term[0] or trunc[0])
         info = self._info()

@@ -15,6 +15,7 @@ from .episodes import EpisodeEndedError, FleetEpisodes, new_rng
 from .gymnasium_env import check_action_array
 
 INFO_ARRAYS = ("eta", "nu", "tau", "eta_meas", "eta_des")
+ACTUATOR_INFO = ("tau_cmd", "tau_unproduced", "actuator_commands", "actuator_state")
 INFO_SCALARS = ("formation_error", "min_pair_step", "min_obstacle_clearance_step", "max_edge_step", "saturation")
 
 
@@ -32,13 +33,17 @@ class ASVFormationParallelEnv(ParallelEnv):
 
     Per agent Box(-1, 1, (3,), float32): (tau_u, tau_v, tau_r) / action scale
     (in residual mode a correction on top of the reference law). Every live agent
-    must act; unknown agents raise ValueError.
+    must act; unknown agents raise ValueError. With `action_level="actuator"`
+    (cybership2 actuators) Box(-1, 1, (5,)): the normalised (n1, n2, n3, delta1,
+    delta2) of the agent's own actuators.
     """
         + SPACES_DOC
         + """
     ## Info (per agent, ground truth; every key present, numeric and fixed-shape from reset on)
 
     t, theta, diverged; the agent's own eta, nu, tau (applied), eta_meas, eta_des (3,);
+    with an actuator layer also tau_cmd, tau_unproduced (3,) and (cybership2)
+    actuator_commands, actuator_state (5,);
     formation_error, closest_vessel (its nearest), closest_obstacle, longest_edge
     (its longest incident edge), per-step extrema, saturation; reward_<term> for
     every reward term.
@@ -67,7 +72,8 @@ class ASVFormationParallelEnv(ParallelEnv):
         self.agents = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.obs_dim,), np.float32)
-        self._act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.act_dim = self.sim.act_dim  # 3 (force level) or 5 (actuator level)
+        self._act_space = spaces.Box(-1.0, 1.0, (self.act_dim,), np.float32)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
         self.state_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.n_vessels * self.obs_dim,), np.float32)
@@ -131,6 +137,9 @@ class ASVFormationParallelEnv(ParallelEnv):
             info = {"t": fi["t"], "theta": fi["theta"], "diverged": fi["diverged"]}
             for k in INFO_ARRAYS:
                 info[k] = fi[k][i].copy()
+            for k in ACTUATOR_INFO:  # present with actuators other than "force"
+                if k in fi:
+                    info[k] = fi[k][i].copy()
             for k in INFO_SCALARS:
                 info[k] = float(fi[k][i])
             info["closest_vessel"] = float(fi["closest_vessel_each"][i])
@@ -152,9 +161,9 @@ class ASVFormationParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing actions for agent(s) {missing}")
-        joint = np.zeros((self.n_vessels, 3))
+        joint = np.zeros((self.n_vessels, self.act_dim))
         for a, act in actions.items():
-            joint[self._index[a]] = check_action_array(act, [(3,)], f"action of {a}")
+            joint[self._index[a]] = check_action_array(act, [(self.act_dim,)], f"action of {a}")
         _, reward, term, trunc, self._terms = self.task.step(joint[None], self._rng())
         term, trunc = bool(term[0]), bool(trunc[0])
         self._ended = term or trunc

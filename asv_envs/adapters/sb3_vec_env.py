@@ -48,7 +48,8 @@ class FleetVecEnv(VecEnv):
 
     Observation space: per-vessel Box(-10, 10, (D,), float32), the same vector as one
     vessel's slice of `ASVFormationEnv` (D = 88, or 100 with residual=True).
-    Action space: Box(-1, 1, (3,), float32) per vessel, as `ASVFormationParallelEnv`.
+    Action space: Box(-1, 1, (3,), float32) per vessel, as `ASVFormationParallelEnv`
+    ((5,) with `action_level="actuator"`).
     Reward: the per-vessel reward of the envs.
 
     Episodes are per fleet: when a fleet terminates (collision, obstacle,
@@ -100,7 +101,7 @@ class FleetVecEnv(VecEnv):
         self.stagger = bool(stagger)
         B, N = self.n_fleets, self.n_vessels
         super().__init__(B * N, spaces.Box(-OBS_CLIP, OBS_CLIP, (self.obs_dim,), np.float32),
-                         spaces.Box(-1.0, 1.0, (3,), np.float32))
+                         spaces.Box(-1.0, 1.0, (self.sim.act_dim,), np.float32))
         self._seed_all(seed)
         self._actions = None
         self._ep_return = np.zeros((B, N))
@@ -176,9 +177,10 @@ class FleetVecEnv(VecEnv):
         self._actions = None
         if a.dtype.kind not in "fiu":
             raise TypeError(f"actions must be real numbers, got dtype {a.dtype}")
-        if a.shape != (self.num_envs, 3):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 3) (sub-envs, 3), got {a.shape}")
-        a = a.astype(np.float64).reshape(self.n_fleets, self.n_vessels, 3)
+        m = self.sim.act_dim
+        if a.shape != (self.num_envs, m):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {m}) (sub-envs, {m}), got {a.shape}")
+        a = a.astype(np.float64).reshape(self.n_fleets, self.n_vessels, m)
         if self.sim.done.any():  # a fleet whose reset failed must not sit frozen at its last state
             stuck = np.flatnonzero(self.sim.done).tolist()
             raise RuntimeError(f"fleet(s) {stuck} could not be reset after their episode ended; call reset()")

@@ -62,6 +62,10 @@ class FleetState(NamedTuple):
     eta_des: np.ndarray  # (B, N, 3) formation targets eta_0(theta) + eta_id(t)
     stats: np.ndarray  # (B, N, N_STATS) figures of the last agent step (columns above)
     diverged: np.ndarray  # (B,) bool
+    # actuator layer (`asv_envs.core.actuation`; zeros and unused with actuators="force")
+    tau_cmd: np.ndarray = None  # (B, N, 3) commanded force before the actuators [N, N, N m]
+    act_x: np.ndarray = None  # (B, N, N_ACT) actuator state (n1, n2, n3 [rps], delta1, delta2 [rad])
+    act_cmd: np.ndarray = None  # (B, N, N_ACT) actuator commands of the last control step (same units)
 
 
 class FleetTask(NamedTuple):
@@ -103,6 +107,8 @@ class StepInputs(NamedTuple):
 # leader (sender N) sends its path variable theta in column PK_THETA
 PK_POSE, PK_NU_HAT, PK_THETA, PACKET_LEN = 0, 3, 0, 6
 
+N_ACT = 5  # actuator state per vessel (n1, n2, n3, delta1, delta2), as `asv_envs.core.actuators.N_ACT`
+
 
 class Net(NamedTuple):
     """Communication links and faults of every fleet (`asv_envs.core.comm`, `asv_envs.task.faults`).
@@ -123,6 +129,8 @@ class StepConfig(NamedTuple):
     n_inner: int  # control steps per agent step
     dt: float  # control step [s]
     residual: bool  # run the reference law inside (residual envs, reproduction)
+    act_mode: int = 0  # actuator layer, `asv_envs.core.actuation.ACT_*` (0: the force box)
+    act_params: object = None  # (N_ACT_PARAMS,) `Actuators.vector()`, or None: the force box (compiled without the layer)
 
 
 def zero_state(B: int, N: int) -> FleetState:
@@ -132,4 +140,5 @@ def zero_state(B: int, N: int) -> FleetState:
                       meas_count=z(B, dtype=np.int64), t=z(B), theta=z(B), vartheta=z(B), ctrl=z((B, N, CTRL_LEN)),
                       ctrl_init=z(B, dtype=np.bool_), z1=z((B, N, 3)), q=z((B, N, 3)), nu_c=z((B, N, 3)),
                       tau_ref=z((B, N, 3)), tau=z((B, N, 3)), tau_plant=z((B, N, 3)), bias=z((B, N, 3)), eta_des=z((B, N, 3)),
-                      stats=z((B, N, N_STATS)), diverged=z(B, dtype=np.bool_))
+                      stats=z((B, N, N_STATS)), diverged=z(B, dtype=np.bool_), tau_cmd=z((B, N, 3)),
+                      act_x=z((B, N, N_ACT)), act_cmd=z((B, N, N_ACT)))

@@ -35,6 +35,7 @@ from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
 from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
+from ..core.actuation import ACT_DIRECT, actuator_setup
 from .step import Post, finish, observe_all, refresh_errors, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
@@ -85,11 +86,17 @@ class FleetSim:
         reward_weights: RewardWeights.
         parallel: use the multi-threaded kernel (default: B >= 16).
         obstacle_capacity: obstacle slots to hold at least (scenarios drawn later may have more obstacles).
+        actuators: "force" (the force box), "underactuated" (the force box, sway force 0),
+            "cybership2" (propellers, rudders and bow thruster behind a thrust allocation) or
+            "cybership2-underactuated" (no bow thruster); see `asv_envs.core.actuation`.
+        action_level: "force" (normalised tau, 3 per vessel) or "actuator" (normalised shaft
+            speeds and rudder angles, 5 per vessel; cybership2 actuators only).
     """
 
     def __init__(self, scenarios, dt=0.1, control_dt=0.005, actuator_limits="scenario", residual=False,
                  residual_scale=(0.5, 0.5, 0.5), control_params=None, max_vessels=8, max_obstacles=4,
-                 reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0):
+                 reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0,
+                 actuators="force", action_level="force"):
         scenarios = list(scenarios)
         if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
             raise ValueError("FleetSim needs a non-empty list of Scenario objects")
@@ -132,7 +139,12 @@ class FleetSim:
         self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
         self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
         self._lay = kernel_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
-        self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual)
+        act_mode, act_params, self.act_dim = actuator_setup(actuators, action_level)
+        if act_mode == ACT_DIRECT and self.residual and not np.all(self.residual_scale == self.residual_scale[0]):
+            raise ValueError("residual_scale must be one number (or three equal ones) with action_level='actuator': "
+                             f"it scales the residual on all five actuator commands, got {tuple(rs)}")
+        self.actuators, self.action_level = actuators, action_level
+        self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual, act_mode, act_params)
         B, N, K = self.B, self.N, self.K
         z = np.zeros
         self.task = FleetTask(adj=z((B, N, N)), a0=z((B, N)), path=z((B, PATH_LEN)), offsets=z((B, N, 3)),
@@ -259,6 +271,9 @@ class FleetSim:
         st.ctrl_init[fleets] = False
         st.tau[fleets] = 0.0
         st.tau_ref[fleets] = 0.0
+        st.tau_cmd[fleets] = 0.0
+        st.act_x[fleets] = 0.0  # shafts at rest, rudders amidships
+        st.act_cmd[fleets] = 0.0
         st.diverged[fleets] = False
         self.done[fleets] = False
         for b in fleets:  # safety figures of the reset poses (later steps accumulate them in the kernel)
@@ -292,13 +307,14 @@ class FleetSim:
 
     # -- stepping -------------------------------------------------------------------
     def check_action(self, action) -> np.ndarray:
-        """Validate a normalised action of shape (B, N, 3); returns a float64 copy clipped to [-1, 1]."""
+        """Validate a normalised action of shape (B, N, act_dim); returns a float64 copy clipped to [-1, 1]."""
         a = np.asarray(action)
         if a.dtype.kind not in "fiu":
             raise TypeError(f"action must be an array of real numbers, got dtype {a.dtype}")
         a = a.astype(np.float64)
-        if a.shape != (self.B, self.N, 3):
-            raise ValueError(f"action must have shape {(self.B, self.N, 3)} (fleets, vessels, 3), got {a.shape}")
+        if a.shape != (self.B, self.N, self.act_dim):
+            raise ValueError(f"action must have shape {(self.B, self.N, self.act_dim)} (fleets, vessels, "
+                             f"{self.act_dim}), got {a.shape}")
         if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"action contains NaN or infinite values (first at index {tuple(int(x) for x in bad)})")
@@ -308,7 +324,8 @@ class FleetSim:
         """Advance every active fleet by one agent step.
 
         Args:
-            action: (B, N, 3) normalised actions in [-1, 1] (validated by `check_action`).
+            action: (B, N, act_dim) normalised actions in [-1, 1] (validated by `check_action`;
+                act_dim 3: force level, 5: actuator level).
             rng: generator for sensor noise and Gauss-Markov forces.
             active: optional (B,) bool mask of fleets to advance (default: not done).
         Returns:
@@ -317,7 +334,7 @@ class FleetSim:
         a = self.check_action(action)
         active = ~self.done if active is None else np.asarray(active, dtype=bool)
         st = self.state
-        snapshot = {k: getattr(st, k).copy() for k in ("eta", "nu", "t", "theta", "vartheta", "ctrl")}
+        snapshot = {k: getattr(st, k).copy() for k in ("eta", "nu", "t", "theta", "vartheta", "ctrl", "act_x")}
         st.eta_prev[:] = st.eta_m
         theta0 = st.theta.copy()
         g = np.flatnonzero(self._gm_on & active)
@@ -413,7 +430,23 @@ class FleetSim:
             "saturation": stats[:, ST_SATURATION].copy(),
             "diverged": bool(st.diverged[b]),
             **(self._link_info(b) if self.links_on else {}),
+            **(self._actuator_info(b) if self.actuators != "force" else {}),
         }
+
+    def _actuator_info(self, b: int) -> dict:
+        """The actuator layer's ground truth of fleet b (last control step; never observed).
+
+        tau_cmd (N, 3): the commanded force; tau_unproduced (N, 3) = tau_cmd - tau: the part the
+        actuators did not produce (allocation residual, lag, rate limits; the sway force of
+        "underactuated"); with the cybership2 actuators also actuator_commands and
+        actuator_state (N, 5): (n1, n2, n3 [rps], delta1, delta2 [rad]).
+        """
+        st = self.state
+        out = {"tau_cmd": st.tau_cmd[b].copy(), "tau_unproduced": st.tau_cmd[b] - st.tau[b]}
+        if self.actuators.startswith("cybership2"):
+            out["actuator_commands"] = st.act_cmd[b].copy()
+            out["actuator_state"] = st.act_x[b].copy()
+        return out
 
     def _link_info(self, b: int) -> dict:
         """Faults active and what the links delivered (fleet b), fixed keys and shapes."""

@@ -8,7 +8,9 @@ paper's loop:
 1. law: the reference law on the measured poses (residual mode), else only the
    formation errors q that the path update needs (`asv_envs.control.law`);
 2. actuate: action (and tau_ref) -> applied tau, scaling and clipping in one place
-   (`asv_envs.core.actuation`), then actuator faults -> the force the plant receives;
+   (`asv_envs.core.actuation`; with `actuators="cybership2"` through the thrust
+   allocation, shaft lag and rate limits to the produced force), then actuator faults
+   -> the force the plant receives;
 3. observer and TD, driven by the applied tau (residual mode);
 4. path update law of the virtual leader, eq. (27);
 5. plant: RK4 with tau and w held (`asv_envs.core.plant`);
@@ -28,7 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..control.law import control_law, control_update, formation_errors, path_update
-from ..core.actuation import actuate_force, effort_figures
+from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure, plant_step
 from ..core.comm import comm_step
 from ..core.state import Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
@@ -107,9 +109,12 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
             control_law(b, st, task, law, net)
         else:
             formation_errors(b, st, task, net)
-        # 2. actuate
-        actuate_force(inp.action[b], st.tau_ref[b], cfg.residual, inp.residual_scale, task.action_scale[b],
-                      task.limits[b], st.tau[b])
+        # 2. actuate: the force box, or the actuator layer (cfg.act_params; the force box compiles without it)
+        if cfg.act_params is None:
+            actuate_force(inp.action[b], st.tau_ref[b], cfg.residual, inp.residual_scale, task.action_scale[b],
+                          task.limits[b], st.tau[b])
+        else:
+            actuate_layer(b, cfg.act_mode, cfg.act_params, cfg.residual, cfg.dt, inp, st, task)
         faulty_actuators(b, st, net)
         # 3. observer and TD with the force the law applied
         if cfg.residual:
