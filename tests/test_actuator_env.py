@@ -290,3 +290,15 @@ def test_observations_hold_no_actuator_state():
     g = FleetSim([SC], residual=True, actuators="cybership2", action_level="actuator")
     assert f.obs_dim == g.obs_dim
     np.testing.assert_array_equal(f.reset(np.random.default_rng(0)), g.reset(np.random.default_rng(0)))
+
+
+def test_actuator_figure_is_written_and_checks_shapes(tmp_path):
+    from asv_envs.tools.plots import write_actuator_figure
+
+    t = np.arange(50) * DT
+    x = np.zeros((50, 5))
+    x[:, 3] = np.minimum(t, 0.1)  # a rudder ramp at 1 rad/s
+    out = write_actuator_figure(t, np.ones((50, 3)), np.zeros((50, 3)), x, x, tmp_path / "a.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="commands and state"):
+        write_actuator_figure(t, np.ones((50, 3)), np.zeros((50, 3)), x[:, :3], x, tmp_path / "b.png")

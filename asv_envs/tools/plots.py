@@ -12,6 +12,10 @@ arrays of a ``trajectory.npz`` (as a plain dict) and writes six PNG files:
 ``fig8_control_inputs.png``     tau_u, tau_v, tau_r
 =============================== ==========================================
 
+:func:`write_actuator_figure` draws one vessel's actuator layer over an episode
+(`actuators="cybership2"`): commanded vs produced tau, the shaft speeds and rudder
+angles (commanded and actual) and their rates against the rate limits.
+
 Only :class:`matplotlib.figure.Figure` and the Agg canvas are used, so the
 global pyplot state (current figure, backend) is never touched and importing
 this module does not import :mod:`matplotlib.pyplot`.
@@ -20,6 +24,7 @@ this module does not import :mod:`matplotlib.pyplot`.
 from __future__ import annotations
 
 import itertools
+import math
 import multiprocessing
 import os
 import pathlib
@@ -34,7 +39,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
-__all__ = ["write_paper_figures", "DEFAULT_RADII"]
+__all__ = ["write_paper_figures", "write_actuator_figure", "DEFAULT_RADII"]
 
 #: Radii of the paper's scenario (m): collision R/R_bar, connectivity
 #: R_m/R_bar_m, obstacle R_o/R_bar_o.
@@ -781,3 +786,86 @@ _JOB = None
 def _write_one(name: str) -> pathlib.Path:
     writers, out = _JOB
     return writers[name](out / name)
+
+
+# --------------------------------------------------------------------------
+# actuator layer (not a paper figure)
+# --------------------------------------------------------------------------
+def write_actuator_figure(t, tau_cmd, tau, commands, state, path, actuators=None, title=None) -> pathlib.Path:
+    """One vessel's actuators over an episode, next to the force they produce.
+
+    Left column: X, Y, N commanded (tau_cmd, dashed) and produced (tau); the force not
+    produced |tau_cmd - tau|. Right column: shaft speeds n1, n2, n3 [rps] and rudder angles
+    delta1, delta2 [deg], actual (solid) and commanded (dotted), and their rates (finite
+    differences of the actual state) against the rate limits (dashed).
+
+    Args:
+        t: (T,) times [s]; tau_cmd, tau: (T, 3) [N, N, N m]; commands, state: (T, 5)
+            (n1, n2, n3 [rps], delta1, delta2 [rad]), as the infos' actuator_commands and
+            actuator_state of one vessel.
+        path: output PNG file.
+        actuators: `asv_envs.core.actuators.Actuators` whose limits are drawn (default: CyberShip II).
+        title: figure title.
+    Returns:
+        the written path.
+    """
+    from ..core.actuators import Actuators
+
+    act = Actuators() if actuators is None else actuators
+    t = np.asarray(t, dtype=float)
+    tau_cmd, tau = _finite(np.asarray(tau_cmd, dtype=float)), _finite(np.asarray(tau, dtype=float))
+    cmd, x = np.asarray(commands, dtype=float).copy(), np.asarray(state, dtype=float).copy()
+    if not (tau_cmd.shape == tau.shape == (len(t), 3) and cmd.shape == x.shape == (len(t), 5)):
+        raise ValueError("write_actuator_figure: t (T,), tau_cmd and tau (T, 3), commands and state (T, 5) expected")
+    cmd[:, 3:] = np.degrees(cmd[:, 3:])
+    x[:, 3:] = np.degrees(x[:, 3:])
+    dt = np.diff(t)
+    rate = np.diff(x, axis=0) / dt[:, None] if len(t) > 1 else np.zeros((0, 5))
+    tr = t[1:]
+    fig = _new_figure(13.0, 9.0, hspace=0.12)
+    fig.subplots_adjust(wspace=0.28)
+    axes = fig.subplots(4, 2, sharex=True)
+    for ax in axes.ravel():
+        ax.grid(True, alpha=0.3)
+    names = [("X", "N"), ("Y", "N"), ("N", "N m")]
+    for c, (sym, unit) in enumerate(names):
+        ax = axes[c, 0]
+        ax.plot(t, tau[:, c], lw=0.9, color="C0", label="produced")
+        ax.plot(t, tau_cmd[:, c], lw=0.9, ls="--", color="C3", label="commanded")
+        ax.set_ylabel(f"${sym}$ ({unit})")
+    axes[0, 0].legend(loc="upper right", fontsize="small")
+    un = np.abs(tau_cmd - tau)
+    for c, (sym, _) in enumerate(names):
+        axes[3, 0].plot(t, un[:, c], lw=0.8, label=f"$|\\Delta {sym}|$")
+    axes[3, 0].set_ylabel("not produced")
+    axes[3, 0].legend(loc="upper right", fontsize="small", ncol=3)
+    shaft = [("$n_1$", "C0"), ("$n_2$", "C1"), ("$n_3$ (bow)", "C2")]
+    for j, (lab, col) in enumerate(shaft):
+        axes[0, 1].plot(t, x[:, j], lw=0.9, color=col, label=lab)
+        axes[0, 1].plot(t, cmd[:, j], lw=0.6, ls=":", color=col)
+        axes[2, 1].plot(tr, rate[:, j], lw=0.7, color=col)
+    axes[0, 1].set_ylabel("shaft (rps)")
+    axes[0, 1].legend(loc="upper right", fontsize="small", ncol=3)
+    for j, (lab, col) in enumerate([("$\\delta_1$", "C0"), ("$\\delta_2$", "C1")]):
+        axes[1, 1].plot(t, x[:, 3 + j], lw=0.9, color=col, label=lab)
+        axes[1, 1].plot(t, cmd[:, 3 + j], lw=0.6, ls=":", color=col)
+        axes[3, 1].plot(tr, rate[:, 3 + j], lw=0.7, color=col)
+    dmax = math.degrees(act.delta_max)
+    axes[1, 1].axhline(dmax, color="k", ls="--", lw=0.6)
+    axes[1, 1].axhline(-dmax, color="k", ls="--", lw=0.6)
+    axes[1, 1].set_ylabel("rudder (deg)")
+    axes[1, 1].legend(loc="upper right", fontsize="small", ncol=2)
+    for lim, col in ((act.n_rate_max, "C0"), (act.n3_rate_max, "C2")):
+        axes[2, 1].axhline(lim, color=col, ls="--", lw=0.6)
+        axes[2, 1].axhline(-lim, color=col, ls="--", lw=0.6)
+    axes[2, 1].set_ylabel("shaft rate (rps/s)")
+    r = math.degrees(act.delta_rate_max)
+    axes[3, 1].axhline(r, color="k", ls="--", lw=0.6)
+    axes[3, 1].axhline(-r, color="k", ls="--", lw=0.6)
+    axes[3, 1].set_ylabel("rudder rate (deg/s)")
+    for ax in axes[3]:
+        ax.set_xlabel("t (s)")
+        ax.set_xlim(t[0], t[-1])
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    return _save(fig, pathlib.Path(path))
