@@ -543,3 +543,23 @@ def test_benchmark_wave_cases_are_two_sea_states_with_their_full_scale_values():
         assert abs(full_hs - 70 * d.hs) < 0.05 and abs(full_tp - math.sqrt(70) * d.tp) < 0.05
         hs.append(d.hs)
     assert hs[1] > hs[0]
+
+
+def test_wave_force_in_infos_matches_the_standalone_model():
+    """Ground truth only: the info's wave_force is waves.wave_force_at of the realised sea at the true poses."""
+    import gymnasium as gym
+
+    from asv_envs.core.waves import wave_force_at
+
+    env = gym.make("ASVFormation-v0", disable_env_checker=True, scenario="peng2020-saturated",
+                   disturbance={"kind": "waves", "hs": 0.03, "tp": 1.0, "direction": 0.5})
+    obs, info = env.reset(seed=2)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(np.zeros(env.action_space.shape))
+    sim = env.unwrapped.sim
+    wp = sim.task.waves[0]
+    expect = np.array([wave_force_at(wp, info["t"], *info["eta"][i]) for i in range(sim.N)])
+    np.testing.assert_allclose(info["wave_force"], expect, rtol=1e-12, atol=1e-12)
+    assert np.abs(expect).max() > 0.1  # a real sea, not zeros
+    plain = gym.make("ASVFormation-v0", disable_env_checker=True, scenario="peng2020-saturated")
+    assert "wave_force" not in plain.reset(seed=2)[1]

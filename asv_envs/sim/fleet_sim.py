@@ -494,7 +494,16 @@ class FleetSim:
             "diverged": bool(st.diverged[b]),
             **(self._link_info(b) if self.links_on else {}),
             **(self._actuator_info(b) if self.actuators != "force" else {}),
+            **(self._wave_info(b) if self._waves[b] is not None else {}),
         }
+
+    def _wave_info(self, b: int) -> dict:
+        """wave_force (N, 3) [N, N, N m]: the wave force on each vessel at its current pose and time (never observed)."""
+        from ..core.plant import fleet_wave_forces
+
+        out = np.zeros((self.N, 3))
+        fleet_wave_forces(self.task.waves[b], float(self.state.t[b]), self.state.eta[b], out)
+        return {"wave_force": out}
 
     def _actuator_info(self, b: int) -> dict:
         """The actuator layer's ground truth of fleet b (last control step; never observed).
