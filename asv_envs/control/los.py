@@ -1,43 +1,51 @@
 """Line-of-sight formation controller for an *underactuated* CyberShip II fleet (sway unactuated).
 
-tau_i = [X_i, 0, N_i]: no sway force. The paper's law (eq. 29) needs all three
-forces, so this is a separate reference controller for the underactuated variant.
-Each vessel runs, on its measured pose only (output feedback):
+tau_i = [X_i, 0, N_i]: no sway force, so the paper's law (eq. 29, which needs all
+three) cannot be used; this is the reference controller of the underactuated
+variant. Every vessel runs it on measured poses only (output feedback): its own
+and the others' measured positions, the broadcast path variable theta of the
+virtual leader (eq. 27, evolved by the env) and the time.
 
-1. **Formation target** (`formation_target_rates`): eta_id = eta_0(theta) + a(t)
-   offsets_i (the targets of the paper's eq. 22, `asv_envs.task.guidance`) and
-   their earth-frame rate eta_0^theta theta_dot + a_dot(t) offsets_i (feed-forward).
-2. **Guidance** (`los_guidance`): a desired earth-frame velocity
-       v_d = v_t - U_a p~ / sqrt(|p~|^2 + Delta^2) - k_pot z3_i,   p~ = p_i - p_id,
-   the *constant-bearing* guidance law (Breivik and Fossen 2005, "Principles of
-   guidance-based path following in 2D and 3D", CDC-ECC, eq. for v_d; Fossen 2021,
-   Handbook of Marine Craft Hydrodynamics and Motion Control, 2nd ed., ch. 12.3:
-   LOS / pure pursuit / constant bearing) with lookahead distance Delta [m], plus
-   the gradient z3_i of the paper's potentials (eqs. 1-6, the same z3 as the
-   reference law's `formation_errors`: collision over every other vessel,
-   connectivity over graph edges, obstacles with weight 2). |v_d| is capped at
-   U_max, keeping its direction (so an active barrier still sets the course).
-3. **Speed and heading assignment**: desired course chi_d = atan2(v_d), speed
-   U_d = |v_d|. With the observer's sway estimate v_hat (the drift the vessel
-   cannot cancel), the kinematic inversion R(psi_d) [u_d, v_hat] = v_d gives
-       u_d = sqrt(U_d^2 - v^2),   psi_d = chi_d - asin(v / U_d),   v = clip(v_hat, +-0.8 U_d),
-   i.e. course control with crab-angle compensation (Fossen 2021, section 12.1.1:
-   psi_d = chi_d - beta). u_d is scaled by max(cos(psi_d - psi), 0), so a vessel
-   pointing away first turns (a speed schedule: near the target U_d -> |v_t|).
+1. **Formation targets** (`formation_target_rates`): p_id = p_0(theta) + a(t) o_i,
+   the targets of the paper's eq. (22) (`asv_envs.task.guidance`), and their rates
+   p_0^theta theta_dot + a_dot o_i as velocity feed-forward v_t. The scale is capped
+   (`connectivity_scale_cap`, a reference governor) so that no edge's *target*
+   is longer than R_m + 0.5 (R_bar_m - R_m) = 5.5 m: the paper's pattern asks for
+   6.5 m edges around t = 64 s, past the 6 m connectivity radius.
+2. **Guidance** (`los_guidance`): a desired earth-frame velocity from the
+   constant-bearing guidance law (Breivik and Fossen 2005, "Principles of
+   guidance-based path following in 2D and 3D", IEEE CDC-ECC, section on target
+   tracking; Fossen 2021, "Handbook of Marine Craft Hydrodynamics and Motion
+   Control", 2nd ed., ch. 12.3, LOS / pure pursuit / constant bearing) applied to
+   the paper's error q, with lookahead distance Delta:
+       q_i = e_i + k_pot z3_i - k_vort c_i,
+       v_d = v_t - U_a q_i / sqrt(|q_i|^2 + Delta^2) - k_bar (z3_i - k_vort c_i),
+   e_i a blend (weight `consensus`) of the own target error p_i - p_id and the
+   consensus error z1_i of eq. (22); z3_i the gradient of the paper's potentials
+   (eqs. 1-6: collision, connectivity over edges, obstacles with weight 2;
+   `potential_gradient`); c_i a circulation round the obstacles (tangent, as long
+   as the obstacle's gradient, turned the way the vessel is going), so a vessel
+   slides round an obstacle instead of stopping in front of it. The k_bar term is
+   the barriers' unsaturated part: the saturated term alone cannot beat v_t.
+   |v_d| is capped at U_max, and at U_slow near obstacles (a speed schedule: an
+   underactuated vessel brakes only by surge, and the obstacle band is 1 m thick).
+3. **Course and speed**: chi_d = psi_t + sat(atan2(v_cross, max(v_along, a_min)),
+   chi_max), with (v_along, v_cross) = v_d in the frame of the target heading psi_t:
+   a vessel ahead of its target brakes (or backs) instead of turning round and
+   orbiting it. u_d = v_d . [cos psi, sin psi], the part of v_d the surge can make.
 4. **Control through the observer** (active-disturbance-rejection style): the
-   extended-state observer of the paper, eq. (16) (`eso_update`, same equations
-   as `asv_envs.control.law.control_update`), estimates nu_hat and the lumped
-   term zeta_hat = M^-1 (w - C nu - D nu), so nu_dot = zeta + M^-1 tau. Surge:
-   u_dot_d = -k_u (u_hat - u_d), X = m11 (u_dot_d - zeta_u). Heading (cascade
-   P/P = PD): r_d = sat(-k_psi wrap(psi - psi_d), r_max),
-   r_dot_d = -k_r (r_hat - r_d), N = (r_dot_d - zeta_r) / (M^-1)_33 (with Y = 0,
-   r_dot = zeta_r + (M^-1)_33 N). X and N are clipped to the actuator limits; the
-   observer is driven by the *clipped* tau, so nothing winds up under saturation
-   (spec section 5).
+   extended-state observer of eq. (16) (`eso_update`, the equations of
+   `asv_envs.control.law.control_update`) gives nu_hat and the lumped term
+   zeta_hat = M^-1 (w - C nu - D nu), so nu_dot = zeta + M^-1 tau. Surge:
+   X = m11 (-k_u (u_hat - u_d) - zeta_u). Heading, cascade P/P (a PD on psi):
+   r_d = sat(-k_psi wrap(psi - chi_d), r_max), N = (-k_r (r_hat - r_d) - zeta_r) / (M^-1)_33
+   (with Y = 0, r_dot = zeta_r + (M^-1)_33 N, CyberShip II nominal M). X and N are
+   clipped to the actuator limits, and the observer is driven by the *clipped* tau,
+   so nothing winds up under saturation (the anti-windup of spec section 5).
 
-Kernels work on plain arrays of one fleet, so the batched step can call them as
-an internal reference law; `LOSFormation` (in this module) wraps them as a
-stateful policy for the pure envs.
+Kernels work on plain arrays of one fleet (no bundles), so the batched step can
+call them as an internal reference law; `LOSFormation` wraps them as a stateful
+policy for the pure envs (normalised action with sway entry 0).
 """
 
 from __future__ import annotations
@@ -54,27 +62,12 @@ from ..core.state import ETA_HAT, NU_HAT, R_BAR, R_BAR_M, R_COLLISION, R_M, R_OB
 from ..task.guidance import formation_scale, path_eval
 from .potentials import connectivity_factor, repulsive_factor
 
-# columns of LOSParams.vector()
-LG_UA = 0  # U_a: approach speed of the constant-bearing term [m/s]
-LG_DELTA = 1  # Delta: lookahead distance [m]
-LG_KPOT = 2  # k_pot: weight of the potential gradient z3 [m^2/s]
-LG_UMAX = 3  # U_max: cap of |v_d| [m/s]
-LG_KPSI = 4  # k_psi: heading gain [1/s]
-LG_RMAX = 5  # r_max: cap of the desired yaw rate [rad/s]
-LG_KR = 6  # k_r: yaw-rate gain [1/s]
-LG_KU = 7  # k_u: surge-speed gain [1/s]
-LG_OMEGA = 8  # omega: observer bandwidth of eq. (16) [rad/s]
-LG_CRAB = 9  # weight of the crab-angle compensation in [0, 1] (0: heading = course)
-LG_AMIN = 10  # a_min: least along-target speed used for the course [m/s]
-LG_KVORT = 11  # k_vort: circulation round obstacles, relative to their repulsion
-LG_CONS = 12  # weight of the consensus error (eq. 22) against the own target error, in [0, 1]
-LG_KBAR = 13  # k_bar: direct (unsaturated) weight of z3 in v_d [m^2/s]
-LG_CHIMAX = 14  # chi_max: largest course relative to the target's heading [rad]
-LG_EPS = 15  # eps: the potentials' bands continued eps [m] before their singular edges
-LG_USLOW = 16  # U_slow: speed cap at an obstacle's potential band [m/s]
-LG_DSLOW = 17  # d_slow: distance from the band over which the cap rises to U_max [m]
-LG_INFLATE = 18  # obstacle inflation: added to every obstacle radius in the guidance [m]
-LOS_GAINS_LEN = 19
+# columns of LOSParams.vector(), in the order of GAIN_FIELDS
+GAIN_FIELDS = ("U_a", "Delta", "k_pot", "U_max", "k_psi", "r_max", "k_r", "k_u", "omega", "crab", "a_min", "k_vort",
+               "consensus", "k_bar", "chi_max", "eps", "U_slow", "d_slow", "inflate")
+(LG_UA, LG_DELTA, LG_KPOT, LG_UMAX, LG_KPSI, LG_RMAX, LG_KR, LG_KU, LG_OMEGA, LG_CRAB, LG_AMIN, LG_KVORT, LG_CONS,
+ LG_KBAR, LG_CHIMAX, LG_EPS, LG_USLOW, LG_DSLOW, LG_INFLATE) = range(len(GAIN_FIELDS))
+LOS_GAINS_LEN = len(GAIN_FIELDS)
 
 # controller state per vessel (row of an (N, LOS_STATE_LEN) array): the observer of eq. (16)
 LOS_STATE_LEN = 9  # eta_hat (ETA_HAT), nu_hat (NU_HAT), zeta_hat (ZETA_HAT)
@@ -85,45 +78,50 @@ T_X, T_Y, T_PSI, T_XDOT, T_YDOT, T_PSIDOT = 0, 1, 2, 3, 4, 5
 
 @dataclasses.dataclass(frozen=True)
 class LOSParams:
-    """Gains of the underactuated LOS formation controller (tuned on `peng2020-saturated`, dt = 0.1 s)."""
+    """Gains of the underactuated LOS formation controller (`asv_envs.control.los`).
 
-    U_a: float = 0.4  # [m/s]
-    Delta: float = 2.0  # [m]
-    k_pot: float = 1.0  # weight of z3 in q (1: the paper's q)
-    U_max: float = 0.6  # [m/s]
-    k_psi: float = 1.0  # [1/s]
-    r_max: float = 0.5  # [rad/s]
-    k_r: float = 2.0  # [1/s]
-    k_u: float = 1.0  # [1/s]
-    omega: float = 3.0  # observer bandwidth [rad/s]; forward Euler needs omega * dt well below 1
-    crab: float = 0.0  # weight of the crab-angle compensation (0: off)
-    a_min: float = 0.1  # [m/s]
-    k_vort: float = 1.0
-    consensus: float = 0.3
-    k_bar: float = 0.3  # [m^2/s]
-    chi_max: float = 1.0  # [rad]
-    eps: float = 0.1  # [m]
-    U_slow: float = 0.2  # [m/s]
-    d_slow: float = 2.0  # [m]
-    inflate: float = 0.3  # [m]
+    Defaults tuned by hand on `peng2020-saturated` at the default agent step dt = 0.1 s
+    (also run at 0.05 s and 0.2 s, and with sensor noise; docs/underactuated.md).
+    """
+
+    U_a: float = 0.4  # [m/s] approach speed of the constant-bearing term
+    Delta: float = 2.0  # [m] lookahead distance
+    k_pot: float = 1.0  # weight of z3 in q (1: the paper's q = z1 + z3)
+    U_max: float = 0.6  # [m/s] cap of |v_d|
+    k_psi: float = 1.0  # [1/s] heading gain
+    r_max: float = 0.5  # [rad/s] cap of the desired yaw rate
+    k_r: float = 2.0  # [1/s] yaw-rate gain
+    k_u: float = 1.0  # [1/s] surge-speed gain
+    omega: float = 3.0  # [rad/s] observer bandwidth of eq. (16); forward Euler at dt needs omega dt well below 1
+    crab: float = 0.0  # weight in [0, 1] of crab-angle compensation psi_d = chi_d - asin(v_hat / |v_d|); 1 spins here
+    a_min: float = 0.1  # [m/s] least along-target speed used for the course
+    k_vort: float = 1.0  # circulation round obstacles, relative to their repulsion (0: none)
+    consensus: float = 0.3  # weight in [0, 1] of the consensus error z1 (eq. 22) against the own target error
+    k_bar: float = 0.3  # [m^2/s] unsaturated weight of the potential gradient in v_d
+    chi_max: float = 1.0  # [rad] largest course relative to the target's heading
+    eps: float = 0.1  # [m] the potentials' bands continued eps before their singular edges (0: the paper's)
+    U_slow: float = 0.2  # [m/s] speed cap at an obstacle's band
+    d_slow: float = 2.0  # [m] distance from the band over which the cap rises to U_max
+    inflate: float = 0.3  # [m] added to every obstacle radius in the guidance (0: the paper's obstacles)
     cap_frac: float = 0.5  # formation scale capped so edge targets are R_m + cap_frac (R_bar_m - R_m); 1: no cap
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            if f.name == "inflate":
-                object.__setattr__(self, f.name, V.real("LOSParams.inflate", self.inflate, nonneg=True))
+            v = getattr(self, f.name)
+            name = f"LOSParams.{f.name}"
+            if f.name in ("crab", "consensus", "cap_frac"):
+                v = V.real(name, v, lo=0.0, hi=1.0)
             elif f.name == "eps":
-                object.__setattr__(self, f.name, V.real("LOSParams.eps", self.eps, nonneg=True, hi=0.5))
-            elif f.name in ("crab", "consensus", "cap_frac"):
-                object.__setattr__(self, f.name, V.real(f"LOSParams.{f.name}", getattr(self, f.name), lo=0.0, hi=1.0))
+                v = V.real(name, v, nonneg=True, hi=0.5)
+            elif f.name in ("k_vort", "inflate"):
+                v = V.real(name, v, nonneg=True)
             else:
-                object.__setattr__(self, f.name, V.real(f"LOSParams.{f.name}", getattr(self, f.name), positive=True))
+                v = V.real(name, v, positive=True)
+            object.__setattr__(self, f.name, v)
 
     def vector(self) -> np.ndarray:
-        """(LOS_GAINS_LEN,) float64 in the LG_* column order."""
-        return np.array([self.U_a, self.Delta, self.k_pot, self.U_max, self.k_psi, self.r_max, self.k_r, self.k_u,
-                         self.omega, self.crab, self.a_min, self.k_vort, self.consensus, self.k_bar, self.chi_max, self.eps, self.U_slow, self.d_slow,
-                         self.inflate], dtype=np.float64)
+        """(LOS_GAINS_LEN,) float64: the kernels' gains, columns LG_* (GAIN_FIELDS order)."""
+        return np.array([getattr(self, k) for k in GAIN_FIELDS], dtype=np.float64)
 
 
 @njit(cache=True)
@@ -233,23 +231,23 @@ def potential_gradient(eta_m, i, adj, obstacles, radii, eps, inflate):
 def los_guidance(eta_m, targets, adj, a0, obstacles, radii, gains, v_out):
     """Desired earth-frame velocity of every vessel: constant-bearing guidance on the paper's q.
 
-        q_i = z1_i + k_pot z3_i + k_vort c_i,   v_d = v_t - U_a q_i / sqrt(|q_i|^2 + Delta^2),
+        q_i = e_i + k_pot z3_i - k_vort c_i,
+        v_d = v_t - U_a q_i / sqrt(|q_i|^2 + Delta^2) - k_bar (z3_i - k_vort c_i),
 
-    capped at U_max with its direction kept. z1_i is the consensus error of eq. (22)
-    in the earth frame (blended with the own target error p_i - p_id by 1 - consensus),
-    z3_i the potential gradient (`potential_gradient`), c_i a circulation round each
-    obstacle whose potential is active (tangent of the obstacle's circle, as long as
-    the obstacle's gradient, turning the way the vessel is heading, v_t - U_a
-    e / sqrt(|e|^2 + Delta^2)), so a vessel slides round instead of stopping in front.
-    With k_pot = 1 and no circulation, q is the q of the paper's law (spec section 4),
-    so the path update law (eq. 27) sees q -> 0 when the vessels settle.
-    v_d is the constant-bearing guidance law (Breivik and Fossen 2005; Fossen 2021,
-    ch. 12.3) with q in place of the target error and Delta as lookahead distance.
+    capped at U_max (U_slow near obstacles) with its direction kept. e_i = (1 - w) (p_i - p_id)
+    + w z1_i with w = consensus and z1_i the consensus error of eq. (22) in the earth frame
+    (neighbours' measured positions); z3_i = `potential_gradient` (eqs. 1-6); c_i the
+    circulation round each obstacle whose potential is active: the tangent of the
+    obstacle's circle, as long as the obstacle's gradient, turned towards
+    v_t - U_a e_i / sqrt(|e_i|^2 + Delta^2). With w = 1, k_pot = 1 and no obstacles, q is
+    the q of the paper's law (spec section 4), which the path update law (eq. 27) uses.
+    The U_a term is the constant-bearing guidance law (Breivik and Fossen 2005; Fossen
+    2021, ch. 12.3) with q in place of the target error and Delta as lookahead distance.
 
     Args:
         eta_m: (N, 3) measured poses [m, m, rad]; targets: (N, 6) `formation_target_rates` output.
-        adj: (N, N) graph weights a_ij; a0: (N,) a_i0; obstacles: (K, 3) x, y, radius [m];
-        radii: (6,) `Radii.vector()`; gains: (LOS_GAINS_LEN,) `LOSParams.vector()`.
+        adj: (N, N) graph weights a_ij; a0: (N,) a_i0; obstacles: (K, 3) x, y, radius [m]
+            (radius 0: empty slot); radii: (6,) `Radii.vector()`; gains: (LOS_GAINS_LEN,) `LOSParams.vector()`.
         v_out: (N, 2) written [m/s].
     """
     ua, delta, kpot, umax = gains[LG_UA], gains[LG_DELTA], gains[LG_KPOT], gains[LG_UMAX]
