@@ -14,8 +14,18 @@ import pytest
 
 import asv_envs  # noqa: F401  (registers the env ids)
 from asv_envs.control import law
-from asv_envs.control.los import (LOS_STATE_LEN, T_PSI, LOSFormation, LOSParams, connectivity_scale_cap, eso_init,
-                                  eso_update, formation_target_rates, los_guidance, los_law, potential_gradient)
+from asv_envs.control.los import (
+    LOS_STATE_LEN,
+    LOSFormation,
+    LOSParams,
+    connectivity_scale_cap,
+    eso_init,
+    eso_update,
+    formation_target_rates,
+    los_guidance,
+    los_law,
+    potential_gradient,
+)
 from asv_envs.core.dynamics import PRESETS
 from asv_envs.core.state import LawParams, zero_state
 
@@ -269,7 +279,7 @@ def test_params_validation():
 
 
 # ---------------------------------------------------------------- the paper's scenario, sway unactuated
-def run_episode(seed=0, check=None, **env_kwargs):
+def run_episode(seed=0, **env_kwargs):
     env = gym.make("ASVFormation-v0", scenario="peng2020-saturated", **env_kwargs)
     obs, info = env.reset(seed=seed)
     pi = LOSFormation(env.unwrapped)
@@ -277,8 +287,6 @@ def run_episode(seed=0, check=None, **env_kwargs):
     term = trunc = False
     while not (term or trunc):
         a = pi(obs, info)
-        if check is not None:
-            check(env, pi, obs, info, a)
         obs, _, term, trunc, info = env.step(a)
         rec["t"].append(info["t"])
         rec["err"].append(info["formation_error"])
@@ -345,7 +353,7 @@ def test_output_feedback_only():
         b = twin(None, {"eta_meas": info["eta_meas"], "t": info["t"], "theta": info["theta"]})
         assert np.all(np.isfinite(a))
         np.testing.assert_array_equal(a, b)
-        obs, _, term, trunc, info = env.step(a)
+        obs, _, _, _, info = env.step(a)
 
 
 @pytest.mark.slow
@@ -356,3 +364,22 @@ def test_completes_with_sensor_noise(seed, spec):
     assert not r["terminated"]
     assert r["pair"].min() > spec.R_ and r["clear"].min() > 0.0 and r["edge"].max() < spec.R_bar_m
     assert rms(r, 20.0) < 3.5
+
+
+def test_policy_restarts_on_a_new_episode():
+    """A second episode (with or without reset()) gives exactly the first one's actions."""
+    env = gym.make("ASVFormation-v0", scenario="peng2020-saturated")
+    pi = LOSFormation(env.unwrapped)
+    runs = []
+    for k in range(3):
+        obs, info = env.reset(seed=0)
+        if k == 2:
+            pi.reset()
+        acts = []
+        for _ in range(50):
+            a = pi(obs, info)
+            acts.append(a)
+            obs, _, _, _, info = env.step(a)
+        runs.append(np.array(acts))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])

@@ -358,6 +358,27 @@ def los_law(eta_m, targets, adj, a0, obstacles, radii, gains, pnom, lim, state, 
 
 
 @njit(cache=True)
+def los_reference(eta_m, path, theta, theta_dot, scale_fn, t, offsets, scale_cap, adj, a0, obstacles, radii, gains,
+                  pnom, lim, state, targets, tau_out):
+    """One control instant of the LOS law for one fleet: targets, then forces (no observer update).
+
+    The batched step's entry point for an internal underactuated reference law: call it
+    where the paper's `control_law` runs, clip/actuate tau_out as usual, then advance the
+    observer with `eso_update(eta_m, tau_applied, pnom, gains[LG_OMEGA], dt, state)`.
+
+    Args:
+        eta_m: (N, 3) measured poses; path: (PATH_LEN,); theta, theta_dot: path variable and
+            its rate (u_s - vartheta, eq. 27); scale_fn: (SCALE_LEN,); t: time [s];
+        offsets: (N, 3); scale_cap: `connectivity_scale_cap(...)` (inf: none); adj: (N, N); a0: (N,);
+        obstacles: (K, 3); radii: (6,); gains: (LOS_GAINS_LEN,); pnom: (N_PARAMS,); lim: (3,);
+        state: (N, LOS_STATE_LEN) observer (start it with eta_hat = eta_m, the rest 0);
+        targets: (N, 6) scratch, written; tau_out: (N, 3) written, [X, 0, N] clipped to lim.
+    """
+    formation_target_rates(path, theta, theta_dot, scale_fn, t, offsets, scale_cap, targets)
+    los_law(eta_m, targets, adj, a0, obstacles, radii, gains, pnom, lim, state, tau_out)
+
+
+@njit(cache=True)
 def eso_update(eta_m, tau, pnom, omega, dt, state):
     """Forward-Euler advance of the extended-state observer, eq. (16), over dt [s].
 
@@ -405,7 +426,9 @@ class LOSFormation:
     broadcast path variable theta (`info["theta"]`) and the time (`info["t"]`);
     theta_dot is the finite difference of successive thetas (u_s at the first call).
     It never reads true poses, velocities or disturbances: velocities come from its
-    own observer (eq. 16), run once per agent step with the applied tau.
+    own observer (eq. 16), run once per agent step with the applied tau. Information
+    model: the paper's perfect exchange (comm=None); with a link model it warns and
+    still uses every vessel's measured pose.
 
     Example:
         >>> env = gym.make("ASVFormation-v0", scenario="peng2020-saturated")
@@ -424,9 +447,19 @@ class LOSFormation:
             raise TypeError(f"params must be a LOSParams, got {type(self.params).__name__}")
         self.env = env
         self.dt = sim.dt
-        task = sim.task
+        if getattr(sim, "links_on", False):
+            import warnings
+
+            warnings.warn("LOSFormation uses the paper's perfect exchange (comm=None): the env's link model and "
+                          "faults are not seen by it", stacklevel=2)
         self._gains = self.params.vector()
         self._pnom = np.ascontiguousarray(sim.law.plant_nominal, dtype=np.float64)
+        self._load()
+
+    def _load(self):
+        """Read the scenario of the env's fleet (again after a reset: random scenarios change)."""
+        sim = self.env.sim
+        task = sim.task
         self._adj = np.ascontiguousarray(task.adj[0])
         self._a0 = np.ascontiguousarray(task.a0[0])
         self._obst = np.ascontiguousarray(task.obstacles[0])
@@ -439,16 +472,18 @@ class LOSFormation:
                           if self.params.cap_frac < 1.0 else math.inf)
         self.action_scale = task.action_scale[0].copy()
         self.lim = np.minimum(task.limits[0], self.action_scale)  # what a normalised action can apply
-        self.lim[1] = 0.0
+        self.lim[1] = 0.0  # sway unactuated
         n = sim.N
         self.state = np.zeros((n, LOS_STATE_LEN))
         self.targets = np.zeros((n, 6))
         self._tau = np.zeros((n, 3))
         self._theta_prev = None
+        self._t_prev = -math.inf
 
-    def reset(self, env=None):
-        """Forget the observer and theta history (call after env.reset)."""
-        self._theta_prev = None
+    def reset(self):
+        """Forget the observer and theta history and re-read the scenario (call after env.reset;
+        a call whose time is not after the previous one also starts a new episode)."""
+        self._load()
 
     @property
     def nu_hat(self) -> np.ndarray:
@@ -459,16 +494,18 @@ class LOSFormation:
         eta_m = np.ascontiguousarray(eta_m, dtype=np.float64)
         if eta_m.shape != self.state[:, :3].shape:
             raise ValueError(f"eta_m must have shape {self.state[:, :3].shape}, got {eta_m.shape}")
+        if t <= self._t_prev:  # a new episode without reset()
+            self._load()
+        self._t_prev = float(t)
         if self._theta_prev is None:
             eso_init(eta_m, self.state)
             theta_dot = self._u_s
         else:
             theta_dot = (theta - self._theta_prev) / self.dt
         self._theta_prev = float(theta)
-        formation_target_rates(self._path, float(theta), float(theta_dot), self._scale, float(t), self._offsets,
-                               self.scale_cap, self.targets)
-        los_law(eta_m, self.targets, self._adj, self._a0, self._obst, self._radii, self._gains, self._pnom, self.lim,
-                self.state, self._tau)
+        los_reference(eta_m, self._path, float(theta), float(theta_dot), self._scale, float(t), self._offsets,
+                      self.scale_cap, self._adj, self._a0, self._obst, self._radii, self._gains, self._pnom, self.lim,
+                      self.state, self.targets, self._tau)
         eso_update(eta_m, self._tau, self._pnom, self._gains[LG_OMEGA], self.dt, self.state)
         return self._tau.copy()
 
