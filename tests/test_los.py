@@ -383,3 +383,16 @@ def test_policy_restarts_on_a_new_episode():
         runs.append(np.array(acts))
     np.testing.assert_array_equal(runs[0], runs[1])
     np.testing.assert_array_equal(runs[0], runs[2])
+
+
+def test_doc_example_runs():
+    """docs/underactuated.md's example runs as written and completes the scenario."""
+    import pathlib
+    import re
+
+    doc = pathlib.Path(__file__).resolve().parents[1] / "docs" / "underactuated.md"
+    (block,) = re.findall(r"```python\n(.*?)```", doc.read_text(), re.DOTALL)
+    namespace = {}
+    exec(compile(block, str(doc), "exec"), namespace)
+    assert namespace["info"]["t"] == pytest.approx(250.0)
+    assert np.all(namespace["action"].reshape(-1, 3)[:, 1] == 0.0)

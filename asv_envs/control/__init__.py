@@ -11,5 +11,14 @@ from .los import LOSFormation, LOSParams
 from .params import ControlParams
 from .policy import ObserverBackstepping
 
-__all__ = ["ControlParams", "LOSFormation", "LOSParams", "ObserverBackstepping", "STATE_LEN", "control_law",
-           "control_update", "formation_errors", "path_update"]
+__all__ = [
+           "STATE_LEN",
+           "ControlParams",
+           "LOSFormation",
+           "LOSParams",
+           "ObserverBackstepping",
+           "control_law",
+           "control_update",
+           "formation_errors",
+           "path_update",
+]
