@@ -396,3 +396,19 @@ def test_doc_example_runs():
     exec(compile(block, str(doc), "exec"), namespace)
     assert namespace["info"]["t"] == pytest.approx(250.0)
     assert np.all(namespace["action"].reshape(-1, 3)[:, 1] == 0.0)
+
+
+def test_pettingzoo_env_gets_the_same_actions():
+    from asv_envs import parallel_env
+
+    genv = gym.make("ASVFormation-v0", scenario="peng2020-saturated")
+    penv = parallel_env(scenario="peng2020-saturated")
+    gobs, ginfo = genv.reset(seed=0)
+    pobs, pinfo = penv.reset(seed=0)
+    gpi, ppi = LOSFormation(genv.unwrapped), LOSFormation(penv)
+    for _ in range(100):
+        ga, pa = gpi(gobs, ginfo), ppi(pobs, pinfo)
+        np.testing.assert_allclose(np.stack([pa[ag] for ag in penv.possible_agents]), ga.reshape(-1, 3), atol=1e-6)
+        assert all(a[1] == 0.0 for a in pa.values())
+        gobs, _, _, _, ginfo = genv.step(ga)
+        pobs, _, _, _, pinfo = penv.step(pa)
