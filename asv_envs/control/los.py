@@ -335,8 +335,8 @@ def los_law(eta_m, targets, adj, a0, obstacles, radii, gains, pnom, lim, state, 
     for i in range(n):
         psi = eta_m[i, 2]
         u_hat, v_hat, r_hat = state[i, NU_HAT], state[i, NU_HAT + 1], state[i, NU_HAT + 2]
-        # course from v_d in the target's frame (heading psi_t): never more than 90 deg from psi_t,
-        # so a vessel ahead of its target brakes (or backs) instead of turning round and orbiting it
+        # course from v_d in the target's frame (heading psi_t), within chi_max of psi_t, so a
+        # vessel ahead of its target brakes (or backs) instead of turning round and orbiting it
         ct = math.cos(targets[i, T_PSI])
         stt = math.sin(targets[i, T_PSI])
         along, cross = to_body(ct, stt, v_d[i, 0], v_d[i, 1])
