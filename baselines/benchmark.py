@@ -311,6 +311,78 @@ def run(cases, controllers, workers=2, record=None, progress=True):
     return [r["metrics"] for r in results], trajs
 
 
+def order_rows(rows, cases, controllers):
+    """Rows in the fixed order case, seed, controller (as `run` returns them)."""
+    order = {(c.name, s, k.name): i for i, (c, s, k) in enumerate((c, s, k) for c in cases for s in c.seeds for k in controllers)}
+    return sorted(rows, key=lambda r: order[(r["case"], int(r["seed"]), r["controller"])])
+
+
+def _parse_csv_value(v: str):
+    if v == "":
+        return ""
+    for f in (int, float):
+        try:
+            return f(v)
+        except ValueError:
+            pass
+    return v
+
+
+def _definition(c):
+    return json.dumps(_jsonable(c), sort_keys=True, default=str)
+
+
+def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, workers: int):
+    """Episodes of an earlier run to keep: (rows, verification records).
+
+    A (case, controller) pair is reused only if the earlier run.json defines the case (env
+    keywords, duration, jitter) and the controller (kind, path, interface) exactly as now and
+    its episodes.csv has every seed of the case; recorded episodes are always run again.
+    `verify` reused episodes are re-run here and must give identical metrics.
+    """
+    info = json.loads((src / "run.json").read_text())
+    old_cases = {c["name"]: c for c in info["cases"]}
+    old_ctrls = {k["name"]: k for k in info["controllers"]}
+    with open(src / "episodes.csv", newline="") as f:
+        old_rows = [{k: _parse_csv_value(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    by_key = {(r["case"], r["controller"], int(r["seed"])): r for r in old_rows}
+    keep = []
+    for c in cases:
+        oc = old_cases.get(c.name)
+        same_case = oc is not None and _definition({**oc, "seeds": []}) == _definition({**dataclasses.asdict(c), "seeds": []})
+        for k in controllers:
+            ok = old_ctrls.get(k.name)
+            now = {"name": k.name, "kind": k.kind, "path": os.path.relpath(k.path, HERE.parent) if k.path else None,
+                   "interface": _jsonable(k.interface), "description": k.description}
+            if not (same_case and ok is not None and _definition(ok) == _definition(now)):
+                continue
+            if any((c.name, s) in record for s in c.seeds):
+                continue
+            rs = [by_key.get((c.name, k.name, s)) for s in c.seeds]
+            if all(r is not None and not str(r.get("failure", "")).startswith("error") for r in rs):
+                keep += rs
+    verified = []
+    if keep and verify > 0:
+        pairs = sorted({(r["case"], r["controller"]) for r in keep})
+        pick = [pairs[i * len(pairs) // verify] for i in range(min(verify, len(pairs)))]
+        probe = [next(r for r in keep if (r["case"], r["controller"]) == p) for p in pick]
+        cs = {c.name: c for c in cases}
+        ks = {k.name: k for k in controllers}
+        for r in probe:
+            c = dataclasses.replace(cs[r["case"]], seeds=(int(r["seed"]),))
+            new, _ = run([c], [ks[r["controller"]]], workers=1, progress=False)
+            for m in METRICS:
+                a, b = new[0].get(m, ""), r.get(m, "")
+                same = (a == b) or (isinstance(a, float) and isinstance(b, (int, float)) and
+                                    (a == float(b) or (math.isnan(a) and math.isnan(float(b)))))
+                if not same:
+                    raise SystemExit(f"--reuse: re-run of {r['case']} / {r['controller']} / seed {r['seed']} gives {m} = {a!r}, "
+                                     f"the reused run {b!r}: the code moved these results; run without --reuse")
+            verified.append({"case": r["case"], "controller": r["controller"], "seed": int(r["seed"])})
+    print(f"[reuse] {len(keep)} episodes from {src}; {len(verified)} re-run with identical metrics")
+    return keep, verified
+
+
 # ----------------------------------------------------------------------------- outputs
 
 EPISODE_COLUMNS = ["case", "controller", "seed", "n_vessels", "success", "failure", "duration", "terminated",
@@ -543,6 +615,12 @@ def main(argv=None):
     p.add_argument("--save-trajectories", action="store_true", help="write the recorded episodes to trajectories.npz")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--reuse", default=None, metavar="DIR",
+                   help="take the episodes of an earlier run's DIR/episodes.csv whose case and controller are defined "
+                        "exactly as now (run.json), run only the rest; see --verify")
+    p.add_argument("--verify", type=int, default=4, metavar="K",
+                   help="with --reuse: re-run K reused episodes (spread over cases and controllers) and stop unless their "
+                        "metrics are identical (default 4)")
     args = p.parse_args(argv)
 
     t_start = time.perf_counter()
@@ -564,7 +642,19 @@ def main(argv=None):
     n_ep = sum(len(c.seeds) for c in cases) * len(controllers)
     print(f"{len(cases)} cases x {len(controllers)} controllers: {n_ep} episodes on {args.workers} worker(s); "
           f"controllers: {', '.join(k.name for k in controllers)}")
-    rows, trajs = run(cases, controllers, workers=args.workers, record=record, progress=not args.quiet)
+    reused, verified = [], []
+    if args.reuse:
+        reused, verified = reuse_rows(pathlib.Path(args.reuse), cases, controllers, record, args.verify, args.workers)
+    done = {(r["case"], r["controller"]) for r in reused}
+    todo = [(c, [k for k in controllers if (c.name, k.name) not in done]) for c in cases]
+    rows, trajs = [], {}
+    for group in {tuple(k.name for k in ks) for _, ks in todo if ks}:  # one run per set of controllers still to do
+        cs = [c for c, ks in todo if tuple(k.name for k in ks) == group]
+        ks = [k for k in controllers if k.name in group]
+        r, t = run(cs, ks, workers=args.workers, record=record, progress=not args.quiet)
+        rows += r
+        trajs.update(t)
+    rows = order_rows(rows + reused, cases, controllers)
     errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
     for r in errors:
         print(f"[error] {r['case']} / {r['controller']} / seed {r['seed']}: {r['failure']}\n{r.get('traceback', '')}")
@@ -588,6 +678,7 @@ def main(argv=None):
     command = "python baselines/benchmark.py " + " ".join(sys.argv[1:] if argv is None else argv)
     version = code_version()
     run_info = {"command": command, "wall_time_s": wall, "machine": machine_info(), "code": version, "episodes": len(rows),
+                "reused_episodes": len(reused), "reused_from": args.reuse, "verified_reruns": verified,
                 "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],
                 "controllers": [{"name": k.name, "kind": k.kind,
                                  "path": os.path.relpath(k.path, HERE.parent) if k.path else None, "interface": _jsonable(k.interface),
@@ -597,7 +688,11 @@ def main(argv=None):
     m = machine_info()
     header = (f"# Controller benchmark results\n\nCommand: `{command}`  \n"
               f"Wall time: {wall:.0f} s on {m['cores']} cores ({m['cpu']}), {len(rows)} episodes, "
-              f"{len(errors)} errors. Code: commit {version['commit'][:12]}"
+              f"{len(errors)} errors"
+              + (f" ({len(reused)} episodes reused from `{args.reuse}`, whose case and controller definitions are "
+                 f"unchanged; {len(verified)} of them re-run with identical metrics; the wall time is this run's)"
+                 if reused else "")
+              + f". Code: commit {version['commit'][:12]}"
               + (" with local changes in asv_envs/" if version["asv_envs_modified"] else "") + f".\n\nCases:\n\n{suite_mod.case_table(cases)}\n\nControllers:\n\n"
               + "\n".join(f"- `{k.name}`: {k.description}" for k in controllers) + "\n\n")
     (out / "results.md").write_text(header + tables + "\n" + "\n".join(f"![{f}]({f})" for f in figures) + "\n")

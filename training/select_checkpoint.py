@@ -4,7 +4,8 @@
 
 The rule (fixed in advance; the held-out benchmark seeds >= 10,000 are never used here):
 
-1. Validation episodes: every case of the benchmark's default suite (`baselines/suite.py`)
+1. Validation episodes: the benchmark's cases (`baselines/suite.py`) of the kinds the training
+   distribution covers (`VALIDATION_CASES`; the wave and actuator cases are left out)
    on seeds `VALIDATION_SEEDS` (500, 501: below the training limit of 1000, but not a
    training env's fleet seed, which is seed + b < 100; the training draws' initial-pose
    jitters come from seeds < 1000 and may coincide), full durations.
@@ -34,11 +35,13 @@ import benchmark as bm  # noqa: E402
 import suite as suite_mod  # noqa: E402
 
 VALIDATION_SEEDS = (500, 501)
+VALIDATION_CASES = ("nominal", "saturated", "noise", "mismatch-heavy", "mismatch-light", "currents", "low-rate", "random",
+                    "comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 
 def validation_cases(cases=None):
     return suite_mod.make_suite("default", episodes=len(VALIDATION_SEEDS), seed=VALIDATION_SEEDS[0],
-                                allow_training_seeds=True, cases=cases)
+                                allow_training_seeds=True, cases=cases or VALIDATION_CASES)
 
 
 def _per_case(rows, name):

@@ -1,0 +1,63 @@
+"""benchmark.py --reuse: earlier episodes are kept only when their definitions match, and are verified."""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import sys
+
+import pytest
+
+BASELINES = pathlib.Path(__file__).resolve().parents[1] / "baselines"
+sys.path.insert(0, str(BASELINES))
+
+import benchmark as bench  # noqa: E402
+
+ARGS = ["--suite", "smoke", "--duration", "4", "--episodes", "2", "--controllers", "reference-paper", "zero-action",
+        "--no-plots", "--quiet", "--workers", "1", "--trajectory-case", "random"]
+
+
+def _rows(d):
+    with open(d / "episodes.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_reuse_keeps_matching_episodes_and_verifies_them(tmp_path, capsys):
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert bench.main([*ARGS, "--out", str(first)]) == 0
+    assert bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "2"]) == 0
+    info = json.loads((second / "run.json").read_text())
+    # smoke: cases "saturated" and "random", 2 seeds, 2 controllers; "random" seed 0 is recorded, so it is re-run
+    assert info["reused_episodes"] == 4 and len(info["verified_reruns"]) == 2
+    assert [r["case"] for r in _rows(first)] == [r["case"] for r in _rows(second)]  # the same order
+    a = {(r["case"], r["controller"], r["seed"]): r for r in _rows(first)}
+    for r in _rows(second):  # same episodes, same numbers, whether reused or re-run (the code did not move)
+        assert {k: v for k, v in r.items() if k != "wall_s"} == {k: v for k, v in a[r["case"], r["controller"], r["seed"]].items()
+                                                                 if k != "wall_s"}
+
+
+def test_reuse_refuses_results_the_code_no_longer_gives(tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert bench.main([*ARGS, "--out", str(first)]) == 0
+    rows = _rows(first)
+    for r in rows:  # plant a wrong number in every reused row
+        if r["case"] == "saturated":
+            r["path_speed_error"] = repr(float(r["path_speed_error"]) + 0.01)  # (formation_rms is NaN in 4 s episodes)
+    with open(first / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    with pytest.raises(SystemExit, match="moved these results"):
+        bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "1"])
+
+
+def test_reuse_skips_a_changed_case_definition(tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert bench.main([*ARGS, "--out", str(first)]) == 0
+    info = json.loads((first / "run.json").read_text())
+    for c in info["cases"]:
+        c["duration"] = 99.0  # as if the suite had changed since
+    (first / "run.json").write_text(json.dumps(info))
+    assert bench.main([*ARGS, "--out", str(second), "--reuse", str(first)]) == 0
+    assert json.loads((second / "run.json").read_text())["reused_episodes"] == 0
