@@ -44,6 +44,22 @@ _HULL_UNIT = np.array(
 )
 
 
+MAX_LABELLED = 32  # larger fleets are drawn without ship numbers (they would cover the hulls; colours still differ)
+
+
+MIN_HULL_FRACTION = 0.012  # ... but at least this fraction of the view (a few pixels), never below true size
+
+
+def _typical_spacing(eta: np.ndarray) -> float:
+    """Median distance from each vessel to its nearest other vessel [m] (finite poses only; inf for < 2)."""
+    p = eta[np.all(np.isfinite(eta), axis=1), :2]
+    if len(p) < 2:
+        return float("inf")
+    d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])  # drawing only: all pairs is fine
+    np.fill_diagonal(d, np.inf)
+    return float(np.median(d.min(axis=1)))
+
+
 def _nice_step(raw: float) -> float:
     """Smallest 1/2/5 x 10^k spacing that is >= ``raw`` (> 0)."""
     if not np.isfinite(raw) or raw <= 0:
@@ -227,6 +243,8 @@ class FrameRenderer:
         self._ax.set_xlim(x0, x1)
         self._ax.set_ylim(y0, y1)
         hull_len = max(HULL_LENGTH, HULL_FRACTION * (x1 - x0))
+        if n > MAX_LABELLED:  # a large fleet: enlarged hulls would overlap; keep them below the typical spacing
+            hull_len = max(HULL_LENGTH, min(hull_len, 0.8 * _typical_spacing(eta), MIN_HULL_FRACTION * (x1 - x0)))
 
         colors = _ship_colors(n)
         if n != self._n_ships:
@@ -237,7 +255,7 @@ class FrameRenderer:
             self._labels = [
                 self._ax.text(0.0, 0.0, str(i + 1), fontsize=8, ha="center", va="center",
                               color=colors[i] * [0.6, 0.6, 0.6, 1.0], zorder=6)
-                for i in range(n)
+                for i in range(n if n <= MAX_LABELLED else 0)
             ]
             self._n_ships = n
         label_off = 0.9 * hull_len
@@ -258,9 +276,11 @@ class FrameRenderer:
             widths = np.where(lead, 1.5, 0.7)
         self._hull_coll.set_verts(list(_hulls(eta, hull_len)))
         self._hull_coll.set_edgecolors(edge_cols)
-        self._hull_coll.set_linewidths(widths)
+        large = n > MAX_LABELLED
+        self._hull_coll.set_linewidths(widths * (0.3 if large else 1.0))  # thin outlines on small drawn hulls
 
         self._targets.set_offsets(eta_des[:, :2])
+        self._targets.set_sizes([8.0 if large else 30.0])
         self._errors.set_segments(list(np.stack([eta[:, :2], eta_des[:, :2]], axis=1)))
         ok = (edges >= 0).all(axis=1) & (edges < n).all(axis=1)
         self._edges.set_segments(list(eta[edges[ok]][:, :, :2]))
