@@ -65,6 +65,8 @@ KWARG_DOCS = {
                       "(gain scheduling: per-vessel factors on the law's omega, K1, K2); a zero action is the law"),
     "gain_range": ("(1/16, 2), (1/4, 4), (1/16, 2)", 'residual_mode="gains": (low, high) factors of omega, K1, K2 at '
                    "actions -1 and +1 (geometric in between, 1 at 0)"),
+    "gain_filter": ("0", 'residual_mode="gains": time constant [s] of a first-order filter on the log factors '
+                    "(0: the factors follow the action at once)"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
     "max_vessels": ("8", "observation slots for other vessels are max_vessels - 1 (nearest first; any fleet size)"),
     "max_obstacles": ("4", "observation slots for obstacles (nearest first)"),
@@ -130,6 +132,7 @@ class EnvConfig:
     residual_scale: object = 0.5
     residual_mode: str = "force"
     gain_range: object = None
+    gain_filter: float = 0.0
     control_params: ControlParams | None = None
     max_vessels: int = 8
     max_obstacles: int = 4
@@ -207,6 +210,9 @@ class EnvConfig:
         if self.residual_mode == "gains" and not self.residual:
             raise ValueError('residual_mode="gains" schedules the reference law\'s gains: it needs residual=True '
                              "(the ASVFormationResidual-v0 id)")
+        s("gain_filter", V.real("gain_filter", self.gain_filter, nonneg=True))
+        if self.gain_filter and self.residual_mode != "gains":
+            raise ValueError("gain_filter applies only to residual_mode='gains'")
         if self.gain_range is not None:
             s("gain_range", tuple(tuple(float(x) for x in row) for row in check_gain_range(self.gain_range)))
         from .core.actuation import actuator_setup
@@ -312,7 +318,7 @@ class EnvConfig:
         return FleetSim([self._first] * n_fleets, dt=self.dt, control_dt=self.control_dt,
                         actuator_limits="scenario" if self.actuator_limits is None else self.actuator_limits,
                         residual=self.residual, residual_scale=self.residual_scale, control_params=self.control_params,
-                        residual_mode=self.residual_mode, gain_range=self.gain_range,
+                        residual_mode=self.residual_mode, gain_range=self.gain_range, gain_filter=self.gain_filter,
                         max_vessels=self.max_vessels, max_obstacles=self.max_obstacles,
                         reward_weights=self.reward_weights, parallel=parallel,
                         action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,

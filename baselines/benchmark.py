@@ -63,7 +63,7 @@ MODELS_DIR = HERE / "models"
 TUNED_GAINS = {"K1": (0.0881, 0.0881, 0.0881), "K2": (58.6407, 76.8239, 6.2732), "omega": 0.7539}
 
 # Keywords a policy brings from its training env (the rest comes from the case).
-INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "max_vessels", "max_obstacles",
+INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "gain_filter", "max_vessels", "max_obstacles",
                   "control_params")
 RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0")
 # Policies the training issue promises; a missing one is reported, not an error.

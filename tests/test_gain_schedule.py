@@ -102,3 +102,24 @@ def test_config_round_trip_records_the_mode():
     assert back.residual_mode == "gains" and back.gain_range == cfg.gain_range
     sim = back.build_sim(1)
     np.testing.assert_array_equal(sim.gain_range, np.array(cfg.gain_range))
+
+
+def test_gain_filter_is_first_order_in_the_log_of_the_factors():
+    """Independent recursion: log g_k = log g_{k-1} + (1 - exp(-dt/T)) (log f(a_k) - log g_{k-1}), g_0 = 1."""
+    T, dt = 0.7, 0.1
+    sim = EnvConfig.from_kwargs(residual=True, residual_mode="gains", gain_filter=T, **NOISY).build_sim(1)
+    sim.reset(np.random.default_rng(1))
+    rng = np.random.default_rng(5)
+    acts = rng.uniform(-1, 1, (6, 5, 3))
+    logg = np.zeros((5, 3))
+    for a in acts:
+        sim.step(a[None], np.random.default_rng(0))
+        f = gain_factors(a, sim.gain_range)
+        logg = logg + (1 - np.exp(-dt / T)) * (np.log(f) - logg)
+        np.testing.assert_allclose(sim.state.gain_scale[0], np.exp(logg), rtol=1e-12)
+    sim.reset(np.random.default_rng(1))
+    for _ in range(3):
+        sim.step(np.zeros((1, 5, 3)), np.random.default_rng(0))
+    assert (sim.state.gain_scale == 1.0).all()  # a zero action stays exactly the law with the filter on
+    with pytest.raises(ValueError, match="gain_filter applies only"):
+        EnvConfig.from_kwargs(residual=True, gain_filter=1.0)

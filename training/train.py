@@ -41,6 +41,7 @@ DEFAULTS = {
     "residual_scale": 0.3,
     "residual_mode": "force",  # "force" (a force correction) or "gains" (gain scheduling of the law), residual only
     "gain_range": None,  # (low, high) factors of omega, K1, K2 in the "gains" mode (None: the env's default)
+    "gain_filter": 0.0,  # [s] filter time constant of the gain factors in the "gains" mode
     "distribution": None,  # "suite": train on training/distribution.py's mixture of the suite's kinds of case
     "dt": 0.1,
     "control_dt": 0.005,
@@ -131,6 +132,7 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
       help=f"residual action: force correction or gain scheduling of the law (default {d['residual_mode']})")
     a("--gain-range", type=json.loads, default=S, metavar="JSON",
       help="gain-scheduling factors, [[lo, hi] of omega, [lo, hi] of K1, [lo, hi] of K2] (default: the env's)")
+    a("--gain-filter", type=float, default=S, help="time constant [s] of the gain-factor filter (default 0: none)")
     a("--distribution", choices=["suite"], default=S,
       help="train on a mixture of the benchmark suite's kinds of case (training/distribution.py) instead of "
            "one scenario; the saved env stays --scenario")
@@ -203,6 +205,8 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
         kw["residual_scale"] = cfg["residual_scale"]
         if cfg["residual_mode"] != "force":
             kw["residual_mode"] = cfg["residual_mode"]
+        if cfg["gain_filter"]:
+            kw["gain_filter"] = float(cfg["gain_filter"])
         if cfg["gain_range"] is not None:
             kw["gain_range"] = [list(r) for r in cfg["gain_range"]]
     if cfg["control_params"]:

@@ -118,6 +118,10 @@ class FleetSim:
             vessel and step, see `gain_factors`); a zero action is exactly the reference law in both.
         gain_range: ((low, high) of omega, (low, high) of K1, (low, high) of K2), 0 < low <= 1 <= high:
             the factors that actions -1 and +1 give in the "gains" mode.
+        gain_filter: time constant [s] of a first-order filter on the log of the factors in the
+            "gains" mode (0: the factors follow the action at once). Smooth schedules keep the
+            observer's time-varying bandwidth from exciting it (fast switching of omega made the
+            unlimited-actuator case diverge in training).
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         parallel: use the multi-threaded kernel (default: B >= 16).
@@ -132,7 +136,7 @@ class FleetSim:
     def __init__(self, scenarios, dt=0.1, control_dt=0.005, actuator_limits="scenario", residual=False,
                  residual_scale=(0.5, 0.5, 0.5), control_params=None, max_vessels=8, max_obstacles=4,
                  reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0, residual_mode="force",
-                 gain_range=None, actuators="force", action_level="force"):
+                 gain_range=None, actuators="force", action_level="force", gain_filter=0.0):
         scenarios = list(scenarios)
         if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
             raise ValueError("FleetSim needs a non-empty list of Scenario objects")
@@ -169,6 +173,7 @@ class FleetSim:
         if self.residual_mode == "gains" and not self.residual:
             raise ValueError('residual_mode="gains" schedules the reference law\'s gains: it needs residual=True')
         self.gain_range = check_gain_range(gain_range)
+        self.gain_filter = va.real("gain_filter", gain_filter, nonneg=True)
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 if parallel is None else bool(parallel)
@@ -409,7 +414,12 @@ class FleetSim:
         if self._draw_uniforms:  # the link model's loss and jitter draws of this agent step
             self.net.uniforms[:] = rng.random(self.net.uniforms.shape)
         if self.residual_mode == "gains":  # the action schedules the law's gains; no force correction
-            st.gain_scale[active] = gain_factors(a[active], self.gain_range)
+            target = gain_factors(a[active], self.gain_range)
+            if self.gain_filter > 0.0:  # first order in log(factor): exact steady state, factor 1 stays 1
+                k = -math.expm1(-self.dt / self.gain_filter)
+                g = np.log(st.gain_scale[active])
+                target = np.exp(g + k * (np.log(target) - g))
+            st.gain_scale[active] = target
             a = self._zero_action
         inp = StepInputs(a, self._rs, noise, np.ascontiguousarray(active))
         w = self.reward_weights
