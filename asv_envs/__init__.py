@@ -14,7 +14,10 @@ _kernels.check_cache()  # before any compiled kernel is loaded: never run stale 
 __version__ = "0.2.0"
 
 _IDS = (("ASVFormation-v0", {}), ("ASVFormationResidual-v0", {"residual": True}),
-        ("ASVFormationGainScheduled-v0", {"residual": True, "residual_mode": "gains"}))
+        ("ASVFormationGainScheduled-v0", {"residual": True, "residual_mode": "gains"}),
+        # underactuated variant (sway force 0): pure, and residual on the LOS reference law (asv_envs.control.los)
+        ("ASVFormationUnderactuated-v0", {"actuators": "underactuated"}),
+        ("ASVFormationUnderactuatedResidual-v0", {"residual": True, "actuators": "underactuated", "reference": "los"}))
 for _id, _kwargs in _IDS:
     if _id not in registry:
         register(id=_id, entry_point="asv_envs.adapters.gymnasium_env:ASVFormationEnv", kwargs=_kwargs, disable_env_checker=False,

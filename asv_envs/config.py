@@ -66,6 +66,11 @@ KWARG_DOCS = {
     "gain_range": ("(1/16, 2), (1/4, 4), (1/16, 2)", 'residual_mode="gains": (low, high) factors of omega, K1, K2 at '
                    "actions -1 and +1 (geometric in between, 1 at 0)"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
+    "reference": ('"backstepping"', 'internal reference law of the residual env: "backstepping" (the paper\'s, eq. 29) or '
+                  '"los" (the underactuated LOS law of `asv_envs.control.los`, sway force 0; needs residual=True, '
+                  'actuators="underactuated" or "cybership2-underactuated" and no comm model or faults; the '
+                  'ASVFormationUnderactuatedResidual-v0 id sets it)'),
+    "los_params": ("LOSParams()", '`LOSParams` (or a dict of its fields) of reference="los"'),
     "max_vessels": ("8", "observation slots for other vessels are max_vessels - 1 (nearest first; any fleet size)"),
     "max_obstacles": ("4", "observation slots for obstacles (nearest first)"),
     "reward_weights": ("defaults", "`RewardWeights` (or a dict of its fields)"),
@@ -131,6 +136,8 @@ class EnvConfig:
     residual_mode: str = "force"
     gain_range: object = None
     control_params: ControlParams | None = None
+    reference: str = "backstepping"
+    los_params: object = None
     max_vessels: int = 8
     max_obstacles: int = 4
     reward_weights: RewardWeights | None = None
@@ -225,6 +232,10 @@ class EnvConfig:
         if cp is not None and not isinstance(cp, ControlParams):
             raise TypeError(f"control_params must be a ControlParams or a dict of its fields, got {type(cp).__name__}")
         s("control_params", cp)
+        from .sim.fleet_sim import check_reference
+
+        _, lp = check_reference(self.reference, self.los_params, self.residual, self.residual_mode, self.actuators)
+        s("los_params", None if lp is None or lp == _default_los() else lp)
         s("max_vessels", V.integer("max_vessels", self.max_vessels, 1, 4096))
         s("max_obstacles", V.integer("max_obstacles", self.max_obstacles, 0, 4096))
         rw = self.reward_weights
@@ -239,6 +250,8 @@ class EnvConfig:
         if not (math.isfinite(n_inner) and round(n_inner) >= 1 and abs(round(n_inner) * self.control_dt - self.dt) <= 1e-6 * self.dt):
             raise ValueError(f"dt = {self.dt} must be a positive integer multiple of control_dt = {self.control_dt}")
         object.__setattr__(self, "_first", self._make_first())
+        if self.reference == "los" and (self._first.comm is not None or len(self._first.faults) > 0 or self.fault_rate):
+            check_reference(self.reference, self.los_params, self.residual, self.residual_mode, self.actuators, True)
 
     @property
     def action_size(self) -> int:
@@ -317,7 +330,8 @@ class EnvConfig:
                         reward_weights=self.reward_weights, parallel=parallel,
                         action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,
                         obstacle_capacity=MAX_RANDOM_OBSTACLES if self.is_random else 0,
-                        actuators=self.actuators, action_level=self.action_level)
+                        actuators=self.actuators, action_level=self.action_level, reference=self.reference,
+                        los_params=self.los_params)
 
     # -- JSON ---------------------------------------------------------------------------
     def to_json(self) -> dict:
@@ -344,6 +358,12 @@ class EnvConfig:
         return isinstance(other, EnvConfig) and self.to_json() == other.to_json()
 
     __hash__ = None
+
+
+def _default_los():
+    from .control.los import LOSParams
+
+    return LOSParams()
 
 
 def _same(a, b) -> bool:

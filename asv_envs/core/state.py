@@ -43,6 +43,7 @@ GS_OMEGA, GS_K1, GS_K2 = 0, 1, 2  # observer bandwidth omega (eq. 16), K1 (eq. 2
 DIST_NONE, DIST_SINUSOID, DIST_GAUSS_MARKOV, DIST_WAVES = 0, 1, 2, 3
 DIST_KINDS = {"none": DIST_NONE, "sinusoid": DIST_SINUSOID, "gauss_markov": DIST_GAUSS_MARKOV, "waves": DIST_WAVES}
 NO_WAVES = np.zeros((0, 0))  # FleetTask.waves of a task built without wave slots (no fleet may have DIST_WAVES)
+NO_LOS = np.zeros(0)  # FleetTask's LOS fields of a task built without them (StepConfig.los_gains must be None)
 
 
 class FleetState(NamedTuple):
@@ -71,6 +72,8 @@ class FleetState(NamedTuple):
     tau_cmd: np.ndarray = None  # (B, N, 3) commanded force before the actuators [N, N, N m]
     act_x: np.ndarray = None  # (B, N, N_ACT) actuator state (n1, n2, n3 [rps], delta1, delta2 [rad])
     act_cmd: np.ndarray = None  # (B, N, N_ACT) actuator commands of the last control step (same units)
+    # LOS reference law (`asv_envs.control.los`, reference="los"; its observer of eq. 16 is ctrl[..., :9])
+    los_targets: np.ndarray = None  # (B, N, 6) scratch: formation targets x, y, psi and their rates (columns T_*)
 
 
 class FleetTask(NamedTuple):
@@ -93,6 +96,9 @@ class FleetTask(NamedTuple):
     # (B, W) `asv_envs.core.waves.Waves.vector` of each fleet's sea (read only where dist_kind is DIST_WAVES;
     # drawn again at every reset; W = N_HEADER + 4 x the largest number of components; zeros elsewhere)
     waves: np.ndarray = NO_WAVES
+    # LOS reference law (reference="los"; read only when StepConfig.los_gains is given)
+    scale_cap: np.ndarray = NO_LOS  # (B,) largest formation scale of its targets (`connectivity_scale_cap`; inf: none)
+    los_limits: np.ndarray = NO_LOS  # (B, 3) the limits its X and N are clipped to: min(limits, action_scale) [N, N, N m]
 
 
 # radii columns, FleetTask.radii[b]
@@ -139,6 +145,9 @@ class StepConfig(NamedTuple):
     residual: bool  # run the reference law inside (residual envs, reproduction)
     act_mode: int = 0  # actuator layer, `asv_envs.core.actuation.ACT_*` (0: the force box)
     act_params: object = None  # (N_ACT_PARAMS,) `Actuators.vector()`, or None: the force box (compiled without the layer)
+    # internal reference law of the residual mode: None, the paper's law (compiled without the LOS stage), or
+    # (LOS_GAINS_LEN,) `LOSParams.vector()`: the underactuated LOS law (`asv_envs.control.los`, reference="los")
+    los_gains: object = None
 
 
 def zero_state(B: int, N: int) -> FleetState:
@@ -149,4 +158,4 @@ def zero_state(B: int, N: int) -> FleetState:
                       ctrl_init=z(B, dtype=np.bool_), gain_scale=np.ones((B, N, 3)), z1=z((B, N, 3)), q=z((B, N, 3)), nu_c=z((B, N, 3)),
                       tau_ref=z((B, N, 3)), tau=z((B, N, 3)), tau_plant=z((B, N, 3)), bias=z((B, N, 3)), eta_des=z((B, N, 3)),
                       stats=z((B, N, N_STATS)), diverged=z(B, dtype=np.bool_), tau_cmd=z((B, N, 3)),
-                      act_x=z((B, N, N_ACT)), act_cmd=z((B, N, N_ACT)))
+                      act_x=z((B, N, N_ACT)), act_cmd=z((B, N, N_ACT)), los_targets=z((B, N, 6)))

@@ -14,6 +14,7 @@ adapters over this class (the single envs use B = 1).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numba
@@ -21,6 +22,7 @@ import numpy as np
 
 from .. import _validate as va
 from ..control.law import control_law
+from ..control.los import LOSParams, connectivity_scale_cap
 from ..control.params import ControlParams
 from ..core.disturbances import gauss_markov_step
 from ..core.dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS
@@ -37,7 +39,7 @@ from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
-from .step import Post, finish, observe_all, refresh_errors, step_parallel, step_serial
+from .step import Post, finish, los_law_stage, observe_all, refresh_errors, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
 
@@ -63,6 +65,45 @@ def perfect_net():
 
 
 RESIDUAL_MODES = ("force", "gains")
+REFERENCES = ("backstepping", "los")  # the residual env's internal reference law (keyword `reference`)
+LOS_ACTUATORS = ("underactuated", "cybership2-underactuated")  # actuators reference="los" is made for
+
+
+def check_reference(reference, los_params, residual, residual_mode, actuators, links=False):
+    """Validated (reference, LOSParams) of the keywords `reference` and `los_params`.
+
+    "backstepping" is the paper's law (eq. 29); "los" the underactuated LOS law of
+    `asv_envs.control.los`, which needs residual=True, residual_mode="force", an underactuated
+    actuator model (LOS_ACTUATORS) and the paper's perfect exchange (no comm model or faults).
+    los_params: a LOSParams, a dict of its fields, or None (LOSParams()).
+    """
+    if not isinstance(reference, str) or reference not in REFERENCES:
+        raise ValueError(f"reference must be one of {list(REFERENCES)}, got {reference!r}")
+    lp = los_params
+    if isinstance(lp, dict):
+        bad = sorted(set(lp) - {f.name for f in dataclasses.fields(LOSParams)})
+        if bad:
+            raise ValueError(f"los_params has unknown LOSParams field(s) {bad}")
+        lp = LOSParams(**lp)
+    if lp is not None and not isinstance(lp, LOSParams):
+        raise TypeError(f"los_params must be a LOSParams or a dict of its fields, got {type(lp).__name__}")
+    if reference == "backstepping":
+        if lp is not None:
+            raise ValueError("los_params sets the gains of reference='los'; with reference='backstepping' it does nothing")
+        return reference, None
+    if not residual:
+        raise ValueError("reference='los' is the internal reference law of the residual env: it needs residual=True "
+                         "(the ASVFormationUnderactuatedResidual-v0 id); the pure env runs no law inside")
+    if residual_mode != "force":
+        raise ValueError(f"reference='los' needs residual_mode='force' (residual_mode={residual_mode!r} schedules the "
+                         "paper's law's gains)")
+    if actuators not in LOS_ACTUATORS:
+        raise ValueError(f"reference='los' is the law of an underactuated fleet (no sway force): it needs actuators in "
+                         f"{list(LOS_ACTUATORS)}, got actuators={actuators!r}")
+    if links:
+        raise ValueError("reference='los' uses the paper's perfect exchange (every measured pose): it cannot run with "
+                         "a comm model or faults")
+    return reference, LOSParams() if lp is None else lp
 # default factors of the "gains" mode at actions -1 and +1: omega and K2 down to 1/16 (a quieter
 # observer and a softer kinetic law, where the measurement noise dominates) and up to 2; K1 x 1/4 .. 4
 GAIN_RANGE = ((1.0 / 16.0, 2.0), (0.25, 4.0), (1.0 / 16.0, 2.0))
@@ -127,12 +168,16 @@ class FleetSim:
             "cybership2-underactuated" (no bow thruster); see `asv_envs.core.actuation`.
         action_level: "force" (normalised tau, 3 per vessel) or "actuator" (normalised shaft
             speeds and rudder angles, 5 per vessel; cybership2 actuators only).
+        reference: the residual mode's internal reference law: "backstepping" (the paper's, eq. 29)
+            or "los" (the underactuated LOS law of `asv_envs.control.los`; needs residual=True and
+            actuators "underactuated" or "cybership2-underactuated"; see `check_reference`).
+        los_params: LOSParams (or a dict of its fields) of reference="los"; None: LOSParams().
     """
 
     def __init__(self, scenarios, dt=0.1, control_dt=0.005, actuator_limits="scenario", residual=False,
                  residual_scale=(0.5, 0.5, 0.5), control_params=None, max_vessels=8, max_obstacles=4,
                  reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0, residual_mode="force",
-                 gain_range=None, actuators="force", action_level="force"):
+                 gain_range=None, actuators="force", action_level="force", reference="backstepping", los_params=None):
         scenarios = list(scenarios)
         if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
             raise ValueError("FleetSim needs a non-empty list of Scenario objects")
@@ -187,7 +232,11 @@ class FleetSim:
         if self.residual_mode == "gains" and self.act_dim != 3:
             raise ValueError(f"residual_mode='gains' acts on the law's gains: use action_level='force' with it "
                              f"(got action_level={action_level!r})")
-        self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual, act_mode, act_params)
+        self.reference, self.los_params = check_reference(reference, los_params, self.residual, self.residual_mode,
+                                                          actuators, self.links_on)
+        self.los_on = self.reference == "los"
+        self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual, act_mode, act_params,
+                               self.los_params.vector() if self.los_on else None)
         B, N, K = self.B, self.N, self.K
         z = np.zeros
         # wave slots: room for the default number of components, or the most any scenario asks for
@@ -197,7 +246,8 @@ class FleetSim:
                               path_gains=z((B, 2)), limits=z((B, 3)), action_scale=np.tile(scale, (B, 1)),
                               dist_kind=z(B, dtype=np.int64), dist_scale=z(B), plant=z((B, N, N_PARAMS)),
                               meas_every=np.ones(B, dtype=np.int64), duration=z(B),
-                              waves=z((B, WAVE_HEADER + 4 * n_wave)))
+                              waves=z((B, WAVE_HEADER + 4 * n_wave)), scale_cap=np.full(B, math.inf),
+                              los_limits=z((B, 3)))
         self.state = zero_state(B, N)
         self.law = None
         self._perfect = Comm(period=control_dt)  # links of a scenario with faults but no comm model
@@ -282,6 +332,11 @@ class FleetSim:
         tk.u_s[b], tk.path_gains[b], tk.limits[b] = sc.u_s, sc.path_gains, lim
         tk.dist_kind[b], tk.dist_scale[b] = DIST_KINDS[d.kind], d.scale
         tk.plant[b], tk.meas_every[b], tk.duration[b] = plant, every, sc.duration
+        if self.los_on:  # the LOS law's scale cap (a reference governor) and the forces it may ask for
+            frac = self.los_params.cap_frac
+            tk.scale_cap[b] = (connectivity_scale_cap(sc.formation.offsets, sc.adjacency, sc.radii.vector(), frac)
+                               if frac < 1.0 else math.inf)
+            tk.los_limits[b] = np.minimum(lim, self.action_scale)  # what LOSFormation's normalised action can apply
         self._gm_on[b] = d.gauss_markov
         self._waves[b] = waves
         tk.waves[b] = 0.0  # filled at reset
@@ -357,7 +412,10 @@ class FleetSim:
         if self.residual:  # the reference law's first output, for the observation
             for b in fleets:
                 ctrl = st.ctrl[b].copy()
-                control_law(b, st, self.task, self.law, self.net)
+                if self.los_on:  # observer started above: eta_hat = eta_m, nu_hat = zeta_hat = 0 (`eso_init`)
+                    los_law_stage(b, self._cfg.los_gains, st, self.task, self.law, self.net)
+                else:
+                    control_law(b, st, self.task, self.law, self.net)
                 st.ctrl[b] = ctrl
         self._observe()
         return self.obs

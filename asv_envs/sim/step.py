@@ -5,7 +5,8 @@ paper's loop:
 
 0. faults and links (only with a comm model or faults): the fault state at t, then
    every due packet sent and every arrived one delivered (`asv_envs.core.comm`);
-1. law: the reference law on the measured poses (residual mode), else only the
+1. law: the reference law on the measured poses (residual mode: the paper's law, or with
+   reference="los" the underactuated LOS law of `asv_envs.control.los`), else only the
    formation errors q that the path update needs (`asv_envs.control.law`);
 2. actuate: action (and tau_ref) -> applied tau, scaling and clipping in one place
    (`asv_envs.core.actuation`; with `actuators="cybership2"` through the thrust
@@ -30,6 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..control.law import control_law, control_update, formation_errors, path_update
+from ..control.los import LG_OMEGA, eso_update, los_reference
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure, plant_step
 from ..core.comm import comm_step
@@ -92,6 +94,32 @@ def faulty_actuators(b, st, net):
 
 
 @njit(cache=True)
+def los_law_stage(b, gains, st, task, law, net):
+    """Stage 1 with reference="los": q for the path update (eq. 27) and the observation, then the
+    underactuated LOS law (`asv_envs.control.los.los_reference`) into st.tau_ref[b] = [X, 0, N].
+
+    The LOS observer (eq. 16) is st.ctrl[b]'s first LOS_STATE_LEN columns (eta_hat, nu_hat, zeta_hat,
+    the paper's observer columns). theta_dot = u_s - vartheta, the rate of eq. (27) at this instant.
+    gains: (LOS_GAINS_LEN,) `LOSParams.vector()`, or None: nothing (numba prunes the body).
+    """
+    if gains is None:
+        return
+    formation_errors(b, st, task, net)
+    los_reference(st.eta_m[b], task.path[b], st.theta[b], task.u_s[b] - st.vartheta[b], task.scale_fn[b], st.t[b],
+                  task.offsets[b], task.scale_cap[b], task.adj[b], task.a0[b], task.obstacles[b], task.radii[b], gains,
+                  law.plant_nominal, task.los_limits[b], st.ctrl[b], st.los_targets[b], st.tau_ref[b])
+
+
+@njit(cache=True)
+def los_observer_stage(b, gains, st, law, dt):
+    """Stage 3 with reference="los": the LOS observer (eq. 16, forward Euler over dt [s]) driven by the
+    applied st.tau[b]; gains None: nothing (pruned)."""
+    if gains is None:
+        return
+    eso_update(st.eta_m[b], st.tau[b], law.plant_nominal, gains[LG_OMEGA], dt, st.ctrl[b])
+
+
+@njit(cache=True)
 def advance_fleet(b, cfg, inp, st, task, law, net):
     """Advance fleet b by one agent step (cfg.n_inner control steps of cfg.dt)."""
     stats = st.stats[b]
@@ -105,7 +133,9 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
         if net is not None:
             links_and_faults(b, k, t, st, task, net)
         # 1. law at the control instant, from measured and received values
-        if cfg.residual:
+        if cfg.residual and cfg.los_gains is not None:  # reference="los" (the paper's law compiles without it)
+            los_law_stage(b, cfg.los_gains, st, task, law, net)
+        elif cfg.residual:
             control_law(b, st, task, law, net)
         else:
             formation_errors(b, st, task, net)
@@ -117,7 +147,9 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
             actuate_layer(b, cfg.act_mode, cfg.act_params, cfg.residual, cfg.dt, inp, st, task)
         faulty_actuators(b, st, net)
         # 3. observer and TD with the force the law applied
-        if cfg.residual:
+        if cfg.residual and cfg.los_gains is not None:
+            los_observer_stage(b, cfg.los_gains, st, law, cfg.dt)
+        elif cfg.residual:
             control_update(b, st, law, cfg.dt)
             st.ctrl_init[b] = True
         # 4. path update law, eq. (27)
