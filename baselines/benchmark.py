@@ -64,8 +64,11 @@ TUNED_GAINS = {"K1": (0.0881, 0.0881, 0.0881), "K2": (58.6407, 76.8239, 6.2732),
 
 # Keywords a policy brings from its training env (the rest comes from the case).
 INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "max_vessels", "max_obstacles",
-                  "control_params")
-RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0")
+                  "control_params", "reference", "los_params")
+RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0", "ASVFormationUnderactuatedResidual-v0")
+PURE_IDS = ("ASVFormation-v0", "ASVFormationUnderactuated-v0")
+# the cases a controller on the LOS reference law (reference="los", underactuated fleets only) runs on
+UNDERACTUATED_CASES = ("underactuated",)
 # Policies the training issue promises; a missing one is reported, not an error.
 EXPECTED_POLICIES = {
     "residual PPO, peng2020-saturated + noise": ("residual", "saturated", "noise"),
@@ -97,7 +100,9 @@ class Controller:
 
     kind: "zero" (zero action; with residual=True that is the reference law) or
     "policy" (a file loaded by `asv_envs.rl.load_policy`). `interface` holds the
-    env keywords the controller needs (residual, dt, control_params, ...).
+    env keywords the controller needs (residual, dt, control_params, reference, ...);
+    the task keywords (scenario, actuators, ...) come from the case. `cases`: the names
+    of the cases it can run (None: all); the others get no rows and "–" in the tables.
     """
 
     name: str
@@ -105,10 +110,15 @@ class Controller:
     interface: dict
     path: str | None = None
     description: str = ""
+    cases: tuple | None = None
 
     @property
     def residual(self) -> bool:
         return bool(self.interface.get("residual", False))
+
+    def runs(self, case) -> bool:
+        """Whether this controller runs on `case` (a Case or a case name)."""
+        return self.cases is None or getattr(case, "name", case) in self.cases
 
 
 def tuned_params() -> ControlParams:
@@ -121,12 +131,23 @@ def builtin_controllers() -> list:
         Controller("reference-tuned", "zero", {"residual": True, "control_params": tuned_params()},
                    description=f"Peng et al. 2020 law, gains from tune_gains.py ({_gains_text(tuned_params())})"),
         Controller("zero-action", "zero", {"residual": False}, description="tau = 0 (floor)"),
+        Controller("underactuated-los", "zero", {"residual": True, "reference": "los"}, cases=UNDERACTUATED_CASES,
+                   description="the LOS formation law of the underactuated variant (asv_envs.control.los, "
+                               "docs/underactuated.md) inside the residual env, zero residual; underactuated cases only"),
     ]
+
+
+def _policy_cases(policy, iface) -> tuple | None:
+    """The cases a policy can run: only the underactuated ones if it was trained on an underactuated fleet."""
+    kw = getattr(policy, "env_kwargs", None) or {}
+    under = (iface.get("reference") == "los" or "Underactuated" in str(getattr(policy, "env_id", ""))
+             or str(kw.get("actuators", "force")).endswith("underactuated"))
+    return UNDERACTUATED_CASES if under else None
 
 
 def _policy_interface(policy) -> dict:
     env_id = getattr(policy, "env_id", None)
-    if env_id not in ("ASVFormation-v0", *RESIDUAL_IDS):
+    if env_id not in (*PURE_IDS, *RESIDUAL_IDS):
         raise ValueError(f"unknown env_id {env_id!r}")
     kw = dict(getattr(policy, "env_kwargs", None) or {})
     out = {k: kw[k] for k in INTERFACE_KEYS if k in kw}
@@ -136,6 +157,8 @@ def _policy_interface(policy) -> dict:
     out["residual"] = bool(kw.get("residual", env_id in RESIDUAL_IDS))
     if env_id == "ASVFormationGainScheduled-v0":
         out["residual_mode"] = "gains"
+    if env_id == "ASVFormationUnderactuatedResidual-v0":
+        out["reference"] = "los"
     return out
 
 
@@ -166,6 +189,7 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
             sha = hashlib.sha256(p.read_bytes()).hexdigest()[:12] if p.is_file() else "dir"
             meta = getattr(pol, "metadata", {}) or {}
             found.append(Controller(name, "policy", iface, path=str(p),
+                                    cases=_policy_cases(pol, iface),
                                     description=f"{getattr(pol, 'env_id', '?')} policy `{p.name}` (sha256 {sha}, "
                                                 f"{meta.get('algo', '?')}, {meta.get('total_timesteps', '?')} steps; "
                                                 f"trained with `{meta.get('command', '?')}`)"))
@@ -173,7 +197,7 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
     for c in list(found):  # a residual policy on retuned gains: also run those gains alone, to separate the two
         cp = c.interface.get("control_params")
         if c.residual and cp is not None and cp != ControlParams():
-            found.append(Controller(f"zero-residual:{c.name}", "zero", dict(c.interface),
+            found.append(Controller(f"zero-residual:{c.name}", "zero", dict(c.interface), cases=c.cases,
                                     description=f"the reference law with the gains `{c.name}` was trained on "
                                                 f"({_gains_text(cp)}), zero residual"))
     names = [c.name.lower() for c in found if c.kind == "policy"]
@@ -279,7 +303,7 @@ def run(cases, controllers, workers=2, record=None, progress=True):
         (list of metrics dicts in a fixed order, dict {(case, controller, seed): traj}).
     """
     record = set(record or ())
-    tasks = [(c, s, k, (c.name, s) in record) for c in cases for s in c.seeds for k in controllers]
+    tasks = [(c, s, k, (c.name, s) in record) for c in cases for s in c.seeds for k in controllers if k.runs(c)]
     # longest first for a better load balance
     tasks.sort(key=lambda x: -x[0].duration * (1.5 if x[2].kind == "policy" else 1.0))
     try:
@@ -305,7 +329,7 @@ def run(cases, controllers, workers=2, record=None, progress=True):
     if bar:
         bar.close()
     order = {(c.name, s, k.name): i for i, (c, s, k, _) in enumerate(
-        (c, s, k, None) for c in cases for s in c.seeds for k in controllers)}
+        (c, s, k, None) for c in cases for s in c.seeds for k in controllers if k.runs(c))}
     results.sort(key=lambda r: order[(r["metrics"]["case"], r["metrics"]["seed"], r["metrics"]["controller"])])
     trajs = {(r["metrics"]["case"], r["metrics"]["controller"], r["metrics"]["seed"]): r["traj"] for r in results if "traj" in r}
     return [r["metrics"] for r in results], trajs
@@ -332,10 +356,14 @@ def _fmt_csv(v):
 
 
 def summarise(rows, cases, controllers) -> list:
-    """Per case x controller: n, successes and mean/std/median/min/max of every metric (finite values only)."""
+    """Per case x controller: n, successes and mean/std/median/min/max of every metric (finite values only).
+
+    Combinations a controller does not run (`Controller.runs`) have no row."""
     out = []
     for c in cases:
         for k in controllers:
+            if not k.runs(c):
+                continue
             sel = [r for r in rows if r["case"] == c.name and r["controller"] == k.name]
             s = {"case": c.name, "controller": k.name, "episodes": len(sel),
                  "successes": int(sum(r.get("success", 0) for r in sel)),
@@ -388,7 +416,10 @@ def markdown_tables(summary, cases, controllers) -> str:
     for c in cases:
         cells = []
         for k in controllers:
-            s = by[(c.name, k.name)]
+            s = by.get((c.name, k.name))
+            if s is None:  # this controller does not run this case
+                cells.append("–")
+                continue
             cells.append(f"{s['successes']}/{s['episodes']}, {_f(s['formation_rms_mean'])} ({_f(s['formation_rms_median'])})")
         piv.append(f"| {c.name} | " + " | ".join(cells) + " |")
     return ("### Success and formation error RMS after 20 s [m]\n\nEach cell: successful episodes / episodes, "
@@ -411,12 +442,14 @@ def plot_bars(summary, cases, controllers, out_dir) -> list:
     for m, (label, unit, agg) in METRICS.items():
         fig, ax = plt.subplots(figsize=(max(7, 1.2 * len(cases)) + 2.2, 3.6))
         for j, k in enumerate(controllers):
+            none = {"successes": math.nan, "episodes": 1, f"{m}_{agg}": math.nan, f"{m}_std": math.nan}  # not run
+            cell = [by.get((c.name, k.name), none) for c in cases]
             if m == "success":
-                vals = [by[(c.name, k.name)]["successes"] / max(1, by[(c.name, k.name)]["episodes"]) for c in cases]
+                vals = [s["successes"] / max(1, s["episodes"]) for s in cell]
                 errs = None
             else:
-                vals = [by[(c.name, k.name)][f"{m}_{agg}"] for c in cases]
-                errs = [by[(c.name, k.name)][f"{m}_std"] for c in cases] if agg == "mean" else None
+                vals = [s[f"{m}_{agg}"] for s in cell]
+                errs = [s[f"{m}_std"] for s in cell] if agg == "mean" else None
             vals = [v if math.isfinite(v) else np.nan for v in vals]
             ax.bar(x + (j - (len(controllers) - 1) / 2) * wdt, vals, wdt, yerr=errs, capsize=2, label=k.name,
                    color=colors(j % 10))
@@ -490,7 +523,7 @@ def save_trajectories(trajs, path):
 
 
 def _jsonable(x):
-    if isinstance(x, ControlParams):
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):  # ControlParams, LOSParams
         return dataclasses.asdict(x)
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
@@ -561,7 +594,7 @@ def main(argv=None):
         p.error("no controllers to run")
     traj_case = args.trajectory_case if any(c.name == args.trajectory_case for c in cases) else cases[0].name
     record = {(c.name, c.seeds[0]) for c in cases} if args.record_all else {(traj_case, next(c for c in cases if c.name == traj_case).seeds[0])}
-    n_ep = sum(len(c.seeds) for c in cases) * len(controllers)
+    n_ep = sum(len(c.seeds) for c in cases for k in controllers if k.runs(c))
     print(f"{len(cases)} cases x {len(controllers)} controllers: {n_ep} episodes on {args.workers} worker(s); "
           f"controllers: {', '.join(k.name for k in controllers)}")
     rows, trajs = run(cases, controllers, workers=args.workers, record=record, progress=not args.quiet)
@@ -591,7 +624,7 @@ def main(argv=None):
                 "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],
                 "controllers": [{"name": k.name, "kind": k.kind,
                                  "path": os.path.relpath(k.path, HERE.parent) if k.path else None, "interface": _jsonable(k.interface),
-                                 "description": k.description} for k in controllers],
+                                 "description": k.description, "cases": k.cases} for k in controllers],
                 "figures": figures}
     (out / "run.json").write_text(json.dumps(_jsonable(run_info), indent=1, default=str))
     m = machine_info()

@@ -121,7 +121,7 @@ class Case:
 
 
 TASK_KEYS = frozenset({"scenario", "sensor_noise", "sensor_period", "disturbance", "mismatch", "scenario_overrides",
-                       "n_vessels", "actuator_limits", "comm", "faults"})
+                       "n_vessels", "actuator_limits", "comm", "faults", "actuators"})
 
 
 def jittered_poses(scenario: str, seed: int, jitter=INIT_JITTER) -> np.ndarray:
@@ -178,6 +178,10 @@ def _cases(seeds, random_duration=RANDOM_DURATION, paper_duration=PAPER_DURATION
              "saturated, JONSWAP beam sea hs 0.03 m, tp 1.0 s (1:70 of Hs 2.1 m, Tp 8.4 s)", j),
         Case("waves-rough", {**sat, "disturbance": dict(WAVES_ROUGH)}, paper_duration, seeds,
              "saturated, JONSWAP beam sea hs 0.05 m, tp 1.2 s (1:70 of Hs 3.5 m, Tp 10.0 s)", j),
+        Case("cybership2-thrusters", {**sat, "actuators": "cybership2"}, paper_duration, seeds,
+             "saturated, CyberShip II propellers, rudders and bow thruster (thrust allocation, shaft lag, rate limits)", j),
+        Case("underactuated", {**sat, "actuators": "underactuated"}, paper_duration, seeds,
+             "saturated, no sway force (tau = X, 0, N)", j),
     ]
 
 

@@ -54,6 +54,12 @@ def _controller_names():
     return names + [ZERO_POLICY] if HAVE_RL else names
 
 
+def _expected_pairs(cases, names):
+    """(case, controller) of every episode: a controller with a `cases` filter runs only those."""
+    filt = {k.name: k for k in bench.builtin_controllers()}
+    return {(c.name, k) for c in cases for k in names if k not in filt or filt[k].runs(c)}
+
+
 try:
     import asv_envs.rl  # noqa: F401
 
@@ -85,16 +91,19 @@ def test_outputs_have_expected_rows(smoke_run):
     cases = suite_mod.make_suite("smoke", episodes=1, seed=SEED, duration=DURATION)
     names = _controller_names()
     rows = _read_csv(out / "episodes.csv")
-    assert len(rows) == len(cases) * len(names)
-    assert {(r["case"], r["controller"]) for r in rows} == {(c.name, k) for c in cases for k in names}
+    pairs = _expected_pairs(cases, names)
+    assert ("saturated", "underactuated-los") not in pairs  # the LOS law runs on underactuated cases only
+    assert len(rows) == len(pairs)
+    assert {(r["case"], r["controller"]) for r in rows} == pairs
     assert all(int(r["seed"]) == SEED for r in rows)
     assert all(not r["failure"].startswith("error") for r in rows)
     summary = _read_csv(out / "summary.csv")
-    assert len(summary) == len(cases) * len(names)
+    assert len(summary) == len(pairs)
     md = (out / "results.md").read_text()
     for c in cases:
         for k in names:
-            assert sum(1 for line in md.splitlines() if line.startswith(f"| {c.name} | {k} |")) == 1
+            n = sum(1 for line in md.splitlines() if line.startswith(f"| {c.name} | {k} |"))
+            assert n == ((c.name, k) in pairs)
     for f in ("bars_formation_rms.png", "bars_success.png", f"trajectories_{cases[0].name}.png", "run.json"):
         assert (out / f).stat().st_size > 0
 
@@ -195,3 +204,69 @@ def test_suite_seeds_are_held_out():
     b, _ = bench.episode_env_kwargs(cases[1], SEED, bench.builtin_controllers()[2])
     assert {k: v for k, v in a.items() if k not in ("residual", "control_params")} == \
         {k: v for k, v in b.items() if k not in ("residual", "control_params")}
+
+
+def test_case_filter_underactuated_los_and_tables(tmp_path):
+    """The LOS controller runs only on the underactuated case; the tables show "–" where it does not run,
+    and its metrics equal a rollout of the public ASVFormationUnderactuatedResidual-v0 env."""
+    d = 21.0
+    cases = [c for c in suite_mod.make_suite("default", episodes=1, seed=SEED, duration=d)
+             if c.name in ("saturated", "underactuated")]
+    assert cases[1].env_kwargs["actuators"] == "underactuated"
+    ctrls = [k for k in bench.builtin_controllers() if k.name in ("reference-paper", "underactuated-los")]
+    rows, _ = bench.run(cases, ctrls, workers=1, progress=False)
+    assert {(r["case"], r["controller"]) for r in rows} == {("saturated", "reference-paper"),
+                                                          ("underactuated", "reference-paper"),
+                                                          ("underactuated", "underactuated-los")}
+    assert all(not str(r.get("failure", "")).startswith("error") for r in rows)
+    summary = bench.summarise(rows, cases, ctrls)
+    assert {(s["case"], s["controller"]) for s in summary} == {(r["case"], r["controller"]) for r in rows}
+    md = bench.markdown_tables(summary, cases, ctrls)
+    piv = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| saturated |")
+           or line.startswith("| underactuated |")}
+    assert piv["saturated"].rstrip().endswith("| – |")  # pivot cell of a combination not run
+    assert not any(line.startswith("| saturated | underactuated-los |") for line in md.splitlines())
+    assert bench.plot_bars(summary, cases, ctrls, tmp_path)  # missing combinations plot as gaps
+    # independent rollout of the public env id on the same episode
+    row = next(r for r in rows if r["controller"] == "underactuated-los")
+    env = __import__("gymnasium").make("ASVFormationUnderactuatedResidual-v0", scenario="peng2020-saturated",
+                                       scenario_overrides={"duration": d})
+    obs, info = env.reset(seed=SEED, options={"eta": suite_mod.jittered_poses("peng2020-saturated", SEED)})
+    ts, errs, done = [info["t"]], [info["formation_error"]], False
+    while not done:
+        obs, _, term, trunc, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        done = term or trunc
+        assert np.all(info["tau"][:, 1] == 0.0)
+        ts.append(info["t"])
+        errs.append(info["formation_error"])
+    ts, errs = np.array(ts), np.array(errs)
+    assert row["formation_rms"] == pytest.approx(np.sqrt(np.mean(errs[ts > 20.0 + 1e-6] ** 2)), rel=1e-9)
+    # the paper's law on the underactuated case differs from it on the saturated one (it loses its sway force)
+    a = next(r for r in rows if r["controller"] == "reference-paper" and r["case"] == "saturated")
+    b = next(r for r in rows if r["controller"] == "reference-paper" and r["case"] == "underactuated")
+    assert a["formation_rms"] != b["formation_rms"]
+
+
+@pytest.mark.skipif(not HAVE_RL, reason="asv_envs.rl (policy files) not available")
+def test_underactuated_residual_policy_gets_the_los_interface(tmp_path):
+    import io
+    import json
+    import zipfile
+
+    from asv_envs.sim.fleet_sim import observation_size
+
+    d = observation_size(8, 4, True)
+    meta = {"format_version": 1, "env_id": "ASVFormationUnderactuatedResidual-v0", "algo": "ppo", "obs_norm": None,
+            "env_kwargs": {"scenario": "peng2020-saturated", "actuators": "underactuated", "residual": True,
+                           "reference": "los", "residual_scale": 0.3},
+            "actor": {"activations": ["identity"], "squash": False}}
+    buf = io.BytesIO()
+    np.savez(buf, W0=np.zeros((3, d)), b0=np.zeros(3), log_std=np.zeros(3))
+    with zipfile.ZipFile(tmp_path / "under_residual.zip", "w") as z:
+        z.writestr("metadata.json", json.dumps(meta))
+        z.writestr("actor.npz", buf.getvalue())
+    found = bench.discover_policies(tmp_path, log=lambda *_: None)
+    (k,) = [c for c in found if c.kind == "policy"]
+    assert k.interface["reference"] == "los" and k.interface["residual"] is True
+    assert "actuators" not in k.interface  # a task keyword: the case gives it
+    assert k.cases == bench.UNDERACTUATED_CASES and not k.runs("saturated") and k.runs("underactuated")
