@@ -253,3 +253,18 @@ def test_explicit_backstepping_is_the_default_residual_env():
         b.step(act, rng_b)
     np.testing.assert_array_equal(a.state.eta, b.state.eta)
     assert np.all(a.state.tau[0, :, 1] == 0.0)  # the paper's law on the underactuated case just loses sway
+
+
+def test_the_los_residual_env_does_not_depend_on_the_agent_step():
+    """The law runs at control_dt inside: without noise, agent steps of 0.1 s and 0.05 s give the same run."""
+    runs = []
+    for dt in (0.1, 0.05):
+        sim = FleetSim([SC], dt=dt, **LOS_KW)
+        rng = np.random.default_rng(0)
+        sim.reset(rng)
+        for _ in range(round(3.0 / dt)):
+            sim.step(np.zeros((1, sim.N, 3)), rng)
+        runs.append((sim.state.eta[0].copy(), sim.state.ctrl[0].copy(), float(sim.state.theta[0])))
+    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=0, atol=1e-9)
+    assert runs[0][2] == pytest.approx(runs[1][2], abs=1e-12)

@@ -43,9 +43,12 @@ virtual leader (eq. 27, evolved by the env) and the time.
    clipped to the actuator limits, and the observer is driven by the *clipped* tau,
    so nothing winds up under saturation (the anti-windup of spec section 5).
 
-Kernels work on plain arrays of one fleet (no bundles), so the batched step can
-call them as an internal reference law; `LOSFormation` wraps them as a stateful
-policy for the pure envs (normalised action with sway entry 0).
+Kernels work on plain arrays of one fleet (no bundles), so the batched step calls
+them as the internal reference law of the residual underactuated env
+(`ASVFormationUnderactuatedResidual-v0`, env keyword reference="los":
+`asv_envs.sim.step.los_law_stage` and `los_observer_stage`, at every control step);
+`LOSFormation` wraps them as a stateful policy for the pure envs (normalised action
+with sway entry 0; its observer runs once per agent step).
 """
 
 from __future__ import annotations
