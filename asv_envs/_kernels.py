@@ -31,7 +31,7 @@ KERNEL_MODULES = (
     "asv_envs.task.observation",
     "asv_envs.task.reward",
     "asv_envs.control.potentials",
-    "asv_envs.control.law",
+    "asv_envs.control.law", "asv_envs.control.los",
     "asv_envs.sim.step",
     "asv_envs.adapters.gym_vector_env",
 )

@@ -123,3 +123,21 @@ def test_gain_filter_is_first_order_in_the_log_of_the_factors():
     assert (sim.state.gain_scale == 1.0).all()  # a zero action stays exactly the law with the filter on
     with pytest.raises(ValueError, match="gain_filter applies only"):
         EnvConfig.from_kwargs(residual=True, gain_filter=1.0)
+
+
+def test_gains_block_of_the_observation():
+    """Applied tau / action scale and log(factor) / log 16, placed after the reference block and before links."""
+    from asv_envs.task.observation import GAIN_LOG_SCALE, observation_layout
+
+    sim = EnvConfig.from_kwargs(residual=True, residual_mode="gains", comm={"period": 0.1}, **NOISY).build_sim(1)
+    lay = sim.obs_layout
+    assert list(lay)[-2:] == ["gains", "links"] and lay["gains"][0] == lay["reference"][1]
+    assert "gains" not in observation_layout(8, 4, residual=True)  # only in the gains mode
+    obs = sim.reset(np.random.default_rng(1))
+    c = lay["gains"][0]
+    np.testing.assert_array_equal(obs[0, :, c + 3:c + 6], 0.0)  # factors 1 at reset
+    a = np.random.default_rng(2).uniform(-1, 1, (1, 5, 3))
+    obs = sim.step(a, np.random.default_rng(0))[0]
+    np.testing.assert_allclose(obs[0, :, c:c + 3], sim.state.tau[0] / np.array([2.0, 2.0, 1.5]), rtol=1e-12)
+    np.testing.assert_allclose(obs[0, :, c + 3:c + 6] * GAIN_LOG_SCALE, np.log(gain_factors(a[0], sim.gain_range)),
+                               rtol=1e-12, atol=1e-15)

@@ -90,5 +90,5 @@ def test_training_cli_gains_on_the_suite_distribution(tmp_path):
     p = load_policy(out)
     assert p.env_id == "ASVFormationGainScheduled-v0"
     assert p.env_kwargs["residual_mode"] == "gains" and p.env_kwargs["gain_range"] == [[0.5, 2], [0.5, 2], [0.5, 2]]
-    assert p.obs_dim == observation_size(8, 4, residual=True)  # the links block is cut: the policy fits every case
+    assert p.obs_dim == observation_size(8, 4, residual=True, gains=True)  # the links block is cut: the policy fits every case
     assert json.loads(json.dumps(p.metadata["settings"]))["distribution"] == "suite"

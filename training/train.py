@@ -278,7 +278,8 @@ def make_training_env(cfg):
             venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True,
                                scenario_fn=SuiteDistribution(), **kw)
             base = venv
-            venv = prefix_obs(venv, observation_size(base.sim.max_vessels, base.sim.max_obstacles, cfg["residual"]))
+            venv = prefix_obs(venv, observation_size(base.sim.max_vessels, base.sim.max_obstacles, cfg["residual"],
+                                                     gains=cfg["residual"] and cfg["residual_mode"] == "gains"))
         else:
             venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True, **kw)
             base = venv

@@ -30,7 +30,7 @@ from ..core.state import (DIST_KINDS, ETA_HAT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST
                           ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, zero_state)
 from ..core.waves import N_HEADER as WAVE_HEADER
 from ..task.guidance import PATH_LEN, SCALE_LEN
-from ..task.observation import OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
+from ..task.observation import GAIN_LOG_SCALE, OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
 from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, weight_vector
 from ..task.safety import accumulate_safety, reset_safety, safety_figures
 from ..task.scenario import MAX_HEADING, Scenario
@@ -227,9 +227,11 @@ class FleetSim:
         self.K = max(self.max_obstacles, obstacle_capacity, max(len(s.obstacles) for s in scenarios))
         # links and faults: on when any scenario has a comm model or faults (else the paper's perfect exchange)
         self.links_on = any(s.comm is not None or len(s.faults) > 0 for s in scenarios)
-        self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
-        self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
-        self._lay = kernel_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on)
+        g = self.residual_mode == "gains"
+        self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
+        self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
+        self._lay = kernel_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
+        self._gain_cols = self.obs_layout["gains"][0] if g else -1
         act_mode, act_params, self.act_dim = actuator_setup(actuators, action_level)
         if act_mode == ACT_DIRECT and self.residual and not np.all(self.residual_scale == self.residual_scale[0]):
             raise ValueError("residual_scale must be one number (or three equal ones) with action_level='actuator': "
@@ -428,6 +430,17 @@ class FleetSim:
 
     def _observe(self):
         observe_all(self.state, self.task, self.net, self.dt, self._lay, self.obs)
+        self._observe_gains()
+
+    def _observe_gains(self):
+        """The "gains" block (gain-scheduling mode): applied tau / action scale, log factors / log 16."""
+        if self._gain_cols < 0:
+            return
+        c, st = self._gain_cols, self.state
+        self.obs[:, :, c:c + 3] = np.clip(st.tau / self.task.action_scale[:, None, :], -OBS_CLIP, OBS_CLIP)
+        self.obs[:, :, c + 3:c + 6] = np.log(st.gain_scale) / GAIN_LOG_SCALE
+        if self.net is not None:  # a lost vessel's observation stays all zeros
+            self.obs[self.net.faults.lost, c:c + 6] = 0.0
 
     # -- stepping -------------------------------------------------------------------
     def check_action(self, action) -> np.ndarray:
@@ -496,6 +509,7 @@ class FleetSim:
             st.stats[div] = np.nan_to_num(st.stats[div], nan=0.0, posinf=1e3, neginf=-1e3)
             refresh_errors(np.flatnonzero(div), st, self.task, self.net)
             finish(st, self.task, self.net, post)
+        self._observe_gains()
         return self.obs, *self._reward_results()
 
     def _call(self, kernel, args):

@@ -37,6 +37,9 @@ RESIDUAL_FEATURES = ("nu_hat_u", "nu_hat_v", "nu_hat_r", "zeta_hat_u", "zeta_hat
 LINK_FEATURES = ("age",)  # per other-vessel slot, then one for the leader's theta
 AGE_SCALE = 1.0  # [s] packet ages are divided by this
 
+GAIN_FEATURES = ("tau_x", "tau_y", "tau_n", "log_gain_omega", "log_gain_K1", "log_gain_K2")
+GAIN_LOG_SCALE = 2.772588722239781  # log(16): the gains block's scale of log(factor)
+
 # what each block means, for the generated tables: (features, quantity, unit and scaling)
 BLOCK_DOCS = {
     "self": [(("z1_x", "z1_y", "z1_psi"), "own consensus error z1_i (eq. 22)", "m / 5, rad"),
@@ -53,6 +56,8 @@ BLOCK_DOCS = {
                    "valid, relative centre, clearance", "m / 10")],
     "reference": [(RESIDUAL_FEATURES, "residual mode only: the law's nu_hat, zeta_hat, tau_ref / action scale, q",
                    "m/s / 0.5, -, m / 5")],
+    "gains": [(GAIN_FEATURES, "residual_mode=\"gains\" only: the applied force tau / action scale (the actuators' "
+               "own feedback) and log of the current gain factors of omega, K1, K2 / log 16", "-")],
     "links": [(LINK_FEATURES, "with a comm model or faults only: age of the held packet of each other-vessel slot "
                "(0 for vessels only sensed), then of the leader's theta (0 unless a_i0 = 1)", "s")],
 }
@@ -66,19 +71,23 @@ def _check_slots(max_vessels, max_obstacles):
             raise ValueError(f"{name} must be in {lo}..4096, got {v!r}")
 
 
-def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: bool = False, links: bool = False) -> dict:
+def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: bool = False, links: bool = False,
+                       gains: bool = False) -> dict:
     """Layout of one agent's observation vector: name -> (start, stop, feature names).
 
     Blocks: "self", "leader" (zeros unless a_i0 = 1), "others" (max_vessels - 1 slots,
     nearest first), "obstacles" (max_obstacles slots, nearest first), in residual
-    mode "reference" (the reference law's own estimates and outputs) and, with a
-    comm model or faults, "links" (ages of the received values).
+    mode "reference" (the reference law's own estimates and outputs), in the gain-scheduling
+    mode "gains" (applied force and current gain factors; written by `FleetSim`, not by the
+    kernel) and, with a comm model or faults, "links" (ages of the received values), last.
     """
     _check_slots(max_vessels, max_obstacles)
     blocks = [("self", SELF_FEATURES, 1), ("leader", LEADER_FEATURES, 1),
               ("others", OTHER_FEATURES, int(max_vessels) - 1), ("obstacles", OBSTACLE_FEATURES, int(max_obstacles))]
     if residual:
         blocks.append(("reference", RESIDUAL_FEATURES, 1))
+    if gains:
+        blocks.append(("gains", GAIN_FEATURES, 1))
     if links:
         blocks.append(("links", tuple(f"{k}.age" for k in range(int(max_vessels) - 1)) + ("leader.age",), 1))
     out, start = {}, 0
@@ -89,14 +98,14 @@ def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: b
     return out
 
 
-def observation_size(max_vessels=8, max_obstacles=4, residual=False, links=False) -> int:
+def observation_size(max_vessels=8, max_obstacles=4, residual=False, links=False, gains=False) -> int:
     """Length of one agent's observation vector."""
-    return list(observation_layout(max_vessels, max_obstacles, residual, links).values())[-1][1]
+    return list(observation_layout(max_vessels, max_obstacles, residual, links, gains).values())[-1][1]
 
 
-def observation_table(max_vessels=8, max_obstacles=4, residual=True, links=True) -> str:
+def observation_table(max_vessels=8, max_obstacles=4, residual=True, links=True, gains=True) -> str:
     """The Markdown table of the observation (README, env docstrings), generated from the layout."""
-    lay = observation_layout(max_vessels, max_obstacles, residual, links)
+    lay = observation_layout(max_vessels, max_obstacles, residual, links, gains)
     rows = ["| index | quantity (body frame of the vessel) | unit, scaling |", "|---|---|---|"]
     for name, (start, stop, _) in lay.items():
         slots = {"others": max_vessels - 1, "obstacles": max_obstacles}.get(name, 1)
@@ -122,8 +131,8 @@ class ObsLayout(NamedTuple):
     links: int  # -1 without the links block
 
 
-def kernel_layout(max_vessels, max_obstacles, residual, links=False) -> ObsLayout:
-    lay = observation_layout(max_vessels, max_obstacles, residual, links)
+def kernel_layout(max_vessels, max_obstacles, residual, links=False, gains=False) -> ObsLayout:
+    lay = observation_layout(max_vessels, max_obstacles, residual, links, gains)
     return ObsLayout(lay["leader"][0], lay["others"][0], int(max_vessels) - 1, lay["obstacles"][0],
                      int(max_obstacles), lay["reference"][0] if residual else -1, lay["links"][0] if links else -1)
 
