@@ -1,4 +1,5 @@
-"""Regenerate the README's generated tables from the code (observation layout, reward terms, env keywords).
+"""Regenerate the README's generated tables from the code (observation layout, reward terms, env keywords)
+and the committed benchmark results (baselines/results/results.md).
 
     python scripts/update_readme.py          # rewrite README.md in place
     python scripts/update_readme.py --check  # exit 1 if README.md is out of date (tests/test_docs.py does this)
@@ -21,7 +22,26 @@ def tables() -> dict:
     from asv_envs.task.observation import observation_table
     from asv_envs.task.reward import reward_table
 
-    return {"observation": observation_table(), "reward": reward_table(), "kwargs": kwargs_table()}
+    return {"observation": observation_table(), "reward": reward_table(), "kwargs": kwargs_table(),
+            "benchmark": benchmark_table()}
+
+
+RESULTS = ROOT / "baselines" / "results" / "results.md"
+
+
+def benchmark_table() -> str:
+    """The success / formation-RMS pivot table of the committed benchmark run (baselines/results/results.md)."""
+    lines = RESULTS.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("### Success and formation error RMS"))
+    rows = []
+    for line in lines[start + 1:]:
+        if line.startswith("|"):
+            rows.append(line)
+        elif rows:
+            break
+    if not rows:
+        raise SystemExit(f"{RESULTS} has no success / formation RMS table")
+    return "\n".join(rows)
 
 
 def render(text: str) -> str:
