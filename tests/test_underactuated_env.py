@@ -1,10 +1,10 @@
 """The underactuated env ids and the LOS law as the residual env's internal reference law.
 
 `ASVFormationUnderactuatedResidual-v0` runs `asv_envs.control.los` inside the step kernel
-(reference="los"): stage 1 `los_reference` into tau_ref, stage 2 the force box with sway 0,
+(reference="los"): stage 1 `formation_target_rates` + `los_law` into tau_ref, stage 2 the force box with sway 0,
 stage 3 `eso_update` with the applied tau. It is checked against an independent loop
 outside the kernel: the pure underactuated env, single control steps (dt = control_dt),
-driven by `los_reference` + `eso_update` called from Python on the env's own measured poses,
+driven by `formation_target_rates` + `los_law` + `eso_update` called from Python on the env's own measured poses,
 theta and vartheta (theta_dot = u_s - vartheta, eq. 27), with its own observer array.
 """
 
@@ -18,7 +18,8 @@ import pytest
 
 import asv_envs  # noqa: F401
 from asv_envs.config import EnvConfig
-from asv_envs.control.los import LG_OMEGA, LOS_STATE_LEN, LOSParams, connectivity_scale_cap, eso_init, eso_update, los_reference
+from asv_envs.control.los import (LG_OMEGA, LOS_STATE_LEN, LOSParams, connectivity_scale_cap, eso_init, eso_update,
+                                  formation_target_rates, los_law)
 from asv_envs.core.state import NU_HAT, ZETA_HAT
 from asv_envs.sim.fleet_sim import FleetSim
 from asv_envs.task.observation import R_NU_HAT, R_TAU_REF, R_ZETA_HAT, RATE_SCALE
@@ -48,9 +49,11 @@ def independent_los_run(n_steps, seed, noise=None, params=LOSParams()):
     etas, taus = [], []
     for _ in range(n_steps):
         eta_m = st.eta_m[0].copy()
-        los_reference(eta_m, sc.path.vector(), float(st.theta[0]), float(tk.u_s[0] - st.vartheta[0]), sc.formation.vector(),
-                      float(st.t[0]), np.ascontiguousarray(sc.formation.offsets), cap, sc.adjacency, sc.leader_weights,
-                      tk.obstacles[0], sc.radii.vector(), gains, pnom, lim, obs_state, targets, tau)
+        formation_target_rates(sc.path.vector(), float(st.theta[0]), float(tk.u_s[0] - st.vartheta[0]),
+                               sc.formation.vector(), float(st.t[0]), np.ascontiguousarray(sc.formation.offsets), cap,
+                               targets)
+        los_law(eta_m, targets, sc.adjacency, sc.leader_weights, tk.obstacles[0], sc.radii.vector(), gains, pnom, lim,
+                obs_state, tau)
         sim.step((tau / sim.action_scale)[None], rng)
         applied = st.tau[0].copy()
         eso_update(eta_m, applied, pnom, gains[LG_OMEGA], DT, obs_state)
@@ -106,9 +109,10 @@ def test_reset_observation_shows_the_los_law_first_output():
     tau, targets = np.zeros((sim.N, 3)), np.zeros((sim.N, 6))
     cap = connectivity_scale_cap(SC.formation.offsets, SC.adjacency, SC.radii.vector(), p.cap_frac)
     assert tk.scale_cap[0] == pytest.approx(cap) and cap == pytest.approx(5.5 / math.sqrt(2.0))
-    los_reference(st.eta_m[0], SC.path.vector(), 0.0, float(SC.u_s), SC.formation.vector(), 0.0,
-                  np.ascontiguousarray(SC.formation.offsets), cap, SC.adjacency, SC.leader_weights, tk.obstacles[0],
-                  SC.radii.vector(), p.vector(), sim.law.plant_nominal, np.array([2.0, 2.0, 1.5]), state, targets, tau)
+    formation_target_rates(SC.path.vector(), 0.0, float(SC.u_s), SC.formation.vector(), 0.0,
+                           np.ascontiguousarray(SC.formation.offsets), cap, targets)
+    los_law(st.eta_m[0], targets, SC.adjacency, SC.leader_weights, tk.obstacles[0], SC.radii.vector(), p.vector(),
+            sim.law.plant_nominal, np.array([2.0, 2.0, 1.5]), state, tau)
     off = sim._lay.reference
     np.testing.assert_allclose(sim.obs[0, :, off + R_TAU_REF:off + R_TAU_REF + 3] * sim.action_scale, tau, atol=1e-12)
     assert np.all(tau[:, 1] == 0.0) and np.abs(tau).max() > 0.1

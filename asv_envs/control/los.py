@@ -361,27 +361,6 @@ def los_law(eta_m, targets, adj, a0, obstacles, radii, gains, pnom, lim, state, 
 
 
 @njit(cache=True)
-def los_reference(eta_m, path, theta, theta_dot, scale_fn, t, offsets, scale_cap, adj, a0, obstacles, radii, gains,
-                  pnom, lim, state, targets, tau_out):
-    """One control instant of the LOS law for one fleet: targets, then forces (no observer update).
-
-    The batched step's entry point for an internal underactuated reference law: call it
-    where the paper's `control_law` runs, clip/actuate tau_out as usual, then advance the
-    observer with `eso_update(eta_m, tau_applied, pnom, gains[LG_OMEGA], dt, state)`.
-
-    Args:
-        eta_m: (N, 3) measured poses; path: (PATH_LEN,); theta, theta_dot: path variable and
-            its rate (u_s - vartheta, eq. 27); scale_fn: (SCALE_LEN,); t: time [s];
-        offsets: (N, 3); scale_cap: `connectivity_scale_cap(...)` (inf: none); adj: (N, N); a0: (N,);
-        obstacles: (K, 3); radii: (6,); gains: (LOS_GAINS_LEN,); pnom: (N_PARAMS,); lim: (3,);
-        state: (N, LOS_STATE_LEN) observer (start it with eta_hat = eta_m, the rest 0);
-        targets: (N, 6) scratch, written; tau_out: (N, 3) written, [X, 0, N] clipped to lim.
-    """
-    formation_target_rates(path, theta, theta_dot, scale_fn, t, offsets, scale_cap, targets)
-    los_law(eta_m, targets, adj, a0, obstacles, radii, gains, pnom, lim, state, tau_out)
-
-
-@njit(cache=True)
 def eso_update(eta_m, tau, pnom, omega, dt, state):
     """Forward-Euler advance of the extended-state observer, eq. (16), over dt [s].
 
@@ -506,9 +485,10 @@ class LOSFormation:
         else:
             theta_dot = (theta - self._theta_prev) / self.dt
         self._theta_prev = float(theta)
-        los_reference(eta_m, self._path, float(theta), float(theta_dot), self._scale, float(t), self._offsets,
-                      self.scale_cap, self._adj, self._a0, self._obst, self._radii, self._gains, self._pnom, self.lim,
-                      self.state, self.targets, self._tau)
+        formation_target_rates(self._path, float(theta), float(theta_dot), self._scale, float(t), self._offsets,
+                               self.scale_cap, self.targets)
+        los_law(eta_m, self.targets, self._adj, self._a0, self._obst, self._radii, self._gains, self._pnom, self.lim,
+                self.state, self._tau)
         eso_update(eta_m, self._tau, self._pnom, self._gains[LG_OMEGA], self.dt, self.state)
         return self._tau.copy()
 

@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..control.law import control_law, control_update, formation_errors, path_update
-from ..control.los import LG_OMEGA, eso_update, los_reference
+from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure, plant_step
 from ..core.comm import comm_step
@@ -96,7 +96,7 @@ def faulty_actuators(b, st, net):
 @njit(cache=True)
 def los_law_stage(b, gains, st, task, law, net):
     """Stage 1 with reference="los": q for the path update (eq. 27) and the observation, then the
-    underactuated LOS law (`asv_envs.control.los.los_reference`) into st.tau_ref[b] = [X, 0, N].
+    underactuated LOS law (`asv_envs.control.los`: formation_target_rates, then los_law) into st.tau_ref[b] = [X, 0, N].
 
     The LOS observer (eq. 16) is st.ctrl[b]'s first LOS_STATE_LEN columns (eta_hat, nu_hat, zeta_hat,
     the paper's observer columns). theta_dot = u_s - vartheta, the rate of eq. (27) at this instant.
@@ -105,9 +105,10 @@ def los_law_stage(b, gains, st, task, law, net):
     if gains is None:
         return
     formation_errors(b, st, task, net)
-    los_reference(st.eta_m[b], task.path[b], st.theta[b], task.u_s[b] - st.vartheta[b], task.scale_fn[b], st.t[b],
-                  task.offsets[b], task.scale_cap[b], task.adj[b], task.a0[b], task.obstacles[b], task.radii[b], gains,
-                  law.plant_nominal, task.los_limits[b], st.ctrl[b], st.los_targets[b], st.tau_ref[b])
+    formation_target_rates(task.path[b], st.theta[b], task.u_s[b] - st.vartheta[b], task.scale_fn[b], st.t[b],
+                           task.offsets[b], task.scale_cap[b], st.los_targets[b])
+    los_law(st.eta_m[b], st.los_targets[b], task.adj[b], task.a0[b], task.obstacles[b], task.radii[b], gains,
+            law.plant_nominal, task.los_limits[b], st.ctrl[b], st.tau_ref[b])
 
 
 @njit(cache=True)
