@@ -33,6 +33,10 @@ from .task.scenario import _PARTS, Disturbance, Mismatch, Scenario, Sensor
 RENDER_MODES = ("human", "rgb_array")
 MAX_REDRAWS = 100  # random scenarios whose overrides make a draw infeasible are redrawn at most this often
 TRANSIENT = 20.0  # [s] formation-error statistics (metrics, training logs, the benchmark) count from this time on
+# [s] the paper's scenario (Peng et al. 2020, peng2020 preset): the formation is a static line from 210 s on;
+# asv_envs.metrics reports the formation RMS of TRANSIENT < t <= STATIC_PHASE and of t > STATIC_PHASE
+# (NaN when an episode has no step in the window, e.g. the 100 s random scenarios)
+STATIC_PHASE = 210.0
 
 # what each keyword means, for the generated kwargs table: name -> (default shown, meaning)
 KWARG_DOCS = {

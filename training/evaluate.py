@@ -9,8 +9,9 @@ sensor-noise stream at reset.
 
 Reported per controller:
 
-- formation error RMS after the first 20 s [m]: sqrt of the mean of
-  |p_i - p_i,des|^2 over vessels, agent steps with t > 20 s and seeds (true poses);
+- formation error RMS after the first 20 s [m] (`asv_envs.metrics.TRANSIENT`): sqrt of
+  the mean of |p_i - p_i,des|^2 over vessels, agent steps with t > 20 s and seeds (true
+  poses; lost vessels left out), from `asv_envs.metrics.episode_metrics`;
 - per-seed mean and std of that RMS, and how many seeds the policy improved;
 - safety: episodes with a collision (pair closer than R), an obstacle entry,
   a broken edge (graph edge longer than R_bar_m at any inner step), the number
@@ -32,7 +33,6 @@ import time
 
 import numpy as np
 
-START = 20.0  # [s] the formation error counts after this time
 
 
 def _seeds(text):
@@ -47,42 +47,45 @@ def _seeds(text):
 
 
 def run_episode(env, act, seed):
-    """Roll one episode; act(obs) -> action or None for the zero residual. Returns per-episode figures."""
-    sim = env.unwrapped.sim
-    sc_radii = None
+    """Roll one episode; act(obs) -> action or None for the zero residual. Returns per-episode figures.
+
+    The figures are `asv_envs.metrics.episode_metrics` of the episode's ground truth
+    (formation RMS over vessels and agent steps with t > TRANSIENT, lost vessels left
+    out; safety from the inner-step extrema); err2_sum / err2_n carry the RMS's sum of
+    squares and sample count, so `summarise` pools the seeds by their samples.
+    """
+    from asv_envs.metrics import episode_metrics, stack, step_record
+
     obs, info = env.reset(seed=seed)
     sc = env.unwrapped.scenario
-    sc_radii = sc.radii
+    w_effort = env.unwrapped.sim.reward_weights.effort
     zero = np.zeros(env.action_space.shape, np.float32)
-    err2_sum, err2_n = 0.0, 0
-    collision = obstacle = False
-    broken_steps = 0
-    sat = []
+    steps = [step_record(info, None, w_effort, env)]
     term = trunc = False
     while not (term or trunc):
         obs, r, term, trunc, info = env.step(zero if act is None else act(obs))
-        if info["t"] > START + 1e-9:
-            e = info["formation_error"]
-            err2_sum += float(np.sum(e**2))
-            err2_n += e.size
-        collision |= bool(info["min_pair_step"].min() < sc_radii.R)
-        obstacle |= bool(len(sc.obstacles) > 0 and info["min_obstacle_clearance_step"].min() < 0.0)
-        broken_steps += int(info["max_edge_step"].max() > sc_radii.R_bar_m)
-        sat.append(float(np.mean(info["saturation"])))
+        steps.append(step_record(info, info.get("reward_terms"), w_effort, env))
+    m = episode_metrics(stack(steps), sc, env.unwrapped.dt, terminated=term)
+    reasons = m["failure"].split("+")
+    n = m["formation_n"]
     return {
         "seed": seed,
-        "err2_sum": err2_sum,
-        "err2_n": err2_n,
-        "rms_after_20s": math.sqrt(err2_sum / err2_n) if err2_n else float("nan"),
-        "collision": collision,
-        "obstacle": obstacle,
-        "broken_edge_steps": broken_steps,
-        "diverged": bool(info["diverged"]),
+        "err2_sum": m["formation_rms"] ** 2 * n if n else 0.0,
+        "err2_n": n,
+        "rms_after_20s": m["formation_rms"] if n else float("nan"),
+        "rms_mid": m["formation_rms_mid"],
+        "rms_static": m["formation_rms_static"],
+        "collision": "collision" in reasons,
+        "obstacle": "obstacle" in reasons,
+        "broken_edge_steps": m["broken_edge_steps"],
+        "diverged": "diverged" in reasons,
         "completed": bool(trunc and not term),
-        "t_end": float(info["t"]),
-        "saturation": float(np.mean(sat)) if sat else 0.0,
+        "t_end": m["duration"],
+        "saturation": m["saturation"] if len(steps) > 1 else 0.0,
+        "effort": m["effort"],
+        "path_speed_error": m["path_speed_error"],
         "scenario_duration": float(sc.duration),
-        "n_steps": int(round(float(info["t"]) / sim.dt)),
+        "n_steps": len(steps) - 1,
     }
 
 
