@@ -108,6 +108,30 @@ def test_outputs_have_expected_rows(smoke_run):
         assert (out / f).stat().st_size > 0
 
 
+def test_report_regenerates_outputs(smoke_run, tmp_path):
+    """report.py rebuilds results.md and summary.csv byte for byte from episodes.csv + run.json alone."""
+    import report
+
+    out, _ = smoke_run
+    w = report.regenerate(out, tmp_path)
+    for f in ("results.md", "summary.csv"):
+        assert (tmp_path / f).read_bytes() == (out / f).read_bytes(), f
+    cases = suite_mod.make_suite("smoke", episodes=1, seed=SEED, duration=DURATION)
+    assert set(w["figures"]) >= {"bars_formation_rms.png", *(f"trajectories_{c.name}.png" for c in cases)}
+    rows = report.read_episodes_csv(out / "episodes.csv")
+    assert all(isinstance(r["seed"], int) and isinstance(r["formation_rms"], float) for r in rows)
+
+
+def test_committed_results_regenerate(tmp_path):
+    """The committed baselines/results/results.md is what report.py makes of its episodes.csv and run.json."""
+    import report
+
+    src = BASELINES / "results"
+    report.regenerate(src, tmp_path, plots=False)
+    assert (tmp_path / "results.md").read_text() == (src / "results.md").read_text()
+    assert (tmp_path / "summary.csv").read_text() == (src / "summary.csv").read_text()
+
+
 def test_formation_rms_matches_recorded_trajectory(smoke_run):
     """formation_rms in the CSV equals sqrt(mean |p - p_des|^2) over t > 20 s of the recorded poses."""
     out, _ = smoke_run
