@@ -18,7 +18,7 @@ import numpy as np
 from .config import STATIC_PHASE, TRANSIENT
 from .core.state import ST_EFFORT
 
-__all__ = ["STATIC_PHASE", "TRANSIENT", "TIME_EPS", "episode_metrics", "stack", "step_record"]
+__all__ = ["STATIC_PHASE", "TIME_EPS", "TRANSIENT", "episode_metrics", "stack", "step_record"]
 
 TIME_EPS = 1e-6  # [s] "strictly after X" is t > X + TIME_EPS (t accumulates control_dt: 20 s may read 20.000000000004)
 

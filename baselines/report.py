@@ -31,8 +31,9 @@ HERE = pathlib.Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-import suite as suite_mod  # noqa: E402
-from asv_envs.metrics import TRANSIENT  # noqa: E402
+import suite as suite_mod
+
+from asv_envs.metrics import TRANSIENT
 
 METRICS = {  # name: (label, unit, aggregate shown in the table)
     "success": ("success", "-", "mean"),

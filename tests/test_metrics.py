@@ -102,24 +102,24 @@ def test_lost_vessel_excluded_and_counted():
     n_steps_after = len(st["t"]) - 1 - 200
     # vessels 0, 1 on every step after 20 s, vessel 2 on steps 201..999 only
     assert m["formation_n"] == 2 * n_steps_after + (999 - 200)
-    kept = err[201:, :2].ravel()
+    kept = np.concatenate([err[201:, :2].ravel(), err[201:1000, 2]])  # the samples that count
+    assert m["formation_rms"] == pytest.approx(float(np.sqrt(np.mean(kept ** 2))), rel=1e-12)
     assert m["formation_rms_static"] == pytest.approx(float(np.sqrt(np.mean(err[2101:, :2] ** 2))), rel=1e-12)
-    assert np.all(np.isfinite(kept))
 
 
 def test_short_episode_has_no_static_window():
-    st, err = _episode(100.0)  # the random case's duration
+    st, _ = _episode(100.0)  # the random case's duration
     m = episode_metrics(st, _scenario(), DT, terminated=False)
     assert math.isnan(m["formation_rms_static"])
     assert m["formation_rms_mid"] == pytest.approx(m["formation_rms"], rel=1e-12)
-    st, err = _episode(15.0)  # ends before the transient: nothing after it
+    st, _ = _episode(15.0)  # ends before the transient: nothing after it
     m = episode_metrics(st, _scenario(), DT, terminated=True)
     assert m["formation_n"] == 0 and math.isnan(m["formation_rms_mid"]) and math.isnan(m["formation_rms_static"])
     assert math.isnan(m["formation_rms"])
 
 
 def test_window_all_lost_is_nan():
-    st, err = _episode(250.0)
+    st, _ = _episode(250.0)
     st["formation_error"][2101:] = np.nan  # every vessel lost in the static phase
     m = episode_metrics(st, _scenario(), DT, terminated=False)
     assert math.isnan(m["formation_rms_static"])
