@@ -1,8 +1,10 @@
 """Observer-backstepping formation law of Peng, Wang, Li and Han (2020).
 
 The one place where the law lives, readable against the paper (equation numbers
-in comments, spec sections 2-4). Every kernel works on fleet b of the named
-bundles in `asv_envs.core.state` (`FleetState`, `FleetTask`, `LawParams`):
+in comments, spec sections 2-4). Every stage works on fleet b of the named
+bundles in `asv_envs.core.state` (`FleetState`, `FleetTask`, `LawParams`) and
+calls its worker on that fleet's plain arrays (`error_terms`, `law_terms`,
+`observer_td_step`, `path_speed`), which the batched step kernel calls directly:
 
 - `formation_errors`: z1 (eq. 22), the potential term z3 and q = z1 + R^T z3;
 - `control_law`: virtual control nu_c (eqs. 25-26) and kinetic law tau (eq. 29),
@@ -69,12 +71,20 @@ def formation_errors(b, st, task, net):
     a_i0 = 1, is what it *received* (net.links.held) when `net` is given, else (None) the perfect
     exchange of the paper. Edges incident to a lost vessel are dropped.
     """
-    eta_m, adj, a0, base, obst = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b]
-    z1, q = st.z1[b], st.q[b]
+    if net is None:
+        error_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b],
+                    task.scale_fn[b], task.path[b], st.t[b], st.theta[b], None, st.z1[b], st.q[b])
+    else:
+        error_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b],
+                    task.scale_fn[b], task.path[b], st.t[b], st.theta[b], net.links.held[b], st.z1[b], st.q[b])
+
+
+@njit(cache=True)
+def error_terms(eta_m, adj, a0, base, obst, radii, scale_fn, path, t, theta, held, z1, q):
+    """The worker of `formation_errors` on one fleet's arrays; held (N, N + 1, PACKET_LEN) or None (perfect)."""
     n = eta_m.shape[0]
-    a, _ = formation_scale(task.scale_fn[b], st.t[b])
-    x0, y0, psi0, _, _, _ = path_eval(task.path[b], st.theta[b])
-    radii = task.radii[b]
+    a, _ = formation_scale(scale_fn, t)
+    x0, y0, psi0, _, _, _ = path_eval(path, theta)
     R, Rb, Rm, Rbm, margin = radii[R_COLLISION], radii[R_BAR], radii[R_M], radii[R_BAR_M], radii[R_OBSTACLE_MARGIN]
     for i in range(n):
         ex = 0.0
@@ -90,10 +100,10 @@ def formation_errors(b, st, task, net):
             dy = yi - eta_m[j, 1]
             if adj[i, j] != 0.0:  # consensus term of eq. (22); a lost vessel's edges are 0 (sim.step)
                 rx, ry, pj = dx, dy, eta_m[j, 2]
-                if net is not None:  # what vessel i received from j
-                    rx = xi - net.links.held[b, i, j, PK_POSE]
-                    ry = yi - net.links.held[b, i, j, PK_POSE + 1]
-                    pj = net.links.held[b, i, j, PK_POSE + 2]
+                if held is not None:  # what vessel i received from j
+                    rx = xi - held[i, j, PK_POSE]
+                    ry = yi - held[i, j, PK_POSE + 1]
+                    pj = held[i, j, PK_POSE + 2]
                 ex += adj[i, j] * (rx - (base[i, 0] - base[j, 0]) * a)
                 ey += adj[i, j] * (ry - (base[i, 1] - base[j, 1]) * a)
                 ep += adj[i, j] * wrap(pi_ - pj - (base[i, 2] - base[j, 2]) * a)
@@ -104,8 +114,8 @@ def formation_errors(b, st, task, net):
             zx += k * dx
             zy += k * dy
         if a0[i] != 0.0:  # leader term of eq. (22)
-            if net is not None:  # at the theta vessel i received from the virtual leader
-                x0, y0, psi0, _, _, _ = path_eval(task.path[b], net.links.held[b, i, n, PK_THETA])
+            if held is not None:  # at the theta vessel i received from the virtual leader
+                x0, y0, psi0, _, _, _ = path_eval(path, held[i, n, PK_THETA])
             ex += a0[i] * (xi - x0 - base[i, 0] * a)
             ey += a0[i] * (yi - y0 - base[i, 1] * a)
             ep += a0[i] * wrap(pi_ - psi0 - base[i, 2] * a)
@@ -138,17 +148,25 @@ def control_law(b, st, task, law, net):
     (eq. 25) and theta are the received ones when `net` is given (see `formation_errors`).
     """
     formation_errors(b, st, task, net)
-    eta_m, adj, a0, base, cs = st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b]
-    q, nu_c, tau = st.q[b], st.nu_c[b], st.tau_ref[b]
-    u_s = task.u_s[b]
-    gains, pnom = law.gains, law.plant_nominal
+    if net is None:
+        law_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b], st.gain_scale[b], task.scale_fn[b],
+                  task.path[b], st.t[b], st.theta[b], task.u_s[b], st.ctrl_init[b], law.gains, law.plant_nominal, None,
+                  st.q[b], st.nu_c[b], st.tau_ref[b])
+    else:
+        law_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b], st.gain_scale[b], task.scale_fn[b],
+                  task.path[b], st.t[b], st.theta[b], task.u_s[b], st.ctrl_init[b], law.gains, law.plant_nominal,
+                  net.links.held[b], st.q[b], st.nu_c[b], st.tau_ref[b])
+
+
+@njit(cache=True)
+def law_terms(eta_m, adj, a0, base, cs, gs, scale_fn, path, t, theta, u_s, ctrl_init, gains, pnom, held, q, nu_c, tau):
+    """The worker of `control_law` after the errors q: nu_c (eqs. 25-26) and tau (eq. 29) of one fleet's arrays."""
     k1u, k1v, k1r, delta1 = gains[G_K1], gains[G_K1 + 1], gains[G_K1 + 2], gains[G_DELTA1]
     k2u, k2v, k2r, delta2 = gains[G_K2], gains[G_K2 + 1], gains[G_K2 + 2], gains[G_DELTA2]
     n = eta_m.shape[0]
-    _, adot = formation_scale(task.scale_fn[b], st.t[b])
-    _, _, _, xt, yt, _pt = path_eval(task.path[b], st.theta[b])
+    _, adot = formation_scale(scale_fn, t)
+    _, _, _, xt, yt, _pt = path_eval(path, theta)
     m11, m22, m23, m32, m33 = pnom[P_M11], pnom[P_M22], pnom[P_M23], pnom[P_M32], pnom[P_M33]
-    gs = st.gain_scale[b]
     for i in range(n):
         c = math.cos(eta_m[i, 2])
         s = math.sin(eta_m[i, 2])
@@ -163,10 +181,9 @@ def control_law(b, st, task, law, net):
                 continue
             a_s += adj[i, j]
             pj, uj, vj, rj = eta_m[j, 2], cs[j, NU_HAT], cs[j, NU_HAT + 1], cs[j, NU_HAT + 2]
-            if net is not None:  # what vessel i received from j
-                h = net.links.held
-                pj = h[b, i, j, PK_POSE + 2]
-                uj, vj, rj = h[b, i, j, PK_NU_HAT], h[b, i, j, PK_NU_HAT + 1], h[b, i, j, PK_NU_HAT + 2]
+            if held is not None:  # what vessel i received from j
+                pj = held[i, j, PK_POSE + 2]
+                uj, vj, rj = held[i, j, PK_NU_HAT], held[i, j, PK_NU_HAT + 1], held[i, j, PK_NU_HAT + 2]
             cj = math.cos(pj)
             sj = math.sin(pj)
             ux, uy = to_earth(cj, sj, uj, vj)  # R_j nu_hat_j
@@ -174,8 +191,8 @@ def control_law(b, st, task, law, net):
             sy += adj[i, j] * (uy + (base[i, 1] - base[j, 1]) * adot)
             sp += adj[i, j] * (rj + (base[i, 2] - base[j, 2]) * adot)
         if a0[i] != 0.0:  # leader terms: eta_0^theta u_s and eta_0d_dot = 0
-            if net is not None:
-                _, _, _, xt, yt, _pt = path_eval(task.path[b], net.links.held[b, i, n, PK_THETA])
+            if held is not None:
+                _, _, _, xt, yt, _pt = path_eval(path, held[i, n, PK_THETA])
             sx += a0[i] * (xt * u_s + base[i, 0] * adot)
             sy += a0[i] * (yt * u_s + base[i, 1] * adot)
             sp += a0[i] * (_pt * u_s + base[i, 2] * adot)
@@ -185,7 +202,7 @@ def control_law(b, st, task, law, net):
         nu_c[i, 0] = (-g1 * k1u * q[i, 0] / nq + c * sx + s * sy) / a_s  # eq. (25)
         nu_c[i, 1] = (-g1 * k1v * q[i, 1] / nq - s * sx + c * sy) / a_s
         nu_c[i, 2] = (-g1 * k1r * q[i, 2] / nq + sp) / a_s
-        if not st.ctrl_init[b]:
+        if not ctrl_init:
             for d in range(3):
                 cs[i, NUC_HAT + d] = nu_c[i, d]
                 cs[i, NUCD_HAT + d] = 0.0
@@ -209,12 +226,15 @@ def control_update(b, st, law, dt):
     Driven by the measured poses st.eta_m[b], the *applied* forces st.tau[b] and the
     virtual control st.nu_c[b] of this instant; updates st.ctrl[b] in place.
     """
-    eta_m, tau, nu_c, cs = st.eta_m[b], st.tau[b], st.nu_c[b], st.ctrl[b]
-    gains, pnom = law.gains, law.plant_nominal
+    observer_td_step(st.eta_m[b], st.tau[b], st.nu_c[b], st.gain_scale[b], law.gains, law.plant_nominal, dt, st.ctrl[b])
+
+
+@njit(cache=True)
+def observer_td_step(eta_m, tau, nu_c, gs, gains, pnom, dt, cs):
+    """The worker of `control_update` on one fleet's arrays: advances the controller states cs (N, CTRL_LEN)."""
     w0 = gains[G_OMEGA]
     gam = gains[G_GAMMA]
     k1, k2, rho1, rho2 = gains[G_TD_K1], gains[G_TD_K2], gains[G_RHO1], gains[G_RHO2]
-    gs = st.gain_scale[b]
     for i in range(eta_m.shape[0]):
         w = w0 * gs[i, GS_OMEGA]  # scheduled bandwidth (factor 1: the base omega)
         c = math.cos(eta_m[i, 2])

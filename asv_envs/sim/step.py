@@ -27,7 +27,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import control_law, control_update, formation_errors, path_update
+from ..control.law import error_terms, formation_errors, law_terms, observer_td_step, path_speed
 from ..core.actuation import actuate_force, effort_figures
 from ..core.plant import measure, plant_step
 from ..core.comm import comm_step
@@ -79,44 +79,65 @@ def links_and_faults(b, k, t, st, task, net):
     comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])
 
 
-@njit(cache=True, inline="always")
-def faulty_actuators(b, st, net):
-    """Stage 2b: the force each vessel's actuators deliver (effectiveness, stuck DOFs; lost vessels 0)."""
-    for i in range(st.tau.shape[1]):
+@njit(cache=True)
+def faulty_actuators(b, tau, tau_plant, net):
+    """Stage 2b: the force each vessel's actuators deliver (effectiveness, stuck DOFs; lost vessels 0).
+
+    tau, tau_plant: fleet b's (N, 3) commanded and delivered forces [N, N, N m].
+    """
+    for i in range(tau.shape[0]):
         for d in range(3):
-            st.tau_plant[b, i, d] = st.tau[b, i, d]
+            tau_plant[i, d] = tau[i, d]
             if net is not None:
-                st.tau_plant[b, i, d] = 0.0 if net.faults.lost[b, i] else actuated(net.faults, b, i, d, st.tau[b, i, d])
+                tau_plant[i, d] = 0.0 if net.faults.lost[b, i] else actuated(net.faults, b, i, d, tau[i, d])
+
+
+@njit(cache=True)
+def received(b, net):
+    """Fleet b's held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`, or None (the perfect exchange)."""
+    if net is None:
+        return None
+    return net.links.held[b]
 
 
 @njit(cache=True)
 def advance_fleet(b, cfg, inp, st, task, law, net):
-    """Advance fleet b by one agent step (cfg.n_inner control steps of cfg.dt)."""
+    """Advance fleet b by one agent step (cfg.n_inner control steps of cfg.dt).
+
+    The stages call their workers on fleet b's arrays, taken once here: an inlined stage
+    that received the bundles would make numba count references to every array in them
+    at every call (about 4 ns per array, 1 us per control step of a fleet).
+    """
     stats = st.stats[b]
     reset_safety(stats)
     for i in range(stats.shape[0]):
         stats[i, ST_EFFORT] = 0.0
         stats[i, ST_SATURATION] = 0.0
+    eta, eta_m, z1, q, nu_c, ctrl, gs = st.eta[b], st.eta_m[b], st.z1[b], st.q[b], st.nu_c[b], st.ctrl[b], st.gain_scale[b]
+    adj, a0, base, obst, radii = task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b]
+    scale_fn, path, u_s = task.scale_fn[b], task.path[b], task.u_s[b]
+    held = received(b, net)
     for k in range(cfg.n_inner):
         t = st.t[b]
         # 0. faults and links
         if net is not None:
             links_and_faults(b, k, t, st, task, net)
-        # 1. law at the control instant, from measured and received values
+        # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref
+        error_terms(eta_m, adj, a0, base, obst, radii, scale_fn, path, t, st.theta[b], held, z1, q)
         if cfg.residual:
-            control_law(b, st, task, law, net)
-        else:
-            formation_errors(b, st, task, net)
+            law_terms(eta_m, adj, a0, base, ctrl, gs, scale_fn, path, t, st.theta[b], u_s, st.ctrl_init[b], law.gains,
+                      law.plant_nominal, held, q, nu_c, st.tau_ref[b])
         # 2. actuate
         actuate_force(inp.action[b], st.tau_ref[b], cfg.residual, inp.residual_scale, task.action_scale[b],
                       task.limits[b], st.tau[b])
-        faulty_actuators(b, st, net)
+        faulty_actuators(b, st.tau[b], st.tau_plant[b], net)
         # 3. observer and TD with the force the law applied
         if cfg.residual:
-            control_update(b, st, law, cfg.dt)
+            observer_td_step(eta_m, st.tau[b], nu_c, gs, law.gains, law.plant_nominal, cfg.dt, ctrl)
             st.ctrl_init[b] = True
         # 4. path update law, eq. (27)
-        path_update(b, st, task, net, cfg.dt)
+        st.theta[b], st.vartheta[b] = path_speed(eta_m, q, a0, path, task.path_gains[b], u_s, st.theta[b],
+                                                 st.vartheta[b], cfg.dt)
         # 5. plant
         bad = plant_step(b, st, task, net, t, cfg.dt)
         effort_figures(st.tau[b], task.action_scale[b], task.limits[b], cfg.n_inner, stats, ST_EFFORT, ST_SATURATION)
@@ -127,7 +148,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
         # 6. measure
         measure(b, k, st, task, net, inp.noise)
         # 7. safety figures on the true state
-        accumulate_safety(st.eta[b], task.adj[b], task.obstacles[b], stats)
+        accumulate_safety(eta, adj, obst, stats)
     formation_targets(b, st, task)
 
 

@@ -155,7 +155,7 @@ def sort_nearest(dist, order, m):
         order[u], order[best] = order[best], order[u]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def observe_fleet(b, st, task, net, dt, lay, out):
     """Observations of fleet b into out[b] (N, D), from measured and received values only.
 
@@ -164,21 +164,33 @@ def observe_fleet(b, st, task, net, dt, lay, out):
     block uses the received theta; vessels that are only sensed (within the detection
     radius) keep their measured poses. A lost vessel's own observation is all zeros.
     """
-    eta_m, eta_prev, z1, adj, a0, base, obst = (st.eta_m[b], st.eta_prev[b], st.z1[b], task.adj[b], task.a0[b],
-                                                task.offsets[b], task.obstacles[b])
+    if net is None:
+        observe_terms(st.eta_m[b], st.eta_prev[b], st.z1[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b],
+                      task.scale_fn[b], task.path[b], st.t[b], st.theta[b], task.radii[b, R_DETECTION],
+                      task.action_scale[b], st.ctrl[b], st.tau_ref[b], st.q[b], None, None, None, dt, lay, out[b])
+    else:
+        observe_terms(st.eta_m[b], st.eta_prev[b], st.z1[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b],
+                      task.scale_fn[b], task.path[b], st.t[b], st.theta[b], task.radii[b, R_DETECTION],
+                      task.action_scale[b], st.ctrl[b], st.tau_ref[b], st.q[b], net.faults.lost[b], net.links.held[b],
+                      net.links.age[b], dt, lay, out[b])
+
+
+@njit(cache=True)
+def observe_terms(eta_m, eta_prev, z1, adj, a0, base, obst, scale_fn, path, t, theta, det, scale, ctrl, tau_ref, q,
+                  lost, held, age, dt, lay, out):
+    """The worker of `observe_fleet` on one fleet's arrays into out (N, D); lost, held, age None (perfect) or
+    the fleet's (N,) lost flags, (N, N + 1, PACKET_LEN) held packets and (N, N + 1) ages."""
     n = eta_m.shape[0]
-    a, adot = formation_scale(task.scale_fn[b], st.t[b])
-    x0, y0, psi0, xt, yt, _ = path_eval(task.path[b], st.theta[b])
-    det = task.radii[b, R_DETECTION]
-    scale = task.action_scale[b]
+    a, adot = formation_scale(scale_fn, t)
+    x0, y0, psi0, xt, yt, _ = path_eval(path, theta)
     dist = np.empty(max(n, obst.shape[0]))
     order = np.empty(max(n, obst.shape[0]), dtype=np.int64)
     rel = np.empty((n, 3))  # what vessel i knows of each other vessel j (received or sensed)
     for i in range(n):
-        o = out[b, i]
+        o = out[i]
         o[:] = 0.0
-        if net is not None:
-            if net.faults.lost[b, i]:
+        if lost is not None:
+            if lost[i]:
                 continue
         xi, yi, psii = eta_m[i, 0], eta_m[i, 1], eta_m[i, 2]
         c = math.cos(psii)
@@ -196,8 +208,8 @@ def observe_fleet(b, st, task, net, dt, lay, out):
         o[S_POSE_RATE + 1] = py / dt / RATE_SCALE
         o[S_POSE_RATE + 2] = wrap(psii - eta_prev[i, 2]) / dt
         if a0[i] != 0.0:
-            if net is not None:  # the path at the theta this vessel received
-                x0, y0, psi0, xt, yt, _ = path_eval(task.path[b], net.links.held[b, i, n, PK_THETA])
+            if held is not None:  # the path at the theta this vessel received
+                x0, y0, psi0, xt, yt, _ = path_eval(path, held[i, n, PK_THETA])
             tn = math.hypot(xt, yt)
             g = lay.leader
             gx, gy = to_body(c, s, x0 + base[i, 0] * a - xi, y0 + base[i, 1] * a - yi)
@@ -214,10 +226,9 @@ def observe_fleet(b, st, task, net, dt, lay, out):
             if j == i:
                 continue
             rel[j, 0], rel[j, 1], rel[j, 2] = eta_m[j, 0], eta_m[j, 1], eta_m[j, 2]
-            if net is not None:
+            if held is not None:
                 if adj[i, j] != 0.0:
-                    h = net.links.held
-                    rel[j, 0], rel[j, 1], rel[j, 2] = h[b, i, j, PK_POSE], h[b, i, j, PK_POSE + 1], h[b, i, j, PK_POSE + 2]
+                    rel[j, 0], rel[j, 1], rel[j, 2] = held[i, j, PK_POSE], held[i, j, PK_POSE + 1], held[i, j, PK_POSE + 2]
             dd = math.hypot(rel[j, 0] - xi, rel[j, 1] - yi)
             if adj[i, j] != 0.0 or dd < det:
                 dist[m] = dd
@@ -238,13 +249,13 @@ def observe_fleet(b, st, task, net, dt, lay, out):
             o[off + O_COS] = math.cos(dp)
             o[off + O_DESIRED] = ox / POS_SCALE
             o[off + O_DESIRED + 1] = oy / POS_SCALE
-            if net is not None:
+            if age is not None:
                 if lay.links >= 0 and adj[i, j] != 0.0:
-                    o[lay.links + u] = net.links.age[b, i, j] / AGE_SCALE
+                    o[lay.links + u] = age[i, j] / AGE_SCALE
             off += O_WIDTH
-        if net is not None:
+        if age is not None:
             if lay.links >= 0 and a0[i] != 0.0:
-                o[lay.links + lay.n_others] = net.links.age[b, i, n] / AGE_SCALE
+                o[lay.links + lay.n_others] = age[i, n] / AGE_SCALE
         # obstacles within detection range, nearest first
         m = 0
         for k in range(obst.shape[0]):
@@ -267,9 +278,9 @@ def observe_fleet(b, st, task, net, dt, lay, out):
         if lay.reference >= 0:
             off = lay.reference
             for d in range(3):
-                o[off + R_NU_HAT + d] = st.ctrl[b, i, NU_HAT + d] / RATE_SCALE
-                o[off + R_ZETA_HAT + d] = st.ctrl[b, i, ZETA_HAT + d] / RATE_SCALE
-                o[off + R_TAU_REF + d] = st.tau_ref[b, i, d] / scale[d]
-                o[off + R_Q + d] = st.q[b, i, d] / POS_SCALE * 2.0  # m / 5
+                o[off + R_NU_HAT + d] = ctrl[i, NU_HAT + d] / RATE_SCALE
+                o[off + R_ZETA_HAT + d] = ctrl[i, ZETA_HAT + d] / RATE_SCALE
+                o[off + R_TAU_REF + d] = tau_ref[i, d] / scale[d]
+                o[off + R_Q + d] = q[i, d] / POS_SCALE * 2.0  # m / 5
         for f in range(o.shape[0]):
             o[f] = min(max(o[f], -OBS_CLIP), OBS_CLIP)
