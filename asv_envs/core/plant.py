@@ -21,13 +21,22 @@ def plant_step(b, st, task, net, t, dt):
     a current step (faults) when `net` is given, plus each vessel's slowly varying force
     st.bias[b, i]; the plant uses the true (possibly mismatched) parameters task.plant[b, i].
     """
+    if net is None:
+        return plant_fleet(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], task.dist_kind[b],
+                           task.dist_scale[b], None, t, dt)
+    return plant_fleet(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], task.dist_kind[b],
+                       task.dist_scale[b], net.faults.current[b], t, dt)
+
+
+@njit(cache=True)
+def plant_fleet(eta, nu, tau, bias, plant, dist_kind, dist_scale, current, t, dt):
+    """The worker of `plant_step` on one fleet's arrays; current (3,) (faults) or None. True if it diverged."""
     w0, w1, w2 = 0.0, 0.0, 0.0
-    if task.dist_kind[b] == DIST_SINUSOID:
-        w0, w1, w2 = sinusoid_force(t, task.dist_scale[b])
-    if net is not None:
-        cur = net.faults.current[b]
-        w0, w1, w2 = w0 + cur[0], w1 + cur[1], w2 + cur[2]
-    return rk4_fleet(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], w0, w1, w2, dt)
+    if dist_kind == DIST_SINUSOID:
+        w0, w1, w2 = sinusoid_force(t, dist_scale)
+    if current is not None:
+        w0, w1, w2 = w0 + current[0], w1 + current[1], w2 + current[2]
+    return rk4_fleet(eta, nu, tau, bias, plant, w0, w1, w2, dt)
 
 
 @njit(cache=True)
@@ -55,23 +64,35 @@ def measure(b, k, st, task, net, noise):
     With faults (`net` given): a vessel in sensor dropout keeps its last measurement (a GNSS
     outage), an outlier adds its offset.
     """
-    st.meas_count[b] += 1
-    if st.meas_count[b] >= task.meas_every[b]:
-        st.meas_count[b] = 0
-        if net is None:
-            sample_poses(st.eta[b], st.eta_m[b], noise, k, b)
-            return
-        has_noise = noise.shape[0] > 0
-        eta, eta_m = st.eta[b], st.eta_m[b]
-        for i in range(eta.shape[0]):
-            if net is not None:
-                if net.faults.sensor_dropout[b, i]:
-                    continue
-            for d in range(3):
-                eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
-            if net is not None:
-                for d in range(3):
-                    eta_m[i, d] += net.faults.outlier[b, i, d]
+    if net is None:
+        st.meas_count[b] = measure_fleet(st.eta[b], st.eta_m[b], noise, k, b, st.meas_count[b], task.meas_every[b],
+                                         None, None)
+    else:
+        st.meas_count[b] = measure_fleet(st.eta[b], st.eta_m[b], noise, k, b, st.meas_count[b], task.meas_every[b],
+                                         net.faults.sensor_dropout[b], net.faults.outlier[b])
+
+
+@njit(cache=True)
+def measure_fleet(eta, eta_m, noise, k, b, count, every, dropout, outlier):
+    """The worker of `measure` on fleet b's arrays; dropout (N,), outlier (N, 3) (faults) or None.
+
+    Returns the new count of control steps since the last measurement.
+    """
+    count += 1
+    if count < every:
+        return count
+    if dropout is None:
+        sample_poses(eta, eta_m, noise, k, b)
+        return 0
+    has_noise = noise.shape[0] > 0
+    for i in range(eta.shape[0]):
+        if dropout[i]:
+            continue
+        for d in range(3):
+            eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
+        for d in range(3):
+            eta_m[i, d] += outlier[i, d]
+    return 0
 
 
 @njit(cache=True)

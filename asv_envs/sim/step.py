@@ -29,7 +29,7 @@ from numba import njit, prange
 
 from ..control.law import error_terms, formation_errors, law_terms, observer_td_step, path_speed
 from ..core.actuation import actuate_force, effort_figures
-from ..core.plant import measure, plant_step
+from ..core.plant import measure_fleet, plant_fleet
 from ..core.comm import comm_step
 from ..core.state import Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
 from ..task.faults import actuated, fault_state_at
@@ -93,11 +93,16 @@ def faulty_actuators(b, tau, tau_plant, net):
 
 
 @njit(cache=True)
-def received(b, net):
-    """Fleet b's held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`, or None (the perfect exchange)."""
+def fleet_net(b, net):
+    """What the stages of fleet b read from links and faults, or four None (the perfect exchange).
+
+    Returns held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`, the current force (3,),
+    sensor dropout flags (N,) and outlier offsets (N, 3) of `asv_envs.task.faults`.
+    """
     if net is None:
-        return None
-    return net.links.held[b]
+        return None, None, None, None
+    f = net.faults
+    return net.links.held[b], f.current[b], f.sensor_dropout[b], f.outlier[b]
 
 
 @njit(cache=True)
@@ -116,7 +121,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
     eta, eta_m, z1, q, nu_c, ctrl, gs = st.eta[b], st.eta_m[b], st.z1[b], st.q[b], st.nu_c[b], st.ctrl[b], st.gain_scale[b]
     adj, a0, base, obst, radii = task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b]
     scale_fn, path, u_s = task.scale_fn[b], task.path[b], task.u_s[b]
-    held = received(b, net)
+    held, current, dropout, outlier = fleet_net(b, net)
     for k in range(cfg.n_inner):
         t = st.t[b]
         # 0. faults and links
@@ -139,14 +144,16 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
         st.theta[b], st.vartheta[b] = path_speed(eta_m, q, a0, path, task.path_gains[b], u_s, st.theta[b],
                                                  st.vartheta[b], cfg.dt)
         # 5. plant
-        bad = plant_step(b, st, task, net, t, cfg.dt)
+        bad = plant_fleet(eta, st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], task.dist_kind[b],
+                          task.dist_scale[b], current, t, cfg.dt)
         effort_figures(st.tau[b], task.action_scale[b], task.limits[b], cfg.n_inner, stats, ST_EFFORT, ST_SATURATION)
         st.t[b] = t + cfg.dt
         if bad:
             st.diverged[b] = True
             return
         # 6. measure
-        measure(b, k, st, task, net, inp.noise)
+        st.meas_count[b] = measure_fleet(eta, eta_m, inp.noise, k, b, st.meas_count[b], task.meas_every[b], dropout,
+                                         outlier)
         # 7. safety figures on the true state
         accumulate_safety(eta, adj, obst, stats)
     formation_targets(b, st, task)
