@@ -31,12 +31,19 @@ def plant_step(b, st, task, net, t, dt):
 @njit(cache=True)
 def plant_fleet(eta, nu, tau, bias, plant, dist_kind, dist_scale, current, t, dt):
     """The worker of `plant_step` on one fleet's arrays; current (3,) (faults) or None. True if it diverged."""
+    w0, w1, w2 = plant_force(t, dist_kind, dist_scale, current)
+    return rk4_fleet(eta, nu, tau, bias, plant, w0, w1, w2, dt)
+
+
+@njit(cache=True)
+def plant_force(t, dist_kind, dist_scale, current):
+    """w at t [N, N, N m], the same for every vessel: the scenario's disturbance plus a current step (or None)."""
     w0, w1, w2 = 0.0, 0.0, 0.0
     if dist_kind == DIST_SINUSOID:
         w0, w1, w2 = sinusoid_force(t, dist_scale)
     if current is not None:
         w0, w1, w2 = w0 + current[0], w1 + current[1], w2 + current[2]
-    return rk4_fleet(eta, nu, tau, bias, plant, w0, w1, w2, dt)
+    return w0, w1, w2
 
 
 @njit(cache=True)
@@ -81,24 +88,14 @@ def measure_fleet(eta, eta_m, noise, k, b, count, every, dropout, outlier):
     count += 1
     if count < every:
         return count
-    if dropout is None:
-        sample_poses(eta, eta_m, noise, k, b)
-        return 0
     has_noise = noise.shape[0] > 0
     for i in range(eta.shape[0]):
-        if dropout[i]:
-            continue
+        if dropout is not None:
+            if dropout[i]:
+                continue
         for d in range(3):
             eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
-        for d in range(3):
-            eta_m[i, d] += outlier[i, d]
+        if outlier is not None:
+            for d in range(3):
+                eta_m[i, d] += outlier[i, d]
     return 0
-
-
-@njit(cache=True)
-def sample_poses(eta, eta_m, noise, k, b):
-    """eta_m = eta + noise[k, b] (or + 0 without noise): one fleet's new measurement."""
-    has_noise = noise.shape[0] > 0
-    for i in range(eta.shape[0]):
-        for d in range(3):
-            eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)

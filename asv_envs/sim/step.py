@@ -29,7 +29,7 @@ from numba import njit, prange
 
 from ..control.law import error_terms, formation_errors, law_terms, observer_td_step, path_speed
 from ..core.actuation import actuate_force, effort_figures
-from ..core.plant import measure_fleet, plant_fleet
+from ..core.plant import measure_fleet, plant_force, rk4_fleet
 from ..core.comm import comm_step
 from ..core.state import Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
 from ..task.faults import actuated, fault_state_at
@@ -120,7 +120,9 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
         stats[i, ST_SATURATION] = 0.0
     eta, eta_m, z1, q, nu_c, ctrl, gs = st.eta[b], st.eta_m[b], st.z1[b], st.q[b], st.nu_c[b], st.ctrl[b], st.gain_scale[b]
     adj, a0, base, obst, radii = task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b]
-    scale_fn, path, u_s = task.scale_fn[b], task.path[b], task.u_s[b]
+    scale_fn, path, u_s, path_gains, plant = task.scale_fn[b], task.path[b], task.u_s[b], task.path_gains[b], task.plant[b]
+    nu, tau, tau_ref, tau_plant, bias = st.nu[b], st.tau[b], st.tau_ref[b], st.tau_plant[b], st.bias[b]
+    gains, pnom, dt, scale, limits = law.gains, law.plant_nominal, cfg.dt, task.action_scale[b], task.limits[b]
     held, current, dropout, outlier = fleet_net(b, net)
     for k in range(cfg.n_inner):
         t = st.t[b]
@@ -130,24 +132,23 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
         # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref
         error_terms(eta_m, adj, a0, base, obst, radii, scale_fn, path, t, st.theta[b], held, z1, q)
         if cfg.residual:
-            law_terms(eta_m, adj, a0, base, ctrl, gs, scale_fn, path, t, st.theta[b], u_s, st.ctrl_init[b], law.gains,
-                      law.plant_nominal, held, q, nu_c, st.tau_ref[b])
+            law_terms(eta_m, adj, a0, base, ctrl, gs, scale_fn, path, t, st.theta[b], u_s, st.ctrl_init[b], gains, pnom,
+                      held, q, nu_c, tau_ref)
         # 2. actuate
         actuate_force(inp.action[b], st.tau_ref[b], cfg.residual, inp.residual_scale, task.action_scale[b],
                       task.limits[b], st.tau[b])
-        faulty_actuators(b, st.tau[b], st.tau_plant[b], net)
+        faulty_actuators(b, tau, tau_plant, net)
         # 3. observer and TD with the force the law applied
         if cfg.residual:
-            observer_td_step(eta_m, st.tau[b], nu_c, gs, law.gains, law.plant_nominal, cfg.dt, ctrl)
+            observer_td_step(eta_m, tau, nu_c, gs, gains, pnom, dt, ctrl)
             st.ctrl_init[b] = True
         # 4. path update law, eq. (27)
-        st.theta[b], st.vartheta[b] = path_speed(eta_m, q, a0, path, task.path_gains[b], u_s, st.theta[b],
-                                                 st.vartheta[b], cfg.dt)
+        st.theta[b], st.vartheta[b] = path_speed(eta_m, q, a0, path, path_gains, u_s, st.theta[b], st.vartheta[b], dt)
         # 5. plant
-        bad = plant_fleet(eta, st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], task.dist_kind[b],
-                          task.dist_scale[b], current, t, cfg.dt)
-        effort_figures(st.tau[b], task.action_scale[b], task.limits[b], cfg.n_inner, stats, ST_EFFORT, ST_SATURATION)
-        st.t[b] = t + cfg.dt
+        w0, w1, w2 = plant_force(t, task.dist_kind[b], task.dist_scale[b], current)
+        bad = rk4_fleet(eta, nu, tau_plant, bias, plant, w0, w1, w2, dt)
+        effort_figures(tau, scale, limits, cfg.n_inner, stats, ST_EFFORT, ST_SATURATION)
+        st.t[b] = t + dt
         if bad:
             st.diverged[b] = True
             return
