@@ -24,12 +24,12 @@ from ..control.law import control_law
 from ..control.params import ControlParams
 from ..core.disturbances import gauss_markov_step
 from ..core.dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS
-from ..core.state import (DIST_KINDS, ETA_HAT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR,
+from ..core.state import (DIST_KINDS, ETA_HAT, N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR,
                           ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, zero_state)
 from ..task.guidance import PATH_LEN, SCALE_LEN
 from ..task.observation import OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
-from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, weight_vector
-from ..task.safety import accumulate_safety, reset_safety, safety_figures
+from ..task.reward import REWARD_TERMS, RewardWeights, reward_out, truth_figures, weight_vector
+from ..task.safety import accumulate_safety, reset_safety
 from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
 from ..core.state import PACKET_LEN, PK_POSE, Net
@@ -434,9 +434,8 @@ class FleetSim:
         """Ground truth of fleet b for evaluation (never part of observations)."""
         st = self.state
         stats = st.stats[b]
-        fig = safety_figures(st.eta[b], self.task.adj[b], self.task.obstacles[b])
-        err = np.empty(self.N)
-        formation_error(st.eta[b], st.eta_des[b], err)
+        now, err = np.zeros((self.N, N_STATS)), np.empty(self.N)  # the safety figures at the current poses
+        self._call(truth_figures, (st.eta[b], st.eta_des[b], self.task.adj[b], self.task.obstacles[b], now, err))
         return {
             "t": float(st.t[b]),
             "theta": float(st.theta[b]),
@@ -446,12 +445,12 @@ class FleetSim:
             "eta_meas": st.eta_m[b].copy(),
             "eta_des": st.eta_des[b].copy(),
             "formation_error": err,
-            "closest_vessel": fig["min_pair"],
+            "closest_vessel": float(now[:, ST_MIN_PAIR].min()),
             "closest_obstacle": float(stats[:, ST_MIN_CLEARANCE].min()) if len(self.scenarios[b].obstacles) else math.inf,
-            "longest_edge": fig["max_edge"],
-            "closest_vessel_each": fig["closest_vessel"],
-            "longest_edge_each": fig["longest_edge"],
-            "closest_obstacle_each": fig["closest_obstacle"],
+            "longest_edge": float(now[:, ST_MAX_EDGE].max()),
+            "closest_vessel_each": now[:, ST_MIN_PAIR].copy(),
+            "longest_edge_each": now[:, ST_MAX_EDGE].copy(),
+            "closest_obstacle_each": now[:, ST_MIN_CLEARANCE].copy(),
             "min_pair_step": stats[:, ST_MIN_PAIR].copy(),
             "min_obstacle_clearance_step": stats[:, ST_MIN_CLEARANCE].copy(),
             "max_edge_step": stats[:, ST_MAX_EDGE].copy(),

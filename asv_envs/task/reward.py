@@ -11,7 +11,7 @@ from numba import njit
 
 from .. import _validate as V
 from ..core.state import R_BAR_M, R_COLLISION, ST_EFFORT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
-from .safety import broken_edges
+from .safety import accumulate_safety, broken_edges, reset_safety
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +79,18 @@ def formation_error(eta, eta_des, out):
         dx = eta[i, 0] - eta_des[i, 0]
         dy = eta[i, 1] - eta_des[i, 1]
         out[i] = math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def truth_figures(eta, eta_des, adj, obst, stats, err):
+    """One fleet's ground-truth figures at poses eta (N, 3), for its info, in one compiled call.
+
+    stats (N, N_STATS): the safety figures of eta alone (`accumulate_safety` from the start
+    values of `reset_safety`); err (N,): each vessel's `formation_error` to eta_des [m].
+    """
+    reset_safety(stats)
+    accumulate_safety(eta, adj, obst, stats)
+    formation_error(eta, eta_des, err)
 
 
 @njit(cache=True)
