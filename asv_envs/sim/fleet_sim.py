@@ -35,7 +35,7 @@ from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
 from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
-from .step import Post, finish, observe_all, refresh_errors, step_parallel, step_serial
+from .step import Post, finish, observe_all, refresh_errors, start_state, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
 
@@ -206,6 +206,7 @@ class FleetSim:
         self._entry = {}  # kernel -> compiled entry point (see _call)
         self._rs = self.residual_scale if self.residual else np.ones(3)
         self._zero_action = z((B, N, 3))
+        self._start = start_state(self.state)  # scratch: the state at the start of a step (restored on divergence)
 
     # -- scenario and reset ---------------------------------------------------------
     def set_scenario(self, b: int, sc: Scenario):
@@ -359,9 +360,7 @@ class FleetSim:
         a = self.check_action(action)
         active = ~self.done if active is None else np.asarray(active, dtype=bool)
         st = self.state
-        snapshot = {k: getattr(st, k).copy() for k in ("eta", "nu", "t", "theta", "vartheta", "ctrl")}
         st.eta_prev[:] = st.eta_m
-        theta0 = st.theta.copy()
         g = np.flatnonzero(self._gm_on & active)
         if len(g):
             st.bias[g] = self._gm_mean[g, None] + gauss_markov_step(
@@ -381,12 +380,13 @@ class FleetSim:
         if self._w_src is not w:
             self._w_src = w
             self._w = weight_vector(w)
-        post = Post(self._lay, self.dt, self.obs, theta0, inp.active, self._w, self._out, self.done)
+        start = self._start  # the kernel copies the starting state here first (save_start)
+        post = Post(self._lay, self.dt, self.obs, start.theta, inp.active, self._w, self._out, self.done, start)
         args = (self._cfg, inp, st, self.task, self.law, self.net, post)
         self._call(step_parallel if self.parallel else step_serial, args)  # advance, observe, reward: one call
         div = st.diverged & active
         if div.any():  # keep the last finite state (the start of the step) so observations stay finite
-            for k, v in snapshot.items():
+            for k, v in start._asdict().items():
                 getattr(st, k)[div] = v[div]
             st.eta_m[div] = st.eta_prev[div]
             st.stats[div] = np.nan_to_num(st.stats[div], nan=0.0, posinf=1e3, neginf=-1e3)

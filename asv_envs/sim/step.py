@@ -200,17 +200,46 @@ def refresh_errors(fleets, st, task, net):
         formation_targets(b, st, task)
 
 
+class StartState(NamedTuple):
+    """Scratch copies of the FleetState arrays at the start of an agent step (`save_start`): restored
+    where a fleet diverges, so its observations stay finite; theta also gives the path term's speed."""
+
+    eta: np.ndarray  # (B, N, 3)
+    nu: np.ndarray  # (B, N, 3)
+    t: np.ndarray  # (B,)
+    theta: np.ndarray  # (B,)
+    vartheta: np.ndarray  # (B,)
+    ctrl: np.ndarray  # (B, N, CTRL_LEN)
+
+
+def start_state(st) -> StartState:
+    """A StartState shaped like FleetState st."""
+    return StartState(*(np.empty_like(getattr(st, k)) for k in StartState._fields))
+
+
+@njit(cache=True)
+def save_start(st, start):
+    """Copy the state every fleet starts the agent step from into the scratch `start`."""
+    start.eta[:] = st.eta
+    start.nu[:] = st.nu
+    start.t[:] = st.t
+    start.theta[:] = st.theta
+    start.vartheta[:] = st.vartheta
+    start.ctrl[:] = st.ctrl
+
+
 class Post(NamedTuple):
     """What the step kernel computes after advancing: observations and rewards (see `finish`)."""
 
     lay: tuple  # ObsLayout of the observation kernel
     agent_dt: float  # agent step [s]
     obs: np.ndarray  # (B, N, D) observations, written
-    theta0: np.ndarray  # (B,) theta at the start of the agent step
+    theta0: np.ndarray  # (B,) theta at the start of the agent step (start.theta, written by save_start)
     active: np.ndarray  # (B,) bool fleets that advanced
     weights: np.ndarray  # reward weights in REWARD_TERMS order
     out: tuple  # RewardOut, written
     done: np.ndarray  # (B,) bool, updated
+    start: tuple  # StartState, written before advancing
 
 
 @njit(cache=True)
@@ -230,6 +259,7 @@ def finish(st, task, net, post):
 @njit(cache=True)
 def step_serial(cfg, inp, st, task, law, net, post):
     """One agent step of every active fleet, serially, then observations and rewards: one compiled call."""
+    save_start(st, post.start)
     advance_serial(cfg, inp, st, task, law, net)
     finish(st, task, net, post)
 
@@ -237,5 +267,6 @@ def step_serial(cfg, inp, st, task, law, net, post):
 @njit(cache=True)
 def step_parallel(cfg, inp, st, task, law, net, post):
     """As step_serial, with the fleets spread over numba's threads."""
+    save_start(st, post.start)
     advance_parallel(cfg, inp, st, task, law, net)
     finish(st, task, net, post)
