@@ -413,10 +413,10 @@ class FleetSim:
 
     def _reward_results(self):
         out = self._out
-        terms = {name: out.terms[k].copy() for k, name in enumerate(REWARD_TERMS)}
-        terms["formation_error"] = out.terms[len(REWARD_TERMS)].copy()
-        terms["collision_flag"], terms["obstacle_flag"], terms["broken_edges"] = (out.flags[0].copy(), out.flags[1].copy(),
-                                                                                  out.broken.copy())
+        rows, flags = out.terms.copy(), out.flags.copy()  # one fresh copy each; the terms are its rows
+        terms = {name: rows[k] for k, name in enumerate(REWARD_TERMS)}
+        terms["formation_error"] = rows[len(REWARD_TERMS)]
+        terms["collision_flag"], terms["obstacle_flag"], terms["broken_edges"] = flags[0], flags[1], out.broken.copy()
         return out.reward.copy(), out.terminated.copy(), out.truncated.copy(), terms
 
     def arrays(self) -> dict:
