@@ -28,6 +28,11 @@ def obstacle_clearance(eta, i, obst, k):
     return math.hypot(eta[i, 0] - obst[k, 0], eta[i, 1] - obst[k, 1]) - obst[k, 2]
 
 
+# relative margin of the cheap test in `accumulate_safety`: a pair with dx^2 + dy^2 > m^2 (1 + margin)
+# is farther than m even after the roundings of dx^2 + dy^2, m^2 and hypot (each < 1e-15 relative)
+_SKIP_MARGIN = 1e-9
+
+
 @njit(cache=True)
 def accumulate_safety(eta, adj, obst, stats):
     """Fold the figures of poses eta (N, 3) into the running per-vessel stats (N, N_STATS).
@@ -36,13 +41,23 @@ def accumulate_safety(eta, adj, obst, stats):
     stats[i, ST_MAX_EDGE] max(itself, longest incident graph edge), stats[i,
     ST_MIN_CLEARANCE] min(itself, clearance to the nearest obstacle). obst is (K, 3)
     with radius 0 marking an empty slot.
+
+    The distance of a pair that is neither a graph edge nor able to lower the running
+    minimum (its squared distance beyond the minimum's square with a margin) is not
+    evaluated: the minimum is the same as over every pair, at a fraction of the cost
+    for large fleets (a vessel's nearest neighbour is usually known from the last step).
     """
     n = eta.shape[0]
     for i in range(n):
         for j in range(n):
             if j != i:
+                m = stats[i, ST_MIN_PAIR]
+                dx = eta[i, 0] - eta[j, 0]
+                dy = eta[i, 1] - eta[j, 1]
+                if adj[i, j] == 0.0 and dx * dx + dy * dy > m * m * (1.0 + _SKIP_MARGIN):
+                    continue  # farther than the running minimum, and no edge
                 dd = pair_distance(eta, i, j)
-                stats[i, ST_MIN_PAIR] = min(stats[i, ST_MIN_PAIR], dd)
+                stats[i, ST_MIN_PAIR] = min(m, dd)
                 if adj[i, j] != 0.0:
                     stats[i, ST_MAX_EDGE] = max(stats[i, ST_MAX_EDGE], dd)
         for k in range(obst.shape[0]):
