@@ -28,7 +28,8 @@ from ..core.state import (DIST_KINDS, ETA_HAT, N_STATS, ST_MAX_EDGE, ST_MIN_CLEA
                           ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, zero_state)
 from ..task.guidance import PATH_LEN, SCALE_LEN
 from ..task.observation import OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
-from ..task.reward import REWARD_TERMS, RewardWeights, reward_out, truth_figures, weight_vector
+from ..task import reward as task_reward
+from ..task.reward import REWARD_TERMS, RewardWeights, reward_out, weight_vector
 from ..task.safety import accumulate_safety, reset_safety
 from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
@@ -404,6 +405,8 @@ class FleetSim:
         fn = self._entry.get(kernel)
         if fn is None:
             kernel(*args)
+            if not hasattr(kernel, "overloads"):  # a plain Python function (a test's pure-Python reference)
+                return
             sig = tuple(numba.typeof(a) for a in args)
             ov = kernel.overloads.get(sig)
             if ov is not None:
@@ -435,7 +438,7 @@ class FleetSim:
         st = self.state
         stats = st.stats[b]
         now, err = np.zeros((self.N, N_STATS)), np.empty(self.N)  # the safety figures at the current poses
-        self._call(truth_figures, (st.eta[b], st.eta_des[b], self.task.adj[b], self.task.obstacles[b], now, err))
+        self._call(task_reward.truth_figures, (st.eta[b], st.eta_des[b], self.task.adj[b], self.task.obstacles[b], now, err))
         return {
             "t": float(st.t[b]),
             "theta": float(st.theta[b]),
