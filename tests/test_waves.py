@@ -530,7 +530,8 @@ def test_benchmark_wave_cases_are_two_sea_states_with_their_full_scale_values():
 
     cases = suite.make_suite("default", episodes=1, cases=["waves-moderate", "waves-rough"])
     names = [c.name for c in suite.make_suite("default", episodes=1)]
-    assert names[-2:] == ["waves-moderate", "waves-rough"] and names[:3] == ["nominal", "saturated", "noise"]
+    # appended after the first release's cases: earlier cases keep their place (and their committed results)
+    assert names[14:16] == ["waves-moderate", "waves-rough"] and names[:3] == ["nominal", "saturated", "noise"]
     hs = []
     for c in cases:
         kw, _ = c.episode(c.seeds[0])

@@ -25,16 +25,25 @@ def plant_step(b, st, task, net, t, dt):
     Froude-Krylov plus slowly varying drift of the sea task.waves[b]) at its true pose and time t,
     held over dt like the other forces (the waves' ~1 Hz against a 200 Hz control step).
     """
-    w0, w1, w2 = 0.0, 0.0, 0.0
-    if task.dist_kind[b] == DIST_SINUSOID:
-        w0, w1, w2 = sinusoid_force(t, task.dist_scale[b])
-    if net is not None:
-        cur = net.faults.current[b]
-        w0, w1, w2 = w0 + cur[0], w1 + cur[1], w2 + cur[2]
+    if net is None:
+        w0, w1, w2 = plant_force(t, task.dist_kind[b], task.dist_scale[b], None)
+    else:
+        w0, w1, w2 = plant_force(t, task.dist_kind[b], task.dist_scale[b], net.faults.current[b])
     if task.dist_kind[b] == DIST_WAVES:
         return rk4_fleet_waves(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], w0, w1, w2, dt,
                                task.waves[b], t)
     return rk4_fleet(st.eta[b], st.nu[b], st.tau_plant[b], st.bias[b], task.plant[b], w0, w1, w2, dt)
+
+
+@njit(cache=True)
+def plant_force(t, dist_kind, dist_scale, current):
+    """w at t [N, N, N m], the same for every vessel: the scenario's disturbance plus a current step (or None)."""
+    w0, w1, w2 = 0.0, 0.0, 0.0
+    if dist_kind == DIST_SINUSOID:
+        w0, w1, w2 = sinusoid_force(t, dist_scale)
+    if current is not None:
+        w0, w1, w2 = w0 + current[0], w1 + current[1], w2 + current[2]
+    return w0, w1, w2
 
 
 @njit(cache=True)
@@ -91,29 +100,31 @@ def measure(b, k, st, task, net, noise):
     With faults (`net` given): a vessel in sensor dropout keeps its last measurement (a GNSS
     outage), an outlier adds its offset.
     """
-    st.meas_count[b] += 1
-    if st.meas_count[b] >= task.meas_every[b]:
-        st.meas_count[b] = 0
-        if net is None:
-            sample_poses(st.eta[b], st.eta_m[b], noise, k, b)
-            return
-        has_noise = noise.shape[0] > 0
-        eta, eta_m = st.eta[b], st.eta_m[b]
-        for i in range(eta.shape[0]):
-            if net is not None:
-                if net.faults.sensor_dropout[b, i]:
-                    continue
-            for d in range(3):
-                eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
-            if net is not None:
-                for d in range(3):
-                    eta_m[i, d] += net.faults.outlier[b, i, d]
+    if net is None:
+        st.meas_count[b] = measure_fleet(st.eta[b], st.eta_m[b], noise, k, b, st.meas_count[b], task.meas_every[b],
+                                         None, None)
+    else:
+        st.meas_count[b] = measure_fleet(st.eta[b], st.eta_m[b], noise, k, b, st.meas_count[b], task.meas_every[b],
+                                         net.faults.sensor_dropout[b], net.faults.outlier[b])
 
 
 @njit(cache=True)
-def sample_poses(eta, eta_m, noise, k, b):
-    """eta_m = eta + noise[k, b] (or + 0 without noise): one fleet's new measurement."""
+def measure_fleet(eta, eta_m, noise, k, b, count, every, dropout, outlier):
+    """The worker of `measure` on fleet b's arrays; dropout (N,), outlier (N, 3) (faults) or None.
+
+    Returns the new count of control steps since the last measurement.
+    """
+    count += 1
+    if count < every:
+        return count
     has_noise = noise.shape[0] > 0
     for i in range(eta.shape[0]):
+        if dropout is not None:
+            if dropout[i]:
+                continue
         for d in range(3):
             eta_m[i, d] = eta[i, d] + (noise[k, b, i, d] if has_noise else 0.0)
+        if outlier is not None:
+            for d in range(3):
+                eta_m[i, d] += outlier[i, d]
+    return 0

@@ -26,20 +26,21 @@ from ..control.los import LOSParams, connectivity_scale_cap
 from ..control.params import ControlParams
 from ..core.disturbances import gauss_markov_step
 from ..core.dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS
-from ..core.state import (DIST_KINDS, ETA_HAT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR,
+from ..core.state import (DIST_KINDS, ETA_HAT, N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR,
                           ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, zero_state)
 from ..core.waves import N_HEADER as WAVE_HEADER
 from ..task.guidance import PATH_LEN, SCALE_LEN
 from ..task.observation import GAIN_LOG_SCALE, OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
-from ..task.reward import REWARD_TERMS, RewardWeights, formation_error, reward_out, weight_vector
-from ..task.safety import accumulate_safety, reset_safety, safety_figures
+from ..task import reward as task_reward
+from ..task.reward import REWARD_TERMS, RewardWeights, reward_out, weight_vector
+from ..task.safety import accumulate_safety, reset_safety
 from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
 from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
-from .step import Post, finish, los_law_stage, observe_all, refresh_errors, step_parallel, step_serial
+from .step import Post, finish, los_law_stage, observe_all, refresh_errors, start_state, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
 
@@ -283,6 +284,7 @@ class FleetSim:
         self._entry = {}  # kernel -> compiled entry point (see _call)
         self._rs = self.residual_scale if self.residual else np.ones(3)
         self._zero_action = z((B, N, 3))
+        self._start = start_state(self.state)  # scratch: the state at the start of a step (restored on divergence)
 
     # -- scenario and reset ---------------------------------------------------------
     def set_scenario(self, b: int, sc: Scenario):
@@ -471,9 +473,7 @@ class FleetSim:
         a = self.check_action(action)
         active = ~self.done if active is None else np.asarray(active, dtype=bool)
         st = self.state
-        snapshot = {k: getattr(st, k).copy() for k in ("eta", "nu", "t", "theta", "vartheta", "ctrl", "act_x")}
         st.eta_prev[:] = st.eta_m
-        theta0 = st.theta.copy()
         g = np.flatnonzero(self._gm_on & active)
         if len(g):
             st.bias[g] = self._gm_mean[g, None] + gauss_markov_step(
@@ -498,12 +498,13 @@ class FleetSim:
         if self._w_src is not w:
             self._w_src = w
             self._w = weight_vector(w)
-        post = Post(self._lay, self.dt, self.obs, theta0, inp.active, self._w, self._out, self.done)
+        start = self._start  # the kernel copies the starting state here first (save_start)
+        post = Post(self._lay, self.dt, self.obs, start.theta, inp.active, self._w, self._out, self.done, start)
         args = (self._cfg, inp, st, self.task, self.law, self.net, post)
         self._call(step_parallel if self.parallel else step_serial, args)  # advance, observe, reward: one call
         div = st.diverged & active
         if div.any():  # keep the last finite state (the start of the step) so observations stay finite
-            for k, v in snapshot.items():
+            for k, v in start._asdict().items():
                 getattr(st, k)[div] = v[div]
             st.eta_m[div] = st.eta_prev[div]
             st.stats[div] = np.nan_to_num(st.stats[div], nan=0.0, posinf=1e3, neginf=-1e3)
@@ -522,6 +523,8 @@ class FleetSim:
         fn = self._entry.get(kernel)
         if fn is None:
             kernel(*args)
+            if not hasattr(kernel, "overloads"):  # a plain Python function (a test's pure-Python reference)
+                return
             sig = tuple(numba.typeof(a) for a in args)
             ov = kernel.overloads.get(sig)
             if ov is not None:
@@ -531,10 +534,10 @@ class FleetSim:
 
     def _reward_results(self):
         out = self._out
-        terms = {name: out.terms[k].copy() for k, name in enumerate(REWARD_TERMS)}
-        terms["formation_error"] = out.terms[len(REWARD_TERMS)].copy()
-        terms["collision_flag"], terms["obstacle_flag"], terms["broken_edges"] = (out.flags[0].copy(), out.flags[1].copy(),
-                                                                                  out.broken.copy())
+        rows, flags = out.terms.copy(), out.flags.copy()  # one fresh copy each; the terms are its rows
+        terms = {name: rows[k] for k, name in enumerate(REWARD_TERMS)}
+        terms["formation_error"] = rows[len(REWARD_TERMS)]
+        terms["collision_flag"], terms["obstacle_flag"], terms["broken_edges"] = flags[0], flags[1], out.broken.copy()
         return out.reward.copy(), out.terminated.copy(), out.truncated.copy(), terms
 
     def arrays(self) -> dict:
@@ -552,9 +555,8 @@ class FleetSim:
         """Ground truth of fleet b for evaluation (never part of observations)."""
         st = self.state
         stats = st.stats[b]
-        fig = safety_figures(st.eta[b], self.task.adj[b], self.task.obstacles[b])
-        err = np.empty(self.N)
-        formation_error(st.eta[b], st.eta_des[b], err)
+        now, err = np.zeros((self.N, N_STATS)), np.empty(self.N)  # the safety figures at the current poses
+        self._call(task_reward.truth_figures, (st.eta[b], st.eta_des[b], self.task.adj[b], self.task.obstacles[b], now, err))
         return {
             "t": float(st.t[b]),
             "theta": float(st.theta[b]),
@@ -564,12 +566,12 @@ class FleetSim:
             "eta_meas": st.eta_m[b].copy(),
             "eta_des": st.eta_des[b].copy(),
             "formation_error": err,
-            "closest_vessel": fig["min_pair"],
+            "closest_vessel": float(now[:, ST_MIN_PAIR].min()),
             "closest_obstacle": float(stats[:, ST_MIN_CLEARANCE].min()) if len(self.scenarios[b].obstacles) else math.inf,
-            "longest_edge": fig["max_edge"],
-            "closest_vessel_each": fig["closest_vessel"],
-            "longest_edge_each": fig["longest_edge"],
-            "closest_obstacle_each": fig["closest_obstacle"],
+            "longest_edge": float(now[:, ST_MAX_EDGE].max()),
+            "closest_vessel_each": now[:, ST_MIN_PAIR].copy(),
+            "longest_edge_each": now[:, ST_MAX_EDGE].copy(),
+            "closest_obstacle_each": now[:, ST_MIN_CLEARANCE].copy(),
             "min_pair_step": stats[:, ST_MIN_PAIR].copy(),
             "min_obstacle_clearance_step": stats[:, ST_MIN_CLEARANCE].copy(),
             "max_edge_step": stats[:, ST_MAX_EDGE].copy(),

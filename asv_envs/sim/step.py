@@ -30,12 +30,12 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import control_law, control_update, formation_errors, path_update
+from ..control.law import error_terms, formation_errors, law_terms, observer_td_step, path_speed
 from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
-from ..core.plant import measure, plant_step
+from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
 from ..core.comm import comm_step
-from ..core.state import Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
+from ..core.state import DIST_WAVES, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
 from ..task.observation import observe_fleet
@@ -83,19 +83,35 @@ def links_and_faults(b, k, t, st, task, net):
     comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])
 
 
-@njit(cache=True, inline="always")
-def faulty_actuators(b, st, net):
-    """Stage 2b: the force each vessel's actuators deliver (effectiveness, stuck DOFs; lost vessels 0)."""
-    for i in range(st.tau.shape[1]):
+@njit(cache=True)
+def faulty_actuators(b, tau, tau_plant, net):
+    """Stage 2b: the force each vessel's actuators deliver (effectiveness, stuck DOFs; lost vessels 0).
+
+    tau, tau_plant: fleet b's (N, 3) commanded and delivered forces [N, N, N m].
+    """
+    for i in range(tau.shape[0]):
         for d in range(3):
-            st.tau_plant[b, i, d] = st.tau[b, i, d]
+            tau_plant[i, d] = tau[i, d]
             if net is not None:
-                st.tau_plant[b, i, d] = 0.0 if net.faults.lost[b, i] else actuated(net.faults, b, i, d, st.tau[b, i, d])
+                tau_plant[i, d] = 0.0 if net.faults.lost[b, i] else actuated(net.faults, b, i, d, tau[i, d])
+
+
+@njit(cache=True)
+def fleet_net(b, net):
+    """What the stages of fleet b read from links and faults, or four None (the perfect exchange).
+
+    Returns held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`, the current force (3,),
+    sensor dropout flags (N,) and outlier offsets (N, 3) of `asv_envs.task.faults`.
+    """
+    if net is None:
+        return None, None, None, None
+    f = net.faults
+    return net.links.held[b], f.current[b], f.sensor_dropout[b], f.outlier[b]
 
 
 @njit(cache=True)
 def los_law_stage(b, gains, st, task, law, net):
-    """Stage 1 with reference="los": q for the path update (eq. 27) and the observation, then the
+    """Stage 1 with reference="los", after the errors q (eq. 22; the path update and the observation need them): the
     underactuated LOS law (`asv_envs.control.los`: formation_target_rates, then los_law) into st.tau_ref[b] = [X, 0, N].
 
     The LOS observer (eq. 16) is st.ctrl[b]'s first LOS_STATE_LEN columns (eta_hat, nu_hat, zeta_hat,
@@ -104,7 +120,6 @@ def los_law_stage(b, gains, st, task, law, net):
     """
     if gains is None:
         return
-    formation_errors(b, st, task, net)
     formation_target_rates(task.path[b], st.theta[b], task.u_s[b] - st.vartheta[b], task.scale_fn[b], st.t[b],
                            task.offsets[b], task.scale_cap[b], st.los_targets[b])
     los_law(st.eta_m[b], st.los_targets[b], task.adj[b], task.a0[b], task.obstacles[b], task.radii[b], gains,
@@ -122,50 +137,65 @@ def los_observer_stage(b, gains, st, law, dt):
 
 @njit(cache=True)
 def advance_fleet(b, cfg, inp, st, task, law, net):
-    """Advance fleet b by one agent step (cfg.n_inner control steps of cfg.dt)."""
+    """Advance fleet b by one agent step (cfg.n_inner control steps of cfg.dt).
+
+    The stages call their workers on fleet b's arrays, taken once here: an inlined stage
+    that received the bundles would make numba count references to every array in them
+    at every call (about 4 ns per array, 1 us per control step of a fleet).
+    """
     stats = st.stats[b]
     reset_safety(stats)
     for i in range(stats.shape[0]):
         stats[i, ST_EFFORT] = 0.0
         stats[i, ST_SATURATION] = 0.0
+    eta, eta_m, z1, q, nu_c, ctrl, gs = st.eta[b], st.eta_m[b], st.z1[b], st.q[b], st.nu_c[b], st.ctrl[b], st.gain_scale[b]
+    adj, a0, base, obst, radii = task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b]
+    scale_fn, path, u_s, path_gains, plant = task.scale_fn[b], task.path[b], task.u_s[b], task.path_gains[b], task.plant[b]
+    nu, tau, tau_ref, tau_plant, bias = st.nu[b], st.tau[b], st.tau_ref[b], st.tau_plant[b], st.bias[b]
+    gains, pnom, dt, scale, limits = law.gains, law.plant_nominal, cfg.dt, task.action_scale[b], task.limits[b]
+    held, current, dropout, outlier = fleet_net(b, net)
     for k in range(cfg.n_inner):
         t = st.t[b]
         # 0. faults and links
         if net is not None:
             links_and_faults(b, k, t, st, task, net)
-        # 1. law at the control instant, from measured and received values
+        # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref
+        error_terms(eta_m, adj, a0, base, obst, radii, scale_fn, path, t, st.theta[b], held, z1, q)
         if cfg.residual and cfg.los_gains is not None:  # reference="los" (the paper's law compiles without it)
             los_law_stage(b, cfg.los_gains, st, task, law, net)
         elif cfg.residual:
-            control_law(b, st, task, law, net)
-        else:
-            formation_errors(b, st, task, net)
+            law_terms(eta_m, adj, a0, base, ctrl, gs, scale_fn, path, t, st.theta[b], u_s, st.ctrl_init[b], gains, pnom,
+                      held, q, nu_c, tau_ref)
         # 2. actuate: the force box, or the actuator layer (cfg.act_params; the force box compiles without it)
         if cfg.act_params is None:
-            actuate_force(inp.action[b], st.tau_ref[b], cfg.residual, inp.residual_scale, task.action_scale[b],
-                          task.limits[b], st.tau[b])
+            actuate_force(inp.action[b], tau_ref, cfg.residual, inp.residual_scale, scale, limits, tau)
         else:
             actuate_layer(b, cfg.act_mode, cfg.act_params, cfg.residual, cfg.dt, inp, st, task)
-        faulty_actuators(b, st, net)
+        faulty_actuators(b, tau, tau_plant, net)
         # 3. observer and TD with the force the law applied
         if cfg.residual and cfg.los_gains is not None:
             los_observer_stage(b, cfg.los_gains, st, law, cfg.dt)
         elif cfg.residual:
-            control_update(b, st, law, cfg.dt)
+            observer_td_step(eta_m, tau, nu_c, gs, gains, pnom, dt, ctrl)
             st.ctrl_init[b] = True
         # 4. path update law, eq. (27)
-        path_update(b, st, task, net, cfg.dt)
+        st.theta[b], st.vartheta[b] = path_speed(eta_m, q, a0, path, path_gains, u_s, st.theta[b], st.vartheta[b], dt)
         # 5. plant
-        bad = plant_step(b, st, task, net, t, cfg.dt)
-        effort_figures(st.tau[b], task.action_scale[b], task.limits[b], cfg.n_inner, stats, ST_EFFORT, ST_SATURATION)
-        st.t[b] = t + cfg.dt
+        w0, w1, w2 = plant_force(t, task.dist_kind[b], task.dist_scale[b], current)
+        if task.dist_kind[b] == DIST_WAVES:  # each vessel's wave force at its pose, held over dt
+            bad = rk4_fleet_waves(eta, nu, tau_plant, bias, plant, w0, w1, w2, dt, task.waves[b], t)
+        else:
+            bad = rk4_fleet(eta, nu, tau_plant, bias, plant, w0, w1, w2, dt)
+        effort_figures(tau, scale, limits, cfg.n_inner, stats, ST_EFFORT, ST_SATURATION)
+        st.t[b] = t + dt
         if bad:
             st.diverged[b] = True
             return
         # 6. measure
-        measure(b, k, st, task, net, inp.noise)
+        st.meas_count[b] = measure_fleet(eta, eta_m, inp.noise, k, b, st.meas_count[b], task.meas_every[b], dropout,
+                                         outlier)
         # 7. safety figures on the true state
-        accumulate_safety(st.eta[b], task.adj[b], task.obstacles[b], stats)
+        accumulate_safety(eta, adj, obst, stats)
     formation_targets(b, st, task)
 
 
@@ -209,17 +239,48 @@ def refresh_errors(fleets, st, task, net):
         formation_targets(b, st, task)
 
 
+class StartState(NamedTuple):
+    """Scratch copies of the FleetState arrays at the start of an agent step (`save_start`): restored
+    where a fleet diverges, so its observations stay finite; theta also gives the path term's speed."""
+
+    eta: np.ndarray  # (B, N, 3)
+    nu: np.ndarray  # (B, N, 3)
+    t: np.ndarray  # (B,)
+    theta: np.ndarray  # (B,)
+    vartheta: np.ndarray  # (B,)
+    ctrl: np.ndarray  # (B, N, CTRL_LEN)
+    act_x: np.ndarray  # (B, N, N_ACT) actuator states (the cybership2 layer)
+
+
+def start_state(st) -> StartState:
+    """A StartState shaped like FleetState st."""
+    return StartState(*(np.empty_like(getattr(st, k)) for k in StartState._fields))
+
+
+@njit(cache=True)
+def save_start(st, start):
+    """Copy the state every fleet starts the agent step from into the scratch `start`."""
+    start.eta[:] = st.eta
+    start.nu[:] = st.nu
+    start.t[:] = st.t
+    start.theta[:] = st.theta
+    start.vartheta[:] = st.vartheta
+    start.ctrl[:] = st.ctrl
+    start.act_x[:] = st.act_x
+
+
 class Post(NamedTuple):
     """What the step kernel computes after advancing: observations and rewards (see `finish`)."""
 
     lay: tuple  # ObsLayout of the observation kernel
     agent_dt: float  # agent step [s]
     obs: np.ndarray  # (B, N, D) observations, written
-    theta0: np.ndarray  # (B,) theta at the start of the agent step
+    theta0: np.ndarray  # (B,) theta at the start of the agent step (start.theta, written by save_start)
     active: np.ndarray  # (B,) bool fleets that advanced
     weights: np.ndarray  # reward weights in REWARD_TERMS order
     out: tuple  # RewardOut, written
     done: np.ndarray  # (B,) bool, updated
+    start: tuple  # StartState, written before advancing
 
 
 @njit(cache=True)
@@ -239,6 +300,7 @@ def finish(st, task, net, post):
 @njit(cache=True)
 def step_serial(cfg, inp, st, task, law, net, post):
     """One agent step of every active fleet, serially, then observations and rewards: one compiled call."""
+    save_start(st, post.start)
     advance_serial(cfg, inp, st, task, law, net)
     finish(st, task, net, post)
 
@@ -246,5 +308,6 @@ def step_serial(cfg, inp, st, task, law, net, post):
 @njit(cache=True)
 def step_parallel(cfg, inp, st, task, law, net, post):
     """As step_serial, with the fleets spread over numba's threads."""
+    save_start(st, post.start)
     advance_parallel(cfg, inp, st, task, law, net)
     finish(st, task, net, post)
