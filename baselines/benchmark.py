@@ -357,12 +357,14 @@ def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, worke
         oc = old_cases.get(c.name)
         same_case = oc is not None and _definition({**oc, "seeds": []}) == _definition({**dataclasses.asdict(c), "seeds": []})
         for k in controllers:
+            if not k.runs(c):
+                continue
             ok = old_ctrls.get(k.name)
             now = {"name": k.name, "kind": k.kind, "path": os.path.relpath(k.path, HERE.parent) if k.path else None,
-                   "interface": _jsonable(k.interface), "description": k.description, "cases": k.cases}
-            # run.json records "cases" (the controller's case filter) since the filter exists; before it, every
-            # controller ran every case
-            if not (same_case and ok is not None and _definition({"cases": None, **ok}) == _definition(now)):
+                   "interface": _jsonable(k.interface), "description": k.description}
+            # the case filter ("cases" in run.json) says which pairs ran, not how: the rows below show that
+            if not (same_case and ok is not None
+                    and _definition({f: v for f, v in ok.items() if f != "cases"}) == _definition(now)):
                 continue
             if any((c.name, s) in record for s in c.seeds):
                 continue
@@ -407,9 +409,12 @@ def main(argv=None):
     p.add_argument("--save-trajectories", action="store_true", help="write the recorded episodes to trajectories.npz")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--reuse", default=None, metavar="DIR",
-                   help="take the episodes of an earlier run's DIR/episodes.csv whose case and controller are defined "
-                        "exactly as now (run.json), run only the rest; see --verify")
+    p.add_argument("--reuse", nargs="*", default=None, metavar="DIR",
+                   help="take the episodes of earlier runs' DIR/episodes.csv whose case and controller are defined "
+                        "exactly as now (run.json; the first DIR that has a pair wins), run only the rest; see --verify")
+    p.add_argument("--skip", nargs="*", default=(), metavar="CONTROLLER:CASE,CASE",
+                   help="do not run these controllers on these cases (their cells show '-'), e.g. to leave the slow "
+                        "thruster and wave cases to fewer controllers")
     p.add_argument("--verify", type=int, default=4, metavar="K",
                    help="with --reuse: re-run K reused episodes (spread over cases and controllers) and stop unless their "
                         "metrics are identical (default 4)")
@@ -429,14 +434,29 @@ def main(argv=None):
         controllers = [k for k in controllers if k.name in args.controllers]
     if not controllers:
         p.error("no controllers to run")
+    skip = {}
+    for item in args.skip:
+        name, _, names = item.partition(":")
+        if not names or name not in {k.name for k in controllers}:
+            p.error(f"--skip {item!r}: expected CONTROLLER:CASE[,CASE...] with a controller of this run")
+        bad = sorted(set(names.split(",")) - {c.name for c in cases})
+        if bad:
+            p.error(f"--skip {item!r}: unknown case(s) {bad}")
+        skip.setdefault(name, set()).update(names.split(","))
+    controllers = [dataclasses.replace(k, cases=tuple(c.name for c in cases if k.runs(c) and c.name not in skip[k.name]))
+                   if k.name in skip else k for k in controllers]
     traj_case = args.trajectory_case if any(c.name == args.trajectory_case for c in cases) else cases[0].name
     record = {(c.name, c.seeds[0]) for c in cases} if args.record_all else {(traj_case, next(c for c in cases if c.name == traj_case).seeds[0])}
     n_ep = sum(len(c.seeds) for c in cases for k in controllers if k.runs(c))
     print(f"{len(cases)} cases x {len(controllers)} controllers: {n_ep} episodes on {args.workers} worker(s); "
           f"controllers: {', '.join(k.name for k in controllers)}")
     reused, verified = [], []
-    if args.reuse:
-        reused, verified = reuse_rows(pathlib.Path(args.reuse), cases, controllers, record, args.verify, args.workers)
+    for i, src in enumerate(args.reuse or ()):
+        have = {(r["case"], r["controller"]) for r in reused}
+        r, v = reuse_rows(pathlib.Path(src), cases, controllers, record, args.verify if i == 0 else min(args.verify, 1),
+                          args.workers)
+        reused += [x for x in r if (x["case"], x["controller"]) not in have]
+        verified += v
     done = {(r["case"], r["controller"]) for r in reused}
     todo = [(c, [k for k in controllers if (c.name, k.name) not in done]) for c in cases]
     rows, trajs = [], {}

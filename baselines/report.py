@@ -309,6 +309,8 @@ def load_trajectories(path) -> dict:
 def results_header(command, wall, machine, n_episodes, n_errors, version, cases, controllers, reused=0,
                    reused_from=None, verified=0) -> str:
     """The head of results.md: command, wall time, machine, code version, the case and controller lists."""
+    if isinstance(reused_from, (list, tuple)):
+        reused_from = "`, `".join(str(x) for x in reused_from)
     return (f"# Controller benchmark results\n\nCommand: `{command}`  \n"
             f"Wall time: {wall:.0f} s on {machine['cores']} cores ({machine['cpu']}), {n_episodes} episodes, "
             f"{n_errors} errors"

@@ -61,3 +61,16 @@ def test_reuse_skips_a_changed_case_definition(tmp_path):
     (first / "run.json").write_text(json.dumps(info))
     assert bench.main([*ARGS, "--out", str(second), "--reuse", str(first)]) == 0
     assert json.loads((second / "run.json").read_text())["reused_episodes"] == 0
+
+
+def test_skip_leaves_a_pair_out_and_reuse_still_takes_the_rest(tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert bench.main([*ARGS, "--out", str(first)]) == 0
+    assert bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--skip", "zero-action:saturated"]) == 0
+    rows = _rows(second)
+    assert not [r for r in rows if r["controller"] == "zero-action" and r["case"] == "saturated"]
+    assert [r for r in rows if r["controller"] == "reference-paper" and r["case"] == "saturated"]
+    info = json.loads((second / "run.json").read_text())
+    assert info["reused_episodes"] == 2  # reference-paper on saturated (random seed 0 is recorded: re-run)
+    with pytest.raises(SystemExit):
+        bench.main([*ARGS, "--out", str(second), "--skip", "zero-action:no-such-case"])
