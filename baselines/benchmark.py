@@ -436,7 +436,7 @@ def main(argv=None):
         p.error("no controllers to run")
     skip = {}
     for item in args.skip:
-        name, _, names = item.partition(":")
+        name, _, names = item.rpartition(":")  # controller names may contain ":"
         if not names or name not in {k.name for k in controllers}:
             p.error(f"--skip {item!r}: expected CONTROLLER:CASE[,CASE...] with a controller of this run")
         bad = sorted(set(names.split(",")) - {c.name for c in cases})
