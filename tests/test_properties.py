@@ -54,7 +54,7 @@ def check_outputs(sim, obs, reward):
     assert np.all(np.isfinite(r))
     assert np.all(r >= lower_bound(sim.reward_weights, sim.N) - 1e-9)
     for k, v in sim.arrays().items():  # the state stays finite too (inf only where it means "none")
-        if v.dtype.kind == "f" and not k.startswith(("task.limits", "state.stats", "task.duration")):
+        if v.dtype.kind == "f" and not k.startswith(("task.limits", "state.stats", "task.duration", "task.scale_cap")):
             assert np.all(np.isfinite(v)), k
 
 
