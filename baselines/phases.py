@@ -57,10 +57,11 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=suite_mod.EVAL_SEED_BASE)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--models", nargs="*", default=[str(bm.MODELS_DIR)], help="directories of policy files")
     ap.add_argument("--out", default=None, help="write the Markdown table here")
     args = ap.parse_args(argv)
     cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases)
-    ctrls = bm.builtin_controllers() + bm.discover_policies(log=lambda *a: None)
+    ctrls = bm.builtin_controllers() + [k for d in args.models for k in bm.discover_policies(d, log=lambda *a: None)]
     if args.controllers:
         ctrls = [k for k in ctrls if k.name in args.controllers]
     t0 = time.time()

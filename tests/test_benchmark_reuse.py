@@ -74,3 +74,16 @@ def test_skip_leaves_a_pair_out_and_reuse_still_takes_the_rest(tmp_path):
     assert info["reused_episodes"] == 2  # reference-paper on saturated (random seed 0 is recorded: re-run)
     with pytest.raises(SystemExit):
         bench.main([*ARGS, "--out", str(second), "--skip", "zero-action:no-such-case"])
+
+
+def test_goals_compare_per_case_better_law():
+    import goals
+
+    rows = [{"case": c, "controller": k, "formation_rms_mean": str(v), "successes": str(s), "episodes": "20"}
+            for c, k, v, s in [("a", "reference-paper", 2.0, 20), ("a", "reference-tuned", 1.0, 18), ("a", "x", 0.8, 18),
+                               ("b", "reference-paper", 1.0, 20), ("b", "reference-tuned", 3.0, 20), ("b", "x", 1.1, 19)]]
+    res = goals.compare(rows, "x")
+    assert [r["law"] for r in res["rows"]] == ["reference-tuned", "reference-paper"]  # the better law per case
+    assert res["mean"] == pytest.approx(0.95) and res["mean_law"] == pytest.approx(1.0)
+    assert res["mean_change"] == pytest.approx(-0.05) and res["worst_change"] == pytest.approx(0.1)
+    assert res["fewer_successes"] == ["b"]

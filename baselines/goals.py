@@ -1,0 +1,86 @@
+"""A controller against the better of the paper's and the tuned law, case by case, from a benchmark run.
+
+    python baselines/goals.py baselines/results gains_suite
+
+Reads the run's summary.csv. Per case the *better law* is whichever of reference-paper and
+reference-tuned has the lower mean formation RMS (t > 20 s). The goals (the training issue's):
+the controller's mean over cases at least 10 % below the better laws' mean, no case more than
+5 % worse, and no case with fewer successful episodes. Cases the controller did not run are
+listed and left out of the means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import pathlib
+import sys
+
+LAWS = ("reference-paper", "reference-tuned")
+
+
+def compare(summary_rows, controller: str) -> dict:
+    by = {(r["case"], r["controller"]): r for r in summary_rows}
+    cases = list(dict.fromkeys(r["case"] for r in summary_rows))
+    out, mine, best = [], [], []
+    for c in cases:
+        laws = [by[(c, k)] for k in LAWS if (c, k) in by]
+        me = by.get((c, controller))
+        if not laws or me is None:
+            out.append({"case": c, "ran": False})
+            continue
+        law = min(laws, key=lambda r: float(r["formation_rms_mean"]))
+        lr, cr = float(law["formation_rms_mean"]), float(me["formation_rms_mean"])
+        out.append({"case": c, "ran": True, "law": law["controller"], "law_rms": lr, "law_ok": int(law["successes"]),
+                    "rms": cr, "ok": int(me["successes"]), "episodes": int(me["episodes"]),
+                    "change": (cr - lr) / lr if lr > 0 else math.nan})
+        if math.isfinite(cr) and math.isfinite(lr):
+            mine.append(cr)
+            best.append(lr)
+    ran = [r for r in out if r["ran"]]
+    mean_me = sum(mine) / len(mine) if mine else math.nan
+    mean_law = sum(best) / len(best) if best else math.nan
+    return {"rows": out, "mean": mean_me, "mean_law": mean_law,
+            "mean_change": (mean_me - mean_law) / mean_law if mean_law else math.nan,
+            "worst_change": max((r["change"] for r in ran if math.isfinite(r["change"])), default=math.nan),
+            "fewer_successes": [r["case"] for r in ran if r["ok"] < r["law_ok"]],
+            "unfinished": [r["case"] for r in ran if not math.isfinite(r["rms"])]}
+
+
+def markdown(res: dict, controller: str) -> str:
+    lines = [f"| case | better law | its RMS [m], successes | {controller} RMS [m], successes | change |",
+             "|---|---|---|---|---|"]
+    for r in res["rows"]:
+        if not r["ran"]:
+            lines.append(f"| {r['case']} | - | - | not run | - |")
+            continue
+        lines.append(f"| {r['case']} | {r['law']} | {r['law_rms']:.3f}, {r['law_ok']}/{r['episodes']} | "
+                     f"{r['rms']:.3f}, {r['ok']}/{r['episodes']} | {100 * r['change']:+.1f} % |")
+    goals = [("mean over cases at least 10 % lower", res["mean_change"] <= -0.10),
+             ("no case more than 5 % worse", res["worst_change"] <= 0.05),
+             ("no case with fewer successes", not res["fewer_successes"])]
+    lines.append("")
+    lines.append(f"Mean over cases: {res['mean']:.3f} m against {res['mean_law']:.3f} m ({100 * res['mean_change']:+.1f} %); "
+                 f"worst case {100 * res['worst_change']:+.1f} %; fewer successes in: "
+                 f"{', '.join(res['fewer_successes']) or 'none'}.")
+    lines += [f"- {'met' if ok else 'NOT met'}: {g}" for g, ok in goals]
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=pathlib.Path, help="benchmark output directory (its summary.csv)")
+    ap.add_argument("controller")
+    args = ap.parse_args(argv)
+    with open(args.run / "summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not any(r["controller"] == args.controller for r in rows):
+        raise SystemExit(f"{args.controller!r} is not in {args.run}/summary.csv; controllers: "
+                         f"{sorted({r['controller'] for r in rows})}")
+    print(markdown(compare(rows, args.controller), args.controller))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
