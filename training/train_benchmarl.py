@@ -3,7 +3,12 @@
 One agent per vessel, parameters shared within the fleet (BenchMARL's share_policy_params),
 MAPPO's and MASAC's critics see the global state (all observations). Writes to --out:
 BenchMARL's own folder (CSV logs, the marl-eval JSON, the final checkpoint) and
-summary.json (settings, wall times, per-iteration training statistics, evaluations).
+summary.json (settings, wall times, per-iteration training statistics, evaluations) and,
+with --export (default OUT/policy.zip), the trained shared actor as a package policy file
+(numpy only: `asv_envs.rl.load_policy`, the controller benchmark's baselines/models):
+BenchMARL's actor MLP outputs (loc, scale) of a TanhNormal on the [-1, 1] action box, its
+deterministic action is tanh(loc), so the file holds the loc rows with squash=True
+(checked against the torch actor to 1e-5 on export).
 
 Examples:
     python training/train_benchmarl.py --algo mappo --frames 4000 --out /tmp/bm_mappo       # smoke run
@@ -53,6 +58,8 @@ def parse_args(argv=None):
     a("--seed", type=int, default=0)
     a("--threads", type=int, default=1, help="torch threads")
     a("--out", required=True, help="output folder (created)")
+    a("--export", default=None, help="policy file written at the end (default: OUT/policy.zip)")
+    a("--no-export", action="store_true", help="skip the policy-file export")
     args = p.parse_args(argv)
     for name in ("frames", "frames_per_batch", "n_envs", "minibatch_size", "epochs", "sac_steps", "sac_batch",
                  "eval_episodes", "threads"):
@@ -177,6 +184,104 @@ class Recorder(Callback):
         self.evaluations.append({"frames": self.frames, "episodes": eps})
 
 
+# ----------------------------------------------------------------------------- export to a policy file
+
+ENV_IDS = {False: "ASVFormation-v0", True: "ASVFormationResidual-v0"}
+
+
+def _rllib_exporter():
+    """training/train_rllib.py as a module: its `write_policy_file` is the one numpy-actor exporter."""
+    if "train_rllib" not in sys.modules:
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location("train_rllib", pathlib.Path(__file__).with_name("train_rllib.py"))
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["train_rllib"] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules["train_rllib"]
+
+
+def actor_net(exp, group: str = "asv"):
+    """The shared actor MLP of `group` as a plain torch module: per-agent observation (..., D) -> (..., 2A).
+
+    The rows [:A] are the loc, [A:] the (pre-mapping) scale of BenchMARL's NormalParamExtractor.
+    """
+    from torchrl.modules.models.multiagent import MultiAgentNetBase
+
+    policy = exp.algorithm.get_policy_for_loss(group)
+    nets = [m for m in policy.modules() if isinstance(m, MultiAgentNetBase)]
+    if len(nets) != 1 or not nets[0].share_params or nets[0].centralized:
+        raise ValueError(f"expected one shared, decentralised actor network in the {group!r} policy, "
+                         f"found {[(type(m).__name__, m.share_params, m.centralized) for m in nets]}")
+    return nets[0].get_stateful_net(copy=True)
+
+
+def torch_actions(exp, obs, group: str = "asv"):
+    """The BenchMARL policy's deterministic actions for per-agent observations (M, N, D) -> (M, N, A)."""
+    import numpy as np
+    import torch
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    policy = exp.algorithm.get_policy_for_loss(group)
+    obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+    td = TensorDict({group: TensorDict({"observation": obs}, batch_size=obs.shape[:2])}, batch_size=obs.shape[:1])
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return policy(td).get((group, "action")).cpu().numpy().astype(np.float64)
+
+
+def export_policy(path, exp, args, task_cfg: dict, **metadata) -> dict:
+    """Write the trained shared actor of `exp` as a policy file (train_rllib.write_policy_file); returns its metadata.
+
+    env_id: ASVFormationResidual-v0 for a residual task, else ASVFormation-v0; env_kwargs: the task's
+    env keywords (max_cycles and info_keys are training-only: stored as train_max_cycles, info_keys dropped).
+    """
+    import types
+
+    import torch.nn as nn
+    from torchrl.modules import TanhNormal
+
+    group = "asv"
+    policy = exp.algorithm.get_policy_for_loss(group)
+    dist = getattr(policy, "distribution_class", None) or policy.module[-1].distribution_class
+    spec = exp.algorithm.action_spec[group, "action"]
+    low, high = spec.space.low, spec.space.high
+    if dist is not TanhNormal or not (bool((low == -1).all()) and bool((high == 1).all())):
+        raise ValueError(f"export needs a TanhNormal actor on a [-1, 1] action box, got {getattr(dist, '__name__', dist)} "
+                         f"on [{low.min().item()}, {high.max().item()}] (use_tanh_normal=True)")
+    net = actor_net(exp, group)
+    act_dim, obs_dim = int(spec.shape[-1]), int(exp.algorithm.observation_spec[group, "observation"].shape[-1])
+    env_kwargs = {k: v for k, v in task_cfg.items() if k not in ("max_cycles", "info_keys")}
+    residual = bool(env_kwargs.get("residual", False))
+    rl = _rllib_exporter()
+    # train_rllib's exporter reads an RLlib-shaped module: its encoder's actor MLP, then the pi head
+    shaped = types.SimpleNamespace(encoder=types.SimpleNamespace(actor_encoder=net), pi=nn.Identity())
+    _, layout = rl.actor_arrays(shaped, act_dim)  # keeps the loc rows [:A] of the (loc, scale) output
+    return rl.write_policy_file(
+        path, shaped, ENV_IDS[residual], env_kwargs, obs_dim, act_dim,
+        algo=f"benchmarl-{args.algo}", trainer="benchmarl",
+        actor={**layout, "squash": True},  # TanhNormal's deterministic sample: tanh(loc) on [-1, 1]
+        seed=args.seed, hidden=list(args.hidden), train_max_cycles=args.max_cycles or None,
+        benchmarl_task=args.task, **metadata)
+
+
+def check_export(path, exp, n: int = 512, seed: int = 0) -> float:
+    """Max |load_policy(path).predict(obs) - the torch policy's deterministic action| over n random observations."""
+    import numpy as np
+
+    from asv_envs.rl import load_policy
+    from asv_envs.task.observation import OBS_CLIP
+
+    group = "asv"
+    n_agents, obs_dim = exp.algorithm.observation_spec[group, "observation"].shape[-2:]
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-OBS_CLIP, OBS_CLIP, (n, n_agents, obs_dim)).astype(np.float32)
+    obs[: n // 2] *= 0.1  # the typical range near 0 too, where the tanh layers are not saturated
+    ref = torch_actions(exp, obs, group)
+    got = load_policy(path).predict(obs.reshape(n * n_agents, obs_dim)).reshape(ref.shape).astype(np.float64)
+    return float(np.max(np.abs(got - ref)))
+
+
 def main(argv=None):
     args = parse_args(argv)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -186,8 +291,19 @@ def main(argv=None):
     rec.t0 = time.perf_counter()
     exp.run()
     t_run = time.perf_counter() - rec.t0
+    command = shlex.join([sys.executable, *sys.argv]) if argv is None else shlex.join(["training/train_benchmarl.py", *argv])
+    export = None
+    if not args.no_export:
+        path = pathlib.Path(args.export) if args.export else pathlib.Path(args.out) / "policy.zip"
+        export_policy(path, exp, args, task_cfg, command=command, total_timesteps=rec.frames,
+                      frames=rec.frames, wall_time_s=round(t_run, 1), setup_s=round(t_setup, 1),
+                      versions=_versions())
+        err = check_export(path, exp, seed=args.seed)
+        if not err <= 1e-5:
+            raise RuntimeError(f"exported policy {path} differs from the BenchMARL actor by {err:.3g} (> 1e-5)")
+        export = {"path": str(path), "max_abs_err": err}
     summary = {
-        "command": shlex.join([sys.executable, *sys.argv]) if argv is None else shlex.join(["train_benchmarl.py", *argv]),
+        "command": command,
         "algo": args.algo,
         "task": args.task,
         "task_config": task_cfg,
@@ -198,6 +314,7 @@ def main(argv=None):
         "frames": rec.frames,
         "wall_s_per_1k_frames": round(1000.0 * t_run / max(rec.frames, 1), 3),
         "benchmarl_folder": str(exp.folder_name),
+        "export": export,
         "iterations": rec.iterations,
         "evaluations": rec.evaluations,
     }
@@ -209,7 +326,8 @@ def main(argv=None):
     print(f"{args.algo} {args.task}: {rec.frames} frames in {t_run:.1f} s "
           f"({summary['wall_s_per_1k_frames']:.2f} s / 1k frames, setup {t_setup:.1f} s); "
           f"last batch reward/vessel-step {last.get('reward_per_vessel_step', math.nan):.4f}, "
-          f"formation error {last.get('formation_error_capped_m', math.nan):.3f} m -> {path}")
+          f"formation error {last.get('formation_error_capped_m', math.nan):.3f} m -> {path}"
+          + (f"; policy {export['path']} (max |numpy - torch| = {export['max_abs_err']:.2g})" if export else ""))
     return summary
 
 

@@ -67,7 +67,9 @@ FORMAT_VERSION = 2
 """Version written by `save_policy`; `load_policy` reads versions 0 (unversioned), 1 and 2."""
 
 _ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0), "identity": lambda x: x}
-ALGOS = ("ppo", "sac")
+SB3_ALGOS = ("ppo", "sac")  # algos whose files may hold an SB3 model (Policy.sb3_model)
+# numpy-only exports of other trainers (training/train_benchmarl.py; no SB3 members)
+ALGOS = (*SB3_ALGOS, "benchmarl-mappo", "benchmarl-ippo", "benchmarl-masac")
 
 # Limits checked on the zip headers before any member is decompressed.
 MAX_MEMBERS = 64  # entries of the outer archive (an SB3 archive has 6)
@@ -339,7 +341,7 @@ class Policy:
         if trust is not True:
             raise ValueError("sb3_model() unpickles the file's SB3 part, which can execute code: "
                              "call sb3_model(trust=True) only for a policy file you trust")
-        if self._sb3_layout is None or self._source is None or self.algo is None:
+        if self._sb3_layout is None or self._source is None or self.algo not in SB3_ALGOS:
             raise ValueError("this policy holds no SB3 model")
         import stable_baselines3
 
