@@ -81,7 +81,7 @@ EXPECTED_POLICIES = {
     "residual PPO, peng2020-saturated + noise": ("residual", "saturated", "noise"),
     "residual PPO, random": ("residual", "random"),
     "pure PPO, random": ("pure", "random"),
-    "SAC (optional)": ("sac",),
+    "SAC (optional)": ("sac",),  # SB3 SAC or BenchMARL MASAC
 }
 POLICY_SUFFIXES = (".zip", ".pt", ".pth", ".pkl")
 

@@ -322,7 +322,8 @@ def test_training_scripts_cli(tmp_path):
 
 # ----------------------------------------------------------------------------- policy files: format 2, SB3, safety
 
-SHIPPED = sorted((ROOT / "baselines" / "models").glob("*.zip"))
+# the shipped SB3 policy files (training/train.py); numpy-only exports (train_benchmarl.py, train_rllib.py) have no "data"
+SHIPPED = sorted(p for p in (ROOT / "baselines" / "models").glob("*.zip") if "data" in zipfile.ZipFile(p).namelist())
 
 
 def _npz(arrays):
