@@ -33,7 +33,7 @@ from numba import njit
 
 from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, to_earth, wrap
 from ..core.state import (CTRL_LEN, ETA_HAT, GS_K1, GS_K2, GS_OMEGA, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR, R_BAR_M,
-                          R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT)
+                          R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT, FleetGraph, Guidance, LawOut)
 from ..task.guidance import formation_scale, path_eval
 from .params import ControlParams  # noqa: F401  (re-exported: the law's gains)
 from .potentials import connectivity_factor, repulsive_factor
@@ -71,17 +71,25 @@ def formation_errors(b, st, task, net):
     a_i0 = 1, is what it *received* (net.links.held) when `net` is given, else (None) the perfect
     exchange of the paper. Edges incident to a lost vessel are dropped.
     """
+    graph = FleetGraph(task.adj[b], task.a0[b], task.offsets[b])
+    guide = Guidance(task.path[b], task.scale_fn[b])
     if net is None:
-        error_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b],
-                    task.scale_fn[b], task.path[b], st.t[b], st.theta[b], None, st.z1[b], st.q[b])
+        error_terms(st.eta_m[b], graph, task.obstacles[b], task.radii[b], guide, st.t[b], st.theta[b], None,
+                    st.z1[b], st.q[b])
     else:
-        error_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b], task.radii[b],
-                    task.scale_fn[b], task.path[b], st.t[b], st.theta[b], net.links.held[b], st.z1[b], st.q[b])
+        error_terms(st.eta_m[b], graph, task.obstacles[b], task.radii[b], guide, st.t[b], st.theta[b],
+                    net.links.held[b], st.z1[b], st.q[b])
 
 
 @njit(cache=True)
-def error_terms(eta_m, adj, a0, base, obst, radii, scale_fn, path, t, theta, held, z1, q):
-    """The worker of `formation_errors` on one fleet's arrays; held (N, N + 1, PACKET_LEN) or None (perfect)."""
+def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q):
+    """The worker of `formation_errors` on one fleet's arrays, written into z1 and q (N, 3).
+
+    eta_m (N, 3) measured poses; graph `FleetGraph`; obst (K, 3), radii (6,) the fleet's rows;
+    guide `Guidance`; t [s], theta the time and path variable; held (N, N + 1, PACKET_LEN) or None (perfect).
+    """
+    adj, a0, base = graph.adj, graph.a0, graph.offsets
+    path, scale_fn = guide.path, guide.scale_fn
     n = eta_m.shape[0]
     a, _ = formation_scale(scale_fn, t)
     x0, y0, psi0, _, _, _ = path_eval(path, theta)
@@ -148,19 +156,30 @@ def control_law(b, st, task, law, net):
     (eq. 25) and theta are the received ones when `net` is given (see `formation_errors`).
     """
     formation_errors(b, st, task, net)
+    graph = FleetGraph(task.adj[b], task.a0[b], task.offsets[b])
+    guide = Guidance(task.path[b], task.scale_fn[b])
+    out = LawOut(st.q[b], st.nu_c[b], st.tau_ref[b])
     if net is None:
-        law_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b], st.gain_scale[b], task.scale_fn[b],
-                  task.path[b], st.t[b], st.theta[b], task.u_s[b], st.ctrl_init[b], law.gains, law.plant_nominal, None,
-                  st.q[b], st.nu_c[b], st.tau_ref[b])
+        law_terms(st.eta_m[b], graph, guide, st.t[b], st.theta[b], task.u_s[b], st.ctrl[b], st.gain_scale[b],
+                  st.ctrl_init[b], law, None, out)
     else:
-        law_terms(st.eta_m[b], task.adj[b], task.a0[b], task.offsets[b], st.ctrl[b], st.gain_scale[b], task.scale_fn[b],
-                  task.path[b], st.t[b], st.theta[b], task.u_s[b], st.ctrl_init[b], law.gains, law.plant_nominal,
-                  net.links.held[b], st.q[b], st.nu_c[b], st.tau_ref[b])
+        law_terms(st.eta_m[b], graph, guide, st.t[b], st.theta[b], task.u_s[b], st.ctrl[b], st.gain_scale[b],
+                  st.ctrl_init[b], law, net.links.held[b], out)
 
 
 @njit(cache=True)
-def law_terms(eta_m, adj, a0, base, cs, gs, scale_fn, path, t, theta, u_s, ctrl_init, gains, pnom, held, q, nu_c, tau):
-    """The worker of `control_law` after the errors q: nu_c (eqs. 25-26) and tau (eq. 29) of one fleet's arrays."""
+def law_terms(eta_m, graph, guide, t, theta, u_s, cs, gs, ctrl_init, law, held, out):
+    """The worker of `control_law` after the errors q: nu_c (eqs. 25-26) and tau (eq. 29) of one fleet's arrays.
+
+    eta_m (N, 3) measured poses; graph `FleetGraph`; guide `Guidance`; t [s], theta, u_s the time, path variable
+    and path speed; cs (N, CTRL_LEN) controller states (the TD started in place unless ctrl_init); gs (N, 3)
+    gain factors; law `LawParams`; held (N, N + 1, PACKET_LEN) or None (perfect); out `LawOut`: q read
+    (from `error_terms`), nu_c and tau_ref written.
+    """
+    adj, a0, base = graph.adj, graph.a0, graph.offsets
+    path, scale_fn = guide.path, guide.scale_fn
+    gains, pnom = law.gains, law.plant_nominal
+    q, nu_c, tau = out.q, out.nu_c, out.tau_ref
     k1u, k1v, k1r, delta1 = gains[G_K1], gains[G_K1 + 1], gains[G_K1 + 2], gains[G_DELTA1]
     k2u, k2v, k2r, delta2 = gains[G_K2], gains[G_K2 + 1], gains[G_K2 + 2], gains[G_DELTA2]
     n = eta_m.shape[0]

@@ -110,6 +110,40 @@ class LawParams(NamedTuple):
     plant_nominal: np.ndarray  # (N_PARAMS,) the controller's vessel model
 
 
+# ---- one fleet's views, grouped for the per-fleet workers of the law and the observation (taken once per
+# agent step; a tuple passes exactly its member arrays, so grouping adds no reference counting per call)
+class FleetGraph(NamedTuple):
+    """Fleet b's graph and formation pattern (`FleetTask` rows)."""
+
+    adj: np.ndarray  # (N, N) a_ij
+    a0: np.ndarray  # (N,) a_i0
+    offsets: np.ndarray  # (N, 3) formation offsets eta_id at unit scale
+
+
+class Guidance(NamedTuple):
+    """Fleet b's leader path and formation-scale schedule (`FleetTask` rows)."""
+
+    path: np.ndarray  # (PATH_LEN,) `asv_envs.task.guidance.path_eval` vector
+    scale_fn: np.ndarray  # (SCALE_LEN,) `formation_scale` vector
+
+
+class LawOut(NamedTuple):
+    """Fleet b's law terms (`FleetState` rows): q from the errors (eq. 22), then nu_c and tau_ref from the law."""
+
+    q: np.ndarray  # (N, 3) z1 + R^T z3, body frame
+    nu_c: np.ndarray  # (N, 3) virtual control, eqs. (25)-(26)
+    tau_ref: np.ndarray  # (N, 3) unclipped reference force [N, N, N m]
+
+
+class FleetLinks(NamedTuple):
+    """What fleet b's vessels received, and which are lost (`LinkState`, `FaultState` rows); the workers take
+    None in its place for the perfect exchange (numba prunes `links is not None` on an argument, not on members)."""
+
+    held: np.ndarray  # (N, N + 1, PACKET_LEN) held packets
+    age: np.ndarray  # (N, N + 1) their ages [s]
+    lost: np.ndarray  # (N,) bool lost vessels
+
+
 class StepInputs(NamedTuple):
     action: np.ndarray  # (B, N, 3) normalised actions in [-1, 1]
     residual_scale: np.ndarray  # (3,) residual authority as a fraction of the action scale (1 in pure mode)

@@ -35,7 +35,7 @@ from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
 from ..core.comm import comm_step
-from ..core.state import DIST_WAVES, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
+from ..core.state import DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
 from ..task.observation import observe_fleet
@@ -153,6 +153,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
     scale_fn, path, u_s, path_gains, plant = task.scale_fn[b], task.path[b], task.u_s[b], task.path_gains[b], task.plant[b]
     nu, tau, tau_ref, tau_plant, bias = st.nu[b], st.tau[b], st.tau_ref[b], st.tau_plant[b], st.bias[b]
     gains, pnom, dt, scale, limits = law.gains, law.plant_nominal, cfg.dt, task.action_scale[b], task.limits[b]
+    graph, guide, law_out = FleetGraph(adj, a0, base), Guidance(path, scale_fn), LawOut(q, nu_c, tau_ref)
     held, current, dropout, outlier = fleet_net(b, net)
     for k in range(cfg.n_inner):
         t = st.t[b]
@@ -160,12 +161,11 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
         if net is not None:
             links_and_faults(b, k, t, st, task, net)
         # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref
-        error_terms(eta_m, adj, a0, base, obst, radii, scale_fn, path, t, st.theta[b], held, z1, q)
+        error_terms(eta_m, graph, obst, radii, guide, t, st.theta[b], held, z1, q)
         if cfg.residual and cfg.los_gains is not None:  # reference="los" (the paper's law compiles without it)
             los_law_stage(b, cfg.los_gains, st, task, law, net)
         elif cfg.residual:
-            law_terms(eta_m, adj, a0, base, ctrl, gs, scale_fn, path, t, st.theta[b], u_s, st.ctrl_init[b], gains, pnom,
-                      held, q, nu_c, tau_ref)
+            law_terms(eta_m, graph, guide, t, st.theta[b], u_s, ctrl, gs, st.ctrl_init[b], law, held, law_out)
         # 2. actuate: the force box, or the actuator layer (cfg.act_params; the force box compiles without it)
         if cfg.act_params is None:
             actuate_force(inp.action[b], tau_ref, cfg.residual, inp.residual_scale, scale, limits, tau)

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from ..core.kinematics import to_body, wrap
-from ..core.state import NU_HAT, PK_POSE, PK_THETA, R_DETECTION, ZETA_HAT
+from ..core.state import NU_HAT, PK_POSE, PK_THETA, R_DETECTION, ZETA_HAT, FleetGraph, FleetLinks, Guidance
 from .guidance import formation_scale, path_eval
 
 POS_SCALE = 10.0  # [m] relative positions are divided by this
@@ -137,6 +137,23 @@ def kernel_layout(max_vessels, max_obstacles, residual, links=False, gains=False
                      int(max_obstacles), lay["reference"][0] if residual else -1, lay["links"][0] if links else -1)
 
 
+class OwnTerms(NamedTuple):
+    """Fleet b's rows behind the "self" block (`FleetState`)."""
+
+    eta_m: np.ndarray  # (N, 3) measured poses
+    eta_prev: np.ndarray  # (N, 3) measured poses at the start of the agent step
+    z1: np.ndarray  # (N, 3) consensus errors, eq. (22), body frame
+
+
+class Reference(NamedTuple):
+    """Fleet b's rows behind the "reference" block (`FleetState`, `FleetTask`; read only when lay.reference >= 0)."""
+
+    ctrl: np.ndarray  # (N, CTRL_LEN) observer and TD states
+    tau_ref: np.ndarray  # (N, 3) the reference law's unclipped output [N, N, N m]
+    q: np.ndarray  # (N, 3) z1 + R^T z3
+    action_scale: np.ndarray  # (3,) force of a unit normalised action [N, N, N m]
+
+
 # feature columns inside the blocks
 _S = {f: k for k, f in enumerate(SELF_FEATURES)}
 _L = {f: k for k, f in enumerate(LEADER_FEATURES)}
@@ -173,22 +190,29 @@ def observe_fleet(b, st, task, net, dt, lay, out):
     block uses the received theta; vessels that are only sensed (within the detection
     radius) keep their measured poses. A lost vessel's own observation is all zeros.
     """
+    own = OwnTerms(st.eta_m[b], st.eta_prev[b], st.z1[b])
+    graph = FleetGraph(task.adj[b], task.a0[b], task.offsets[b])
+    guide = Guidance(task.path[b], task.scale_fn[b])
+    ref = Reference(st.ctrl[b], st.tau_ref[b], st.q[b], task.action_scale[b])
+    det = task.radii[b, R_DETECTION]
     if net is None:
-        observe_terms(st.eta_m[b], st.eta_prev[b], st.z1[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b],
-                      task.scale_fn[b], task.path[b], st.t[b], st.theta[b], task.radii[b, R_DETECTION],
-                      task.action_scale[b], st.ctrl[b], st.tau_ref[b], st.q[b], None, None, None, dt, lay, out[b])
+        observe_terms(own, graph, task.obstacles[b], det, guide, st.t[b], st.theta[b], ref, None, dt, lay, out[b])
     else:
-        observe_terms(st.eta_m[b], st.eta_prev[b], st.z1[b], task.adj[b], task.a0[b], task.offsets[b], task.obstacles[b],
-                      task.scale_fn[b], task.path[b], st.t[b], st.theta[b], task.radii[b, R_DETECTION],
-                      task.action_scale[b], st.ctrl[b], st.tau_ref[b], st.q[b], net.faults.lost[b], net.links.held[b],
-                      net.links.age[b], dt, lay, out[b])
+        links = FleetLinks(net.links.held[b], net.links.age[b], net.faults.lost[b])
+        observe_terms(own, graph, task.obstacles[b], det, guide, st.t[b], st.theta[b], ref, links, dt, lay, out[b])
 
 
 @njit(cache=True)
-def observe_terms(eta_m, eta_prev, z1, adj, a0, base, obst, scale_fn, path, t, theta, det, scale, ctrl, tau_ref, q,
-                  lost, held, age, dt, lay, out):
-    """The worker of `observe_fleet` on one fleet's arrays into out (N, D); lost, held, age None (perfect) or
-    the fleet's (N,) lost flags, (N, N + 1, PACKET_LEN) held packets and (N, N + 1) ages."""
+def observe_terms(own, graph, obst, det, guide, t, theta, ref, links, dt, lay, out):
+    """The worker of `observe_fleet` on one fleet's arrays into out (N, D).
+
+    own `OwnTerms`; graph `FleetGraph`; obst (K, 3) obstacles; det [m] detection radius; guide `Guidance`;
+    t [s], theta the time and path variable; ref `Reference`; links `FleetLinks` or None (perfect exchange);
+    dt [s] the agent step; lay `ObsLayout`.
+    """
+    eta_m, eta_prev, z1 = own.eta_m, own.eta_prev, own.z1
+    adj, a0, base = graph.adj, graph.a0, graph.offsets
+    path, scale_fn = guide.path, guide.scale_fn
     n = eta_m.shape[0]
     a, adot = formation_scale(scale_fn, t)
     x0, y0, psi0, xt, yt, _ = path_eval(path, theta)
@@ -198,8 +222,8 @@ def observe_terms(eta_m, eta_prev, z1, adj, a0, base, obst, scale_fn, path, t, t
     for i in range(n):
         o = out[i]
         o[:] = 0.0
-        if lost is not None:
-            if lost[i]:
+        if links is not None:
+            if links.lost[i]:
                 continue
         xi, yi, psii = eta_m[i, 0], eta_m[i, 1], eta_m[i, 2]
         c = math.cos(psii)
@@ -217,8 +241,8 @@ def observe_terms(eta_m, eta_prev, z1, adj, a0, base, obst, scale_fn, path, t, t
         o[S_POSE_RATE + 1] = py / dt / RATE_SCALE
         o[S_POSE_RATE + 2] = wrap(psii - eta_prev[i, 2]) / dt
         if a0[i] != 0.0:
-            if held is not None:  # the path at the theta this vessel received
-                x0, y0, psi0, xt, yt, _ = path_eval(path, held[i, n, PK_THETA])
+            if links is not None:  # the path at the theta this vessel received
+                x0, y0, psi0, xt, yt, _ = path_eval(path, links.held[i, n, PK_THETA])
             tn = math.hypot(xt, yt)
             g = lay.leader
             gx, gy = to_body(c, s, x0 + base[i, 0] * a - xi, y0 + base[i, 1] * a - yi)
@@ -235,8 +259,9 @@ def observe_terms(eta_m, eta_prev, z1, adj, a0, base, obst, scale_fn, path, t, t
             if j == i:
                 continue
             rel[j, 0], rel[j, 1], rel[j, 2] = eta_m[j, 0], eta_m[j, 1], eta_m[j, 2]
-            if held is not None:
+            if links is not None:
                 if adj[i, j] != 0.0:
+                    held = links.held
                     rel[j, 0], rel[j, 1], rel[j, 2] = held[i, j, PK_POSE], held[i, j, PK_POSE + 1], held[i, j, PK_POSE + 2]
             dd = math.hypot(rel[j, 0] - xi, rel[j, 1] - yi)
             if adj[i, j] != 0.0 or dd < det:
@@ -258,13 +283,13 @@ def observe_terms(eta_m, eta_prev, z1, adj, a0, base, obst, scale_fn, path, t, t
             o[off + O_COS] = math.cos(dp)
             o[off + O_DESIRED] = ox / POS_SCALE
             o[off + O_DESIRED + 1] = oy / POS_SCALE
-            if age is not None:
+            if links is not None:
                 if lay.links >= 0 and adj[i, j] != 0.0:
-                    o[lay.links + u] = age[i, j] / AGE_SCALE
+                    o[lay.links + u] = links.age[i, j] / AGE_SCALE
             off += O_WIDTH
-        if age is not None:
+        if links is not None:
             if lay.links >= 0 and a0[i] != 0.0:
-                o[lay.links + lay.n_others] = age[i, n] / AGE_SCALE
+                o[lay.links + lay.n_others] = links.age[i, n] / AGE_SCALE
         # obstacles within detection range, nearest first
         m = 0
         for k in range(obst.shape[0]):
@@ -287,9 +312,9 @@ def observe_terms(eta_m, eta_prev, z1, adj, a0, base, obst, scale_fn, path, t, t
         if lay.reference >= 0:
             off = lay.reference
             for d in range(3):
-                o[off + R_NU_HAT + d] = ctrl[i, NU_HAT + d] / RATE_SCALE
-                o[off + R_ZETA_HAT + d] = ctrl[i, ZETA_HAT + d] / RATE_SCALE
-                o[off + R_TAU_REF + d] = tau_ref[i, d] / scale[d]
-                o[off + R_Q + d] = q[i, d] / POS_SCALE * 2.0  # m / 5
+                o[off + R_NU_HAT + d] = ref.ctrl[i, NU_HAT + d] / RATE_SCALE
+                o[off + R_ZETA_HAT + d] = ref.ctrl[i, ZETA_HAT + d] / RATE_SCALE
+                o[off + R_TAU_REF + d] = ref.tau_ref[i, d] / ref.action_scale[d]
+                o[off + R_Q + d] = ref.q[i, d] / POS_SCALE * 2.0  # m / 5
         for f in range(o.shape[0]):
             o[f] = min(max(o[f], -OBS_CLIP), OBS_CLIP)
