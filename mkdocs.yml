@@ -26,6 +26,7 @@ nav:
       - ASVFormation-v0: envs/asv_formation.md
       - ASVFormationResidual-v0: envs/asv_formation_residual.md
       - parallel_env (PettingZoo): envs/parallel_env.md
+      - Underactuated variant: underactuated.md
   - Tutorials:
       - Train a residual policy: tutorials/residual.md
       - Write a controller: tutorials/controller.md
