@@ -248,6 +248,34 @@ def control_update(b, st, law, dt):
     observer_td_step(st.eta_m[b], st.tau[b], st.nu_c[b], st.gain_scale[b], law.gains, law.plant_nominal, dt, st.ctrl[b])
 
 
+@njit(cache=True, inline="always")
+def eso_vessel(cs, i, eta_m, tau, pnom, w, dt):
+    """Forward-Euler advance of vessel i's extended-state observer, eq. (16), over dt [s].
+
+    e = eta_hat - eta_m; eta_hat_dot = -3 w e + R nu_hat; nu_hat_dot = -3 w^2 R^T e + zeta_hat + M^-1 tau;
+    zeta_hat_dot = -w^3 R^T e, with the applied tau (N, 3) and bandwidth w [rad/s]; updates the
+    ETA_HAT, NU_HAT and ZETA_HAT columns of cs[i]. The one implementation of eq. (16): the paper's
+    law (`observer_td_step`) and the LOS law (`asv_envs.control.los.eso_update`) both call it.
+    """
+    c = math.cos(eta_m[i, 2])
+    s = math.sin(eta_m[i, 2])
+    ex = cs[i, ETA_HAT] - eta_m[i, 0]  # e = eta_hat - eta
+    ey = cs[i, ETA_HAT + 1] - eta_m[i, 1]
+    ep = wrap(cs[i, ETA_HAT + 2] - eta_m[i, 2])
+    bx, by = to_body(c, s, ex, ey)  # R^T e
+    u, v, r = cs[i, NU_HAT], cs[i, NU_HAT + 1], cs[i, NU_HAT + 2]
+    mt0, mt1, mt2 = minv(pnom, tau[i, 0], tau[i, 1], tau[i, 2])  # M^-1 tau
+    cs[i, ETA_HAT] += dt * (-3.0 * w * ex + c * u - s * v)
+    cs[i, ETA_HAT + 1] += dt * (-3.0 * w * ey + s * u + c * v)
+    cs[i, ETA_HAT + 2] += dt * (-3.0 * w * ep + r)
+    cs[i, NU_HAT] += dt * (-3.0 * w * w * bx + cs[i, ZETA_HAT] + mt0)
+    cs[i, NU_HAT + 1] += dt * (-3.0 * w * w * by + cs[i, ZETA_HAT + 1] + mt1)
+    cs[i, NU_HAT + 2] += dt * (-3.0 * w * w * ep + cs[i, ZETA_HAT + 2] + mt2)
+    cs[i, ZETA_HAT] += dt * (-w * w * w * bx)
+    cs[i, ZETA_HAT + 1] += dt * (-w * w * w * by)
+    cs[i, ZETA_HAT + 2] += dt * (-w * w * w * ep)
+
+
 @njit(cache=True)
 def observer_td_step(eta_m, tau, nu_c, gs, gains, pnom, dt, cs):
     """The worker of `control_update` on one fleet's arrays: advances the controller states cs (N, CTRL_LEN)."""
@@ -255,25 +283,7 @@ def observer_td_step(eta_m, tau, nu_c, gs, gains, pnom, dt, cs):
     gam = gains[G_GAMMA]
     k1, k2, rho1, rho2 = gains[G_TD_K1], gains[G_TD_K2], gains[G_RHO1], gains[G_RHO2]
     for i in range(eta_m.shape[0]):
-        w = w0 * gs[i, GS_OMEGA]  # scheduled bandwidth (factor 1: the base omega)
-        c = math.cos(eta_m[i, 2])
-        s = math.sin(eta_m[i, 2])
-        ex = cs[i, ETA_HAT] - eta_m[i, 0]  # e = eta_hat - eta
-        ey = cs[i, ETA_HAT + 1] - eta_m[i, 1]
-        ep = wrap(cs[i, ETA_HAT + 2] - eta_m[i, 2])
-        bx, by = to_body(c, s, ex, ey)  # R^T e
-        u, v, r = cs[i, NU_HAT], cs[i, NU_HAT + 1], cs[i, NU_HAT + 2]
-        mt0, mt1, mt2 = minv(pnom, tau[i, 0], tau[i, 1], tau[i, 2])  # M^-1 tau
-        # eq. (16)
-        cs[i, ETA_HAT] += dt * (-3.0 * w * ex + c * u - s * v)
-        cs[i, ETA_HAT + 1] += dt * (-3.0 * w * ey + s * u + c * v)
-        cs[i, ETA_HAT + 2] += dt * (-3.0 * w * ep + r)
-        cs[i, NU_HAT] += dt * (-3.0 * w * w * bx + cs[i, ZETA_HAT] + mt0)
-        cs[i, NU_HAT + 1] += dt * (-3.0 * w * w * by + cs[i, ZETA_HAT + 1] + mt1)
-        cs[i, NU_HAT + 2] += dt * (-3.0 * w * w * ep + cs[i, ZETA_HAT + 2] + mt2)
-        cs[i, ZETA_HAT] += dt * (-w * w * w * bx)
-        cs[i, ZETA_HAT + 1] += dt * (-w * w * w * by)
-        cs[i, ZETA_HAT + 2] += dt * (-w * w * w * ep)
+        eso_vessel(cs, i, eta_m, tau, pnom, w0 * gs[i, GS_OMEGA], dt)  # eq. (16), scheduled bandwidth
         # eq. (31), finite-time tracking differentiator per component
         for d in range(3):
             x1 = cs[i, NUC_HAT + d]

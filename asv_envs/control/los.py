@@ -60,9 +60,10 @@ import numpy as np
 from numba import njit
 
 from .. import _validate as V
-from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, wrap
+from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, to_body, wrap
 from ..core.state import ETA_HAT, NU_HAT, R_BAR, R_BAR_M, R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT
 from ..task.guidance import formation_scale, path_eval
+from .law import eso_vessel
 from .potentials import connectivity_factor, repulsive_factor
 
 # columns of LOSParams.vector(), in the order of GAIN_FIELDS
@@ -366,31 +367,14 @@ def eso_update(eta_m, tau, pnom, omega, dt, state):
 
     e = eta_hat - eta_m; eta_hat_dot = -3 omega e + R nu_hat;
     nu_hat_dot = -3 omega^2 R^T e + zeta_hat + M^-1 tau; zeta_hat_dot = -omega^3 R^T e
-    (the equations of `asv_envs.control.law.control_update`, on plain arrays).
+    (`asv_envs.control.law.eso_vessel`, the paper's observer, per vessel).
 
     Args:
         eta_m: (N, 3) measured poses; tau: (N, 3) *applied* forces [N, N, N m];
         pnom: nominal vessel model; omega: bandwidth [rad/s]; state: (N, LOS_STATE_LEN), updated.
     """
-    w = omega
     for i in range(eta_m.shape[0]):
-        c = math.cos(eta_m[i, 2])
-        s = math.sin(eta_m[i, 2])
-        ex = state[i, ETA_HAT] - eta_m[i, 0]
-        ey = state[i, ETA_HAT + 1] - eta_m[i, 1]
-        ep = wrap(state[i, ETA_HAT + 2] - eta_m[i, 2])
-        bx, by = to_body(c, s, ex, ey)
-        u, v, r = state[i, NU_HAT], state[i, NU_HAT + 1], state[i, NU_HAT + 2]
-        mt0, mt1, mt2 = minv(pnom, tau[i, 0], tau[i, 1], tau[i, 2])
-        state[i, ETA_HAT] += dt * (-3.0 * w * ex + c * u - s * v)
-        state[i, ETA_HAT + 1] += dt * (-3.0 * w * ey + s * u + c * v)
-        state[i, ETA_HAT + 2] += dt * (-3.0 * w * ep + r)
-        state[i, NU_HAT] += dt * (-3.0 * w * w * bx + state[i, ZETA_HAT] + mt0)
-        state[i, NU_HAT + 1] += dt * (-3.0 * w * w * by + state[i, ZETA_HAT + 1] + mt1)
-        state[i, NU_HAT + 2] += dt * (-3.0 * w * w * ep + state[i, ZETA_HAT + 2] + mt2)
-        state[i, ZETA_HAT] += dt * (-w * w * w * bx)
-        state[i, ZETA_HAT + 1] += dt * (-w * w * w * by)
-        state[i, ZETA_HAT + 2] += dt * (-w * w * w * ep)
+        eso_vessel(state, i, eta_m, tau, pnom, omega, dt)
 
 
 def eso_init(eta_m, state):
