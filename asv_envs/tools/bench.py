@@ -224,17 +224,20 @@ SCALE_SIZES = (5, 16, 64, 128)  # fleet sizes N of the cost-against-fleet-size f
 SCALE_VESSELS = 1280  # B * N ~ this many vessels per step in each of them
 
 
-def _gym_vector_env(residual, q):
-    """The native Gymnasium vector env (`gym.make_vec`, vector entry point), VEC_FLEETS sub-envs."""
+def _time_vector_env(residual, mode, n_actions, warm, steps, reps):
+    """Seconds per step of `gym.make_vec(..., vectorization_mode=mode)` with VEC_FLEETS sub-envs.
+
+    Random actions cycled from n_actions draws; `warm` untimed steps first; autoreset inside.
+    """
     import gymnasium as gym
 
     import asv_envs  # noqa: F401  (registers the ids)
 
     env_id = "ASVFormationResidual-v0" if residual else "ASVFormation-v0"
-    venv = gym.make_vec(env_id, num_envs=VEC_FLEETS, vectorization_mode="vector_entry_point")
+    venv = gym.make_vec(env_id, num_envs=VEC_FLEETS, vectorization_mode=mode)
     venv.reset(seed=0)
     rng = np.random.default_rng(6)
-    act = _cycle([rng.uniform(-1.0, 1.0, venv.action_space.shape).astype(np.float32) for _ in range(8)])
+    act = _cycle([rng.uniform(-1.0, 1.0, venv.action_space.shape).astype(np.float32) for _ in range(n_actions)])
 
     def block(n):
         t0 = time.perf_counter()
@@ -242,9 +245,16 @@ def _gym_vector_env(residual, q):
             venv.step(act(k))  # next-step autoreset inside
         return time.perf_counter() - t0
 
-    block(3)
-    per = _repeat(block, max(5, int((60 if residual else 120) * q["scale"])), q["reps"])
+    block(warm)
+    per = _repeat(block, steps, reps)
     venv.close()
+    return per
+
+
+def _gym_vector_env(residual, q):
+    """The native Gymnasium vector env (`gym.make_vec`, vector entry point), VEC_FLEETS sub-envs."""
+    per = _time_vector_env(residual, "vector_entry_point", 8, 3, max(5, int((60 if residual else 120) * q["scale"])),
+                           q["reps"])
     mode = "residual" if residual else "pure RL"
     row = _row(f"gym_vector_env_{'residual' if residual else 'pure'}",
                f"Gymnasium vector env (`gym.make_vec`, vector entry point), {VEC_FLEETS} sub-envs × 5 vessels, {mode}",
@@ -256,25 +266,8 @@ def _gym_vector_env(residual, q):
 
 def _sync_vector_env(residual, q, native=None):
     """SyncVectorEnv of VEC_FLEETS single envs (`gym.make_vec(..., vectorization_mode="sync")`), fewer steps."""
-    import gymnasium as gym
-
-    import asv_envs  # noqa: F401
-
-    env_id = "ASVFormationResidual-v0" if residual else "ASVFormation-v0"
-    venv = gym.make_vec(env_id, num_envs=VEC_FLEETS, vectorization_mode="sync")
-    venv.reset(seed=0)
-    rng = np.random.default_rng(6)
-    act = _cycle([rng.uniform(-1.0, 1.0, venv.action_space.shape).astype(np.float32) for _ in range(4)])
-
-    def block(n):
-        t0 = time.perf_counter()
-        for k in range(n):
-            venv.step(act(k))
-        return time.perf_counter() - t0
-
-    block(1)
-    per = _repeat(block, max(2, int((10 if residual else 20) * q["scale"])), max(2, q["reps"] - 2))
-    venv.close()
+    per = _time_vector_env(residual, "sync", 4, 1, max(2, int((10 if residual else 20) * q["scale"])),
+                           max(2, q["reps"] - 2))
     mode = "residual" if residual else "pure RL"
     row = _row(f"sync_vector_env_{'residual' if residual else 'pure'}",
                f"`SyncVectorEnv` of {VEC_FLEETS} × `gym.make`, 5 vessels each, {mode}", per, "vessel-steps/s",
