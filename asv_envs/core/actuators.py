@@ -406,6 +406,18 @@ def _solve_dense(K, rhs, n, sol):
     return True
 
 
+@njit(cache=True, inline="always")
+def _most_negative_multiplier(sol, n, nw, idx):
+    """The constraint of the working set whose multiplier sol[n + a] is most negative (below -1e-12), or -1."""
+    worst = -1e-12
+    drop = -1
+    for a in range(nw):
+        if sol[n + a] < worst:
+            worst = sol[n + a]
+            drop = idx[a]
+    return drop
+
+
 @njit(cache=True)
 def qp_active_set(H, g, Ac, b, x):
     """min 0.5 x'Hx - g'x subject to Ac x <= b; H (n, n) SPD, Ac (m, n); x (n,) feasible start, updated.
@@ -455,12 +467,7 @@ def qp_active_set(H, g, Ac, b, x):
             xn = max(xn, abs(x[c]))
         if pn <= 1e-12 * (1.0 + xn):
             # multipliers mu (H p + grad + A_W' mu = 0): optimal when all mu >= 0
-            worst = -1e-12
-            drop = -1
-            for a in range(nw):
-                if sol[n + a] < worst:
-                    worst = sol[n + a]
-                    drop = idx[a]
+            drop = _most_negative_multiplier(sol, n, nw, idx)
             if drop < 0:
                 return it
             work[drop] = False
@@ -489,12 +496,7 @@ def qp_active_set(H, g, Ac, b, x):
             continue
         # full step: x is the minimiser on the working set and sol[n:] its multipliers
         # (checked here rather than re-solving, whose round-off step would never reach 0)
-        worst = -1e-12
-        drop = -1
-        for a in range(nw):
-            if sol[n + a] < worst:
-                worst = sol[n + a]
-                drop = idx[a]
+        drop = _most_negative_multiplier(sol, n, nw, idx)
         if drop < 0:
             return it
         work[drop] = False
