@@ -201,7 +201,7 @@ class ASVFormationVectorEnv(VectorEnv):
         m = self.act_dim
         a = check_action_array(actions, [(K, m * n), (K, n, m)], "actions").reshape(K, n, m)
         ar = self._autoreset.copy()
-        a[ar] = 0.0  # ignored (those fleets are done and not advanced); zeros pass the action checks
+        a = np.where(ar[:, None, None], 0.0, a)  # ignored (those fleets are done and not advanced); zeros pass the checks
         active = ~self.sim.done
         _, reward, term, trunc, terms = self.task.step(a, self._step_rng)
         reward = np.mean(reward, axis=1)  # the single env's float(np.mean(reward[0])), per fleet

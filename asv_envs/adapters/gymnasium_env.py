@@ -14,18 +14,22 @@ from .episodes import EpisodeEndedError, FleetEpisodes, new_rng
 
 
 def check_action_array(action, shapes, what="action") -> np.ndarray:
-    """A float64 copy of an action of one of the accepted shapes; TypeError for a non-real dtype."""
+    """The action as a float64 array of one of the accepted shapes (the caller's own array when it
+    is one already; never written to); TypeError for a non-real dtype."""
     a = np.asarray(action)
     if a.dtype.kind not in "fiu":
         raise TypeError(f"{what} must be an array of real numbers, got dtype {a.dtype}")
     if a.shape not in shapes:
         raise ValueError(f"{what} must have shape {' or '.join(str(s) for s in shapes)}, got {a.shape}")
-    return a.astype(np.float64)
+    return a.astype(np.float64, copy=False)
 
 
 def reward_terms_info(terms, b, index=slice(None)) -> dict:
-    """The reward terms of fleet b (all vessels, or one) as numeric values."""
-    return {k: np.asarray(terms[k][b][index]).copy() for k in (*REWARD_TERMS, "formation_error")}
+    """The reward terms of fleet b (all vessels, or one) as numeric values.
+
+    No copies: `FleetSim.step` returns fresh term arrays every step, which the simulator keeps no reference to.
+    """
+    return {k: np.asarray(terms[k][b][index]) for k in (*REWARD_TERMS, "formation_error")}
 
 
 class ASVFormationEnv(gym.Env):
@@ -145,7 +149,7 @@ class ASVFormationEnv(gym.Env):
         info = self._info()
         if self.render_mode == "human":
             self.render()
-        return self._obs(), float(np.mean(reward[0])), bool(term[0]), bool(trunc[0]), info
+        return self._obs(), float(reward[0].sum() / n), bool(term[0]), bool(trunc[0]), info  # the vessels' mean
 
     def _obs(self):
         return self.sim.obs[0].reshape(-1).astype(np.float32)

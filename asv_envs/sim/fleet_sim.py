@@ -450,7 +450,7 @@ class FleetSim:
         a = np.asarray(action)
         if a.dtype.kind not in "fiu":
             raise TypeError(f"action must be an array of real numbers, got dtype {a.dtype}")
-        a = a.astype(np.float64)
+        a = a.astype(np.float64, copy=False)  # not written: the clip below makes the copy
         if a.shape != (self.B, self.N, self.act_dim):
             raise ValueError(f"action must have shape {(self.B, self.N, self.act_dim)} (fleets, vessels, "
                              f"{self.act_dim}), got {a.shape}")
@@ -474,12 +474,11 @@ class FleetSim:
         active = ~self.done if active is None else np.asarray(active, dtype=bool)
         st = self.state
         st.eta_prev[:] = st.eta_m
-        g = np.flatnonzero(self._gm_on & active)
-        if len(g):
+        if self._gm_on.any():
+            g = np.flatnonzero(self._gm_on & active)
             st.bias[g] = self._gm_mean[g, None] + gauss_markov_step(
                 st.bias[g] - self._gm_mean[g, None], self._gm_sigma[g, None], self._gm_tau[g, None], self.dt, rng)
-        noisy = active & (self._noise_std > 0).any(axis=1)
-        if noisy.any():
+        if self._noise_std.any() and (active & self._noise_std.any(axis=1)).any():
             noise = rng.standard_normal((self.n_inner, self.B, self.N, 3)) * self._noise_std[None, :, None, :]
         else:
             noise = self._no_noise
@@ -554,9 +553,10 @@ class FleetSim:
     def fleet_info(self, b: int) -> dict:
         """Ground truth of fleet b for evaluation (never part of observations)."""
         st = self.state
-        stats = st.stats[b]
+        stats = st.stats[b].T.copy()  # rows: the step's figures per vessel (one fresh array; the values are its rows)
         now, err = np.zeros((self.N, N_STATS)), np.empty(self.N)  # the safety figures at the current poses
         self._call(task_reward.truth_figures, (st.eta[b], st.eta_des[b], self.task.adj[b], self.task.obstacles[b], now, err))
+        now = now.T  # rows, as stats
         return {
             "t": float(st.t[b]),
             "theta": float(st.theta[b]),
@@ -566,16 +566,16 @@ class FleetSim:
             "eta_meas": st.eta_m[b].copy(),
             "eta_des": st.eta_des[b].copy(),
             "formation_error": err,
-            "closest_vessel": float(now[:, ST_MIN_PAIR].min()),
-            "closest_obstacle": float(stats[:, ST_MIN_CLEARANCE].min()) if len(self.scenarios[b].obstacles) else math.inf,
-            "longest_edge": float(now[:, ST_MAX_EDGE].max()),
-            "closest_vessel_each": now[:, ST_MIN_PAIR].copy(),
-            "longest_edge_each": now[:, ST_MAX_EDGE].copy(),
-            "closest_obstacle_each": now[:, ST_MIN_CLEARANCE].copy(),
-            "min_pair_step": stats[:, ST_MIN_PAIR].copy(),
-            "min_obstacle_clearance_step": stats[:, ST_MIN_CLEARANCE].copy(),
-            "max_edge_step": stats[:, ST_MAX_EDGE].copy(),
-            "saturation": stats[:, ST_SATURATION].copy(),
+            "closest_vessel": float(now[ST_MIN_PAIR].min()),
+            "closest_obstacle": float(stats[ST_MIN_CLEARANCE].min()) if len(self.scenarios[b].obstacles) else math.inf,
+            "longest_edge": float(now[ST_MAX_EDGE].max()),
+            "closest_vessel_each": now[ST_MIN_PAIR],
+            "longest_edge_each": now[ST_MAX_EDGE],
+            "closest_obstacle_each": now[ST_MIN_CLEARANCE],
+            "min_pair_step": stats[ST_MIN_PAIR],
+            "min_obstacle_clearance_step": stats[ST_MIN_CLEARANCE],
+            "max_edge_step": stats[ST_MAX_EDGE],
+            "saturation": stats[ST_SATURATION],
             "diverged": bool(st.diverged[b]),
             **(self._link_info(b) if self.links_on else {}),
             **(self._actuator_info(b) if self.actuators != "force" else {}),
