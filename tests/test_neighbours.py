@@ -21,6 +21,7 @@ from asv_envs.core.neighbours import (
     neighbour_lists,
     neighbours_of,
     pairs_within,
+    sweep_close_pairs,
     table_size,
 )
 
@@ -52,6 +53,14 @@ def _check_one(xy, cutoff, cells):
     n = len(xy)
     rows = _brute_rows(xy, cutoff)
     s = _s(xy)
+    # the sweep along x, from a shuffled order (the permutation a caller keeps between calls), then again
+    order = np.random.default_rng(n).permutation(n).astype(np.int64)
+    cnt, lst = np.zeros(n, np.int64), np.full((n, max(n, 1)), -1, np.int64)
+    for _ in range(2):
+        npairs = sweep_close_pairs(xy, cutoff, order, cnt, lst)
+        assert [lst[i, :cnt[i]].tolist() for i in range(n)] == rows
+        assert npairs == sum(len(r) for r in rows) // 2
+        assert sorted(order.tolist()) == list(range(n)) and np.all(np.diff(xy[order, 0]) >= 0)
     # CSR (both directions, ascending rows)
     off, idx = neighbour_lists(xy, cutoff)
     assert off.shape == (n + 1,) and off[0] == 0

@@ -31,9 +31,10 @@ import math
 
 from numba import njit
 
+from ..core.neighbours import sweep_close_pairs
 from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, to_earth, wrap
 from ..core.state import (CTRL_LEN, ETA_HAT, GS_K1, GS_K2, GS_OMEGA, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR, R_BAR_M,
-                          R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT, FleetGraph, Guidance, LawOut)
+                          R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT, FleetGraph, FleetPairs, Guidance, LawOut)
 from ..task.guidance import formation_scale, path_eval
 from .params import ControlParams  # noqa: F401  (re-exported: the law's gains)
 from .potentials import connectivity_factor, repulsive_factor
@@ -75,18 +76,63 @@ def formation_errors(b, st, task, net):
     guide = Guidance(task.path[b], task.scale_fn[b])
     if net is None:
         error_terms(st.eta_m[b], graph, task.obstacles[b], task.radii[b], guide, st.t[b], st.theta[b], None,
-                    st.z1[b], st.q[b])
+                    st.z1[b], st.q[b], None)
     else:
         error_terms(st.eta_m[b], graph, task.obstacles[b], task.radii[b], guide, st.t[b], st.theta[b],
-                    net.links.held[b], st.z1[b], st.q[b])
+                    net.links.held[b], st.z1[b], st.q[b], None)
 
 
 @njit(cache=True)
-def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q):
+def fleet_pairs(b, pairs, adj):
+    """Fleet b's `FleetPairs` of a `PairSearch` workspace with its adjacency lists filled from adj (N, N),
+    or None when pairs is None (every pair is visited)."""
+    if pairs is None:
+        return None
+    adjl, deg = pairs.adjl[b], pairs.deg[b]
+    n = adj.shape[0]
+    for i in range(n):
+        d = 0
+        for j in range(n):
+            if j != i and adj[i, j] != 0.0:
+                adjl[i, d] = j
+                d += 1
+        deg[i] = d
+    return FleetPairs(pairs.order[b], pairs.cnt[b], pairs.close[b], adjl, deg, pairs.cand[b])
+
+
+@njit(cache=True, inline="always")
+def pair_candidates(pairs, i, n):
+    """Vessel i's candidates into pairs.cand, ascending, returning their count: its graph neighbours
+    (pairs.adjl) merged with the vessels closer than R_bar (pairs.close, from the sweep)."""
+    d = pairs.deg[i]
+    m = pairs.cnt[i]
+    u = 0
+    v = 0
+    c = 0
+    while u < d or v < m:
+        ja = pairs.adjl[i, u] if u < d else n
+        jc = pairs.close[i, v] if v < m else n
+        j = min(ja, jc)
+        if ja == j:
+            u += 1
+        if jc == j:
+            v += 1
+        pairs.cand[c] = j
+        c += 1
+    return c
+
+
+@njit(cache=True)
+def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q, pairs):
     """The worker of `formation_errors` on one fleet's arrays, written into z1 and q (N, 3).
 
     eta_m (N, 3) measured poses; graph `FleetGraph`; obst (K, 3), radii (6,) the fleet's rows;
     guide `Guidance`; t [s], theta the time and path variable; held (N, N + 1, PACKET_LEN) or None (perfect).
+    pairs: None (vessel i visits every other vessel), or the fleet's `FleetPairs` (`fleet_pairs`;
+    large fleets): vessel i visits its graph neighbours (adjacency lists, a superset of the current
+    edges: edges are only removed within an agent step) and the vessels closer than R_bar (a sweep
+    along x of eta_m), merged in ascending order. Every pair left out has exact-zero terms, so the
+    sums add the same non-zero terms in the same order: z1 and q equal the all-pairs result.
     """
     adj, a0, base = graph.adj, graph.a0, graph.offsets
     path, scale_fn = guide.path, guide.scale_fn
@@ -94,6 +140,8 @@ def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q):
     a, _ = formation_scale(scale_fn, t)
     x0, y0, psi0, _, _, _ = path_eval(path, theta)
     R, Rb, Rm, Rbm, margin = radii[R_COLLISION], radii[R_BAR], radii[R_M], radii[R_BAR_M], radii[R_OBSTACLE_MARGIN]
+    if pairs is not None:
+        sweep_close_pairs(eta_m, Rb, pairs.order, pairs.cnt, pairs.close)
     for i in range(n):
         ex = 0.0
         ey = 0.0
@@ -101,7 +149,13 @@ def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q):
         zx = 0.0
         zy = 0.0
         xi, yi, pi_ = eta_m[i, 0], eta_m[i, 1], eta_m[i, 2]
-        for j in range(n):
+        m = n
+        if pairs is not None:
+            m = pair_candidates(pairs, i, n)
+        for u in range(m):
+            j = u
+            if pairs is not None:
+                j = pairs.cand[u]
             if j == i:
                 continue
             dx = xi - eta_m[j, 0]

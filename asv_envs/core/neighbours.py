@@ -305,6 +305,62 @@ def nearest_k_within(xy, cells, i, cutoff, k, scratch, out_idx, out_s):
 
 
 @njit(cache=True)
+def sweep_close_pairs(xy, cutoff, order, cnt, lst):
+    """Every pair closer than cutoff [m] (the module's predicate), by a sweep along x.
+
+    A cell list's alternative for points that move little between calls: `order` (N,), a
+    permutation kept from the last call, is insertion-sorted by x (O(N) when nearly sorted),
+    then each point is compared with the following ones until their x is a cutoff ahead. Point
+    i's neighbours come out in lst[i, :cnt[i]], ascending (as `neighbours_of`).
+
+    Args:
+        xy: (N, >= 2) positions [m] (columns 0 and 1), finite; cutoff: > 0 [m].
+        order: (N,) int64 permutation of 0..N-1 (arange at first), updated in place.
+        cnt: (N,) int64 output; lst: (N, >= N - 1) int64 output.
+    Returns:
+        the number of pairs found.
+    """
+    n = xy.shape[0]
+    for k in range(1, n):  # insertion sort by x
+        p = order[k]
+        x = xy[p, 0]
+        m = k - 1
+        while m >= 0 and xy[order[m], 0] > x:
+            order[m + 1] = order[m]
+            m -= 1
+        order[m + 1] = p
+    for i in range(n):
+        cnt[i] = 0
+    c2 = cutoff * cutoff
+    pairs = 0
+    for k in range(n):
+        i = order[k]
+        xi, yi = xy[i, 0], xy[i, 1]
+        for k2 in range(k + 1, n):
+            j = order[k2]
+            if xy[j, 0] - xi >= cutoff:  # so are all later ones: |dx| >= cutoff gives s >= cutoff^2
+                break
+            dx = xi - xy[j, 0]
+            dy = yi - xy[j, 1]
+            if dx * dx + dy * dy < c2:
+                _insert_sorted(lst, cnt, i, j)
+                _insert_sorted(lst, cnt, j, i)
+                pairs += 1
+    return pairs
+
+
+@njit(cache=True, inline="always")
+def _insert_sorted(lst, cnt, i, j):
+    """Insert j into row i of lst (its first cnt[i] entries ascending)."""
+    k = cnt[i]
+    while k > 0 and lst[i, k - 1] > j:
+        lst[i, k] = lst[i, k - 1]
+        k -= 1
+    lst[i, k] = j
+    cnt[i] += 1
+
+
+@njit(cache=True)
 def min_pair_within(xy, cells):
     """Smallest pair distance [m] among pairs closer than the build cutoff; inf when there is none.
 

@@ -173,6 +173,44 @@ class Net(NamedTuple):
     payload: np.ndarray  # (B, N + 1, PACKET_LEN) scratch: what each sender sends now
 
 
+class PairSearch(NamedTuple):
+    """Workspace of the formation errors' pair search in large fleets, leading fleet axis B.
+
+    With it (`FleetSim` builds one for fleets of more than `PAIR_SEARCH_MIN` vessels) vessel i's
+    errors visit only its graph neighbours and the vessels closer than R_bar (found by a sweep
+    along x, `asv_envs.core.neighbours.sweep_close_pairs`) instead of every other vessel; see
+    `asv_envs.control.law.error_terms`.
+    """
+
+    order: np.ndarray  # (B, N) int64: the vessels by x at the last sweep (a permutation)
+    cnt: np.ndarray  # (B, N) int64: vessels closer than R_bar, per vessel ...
+    close: np.ndarray  # (B, N, N) int64: ... in close[b, i, :cnt[b, i]], ascending
+    adjl: np.ndarray  # (B, N, N) int64: row i's graph neighbours (adj[i, j] != 0), ascending, in adjl[b, i, :deg[b, i]]
+    deg: np.ndarray  # (B, N) int64
+    cand: np.ndarray  # (B, 2 N) int64 scratch: one vessel's merged candidates
+
+
+class FleetPairs(NamedTuple):
+    """Fleet b's rows of a `PairSearch` (inside a kernel)."""
+
+    order: np.ndarray
+    cnt: np.ndarray
+    close: np.ndarray
+    adjl: np.ndarray
+    deg: np.ndarray
+    cand: np.ndarray
+
+
+PAIR_SEARCH_MIN = 32  # fleets of more vessels search pairs by a sweep (fewer: every pair, cheaper)
+
+
+def pair_search(B: int, N: int) -> PairSearch:
+    """A `PairSearch` workspace for B fleets of N vessels."""
+    z = np.zeros
+    return PairSearch(np.tile(np.arange(N, dtype=np.int64), (B, 1)), z((B, N), np.int64), z((B, N, N), np.int64),
+                      z((B, N, N), np.int64), z((B, N), np.int64), z((B, 2 * N), np.int64))
+
+
 class StepConfig(NamedTuple):
     n_inner: int  # control steps per agent step
     dt: float  # control step [s]

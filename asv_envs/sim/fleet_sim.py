@@ -26,8 +26,8 @@ from ..control.los import LOSParams, connectivity_scale_cap
 from ..control.params import ControlParams
 from ..core.disturbances import gauss_markov_step
 from ..core.dynamics import CYBERSHIP2_LIMITS, N_PARAMS, PRESETS
-from ..core.state import (DIST_KINDS, ETA_HAT, N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR,
-                          ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, zero_state)
+from ..core.state import (PAIR_SEARCH_MIN, DIST_KINDS, ETA_HAT, N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR,
+                          ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, pair_search, zero_state)
 from ..core.waves import N_HEADER as WAVE_HEADER
 from ..task.guidance import PATH_LEN, SCALE_LEN
 from ..task.observation import GAIN_LOG_SCALE, OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
@@ -285,6 +285,7 @@ class FleetSim:
         self._rs = self.residual_scale if self.residual else np.ones(3)
         self._zero_action = z((B, N, 3))
         self._start = start_state(self.state)  # scratch: the state at the start of a step (restored on divergence)
+        self._pairs = pair_search(B, N) if N > PAIR_SEARCH_MIN else None  # large fleets: cell-list pair search
 
     # -- scenario and reset ---------------------------------------------------------
     def set_scenario(self, b: int, sc: Scenario):
@@ -499,7 +500,7 @@ class FleetSim:
             self._w = weight_vector(w)
         start = self._start  # the kernel copies the starting state here first (save_start)
         post = Post(self._lay, self.dt, self.obs, start.theta, inp.active, self._w, self._out, self.done, start)
-        args = (self._cfg, inp, st, self.task, self.law, self.net, post)
+        args = (self._cfg, inp, st, self.task, self.law, self.net, post, self._pairs)
         self._call(step_parallel if self.parallel else step_serial, args)  # advance, observe, reward: one call
         div = st.diverged & active
         if div.any():  # keep the last finite state (the start of the step) so observations stay finite

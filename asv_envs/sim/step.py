@@ -30,17 +30,17 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import error_terms, formation_errors, law_terms, observer_td_step, path_speed
+from ..control.law import error_terms, fleet_pairs, formation_errors, law_terms, observer_td_step, path_speed
 from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
 from ..core.comm import comm_step
-from ..core.state import DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, ST_EFFORT, ST_SATURATION
+from ..core.state import DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR_M, ST_EFFORT, ST_SATURATION
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
 from ..task.observation import observe_fleet
 from ..task.reward import rewards
-from ..task.safety import accumulate_safety, reset_safety
+from ..task.safety import accumulate_safety, accumulate_safety_near, reset_safety
 
 
 def _prefer_workqueue():
@@ -136,8 +136,11 @@ def los_observer_stage(b, gains, st, law, dt):
 
 
 @njit(cache=True)
-def advance_fleet(b, cfg, inp, st, task, law, net):
+def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
     """Advance fleet b by one agent step (cfg.n_inner control steps of cfg.dt).
+
+    pairs: None, or a `PairSearch` workspace (large fleets): the formation errors then visit
+    graph neighbours and vessels within R_bar only, with the same results (`error_terms`).
 
     The stages call their workers on fleet b's arrays, taken once here: an inlined stage
     that received the bundles would make numba count references to every array in them
@@ -155,13 +158,14 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
     gains, pnom, dt, scale, limits = law.gains, law.plant_nominal, cfg.dt, task.action_scale[b], task.limits[b]
     graph, guide, law_out = FleetGraph(adj, a0, base), Guidance(path, scale_fn), LawOut(q, nu_c, tau_ref)
     held, current, dropout, outlier = fleet_net(b, net)
+    fp = fleet_pairs(b, pairs, adj)
     for k in range(cfg.n_inner):
         t = st.t[b]
         # 0. faults and links
         if net is not None:
             links_and_faults(b, k, t, st, task, net)
         # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref
-        error_terms(eta_m, graph, obst, radii, guide, t, st.theta[b], held, z1, q)
+        error_terms(eta_m, graph, obst, radii, guide, t, st.theta[b], held, z1, q, fp)
         if cfg.residual and cfg.los_gains is not None:  # reference="los" (the paper's law compiles without it)
             los_law_stage(b, cfg.los_gains, st, task, law, net)
         elif cfg.residual:
@@ -195,40 +199,43 @@ def advance_fleet(b, cfg, inp, st, task, law, net):
         st.meas_count[b] = measure_fleet(eta, eta_m, inp.noise, k, b, st.meas_count[b], task.meas_every[b], dropout,
                                          outlier)
         # 7. safety figures on the true state
-        accumulate_safety(eta, adj, obst, stats)
+        if pairs is None:  # (pruned at compile time: fp is None exactly then)
+            accumulate_safety(eta, adj, obst, stats)
+        else:  # large fleet: the pairs within the connectivity radius by a sweep (same figures)
+            accumulate_safety_near(eta, adj, obst, stats, fp, radii[R_BAR_M])
     formation_targets(b, st, task)
 
 
 @njit(cache=True)
-def advance_serial(cfg, inp, st, task, law, net):
+def advance_serial(cfg, inp, st, task, law, net, pairs):
     """advance_fleet for every active fleet, one after the other."""
     for b in range(st.eta.shape[0]):
         if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law, net)
+            advance_fleet(b, cfg, inp, st, task, law, net, pairs)
 
 
 @njit(cache=True)
-def advance_parallel(cfg, inp, st, task, law, net):
+def advance_parallel(cfg, inp, st, task, law, net, pairs):
     """advance_fleet for every active fleet, fleets spread over numba's threads."""
     if net is None:
-        _advance_parallel_perfect(cfg, inp, st, task, law)
+        _advance_parallel_perfect(cfg, inp, st, task, law, pairs)
     else:
-        _advance_parallel_net(cfg, inp, st, task, law, net.links, net.table, net.faults, net.uniforms, net.payload)
+        _advance_parallel_net(cfg, inp, st, task, law, net.links, net.table, net.faults, net.uniforms, net.payload, pairs)
 
 
 @njit(cache=True, parallel=True)
-def _advance_parallel_perfect(cfg, inp, st, task, law):
+def _advance_parallel_perfect(cfg, inp, st, task, law, pairs):
     for b in prange(st.eta.shape[0]):
         if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law, None)
+            advance_fleet(b, cfg, inp, st, task, law, None, pairs)
 
 
 @njit(cache=True, parallel=True)
-def _advance_parallel_net(cfg, inp, st, task, law, links, table, faults, uniforms, payload):
+def _advance_parallel_net(cfg, inp, st, task, law, links, table, faults, uniforms, payload, pairs):
     # numba's parallel loops cannot take a namedtuple of namedtuples: Net is passed in parts and rebuilt
     for b in prange(st.eta.shape[0]):
         if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law, Net(links, table, faults, uniforms, payload))
+            advance_fleet(b, cfg, inp, st, task, law, Net(links, table, faults, uniforms, payload), pairs)
 
 
 @njit(cache=True)
@@ -298,16 +305,18 @@ def finish(st, task, net, post):
 
 
 @njit(cache=True)
-def step_serial(cfg, inp, st, task, law, net, post):
-    """One agent step of every active fleet, serially, then observations and rewards: one compiled call."""
+def step_serial(cfg, inp, st, task, law, net, post, pairs):
+    """One agent step of every active fleet, serially, then observations and rewards: one compiled call.
+
+    pairs: None, or the `PairSearch` workspace of a large fleet (see `advance_fleet`)."""
     save_start(st, post.start)
-    advance_serial(cfg, inp, st, task, law, net)
+    advance_serial(cfg, inp, st, task, law, net, pairs)
     finish(st, task, net, post)
 
 
 @njit(cache=True)
-def step_parallel(cfg, inp, st, task, law, net, post):
+def step_parallel(cfg, inp, st, task, law, net, post, pairs):
     """As step_serial, with the fleets spread over numba's threads."""
     save_start(st, post.start)
-    advance_parallel(cfg, inp, st, task, law, net)
+    advance_parallel(cfg, inp, st, task, law, net, pairs)
     finish(st, task, net, post)

@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..core.neighbours import sweep_close_pairs
 from ..core.state import N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
 
 
@@ -33,6 +34,30 @@ def obstacle_clearance(eta, i, obst, k):
 _SKIP_MARGIN = 1e-9
 
 
+@njit(cache=True, inline="always")
+def _fold_pairs_all(eta, adj, stats, i):
+    """Vessel i's pair and edge figures over every other vessel (see `accumulate_safety`)."""
+    n = eta.shape[0]
+    for j in range(n):
+        if j != i:
+            m = stats[i, ST_MIN_PAIR]
+            dx = eta[i, 0] - eta[j, 0]
+            dy = eta[i, 1] - eta[j, 1]
+            if adj[i, j] == 0.0 and dx * dx + dy * dy > m * m * (1.0 + _SKIP_MARGIN):
+                continue  # farther than the running minimum, and no edge
+            dd = pair_distance(eta, i, j)
+            stats[i, ST_MIN_PAIR] = min(m, dd)
+            if adj[i, j] != 0.0:
+                stats[i, ST_MAX_EDGE] = max(stats[i, ST_MAX_EDGE], dd)
+
+
+@njit(cache=True, inline="always")
+def _fold_obstacles(eta, obst, stats, i):
+    for k in range(obst.shape[0]):
+        if obst[k, 2] > 0.0:
+            stats[i, ST_MIN_CLEARANCE] = min(stats[i, ST_MIN_CLEARANCE], obstacle_clearance(eta, i, obst, k))
+
+
 @njit(cache=True)
 def accumulate_safety(eta, adj, obst, stats):
     """Fold the figures of poses eta (N, 3) into the running per-vessel stats (N, N_STATS).
@@ -47,22 +72,38 @@ def accumulate_safety(eta, adj, obst, stats):
     evaluated: the minimum is the same as over every pair, at a fraction of the cost
     for large fleets (a vessel's nearest neighbour is usually known from the last step).
     """
-    n = eta.shape[0]
-    for i in range(n):
-        for j in range(n):
-            if j != i:
-                m = stats[i, ST_MIN_PAIR]
-                dx = eta[i, 0] - eta[j, 0]
-                dy = eta[i, 1] - eta[j, 1]
-                if adj[i, j] == 0.0 and dx * dx + dy * dy > m * m * (1.0 + _SKIP_MARGIN):
-                    continue  # farther than the running minimum, and no edge
-                dd = pair_distance(eta, i, j)
-                stats[i, ST_MIN_PAIR] = min(m, dd)
+    for i in range(eta.shape[0]):
+        _fold_pairs_all(eta, adj, stats, i)
+        _fold_obstacles(eta, obst, stats, i)
+
+
+@njit(cache=True)
+def accumulate_safety_near(eta, adj, obst, stats, pairs, cutoff):
+    """`accumulate_safety` for large fleets, with the same figures: a sweep finds the pairs closer
+    than cutoff [m] (`asv_envs.core.neighbours.sweep_close_pairs`, into the `FleetPairs` pairs);
+    a vessel whose running minimum is within the cutoff takes its pair figure from those and its
+    edge figure from its adjacency list (pairs.adjl, a superset of the current edges), any other
+    vessel (e.g. at the first control step of an agent step, whose minimum starts at inf) scans
+    every vessel. Minima and maxima do not depend on the order, so the results are identical.
+    """
+    # the sweep's cutoff has a margin over the gate below: a pair with hypot < cutoff always has
+    # dx^2 + dy^2 < (cutoff (1 + 1e-9))^2 despite its roundings
+    sweep_close_pairs(eta, cutoff * (1.0 + _SKIP_MARGIN), pairs.order, pairs.cnt, pairs.close)
+    for i in range(eta.shape[0]):
+        if stats[i, ST_MIN_PAIR] <= cutoff:  # every pair that can lower it is in the sweep's list
+            m = stats[i, ST_MIN_PAIR]
+            for v in range(pairs.cnt[i]):
+                m = min(m, pair_distance(eta, i, pairs.close[i, v]))
+            for u in range(pairs.deg[i]):
+                j = pairs.adjl[i, u]
                 if adj[i, j] != 0.0:
+                    dd = pair_distance(eta, i, j)
+                    m = min(m, dd)
                     stats[i, ST_MAX_EDGE] = max(stats[i, ST_MAX_EDGE], dd)
-        for k in range(obst.shape[0]):
-            if obst[k, 2] > 0.0:
-                stats[i, ST_MIN_CLEARANCE] = min(stats[i, ST_MIN_CLEARANCE], obstacle_clearance(eta, i, obst, k))
+            stats[i, ST_MIN_PAIR] = m
+        else:
+            _fold_pairs_all(eta, adj, stats, i)
+        _fold_obstacles(eta, obst, stats, i)
 
 
 @njit(cache=True, inline="always")
