@@ -327,21 +327,26 @@ class EnvConfig:
         return self._draw(rng) if self.is_random else self._first
 
     # -- building -----------------------------------------------------------------------
+    def sim_settings(self):
+        """The `SimSettings` of these interface fields."""
+        from .sim.fleet_sim import SimSettings
+
+        return SimSettings(dt=self.dt, control_dt=self.control_dt,
+                           actuator_limits="scenario" if self.actuator_limits is None else self.actuator_limits,
+                           action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,
+                           actuators=self.actuators, action_level=self.action_level, residual=self.residual,
+                           residual_scale=self.residual_scale, residual_mode=self.residual_mode,
+                           gain_range=self.gain_range, gain_filter=self.gain_filter, control_params=self.control_params,
+                           reference=self.reference, los_params=self.los_params, max_vessels=self.max_vessels,
+                           max_obstacles=self.max_obstacles, reward_weights=self.reward_weights)
+
     def build_sim(self, n_fleets: int = 1, parallel=None):
         """A FleetSim of n_fleets copies of the first scenario."""
         from .sim.fleet_sim import FleetSim
 
         n_fleets = V.integer("n_fleets", n_fleets, 1, 1 << 20)
-        return FleetSim([self._first] * n_fleets, dt=self.dt, control_dt=self.control_dt,
-                        actuator_limits="scenario" if self.actuator_limits is None else self.actuator_limits,
-                        residual=self.residual, residual_scale=self.residual_scale, control_params=self.control_params,
-                        residual_mode=self.residual_mode, gain_range=self.gain_range, gain_filter=self.gain_filter,
-                        max_vessels=self.max_vessels, max_obstacles=self.max_obstacles,
-                        reward_weights=self.reward_weights, parallel=parallel,
-                        action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,
-                        obstacle_capacity=MAX_RANDOM_OBSTACLES if self.is_random else 0,
-                        actuators=self.actuators, action_level=self.action_level, reference=self.reference,
-                        los_params=self.los_params)
+        return FleetSim([self._first] * n_fleets, self.sim_settings(), parallel=parallel,
+                        obstacle_capacity=MAX_RANDOM_OBSTACLES if self.is_random else 0)
 
     # -- JSON ---------------------------------------------------------------------------
     def to_json(self) -> dict:

@@ -20,7 +20,7 @@ from asv_envs.control.law import G_OMEGA
 from asv_envs.core import actuators as A
 from asv_envs.core.dynamics import PRESETS as VESSELS
 from asv_envs.core.state import ETA_HAT, NU_HAT, ZETA_HAT
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings
 from asv_envs.task.presets import make_scenario
 
 SC = make_scenario("peng2020-saturated")
@@ -29,7 +29,7 @@ DT = 0.005
 
 
 def one_step_sim(**kw):
-    sim = FleetSim([SC], dt=DT, control_dt=DT, **kw)
+    sim = FleetSim([SC], SimSettings(dt=DT, control_dt=DT, **kw))
     sim.reset(np.random.default_rng(0))
     return sim
 
@@ -55,7 +55,7 @@ def produced(x, nu):
 
 
 def test_cybership2_zero_residual_runs_the_saturated_scenario_for_60_s():
-    sim = FleetSim([SC], residual=True, actuators="cybership2")
+    sim = FleetSim([SC], SimSettings(residual=True, actuators="cybership2"))
     rng = np.random.default_rng(1)
     sim.reset(rng)
     a = np.zeros((1, sim.N, 3))
@@ -193,8 +193,8 @@ def test_zero_actuator_level_residual_is_the_law_through_the_allocation():
     """Residual on the allocated commands: a zero action gives the force-level residual env's commands
     (up to the round trip through the normalised units, whose last-bit differences the QP's
     active set amplifies to about 1e-8 over 400 control steps)."""
-    f = FleetSim([SC], residual=True, actuators="cybership2")
-    g = FleetSim([SC], residual=True, actuators="cybership2", action_level="actuator")
+    f = FleetSim([SC], SimSettings(residual=True, actuators="cybership2"))
+    g = FleetSim([SC], SimSettings(residual=True, actuators="cybership2", action_level="actuator"))
     f.reset(np.random.default_rng(0))
     g.reset(np.random.default_rng(0))
     for _ in range(20):
@@ -222,14 +222,14 @@ def test_bad_keywords_raise_naming_them():
     with pytest.raises(ValueError, match="actuators"):
         EnvConfig(actuators="propellers")
     with pytest.raises(ValueError, match="actuators"):
-        FleetSim([SC], actuators=3)
+        FleetSim([SC], SimSettings(actuators=3))
     with pytest.raises(ValueError, match="action_level"):
         EnvConfig(action_level="rpm")
     with pytest.raises(ValueError, match="action_level"):
         EnvConfig(actuators="force", action_level="actuator")
     with pytest.raises(ValueError, match="residual_scale"):
         EnvConfig(actuators="cybership2", action_level="actuator", residual=True, residual_scale=(0.5, 0.2, 0.5))
-    sim = FleetSim([SC], actuators="cybership2", action_level="actuator")
+    sim = FleetSim([SC], SimSettings(actuators="cybership2", action_level="actuator"))
     with pytest.raises(ValueError, match=r"\(1, 5, 5\)"):
         sim.step(np.zeros((1, sim.N, 3)), np.random.default_rng(0))
 
@@ -286,8 +286,8 @@ def test_actuator_level_spaces_pass_the_api_checkers():
 def test_observations_hold_no_actuator_state():
     """The actuator layer changes no observation entry's meaning: same size, and the same first
     observation as the force box (the layer only acts from the first step on)."""
-    f = FleetSim([SC], residual=True)
-    g = FleetSim([SC], residual=True, actuators="cybership2", action_level="actuator")
+    f = FleetSim([SC], SimSettings(residual=True))
+    g = FleetSim([SC], SimSettings(residual=True, actuators="cybership2", action_level="actuator"))
     assert f.obs_dim == g.obs_dim
     np.testing.assert_array_equal(f.reset(np.random.default_rng(0)), g.reset(np.random.default_rng(0)))
 

@@ -15,7 +15,7 @@ from asv_envs.core.actuation import actuate_force
 from asv_envs.core.state import FleetTask as asv_task
 from asv_envs.core.state import LawParams, zero_state
 from asv_envs.dynamics import PRESETS
-from asv_envs.sim.fleet_sim import FleetSim, perfect_net
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings, perfect_net
 from asv_envs.scenarios import Formation, Path, Radii, make_scenario
 
 PNOM = PRESETS["cybership2"].vector()
@@ -400,7 +400,7 @@ def test_tracking_differentiator_tracks_sin_and_its_derivative(spec, gamma, tol)
 def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual):
     """Measure, law, clip, Euler observer/TD and path law (eq. 27), RK4 plant with tau and w(t) held."""
     sc = make_scenario("peng2020-saturated")
-    sim = FleetSim([sc], dt=DT, control_dt=DT, residual=residual)
+    sim = FleetSim([sc], SimSettings(dt=DT, control_dt=DT, residual=residual))
     rng = np.random.default_rng(8)
     sim.reset(rng)
     t0, theta0, vt0 = 37.0, 15.0, 0.3

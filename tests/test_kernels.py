@@ -23,7 +23,7 @@ from asv_envs._kernels import KERNEL_MODULES
 from asv_envs.core import dynamics
 from asv_envs.dynamics import VesselModel
 from asv_envs.sim import step as sim_step
-from asv_envs.sim.fleet_sim import FleetSim, RewardWeights
+from asv_envs.sim.fleet_sim import FleetSim, RewardWeights, SimSettings
 from asv_envs.scenarios import Disturbance, Sensor, make_scenario, random_scenario
 
 MODULES = tuple(importlib.import_module(m) for m in KERNEL_MODULES)
@@ -102,8 +102,8 @@ def test_vessel_model_step_matches_pure_python(with_w):
 # ----------------------------------------------------------------------------- fleet kernel
 
 
-def _sims(scs, **kw):
-    return FleetSim(scs, **kw), FleetSim(scs, **kw)
+def _sims(scs, parallel=None, **kw):
+    return FleetSim(scs, SimSettings(**kw), parallel=parallel), FleetSim(scs, SimSettings(**kw), parallel=parallel)
 
 
 def _fleet_cases():
@@ -153,8 +153,8 @@ def test_parallel_fleet_kernel_equals_serial(residual):
     scs[1] = scs[1].replace(sensor=Sensor(position_noise=0.02, heading_noise=0.01))
     scs[2] = scs[2].replace(disturbance=Disturbance(kind="gauss_markov"))
     scs[3] = scs[3].replace(disturbance=Disturbance(kind="sinusoid"))
-    serial = FleetSim(scs, residual=residual, parallel=False)
-    par = FleetSim(scs, residual=residual, parallel=True)
+    serial = FleetSim(scs, SimSettings(residual=residual), parallel=False)
+    par = FleetSim(scs, SimSettings(residual=residual), parallel=True)
     rng1, rng2 = np.random.default_rng(3), np.random.default_rng(3)
     serial.reset(rng1)
     par.reset(rng2)
@@ -183,7 +183,7 @@ def test_reward_terms_match_independent_numpy():
     rs = np.random.default_rng(7)
     scs = [random_scenario(n_vessels=5, rng=rs) for _ in range(4)]
     w = RewardWeights(formation=1.3, path=0.2, effort=0.05, collision=7.0, obstacle=3.0, edge=2.0)
-    sim = FleetSim(scs, reward_weights=w, parallel=False)
+    sim = FleetSim(scs, SimSettings(reward_weights=w), parallel=False)
     rng = np.random.default_rng(8)
     sim.reset(rng)
     seen = {"collision": False, "edge": False}
@@ -243,3 +243,17 @@ def test_pure_python_swaps_every_kernel():
         for mod in MODULES:
             assert not any(isinstance(o, CPUDispatcher) for o in vars(mod).values()), mod.__name__
     assert isinstance(sim_step.advance_serial, CPUDispatcher) and isinstance(dynamics.rk4_vessel, CPUDispatcher)
+
+
+def test_fleet_sim_takes_its_settings_as_one_object():
+    from asv_envs.config import EnvConfig
+
+    sc = make_scenario("peng2020")
+    with pytest.raises(TypeError, match="SimSettings"):
+        FleetSim([sc], {"residual": True})
+    with pytest.raises(TypeError):
+        FleetSim([sc], residual=True)  # the settings are not keywords of FleetSim
+    cfg = EnvConfig(residual=True, max_vessels=6, residual_mode="gains", gain_filter=0.5)
+    sim = cfg.build_sim(2)
+    assert sim.settings == cfg.sim_settings()
+    assert (sim.residual, sim.max_vessels, sim.residual_mode, sim.gain_filter, sim.B) == (True, 6, "gains", 0.5, 2)

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from asv_envs.control.params import ControlParams
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings
 from asv_envs.task.observation import observation_layout
 from asv_envs.task.scenario import Formation, Path, Scenario
 
@@ -177,8 +177,8 @@ def observation_ref(sc, eta_m, eta_prev, t, theta, dt, max_vessels, max_obstacle
 
 
 def sim_for(sc, residual=False, max_vessels=8, max_obstacles=4, **kw):
-    sim = FleetSim([sc], dt=0.1, control_dt=0.005, residual=residual, max_vessels=max_vessels,
-                   max_obstacles=max_obstacles, parallel=False, **kw)
+    sim = FleetSim([sc], SimSettings(dt=0.1, control_dt=0.005, residual=residual, max_vessels=max_vessels,
+                                     max_obstacles=max_obstacles, **kw), parallel=False)
     sim.reset(np.random.default_rng(0))
     return sim
 

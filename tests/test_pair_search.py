@@ -10,7 +10,7 @@ import pytest
 from asv_envs.config import EnvConfig
 from asv_envs.control.law import error_terms, fleet_pairs
 from asv_envs.core.state import N_STATS, PAIR_SEARCH_MIN, ST_MAX_EDGE, ST_MIN_PAIR, FleetGraph, Guidance, pair_search
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings
 from asv_envs.task.safety import accumulate_safety, accumulate_safety_near, reset_safety
 
 N = 48
@@ -83,7 +83,7 @@ def test_a_large_fleet_steps_the_same_with_and_without_the_pair_search(residual,
     sc = cfg.draw_scenario(np.random.default_rng(1))
     out = []
     for use in (True, False):
-        sim = FleetSim([sc] * 2, residual=residual, parallel=residual)
+        sim = FleetSim([sc] * 2, SimSettings(residual=residual), parallel=residual)
         assert sim._pairs is not None
         if not use:
             sim._pairs = None

@@ -17,7 +17,7 @@ import asv_envs  # noqa: F401  (registers the env ids)
 from asv_envs.adapters.gymnasium_env import ASVFormationEnv
 from asv_envs.adapters.pettingzoo_env import ASVFormationParallelEnv
 from asv_envs.config import EnvConfig
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings
 from asv_envs.task.presets import make_scenario
 from asv_envs.task.reward import EFFORT_CAP, FORMATION_CAP, PATH_CAP, RewardWeights
 from asv_envs.task.scenario import Disturbance, Mismatch, Path
@@ -73,7 +73,7 @@ def rk4_scaled(spec, eta, nu, f, dt, ms, ds):
 def test_mismatched_plant_uses_scaled_mass_and_damping(spec, ms, ds):
     """One control step of FleetSim under a mismatch equals an independent RK4 with M*ms, C(M*ms), D*ds."""
     sc = make_scenario("peng2020", disturbance=Disturbance(kind="none"), mismatch=Mismatch(ms, ds))
-    sim = FleetSim([sc], dt=0.005, control_dt=0.005, actuator_limits="none", parallel=False)
+    sim = FleetSim([sc], SimSettings(dt=0.005, control_dt=0.005, actuator_limits="none"), parallel=False)
     nu0 = np.array([[0.5, -0.2, 0.3], [0.1, 0.4, -0.5], [-0.3, 0.1, 0.2], [0.8, 0.0, 0.1], [0.2, -0.6, -0.3]])
     sim.reset(np.random.default_rng(0), nu=nu0)
     a = np.array([[0.5, -0.3, 0.8], [-1, 1, 0.2], [0.1, 0.1, -1], [1, 0, 0], [0.3, 0.7, -0.4]])
@@ -256,8 +256,8 @@ def test_effort_term_bounded_without_limits_near_collision():
 
 def _diverging_sim(**kw):
     sc = make_scenario("peng2020", disturbance=Disturbance(kind="none"))
-    sim = FleetSim([sc], dt=0.1, control_dt=0.005, actuator_limits="none", action_scale=(1e9, 1e9, 1e9),
-                   parallel=False, **kw)
+    sim = FleetSim([sc], SimSettings(dt=0.1, control_dt=0.005, actuator_limits="none", action_scale=(1e9, 1e9, 1e9),
+                                     **kw), parallel=False)
     sim.reset(np.random.default_rng(0))
     return sim
 

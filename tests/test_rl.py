@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import asv_envs  # noqa: F401
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings
 from asv_envs.scenarios import make_scenario
 
 pytest.importorskip("stable_baselines3")
@@ -72,7 +72,7 @@ def test_zero_residual_reproduces_reference_law_with_noise():
                           seed=seed)
     np.testing.assert_allclose(traj["eta"], etas, rtol=0, atol=1e-12)
     # and a bare FleetSim with the same generator
-    sim = FleetSim([sc], residual=True, parallel=False)
+    sim = FleetSim([sc], SimSettings(residual=True), parallel=False)
     rng = np.random.default_rng(seed)
     sim.reset(rng)
     out = [sim.state.eta[0].copy()]

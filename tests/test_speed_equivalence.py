@@ -12,7 +12,7 @@ import pytest
 from asv_envs.core.disturbances import sinusoid_force
 from asv_envs.core.plant import measure_fleet, plant_force
 from asv_envs.core.state import N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings
 from asv_envs.task.presets import make_scenario
 from asv_envs.task.safety import accumulate_safety, reset_safety, safety_figures
 
@@ -111,7 +111,7 @@ def test_measure_fleet_samples_every_few_steps_with_dropout_and_outliers():
 
 def test_a_diverging_fleet_keeps_its_start_state_while_the_others_advance():
     sc = make_scenario("peng2020")
-    sim = FleetSim([sc, sc], parallel=False, action_scale=(1e7, 1e7, 1e7), actuator_limits="none")
+    sim = FleetSim([sc, sc], SimSettings(action_scale=(1e7, 1e7, 1e7), actuator_limits="none"), parallel=False)
     rng = np.random.default_rng(0)
     sim.reset(rng)
     st = sim.state

@@ -21,7 +21,7 @@ from asv_envs.config import EnvConfig
 from asv_envs.control.los import (LG_OMEGA, LOS_STATE_LEN, LOSParams, connectivity_scale_cap, eso_init, eso_update,
                                   formation_target_rates, los_law)
 from asv_envs.core.state import NU_HAT, ZETA_HAT
-from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings
 from asv_envs.task.observation import R_NU_HAT, R_TAU_REF, R_ZETA_HAT, RATE_SCALE
 from asv_envs.task.presets import make_scenario
 
@@ -35,7 +35,7 @@ def independent_los_run(n_steps, seed, noise=None, params=LOSParams()):
 
     Returns (eta (n, N, 3), tau (n, N, 3)) after each step."""
     sc = SC if noise is None else SC.replace(sensor=SC.sensor.__class__(position_noise=noise[0], heading_noise=noise[1]))
-    sim = FleetSim([sc], dt=DT, control_dt=DT, actuators="underactuated")
+    sim = FleetSim([sc], SimSettings(dt=DT, control_dt=DT, actuators="underactuated"))
     rng = np.random.default_rng(seed)
     sim.reset(rng)
     st, tk = sim.state, sim.task
@@ -64,7 +64,7 @@ def independent_los_run(n_steps, seed, noise=None, params=LOSParams()):
 
 def kernel_los_run(n_steps, seed, noise=None, params=None):
     sc = SC if noise is None else SC.replace(sensor=SC.sensor.__class__(position_noise=noise[0], heading_noise=noise[1]))
-    sim = FleetSim([sc], dt=DT, control_dt=DT, los_params=params, **LOS_KW)
+    sim = FleetSim([sc], SimSettings(dt=DT, control_dt=DT, los_params=params, **LOS_KW))
     rng = np.random.default_rng(seed)
     sim.reset(rng)
     etas, taus, refs = [], [], []
@@ -100,7 +100,7 @@ def test_zero_residual_is_the_los_law_run_outside_the_kernel(noise):
 
 
 def test_reset_observation_shows_the_los_law_first_output():
-    sim = FleetSim([SC], **LOS_KW)
+    sim = FleetSim([SC], SimSettings(**LOS_KW))
     sim.reset(np.random.default_rng(0))
     st, tk = sim.state, sim.task
     p = LOSParams()
@@ -217,10 +217,10 @@ def test_bad_keyword_combinations_are_refused(kw, word):
         sc = SC.replace(**({"comm": EnvConfig.from_kwargs(comm=kw["comm"]).comm} if "comm" in kw else
                            {"faults": tuple(kw["faults"])}))
         with pytest.raises(ValueError, match="reference"):
-            FleetSim([sc], **fkw)
+            FleetSim([sc], SimSettings(**fkw))
     else:
         with pytest.raises(ValueError, match=word):
-            FleetSim([SC], **fkw)
+            FleetSim([SC], SimSettings(**fkw))
 
 
 def test_a_refused_keyword_leaves_the_registered_ids_as_they_were():
@@ -246,8 +246,8 @@ def test_config_round_trip_and_default_path():
 
 
 def test_explicit_backstepping_is_the_default_residual_env():
-    a = FleetSim([SC], residual=True, actuators="underactuated")
-    b = FleetSim([SC], residual=True, actuators="underactuated", reference="backstepping")
+    a = FleetSim([SC], SimSettings(residual=True, actuators="underactuated"))
+    b = FleetSim([SC], SimSettings(residual=True, actuators="underactuated", reference="backstepping"))
     for s in (a, b):
         s.reset(np.random.default_rng(2))
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
@@ -263,7 +263,7 @@ def test_the_los_residual_env_does_not_depend_on_the_agent_step():
     """The law runs at control_dt inside: without noise, agent steps of 0.1 s and 0.05 s give the same run."""
     runs = []
     for dt in (0.1, 0.05):
-        sim = FleetSim([SC], dt=dt, **LOS_KW)
+        sim = FleetSim([SC], SimSettings(dt=dt, **LOS_KW))
         rng = np.random.default_rng(0)
         sim.reset(rng)
         for _ in range(round(3.0 / dt)):

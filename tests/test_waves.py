@@ -290,7 +290,7 @@ def test_callable_from_a_numba_kernel_and_pure_python():
 # the average taken by the trapezoid rule (error O(dt^2) of a term ~100 x smaller than f).
 
 from asv_envs.core.plant import fleet_wave_forces  # noqa: E402
-from asv_envs.sim.fleet_sim import FleetSim  # noqa: E402
+from asv_envs.sim.fleet_sim import FleetSim, SimSettings  # noqa: E402
 from asv_envs.task.scenario import Disturbance, Formation, Path, Scenario  # noqa: E402
 
 
@@ -329,7 +329,7 @@ def _forces_at(wp, t, eta):
 def test_simulator_applies_each_vessels_wave_force_at_its_pose_and_time(spec):
     dt = 0.01  # one control step per agent step: every RK4 step is observable
     d = Disturbance(kind="waves", hs=0.04, tp=0.9, direction=0.5)
-    sim = FleetSim([_fleet(d, ((0.0, 0.0, 0.3), (2.5, 0.5, -1.0), (5.0, -0.5, 2.0)))], dt=dt, control_dt=dt)
+    sim = FleetSim([_fleet(d, ((0.0, 0.0, 0.3), (2.5, 0.5, -1.0), (5.0, -0.5, 2.0)))], SimSettings(dt=dt, control_dt=dt))
     t, eta, nu, _ = _record(sim, 600, 3)
     w = _applied_force(spec, nu, dt)
     ref = _forces_at(sim.task.waves[0], t, eta)
@@ -356,7 +356,7 @@ def test_sway_force_spectrum_through_the_simulator_matches_the_target(spec):
     """
     hs, tp, gamma, dt = 0.03, 1.0, 3.3, 0.05  # 20 Hz > 2 x 4 wp / 2 pi
     d = Disturbance(kind="waves", hs=hs, tp=tp, direction=math.pi / 2, gamma=gamma, drift_coeff=0.0)  # beam sea
-    sim = FleetSim([_fleet(d)], dt=dt, control_dt=dt)
+    sim = FleetSim([_fleet(d)], SimSettings(dt=dt, control_dt=dt))
     t, eta, nu, _ = _record(sim, 40000, 1)
     y = _applied_force(spec, nu, dt)[:, 0, 1]
     wt, st = band_target(hs, tp, gamma)
@@ -383,7 +383,8 @@ def test_beam_sea_sways_head_sea_surges_and_drift_follows_the_waves(spec):
     dt, hs = 0.05, 0.03
     out = {}
     for name, direction in (("head", math.pi), ("beam", math.pi / 2)):  # vessels head along x (psi = 0)
-        sim = FleetSim([_fleet(Disturbance(kind="waves", hs=hs, tp=1.0, direction=direction))], dt=dt, control_dt=dt)
+        sim = FleetSim([_fleet(Disturbance(kind="waves", hs=hs, tp=1.0, direction=direction))],
+                       SimSettings(dt=dt, control_dt=dt))
         _, _, nu, _ = _record(sim, 4000, 2)
         out[name] = _applied_force(spec, nu, dt)[:, 0]
     assert out["beam"][:, 1].std() > 1e3 * out["head"][:, 1].std()  # a head sea has no sway force (symmetry)
@@ -430,14 +431,14 @@ def test_waves_compose_with_currents_as_the_sum_of_the_parts(spec):
     dt = 0.05
     waves = dict(kind="waves", hs=0.03, tp=1.0, direction=1.0)
     gm = dict(sigma=(0.3, 0.2, 0.05), tau_c=5.0, bias=(0.2, -0.1, 0.02))
-    both = FleetSim([_fleet(Disturbance(**waves, currents=True, **gm))], dt=dt, control_dt=dt)
+    both = FleetSim([_fleet(Disturbance(**waves, currents=True, **gm))], SimSettings(dt=dt, control_dt=dt))
     t, eta, nu, bias = _record(both, 400, 9)
     w = _applied_force(spec, nu, dt)
     wave_part = _forces_at(both.task.waves[0], t, eta)
     np.testing.assert_array_less(np.abs(w - (wave_part + bias)), 3e-3 * wave_part.std())
     assert bias[:, 0].std() > 0.02  # the Gauss-Markov force varies
     # the sea of a seed does not depend on the currents
-    alone = FleetSim([_fleet(Disturbance(**waves, **gm))], dt=dt, control_dt=dt)
+    alone = FleetSim([_fleet(Disturbance(**waves, **gm))], SimSettings(dt=dt, control_dt=dt))
     ta, etaa, nua, biasa = _record(alone, 400, 9)
     np.testing.assert_array_equal(alone.task.waves, both.task.waves)
     # without currents, bias is the constant force it is with every kind
@@ -454,7 +455,7 @@ def test_waves_compose_with_currents_as_the_sum_of_the_parts(spec):
 @pytest.mark.parametrize("kind", ["none", "sinusoid", "gauss_markov"])
 def test_other_kinds_draw_and_apply_what_they_did(spec, kind):
     dt = 0.05
-    sim = FleetSim([_fleet(Disturbance(kind=kind, bias=(0.1, 0.2, -0.05)))], dt=dt, control_dt=dt)
+    sim = FleetSim([_fleet(Disturbance(kind=kind, bias=(0.1, 0.2, -0.05)))], SimSettings(dt=dt, control_dt=dt))
     rng = np.random.default_rng(4)
     sim.reset(rng)
     ref = np.random.default_rng(4)  # the reset draws the sensor noise, then the Gauss-Markov start, nothing else

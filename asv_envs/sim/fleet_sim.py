@@ -142,11 +142,12 @@ def _ctrl_params(control_params):
     return control_params
 
 
-class FleetSim:
-    """B fleets of the same size N, each with its own scenario, stepped together.
+@dataclasses.dataclass(frozen=True)
+class SimSettings:
+    """How a `FleetSim` steps, acts, observes and rewards (the interface fields of `EnvConfig`,
+    which builds them: `EnvConfig.sim_settings`). Checked when a FleetSim is built from them.
 
-    Args:
-        scenarios: list of B Scenarios with the same number of vessels.
+    Fields:
         dt: agent step [s]; control_dt: inner control/physics step [s]; dt must be a multiple.
         actuator_limits: "scenario" (the scenario's own limits; none if it has none), "none",
             or 3 numbers [N, N, N m].
@@ -166,8 +167,6 @@ class FleetSim:
             unlimited-actuator case diverge in training).
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
-        parallel: use the multi-threaded kernel (default: B >= 16).
-        obstacle_capacity: obstacle slots to hold at least (scenarios drawn later may have more obstacles).
         actuators: "force" (the force box), "underactuated" (the force box, sway force 0),
             "cybership2" (propellers, rudders and bow thruster behind a thrust allocation) or
             "cybership2-underactuated" (no bow thruster); see `asv_envs.core.actuation`.
@@ -179,11 +178,43 @@ class FleetSim:
         los_params: LOSParams (or a dict of its fields) of reference="los"; None: LOSParams().
     """
 
-    def __init__(self, scenarios, dt=0.1, control_dt=0.005, actuator_limits="scenario", residual=False,
-                 residual_scale=(0.5, 0.5, 0.5), control_params=None, max_vessels=8, max_obstacles=4,
-                 reward_weights=None, parallel=None, action_scale=None, obstacle_capacity=0, residual_mode="force",
-                 gain_range=None, actuators="force", action_level="force", gain_filter=0.0, reference="backstepping",
-                 los_params=None):
+    dt: float = 0.1
+    control_dt: float = 0.005
+    actuator_limits: object = "scenario"
+    action_scale: object = None
+    actuators: str = "force"
+    action_level: str = "force"
+    residual: bool = False
+    residual_scale: object = (0.5, 0.5, 0.5)
+    residual_mode: str = "force"
+    gain_range: object = None
+    gain_filter: float = 0.0
+    control_params: object = None
+    reference: str = "backstepping"
+    los_params: object = None
+    max_vessels: int = 8
+    max_obstacles: int = 4
+    reward_weights: object = None
+
+
+class FleetSim:
+    """B fleets of the same size N, each with its own scenario, stepped together.
+
+    Args:
+        scenarios: list of B Scenarios with the same number of vessels.
+        parallel: use the multi-threaded kernel (default: B >= 16).
+        obstacle_capacity: obstacle slots to hold at least (scenarios drawn later may have more obstacles).
+        settings: `SimSettings` (default: SimSettings()).
+    """
+
+    def __init__(self, scenarios, settings=None, *, parallel=None, obstacle_capacity=0):
+        settings = SimSettings() if settings is None else settings
+        if not isinstance(settings, SimSettings):
+            raise TypeError(f"settings must be a SimSettings, got {type(settings).__name__}")
+        self.settings = settings
+        (dt, control_dt, actuator_limits, action_scale, actuators, action_level, residual, residual_scale, residual_mode,
+         gain_range, gain_filter, control_params, reference, los_params, max_vessels, max_obstacles,
+         reward_weights) = (getattr(settings, f.name) for f in dataclasses.fields(SimSettings))
         scenarios = list(scenarios)
         if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
             raise ValueError("FleetSim needs a non-empty list of Scenario objects")

@@ -167,10 +167,10 @@ def _parallel_env(q):
 
 
 def _fleet_sim(residual, target, q, parallel=None):
-    from ..sim.fleet_sim import FleetSim
+    from ..sim.fleet_sim import FleetSim, SimSettings
     from ..task.presets import make_scenario
 
-    sim = FleetSim([make_scenario("peng2020")] * VEC_FLEETS, residual=residual, parallel=parallel)
+    sim = FleetSim([make_scenario("peng2020")] * VEC_FLEETS, SimSettings(residual=residual), parallel=parallel)
     rng = np.random.default_rng(3)
     sim.reset(rng)
     act = _cycle([rng.uniform(-1.0, 1.0, (VEC_FLEETS, N_VESSELS, 3)) for _ in range(8)])
@@ -281,7 +281,7 @@ def _sync_vector_env(residual, q, native=None):
 
 def _fleet_size_scaling(residual, q):
     """Per-vessel throughput of `FleetSim.step` (serial kernel) at fleet sizes SCALE_SIZES, and the N=128/N=5 verdict."""
-    from ..sim.fleet_sim import FleetSim
+    from ..sim.fleet_sim import FleetSim, SimSettings
     from ..task.presets import make_scenario
 
     mode = "residual" if residual else "pure"
@@ -289,7 +289,7 @@ def _fleet_size_scaling(residual, q):
     for n_vessels in SCALE_SIZES:
         n_fleets = max(1, round(SCALE_VESSELS / n_vessels))
         sc = make_scenario("random", seed=0, n_vessels=n_vessels)
-        sim = FleetSim([sc] * n_fleets, residual=residual, parallel=False)
+        sim = FleetSim([sc] * n_fleets, SimSettings(residual=residual), parallel=False)
         rng = np.random.default_rng(3)
         sim.reset(rng)
         act = _cycle([rng.uniform(-1.0, 1.0, (n_fleets, n_vessels, 3)) for _ in range(4)])

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core.dynamics import accel_batch
 from ..core.state import DIST_SINUSOID, NU_HAT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR, ZETA_HAT
-from ..sim.fleet_sim import FleetSim
+from ..sim.fleet_sim import FleetSim, SimSettings
 from ..task.presets import make_scenario
 
 PHASES = ((0.0, 30.0, "convergence"), (30.0, 100.0, "connectivity"), (100.0, 130.0, "cruise"),
@@ -54,8 +54,8 @@ def simulate(scenario="peng2020", actuator_limits=None, duration=None, control_d
         actuator_limits = tuple(float(x) for x in actuator_limits)
         sc = sc.replace(actuator_limits=actuator_limits)
     limits = "none" if actuator_limits is None else actuator_limits
-    sim = FleetSim([sc], dt=sample_dt, control_dt=control_dt, actuator_limits=limits, residual=True,
-                   control_params=control_params, parallel=False)
+    sim = FleetSim([sc], SimSettings(dt=sample_dt, control_dt=control_dt, actuator_limits=limits, residual=True,
+                                     control_params=control_params), parallel=False)
     rng = np.random.default_rng(seed)
     n_steps = int(round(sc.duration / sample_dt))
     N = sc.n_vessels
