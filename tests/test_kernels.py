@@ -257,3 +257,26 @@ def test_fleet_sim_takes_its_settings_as_one_object():
     sim = cfg.build_sim(2)
     assert sim.settings == cfg.sim_settings()
     assert (sim.residual, sim.max_vessels, sim.residual_mode, sim.gain_filter, sim.B) == (True, 6, "gains", 0.5, 2)
+
+
+def test_openmp_layer_leaves_torch_thread_count_as_it_was():
+    """numba's OpenMP layer sets the process-wide OpenMP thread count that torch uses too; FleetSim.step
+    restores torch's (without it this prints 2 threads on a 2-core machine)."""
+    pytest.importorskip("torch")
+    import os
+    import subprocess
+    import sys
+
+    code = ("import torch, numpy as np, numba\n"
+            "torch.set_num_threads(1)\n"
+            "from asv_envs.sim.fleet_sim import FleetSim\n"
+            "from asv_envs.task.presets import make_scenario\n"
+            "sim = FleetSim([make_scenario('peng2020')] * 4, parallel=True)\n"
+            "rng = np.random.default_rng(0); sim.reset(rng); sim.step(np.zeros((4, 5, 3)), rng)\n"
+            "print(numba.threading_layer(), torch.get_num_threads())\n")
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "omp", "NUMBA_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    if out.returncode != 0 and "threading layer" in out.stderr.lower():
+        pytest.skip("numba's OpenMP layer is not available here")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["omp", "1"]

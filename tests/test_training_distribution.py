@@ -92,3 +92,28 @@ def test_training_cli_gains_on_the_suite_distribution(tmp_path):
     assert p.env_kwargs["residual_mode"] == "gains" and p.env_kwargs["gain_range"] == [[0.5, 2], [0.5, 2], [0.5, 2]]
     assert p.obs_dim == observation_size(8, 4, residual=True, gains=True)  # the links block is cut: the policy fits every case
     assert json.loads(json.dumps(p.metadata["settings"]))["distribution"] == "suite"
+
+
+def test_kind_weights_set_the_draw_frequencies():
+    kinds = dist.weighted_kinds({"nominal": 3, "currents": 2})
+    assert len(kinds) == len(dist.KINDS) + 3 and kinds.count("nominal") == 3 and kinds.count("currents") == 2
+    assert dist.weighted_kinds() == dist.KINDS
+    d = dist.SuiteDistribution(kinds)
+    rng = np.random.default_rng(0)
+    for _ in range(1500):
+        d(rng)
+    n = sum(d.counts.values())
+    assert abs(d.counts["nominal"] / n - 3 / 15) < 0.03 and abs(d.counts["currents"] / n - 2 / 15) < 0.03
+    assert abs(d.counts["noise"] / n - 1 / 15) < 0.02
+    for bad in ({"nominl": 2}, {"nominal": 0}, {"nominal": 1.5}, {"nominal": True}):
+        with pytest.raises(ValueError, match="kind"):
+            dist.weighted_kinds(bad)
+
+
+def test_validation_episodes_give_consecutive_seeds():
+    assert sel.validation_seeds() == sel.VALIDATION_SEEDS == (500, 501)
+    assert sel.validation_seeds(4) == (500, 501, 502, 503)
+    cs = sel.validation_cases(["nominal"], episodes=3)
+    assert [c.name for c in cs] == ["nominal"] and list(cs[0].seeds) == [500, 501, 502]
+    with pytest.raises(SystemExit):
+        sel.validation_seeds(0)

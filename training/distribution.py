@@ -98,6 +98,19 @@ def draw_scenario(rng: np.random.Generator, kinds=KINDS):
     return sc.replace(**ch), kind
 
 
+def weighted_kinds(weights=None) -> tuple:
+    """KINDS with kind k repeated weights[k] times (a whole number >= 1; unnamed kinds once), for
+    `SuiteDistribution`: a uniform draw over the result draws kind k with probability weights[k] / sum."""
+    weights = dict(weights or {})
+    bad = sorted(set(weights) - set(KINDS))
+    if bad:
+        raise ValueError(f"unknown training kind(s) {bad} in the kind weights; known: {list(KINDS)}")
+    for k, w in weights.items():
+        if isinstance(w, bool) or not isinstance(w, int) or w < 1:
+            raise ValueError(f"kind weight of {k!r} must be a whole number >= 1, got {w!r}")
+    return tuple(k for k in KINDS for _ in range(weights.get(k, 1)))
+
+
 class SuiteDistribution:
     """Callable rng -> Scenario for `FleetVecEnv(scenario_fn=...)`; counts the kinds it drew."""
 

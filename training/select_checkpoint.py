@@ -39,8 +39,18 @@ VALIDATION_CASES = ("nominal", "saturated", "noise", "mismatch-heavy", "mismatch
                     "comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 
-def validation_cases(cases=None):
-    return suite_mod.make_suite("default", episodes=len(VALIDATION_SEEDS), seed=VALIDATION_SEEDS[0],
+def validation_seeds(episodes=None) -> tuple:
+    """VALIDATION_SEEDS, or `episodes` consecutive seeds from its first (a run's rule, fixed before it trains)."""
+    if episodes is None:
+        return VALIDATION_SEEDS
+    if not 1 <= episodes <= 400:
+        raise SystemExit(f"--episodes must be in 1..400 (seeds from {VALIDATION_SEEDS[0]} stay below 1000), got {episodes}")
+    return tuple(range(VALIDATION_SEEDS[0], VALIDATION_SEEDS[0] + episodes))
+
+
+def validation_cases(cases=None, episodes=None):
+    seeds = validation_seeds(episodes)
+    return suite_mod.make_suite("default", episodes=len(seeds), seed=seeds[0],
                                 allow_training_seeds=True, cases=cases or VALIDATION_CASES)
 
 
@@ -66,8 +76,8 @@ def score(cand: dict, laws: dict) -> dict:
             "eligible": missing == 0}
 
 
-def select(paths, workers=2, cases=None, progress=True) -> dict:
-    cs = validation_cases(cases)
+def select(paths, workers=2, cases=None, progress=True, episodes=None) -> dict:
+    cs = validation_cases(cases, episodes)
     laws = [c for c in bm.builtin_controllers() if c.name in ("reference-paper", "reference-tuned")]
     ctrls = list(laws)
     for p in paths:
@@ -81,7 +91,7 @@ def select(paths, workers=2, cases=None, progress=True) -> dict:
         fig = _per_case(rows, c.name)
         cands.append({"name": c.name, "path": c.path, "cases": fig, **score(fig, law_fig)})
     pick = min(cands, key=lambda x: (x["missing_successes"], x["score"]))
-    return {"rule": __doc__.split("The rule")[1].strip(), "validation_seeds": list(VALIDATION_SEEDS),
+    return {"rule": __doc__.split("The rule")[1].strip(), "validation_seeds": list(validation_seeds(episodes)),
             "laws": law_fig, "candidates": cands, "pick": pick["path"], "wall_s": round(time.time() - t0, 1)}
 
 
@@ -91,8 +101,11 @@ def main(argv=None):
     ap.add_argument("--json", type=pathlib.Path, default=None, help="write every figure and the pick here")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cases", nargs="*", default=None, help="subset of the suite's cases (default: all)")
+    ap.add_argument("--episodes", type=int, default=None,
+                    help=f"validation episodes per case: seeds {VALIDATION_SEEDS[0]}, {VALIDATION_SEEDS[0] + 1}, ... "
+                         f"(default {len(VALIDATION_SEEDS)}: VALIDATION_SEEDS)")
     args = ap.parse_args(argv)
-    out = select(args.policies, args.workers, args.cases)
+    out = select(args.policies, args.workers, args.cases, episodes=args.episodes)
     for c in out["candidates"]:
         print(f"{c['name']}: score {c['score']:.3f} (RMS / better law, mean over cases), "
               f"missing successes {c['missing_successes']}")

@@ -43,6 +43,7 @@ DEFAULTS = {
     "gain_range": None,  # (low, high) factors of omega, K1, K2 in the "gains" mode (None: the env's default)
     "gain_filter": 0.0,  # [s] filter time constant of the gain factors in the "gains" mode
     "distribution": None,  # "suite": train on training/distribution.py's mixture of the suite's kinds of case
+    "kind_weights": None,  # with --distribution suite: {kind: whole-number weight} (default: every kind once)
     "dt": 0.1,
     "control_dt": 0.005,
     "control_params": None,  # dict of ControlParams fields for the internal reference law (residual mode)
@@ -70,6 +71,7 @@ DEFAULTS = {
     "checkpoint_every": None,  # vessel steps between checkpoints (None: only the final model)
     "checkpoint_dir": None,  # where checkpoints go (default: <out without .zip>_checkpoints/)
     "quiet": False,
+    "numba_layer": "omp",  # numba threading layer of this process: "omp" (faster here, see README) or "workqueue"
 }
 
 
@@ -136,6 +138,8 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
     a("--distribution", choices=["suite"], default=S,
       help="train on a mixture of the benchmark suite's kinds of case (training/distribution.py) instead of "
            "one scenario; the saved env stays --scenario")
+    a("--kind-weights", type=json.loads, default=S, metavar="JSON",
+      help='with --distribution suite: whole-number weights of the kinds, e.g. \'{"nominal": 3}\' (default: all 1)')
     a("--control-params", type=json.loads, default=S, metavar="JSON",
       help='gains of the internal reference law as JSON, e.g. \'{"omega": 5, "K2": [20, 20, 2]}\' (default: the paper\'s)')
     a("--reward-weights", type=json.loads, default=S, metavar="JSON",
@@ -163,6 +167,8 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
     a("--learning-starts", type=int, default=S, help="SAC")
     a("--log-interval", type=int, default=S, help="rollouts (PPO) between summary lines")
     a("--quiet", action=argparse.BooleanOptionalAction, default=S, help="no progress bar or summaries")
+    a("--numba-layer", choices=["omp", "workqueue"], default=S,
+      help="numba threading layer of the training process (default omp: faster next to torch, measured)")
     a("--checkpoint-every", type=int, default=S, metavar="STEPS",
       help="also write a full policy file (same format as --out) every STEPS vessel steps, at the first "
            "update boundary at or after each multiple (default: only the final model)")
@@ -249,6 +255,8 @@ def prefix_obs(venv, dim: int):
 
 def make_training_env(cfg):
     """(VecEnv possibly wrapped in VecNormalize, the unwrapped env)."""
+    if cfg.get("kind_weights") and (cfg["distribution"] != "suite" or cfg["centralised"]):
+        raise SystemExit("--kind-weights weighs the kinds of --distribution suite (parameter sharing only)")
     kw = env_kwargs_for(cfg, training=True)
     if cfg["centralised"]:
         import asv_envs  # noqa: F401
@@ -267,7 +275,7 @@ def make_training_env(cfg):
         from asv_envs.vec_env import FleetVecEnv
 
         if cfg["distribution"] == "suite":  # every reset draws a case kind; links on for the comm and fault kinds
-            from distribution import LINKS_COMM, N_VESSELS, SuiteDistribution
+            from distribution import LINKS_COMM, N_VESSELS, SuiteDistribution, weighted_kinds
 
             from asv_envs.task.observation import observation_size
 
@@ -276,7 +284,7 @@ def make_training_env(cfg):
             kw.update(comm=LINKS_COMM, scenario_overrides=None)
             kw = {k: v for k, v in kw.items() if v is not None}
             venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True,
-                               scenario_fn=SuiteDistribution(), **kw)
+                               scenario_fn=SuiteDistribution(weighted_kinds(cfg["kind_weights"])), **kw)
             base = venv
             venv = prefix_obs(venv, observation_size(base.sim.max_vessels, base.sim.max_obstacles, cfg["residual"],
                                                      gains=cfg["residual"] and cfg["residual_mode"] == "gains"))
@@ -416,6 +424,30 @@ def progress_callback(cfg, base_env):
     return Progress()
 
 
+def choose_numba_layer(layer: str) -> str:
+    """Use numba threading layer `layer` in this process unless NUMBA_THREADING_LAYER chose one or a
+    parallel kernel already ran; returns the layer that will run.
+
+    The package defaults to workqueue (`asv_envs.sim.step`); in a training process OpenMP made the
+    env step 1.7x and the whole PPO run 1.4x faster, measured over 2 M vessel steps
+    (`scripts/threading_layers.py`), with `FleetSim.step` restoring torch's thread count after each
+    OpenMP launch.
+    """
+    import numba
+
+    import asv_envs.sim.step  # noqa: F401  (sets the package's default first)
+
+    if layer not in ("omp", "workqueue"):
+        raise SystemExit(f"--numba-layer must be omp or workqueue, got {layer!r}")
+    try:
+        return numba.threading_layer()  # a parallel kernel already ran: its layer stays
+    except ValueError:
+        pass
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        numba.config.THREADING_LAYER = layer
+    return numba.config.THREADING_LAYER
+
+
 def train(cfg: dict, command: str | None = None) -> dict:
     """Train with the merged settings and write cfg["out"]; returns the saved metadata.
 
@@ -428,6 +460,9 @@ def train(cfg: dict, command: str | None = None) -> dict:
 
     from asv_envs.rl import save_policy
 
+    layer = choose_numba_layer(cfg["numba_layer"])
+    if not cfg["quiet"]:
+        print(f"numba threading layer: {layer}", flush=True)
     t0 = time.time()
     venv, base = make_training_env(cfg)
     model = make_model(cfg, venv)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 
 import numba
 import numpy as np
@@ -532,7 +533,15 @@ class FleetSim:
         start = self._start  # the kernel copies the starting state here first (save_start)
         post = Post(self._lay, self.dt, self.obs, start.theta, inp.active, self._w, self._out, self.done, start)
         args = (self._cfg, inp, st, self.task, self.law, self.net, post, self._pairs)
-        self._call(step_parallel if self.parallel else step_serial, args)  # advance, observe, reward: one call
+        if self.parallel:
+            torch = sys.modules.get("torch")  # never imported here: only a process that uses torch has it
+            n_torch = torch.get_num_threads() if torch is not None else 0
+            self._call(step_parallel, args)  # advance, observe, reward: one call
+            if torch is not None and torch.get_num_threads() != n_torch:
+                # numba's OpenMP layer set the process-wide OpenMP thread count that torch's CPU ops use too
+                torch.set_num_threads(n_torch)
+        else:
+            self._call(step_serial, args)
         div = st.diverged & active
         if div.any():  # keep the last finite state (the start of the step) so observations stay finite
             for k, v in start._asdict().items():
