@@ -115,5 +115,6 @@ def test_validation_episodes_give_consecutive_seeds():
     assert sel.validation_seeds(4) == (500, 501, 502, 503)
     cs = sel.validation_cases(["nominal"], episodes=3)
     assert [c.name for c in cs] == ["nominal"] and list(cs[0].seeds) == [500, 501, 502]
-    with pytest.raises(SystemExit):
-        sel.validation_seeds(0)
+    for bad in (0, 401, 2.0, True):
+        with pytest.raises(ValueError, match="validation episodes"):
+            sel.validation_seeds(bad)

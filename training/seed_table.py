@@ -21,13 +21,14 @@ def rows(path: str) -> list[str]:
     laws = v["laws"]
     out = []
     for c in v["candidates"]:
-        seed = re.search(r"seed(\d+)", c["name"]).group(1)
-        step = int(re.search(r"step(\d+)", c["name"]).group(1))
+        m_seed, m_step = re.search(r"seed(\d+)", c["name"]), re.search(r"step(\d+)", c["name"])
+        seed = m_seed.group(1) if m_seed else c["name"]
+        step = f"{int(m_step.group(1)):,}" if m_step else "final"
         worse = [k for k, r in c["cases"].items()
                  if not r["rms"] <= 1.05 * min(laws[name][k]["rms"] for name in laws)]
         score = f"{c['score']:.3f}" if math.isfinite(c["score"]) else "nan (an episode ended before 20 s)"
         picked = "**yes**" if c["path"] == v["pick"] else ""
-        out.append(f"| {seed} | {step:,} | {score} | {c['missing_successes']} | {len(worse)}: {', '.join(worse)} | {picked} |")
+        out.append(f"| {seed} | {step} | {score} | {c['missing_successes']} | {len(worse)}: {', '.join(worse)} | {picked} |")
     return out
 
 
@@ -35,7 +36,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("validation", nargs="+", help="select_checkpoint.py --json files, one per training seed")
     args = ap.parse_args(argv)
-    print("| training seed | checkpoint [vessel steps] | score (mean over 14 cases of RMS / better law's) "
+    with open(args.validation[0]) as f:
+        n_cases = len(next(iter(json.load(f)["laws"].values())))
+    print(f"| training seed | checkpoint [vessel steps] | score (mean over {n_cases} cases of RMS / better law's) "
           "| missing successes | cases worse than the better law by > 5 % | picked |")
     print("|---|---|---|---|---|---|")
     for p in args.validation:

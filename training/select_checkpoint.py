@@ -43,8 +43,9 @@ def validation_seeds(episodes=None) -> tuple:
     """VALIDATION_SEEDS, or `episodes` consecutive seeds from its first (a run's rule, fixed before it trains)."""
     if episodes is None:
         return VALIDATION_SEEDS
-    if not 1 <= episodes <= 400:
-        raise SystemExit(f"--episodes must be in 1..400 (seeds from {VALIDATION_SEEDS[0]} stay below 1000), got {episodes}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= 400:
+        raise ValueError(f"validation episodes must be a whole number in 1..400 (seeds from {VALIDATION_SEEDS[0]} "
+                         f"stay below 1000), got {episodes!r}")
     return tuple(range(VALIDATION_SEEDS[0], VALIDATION_SEEDS[0] + episodes))
 
 
@@ -91,7 +92,11 @@ def select(paths, workers=2, cases=None, progress=True, episodes=None) -> dict:
         fig = _per_case(rows, c.name)
         cands.append({"name": c.name, "path": c.path, "cases": fig, **score(fig, law_fig)})
     pick = min(cands, key=lambda x: (x["missing_successes"], x["score"]))
-    return {"rule": __doc__.split("The rule")[1].strip(), "validation_seeds": list(validation_seeds(episodes)),
+    seeds = validation_seeds(episodes)
+    rule = __doc__.split("The rule")[1].strip()
+    if seeds != VALIDATION_SEEDS:
+        rule += f"\n\nThis run: validation seeds {list(seeds)} instead of VALIDATION_SEEDS (--episodes {len(seeds)})."
+    return {"rule": rule, "validation_seeds": list(seeds),
             "laws": law_fig, "candidates": cands, "pick": pick["path"], "wall_s": round(time.time() - t0, 1)}
 
 
@@ -105,7 +110,10 @@ def main(argv=None):
                     help=f"validation episodes per case: seeds {VALIDATION_SEEDS[0]}, {VALIDATION_SEEDS[0] + 1}, ... "
                          f"(default {len(VALIDATION_SEEDS)}: VALIDATION_SEEDS)")
     args = ap.parse_args(argv)
-    out = select(args.policies, args.workers, args.cases, episodes=args.episodes)
+    try:
+        out = select(args.policies, args.workers, args.cases, episodes=args.episodes)
+    except ValueError as err:
+        raise SystemExit(f"select_checkpoint: {err}") from None
     for c in out["candidates"]:
         print(f"{c['name']}: score {c['score']:.3f} (RMS / better law, mean over cases), "
               f"missing successes {c['missing_successes']}")

@@ -443,9 +443,16 @@ def choose_numba_layer(layer: str) -> str:
         return numba.threading_layer()  # a parallel kernel already ran: its layer stays
     except ValueError:
         pass
-    if "NUMBA_THREADING_LAYER" not in os.environ:
-        numba.config.THREADING_LAYER = layer
-    return numba.config.THREADING_LAYER
+    if "NUMBA_THREADING_LAYER" in os.environ:
+        return numba.config.THREADING_LAYER
+    if layer == "omp":
+        try:  # a named layer does not fall back: without an OpenMP runtime keep workqueue
+            from numba.np.ufunc import omppool  # noqa: F401
+        except ImportError as err:
+            print(f"numba's OpenMP layer is not available ({err}); using workqueue", flush=True)
+            layer = "workqueue"
+    numba.config.THREADING_LAYER = layer
+    return layer
 
 
 def train(cfg: dict, command: str | None = None) -> dict:
@@ -460,9 +467,6 @@ def train(cfg: dict, command: str | None = None) -> dict:
 
     from asv_envs.rl import save_policy
 
-    layer = choose_numba_layer(cfg["numba_layer"])
-    if not cfg["quiet"]:
-        print(f"numba threading layer: {layer}", flush=True)
     t0 = time.time()
     venv, base = make_training_env(cfg)
     model = make_model(cfg, venv)
@@ -520,12 +524,18 @@ def command_line(script: str, argv) -> str:
     return "python " + " ".join(shlex.quote(x) for x in [script, *argv])
 
 
-def main(argv=None, preset=None, description=None, script="training/train.py"):
+def main(argv=None, preset=None, description=None, script="training/train.py", own_process=False):
+    """The CLI. own_process: this process is the training run (the script's entry point), so it may
+    choose numba's threading layer (`--numba-layer`); a caller in its own process (a test) keeps its layer."""
     argv = sys.argv[1:] if argv is None else list(argv)
     cfg = resolve(argv, preset, description)
+    if own_process:
+        layer = choose_numba_layer(cfg["numba_layer"])
+        if not cfg["quiet"]:
+            print(f"numba threading layer: {layer}", flush=True)
     train(cfg, command=command_line(script, argv))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(own_process=True))

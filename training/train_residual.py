@@ -27,4 +27,5 @@ PRESET = {
 }
 
 if __name__ == "__main__":
-    sys.exit(main(preset=PRESET, description=__doc__.split("\n\n")[0], script="training/train_residual.py"))
+    sys.exit(main(preset=PRESET, description=__doc__.split("\n\n")[0], script="training/train_residual.py",
+                  own_process=True))

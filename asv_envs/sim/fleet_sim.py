@@ -536,10 +536,12 @@ class FleetSim:
         if self.parallel:
             torch = sys.modules.get("torch")  # never imported here: only a process that uses torch has it
             n_torch = torch.get_num_threads() if torch is not None else 0
-            self._call(step_parallel, args)  # advance, observe, reward: one call
-            if torch is not None and torch.get_num_threads() != n_torch:
-                # numba's OpenMP layer set the process-wide OpenMP thread count that torch's CPU ops use too
-                torch.set_num_threads(n_torch)
+            try:
+                self._call(step_parallel, args)  # advance, observe, reward: one call
+            finally:
+                if torch is not None and torch.get_num_threads() != n_torch:
+                    # numba's OpenMP layer set the process-wide OpenMP thread count that torch's CPU ops use too
+                    torch.set_num_threads(n_torch)
         else:
             self._call(step_serial, args)
         div = st.diverged & active
