@@ -204,7 +204,7 @@ class ASVFormationVectorEnv(VectorEnv):
         a = np.where(ar[:, None, None], 0.0, a)  # ignored (those fleets are done and not advanced); zeros pass the checks
         active = ~self.sim.done
         _, reward, term, trunc, terms = self.task.step(a, self._step_rng)
-        reward = np.mean(reward, axis=1)  # the single env's float(np.mean(reward[0])), per fleet
+        reward = np.mean(reward, axis=1)  # the single env's mean over vessels (sum / N: the same bits), per fleet
         term = term & active
         trunc = trunc & active
         if self.max_episode_steps is not None:  # TimeLimit: truncated once the episode has this many steps

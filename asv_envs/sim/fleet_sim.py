@@ -213,9 +213,13 @@ class FleetSim:
         if not isinstance(settings, SimSettings):
             raise TypeError(f"settings must be a SimSettings, got {type(settings).__name__}")
         self.settings = settings
-        (dt, control_dt, actuator_limits, action_scale, actuators, action_level, residual, residual_scale, residual_mode,
-         gain_range, gain_filter, control_params, reference, los_params, max_vessels, max_obstacles,
-         reward_weights) = (getattr(settings, f.name) for f in dataclasses.fields(SimSettings))
+        ss = settings  # read by name (an unpacking in field order would break silently if the fields were reordered)
+        dt, control_dt, actuator_limits, action_scale = ss.dt, ss.control_dt, ss.actuator_limits, ss.action_scale
+        actuators, action_level, residual, residual_scale = ss.actuators, ss.action_level, ss.residual, ss.residual_scale
+        residual_mode, gain_range, gain_filter = ss.residual_mode, ss.gain_range, ss.gain_filter
+        control_params = ss.control_params
+        reference, los_params, max_vessels, max_obstacles = ss.reference, ss.los_params, ss.max_vessels, ss.max_obstacles
+        reward_weights = ss.reward_weights
         scenarios = list(scenarios)
         if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
             raise ValueError("FleetSim needs a non-empty list of Scenario objects")
@@ -317,7 +321,7 @@ class FleetSim:
         self._rs = self.residual_scale if self.residual else np.ones(3)
         self._zero_action = z((B, N, 3))
         self._start = start_state(self.state)  # scratch: the state at the start of a step (restored on divergence)
-        self._pairs = pair_search(B, N) if N > PAIR_SEARCH_MIN else None  # large fleets: cell-list pair search
+        self._pairs = pair_search(B, N) if N > PAIR_SEARCH_MIN else None  # large fleets: the sweep's pair search
 
     # -- scenario and reset ---------------------------------------------------------
     def set_scenario(self, b: int, sc: Scenario):
