@@ -105,7 +105,7 @@ def test_kind_weights_set_the_draw_frequencies():
     n = sum(d.counts.values())
     assert abs(d.counts["nominal"] / n - 3 / 15) < 0.03 and abs(d.counts["currents"] / n - 2 / 15) < 0.03
     assert abs(d.counts["noise"] / n - 1 / 15) < 0.02
-    for bad in ({"nominl": 2}, {"nominal": 0}, {"nominal": 1.5}, {"nominal": True}):
+    for bad in ({"nominl": 2}, {"nominal": 0}, {"nominal": 1.5}, {"nominal": True}, [["nominal", 2]]):
         with pytest.raises(ValueError, match="kind"):
             dist.weighted_kinds(bad)
 

@@ -101,6 +101,8 @@ def draw_scenario(rng: np.random.Generator, kinds=KINDS):
 def weighted_kinds(weights=None) -> tuple:
     """KINDS with kind k repeated weights[k] times (a whole number >= 1; unnamed kinds once), for
     `SuiteDistribution`: a uniform draw over the result draws kind k with probability weights[k] / sum."""
+    if weights is not None and not isinstance(weights, dict):
+        raise ValueError(f"kind weights must be a dict {{kind: whole number}}, got {type(weights).__name__}")
     weights = dict(weights or {})
     bad = sorted(set(weights) - set(KINDS))
     if bad:
