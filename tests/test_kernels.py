@@ -182,11 +182,12 @@ def test_reward_terms_match_independent_numpy():
     """The compiled reward terms against a numpy transcription of the env docstrings' reward table."""
     rs = np.random.default_rng(7)
     scs = [random_scenario(n_vessels=5, rng=rs) for _ in range(4)]
-    w = RewardWeights(formation=1.3, path=0.2, effort=0.05, collision=7.0, obstacle=3.0, edge=2.0)
+    w = RewardWeights(formation=1.3, path=0.2, effort=0.05, collision=7.0, obstacle=3.0, edge=2.0, proximity=0.7,
+                      clearance=0.3, stretch=1.1)
     sim = FleetSim(scs, SimSettings(reward_weights=w), parallel=False)
     rng = np.random.default_rng(8)
     sim.reset(rng)
-    seen = {"collision": False, "edge": False}
+    seen = {"collision": False, "edge": False, "proximity": False, "clearance": False, "stretch": False}
     for k in range(40):
         if k in (5, 20):  # hand-placed starts: fleet 0 with a pair closer than R, fleet 1 with a stretched edge
             for b, scale in ((0, 0.5 * sim.task.radii[0, 0]), (1, 1.5 * sim.task.radii[1, 3])):
@@ -194,10 +195,19 @@ def test_reward_terms_match_independent_numpy():
                 eta = sim.scenarios[b].initial_eta.copy()
                 eta[j, :2] = eta[i, :2] + [scale, 0.0]
                 sim.reset(rng, fleets=[b], eta=eta)
+            # fleet 2 with a vessel halfway into an obstacle's margin, fleet 3 with a pair halfway into (R, R_bar)
+            ob = sim.scenarios[2].obstacles[0]
+            eta = sim.scenarios[2].initial_eta.copy()
+            eta[0, :2] = ob[:2] + [ob[2] + 0.5 * sim.task.radii[2, 4], 0.0]
+            sim.reset(rng, fleets=[2], eta=eta)
+            i, j = sim.scenarios[3].edges[0]
+            eta = sim.scenarios[3].initial_eta.copy()
+            eta[j, :2] = eta[i, :2] + [0.5 * (sim.task.radii[3, 0] + sim.task.radii[3, 1]), 0.0]
+            sim.reset(rng, fleets=[3], eta=eta)
         theta0 = sim.state.theta.copy()
         active = ~sim.done
         _, reward, term, trunc, terms = sim.step(rng.uniform(-1, 1, (sim.B, sim.N, 3)) * 1.0, rng)
-        R, Rbm = sim.task.radii[:, 0][:, None], sim.task.radii[:, 3][:, None]
+        R, Rb, Rm, Rbm, margin = (sim.task.radii[:, c][:, None] for c in range(5))
         p = sim.state.eta[..., :2]
         err = np.linalg.norm(p - sim.state.eta_des[..., :2], axis=-1)
         path = np.abs((sim.state.theta - theta0) / sim.dt - sim.task.u_s) / sim.task.u_s
@@ -213,6 +223,11 @@ def test_reward_terms_match_independent_numpy():
             "collision": -w.collision * col,
             "obstacle": -w.obstacle * obs,
             "edge": -w.edge * broken,
+            "divergence": -w.divergence * np.broadcast_to((sim.state.diverged & active)[:, None], err.shape),
+            # the band depths, squared: nearest vessel into (R, R_bar), obstacle into its margin, edge past R_m
+            "proximity": -w.proximity * np.clip((Rb - sim.state.stats[..., 0]) / (Rb - R), 0, 1) ** 2,
+            "clearance": -w.clearance * np.clip((margin - sim.state.stats[..., 1]) / margin, 0, 1) ** 2,
+            "stretch": -w.stretch * np.clip((sim.state.stats[..., 2] - Rm) / (Rbm - Rm), 0, 1) ** 2,
         }
         total = sum(expect.values())
         np.testing.assert_allclose(reward, np.where(active[:, None], total, 0.0), rtol=TOL, atol=TOL)
@@ -226,6 +241,9 @@ def test_reward_terms_match_independent_numpy():
         np.testing.assert_array_equal(trunc, active & ~term & (sim.state.t >= sim.task.duration - 1e-9))
         seen["collision"] |= bool(col.any())
         seen["edge"] |= bool(broken.any())
+        seen["proximity"] |= bool(((expect["proximity"] < 0) & (expect["proximity"] > -w.proximity)).any())
+        seen["clearance"] |= bool(((expect["clearance"] < 0) & (expect["clearance"] > -w.clearance)).any())
+        seen["stretch"] |= bool(((expect["stretch"] < 0) & (expect["stretch"] > -w.stretch)).any())
         for b in range(sim.B):
             info = sim.fleet_info(b)
             iu = np.triu_indices(sim.N, 1)

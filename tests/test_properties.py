@@ -44,7 +44,7 @@ NAN, INF = float("nan"), float("inf")
 def lower_bound(w: RewardWeights, n_vessels: int) -> float:
     """Least per-vessel reward per step: every capped term at its cap, all incident edges broken, every flag."""
     return -(w.formation * FORMATION_CAP + w.path * PATH_CAP + w.effort * EFFORT_CAP + w.collision + w.obstacle
-             + w.edge * max(n_vessels - 1, 0) + w.divergence)
+             + w.edge * max(n_vessels - 1, 0) + w.divergence + w.proximity + w.clearance + w.stretch)
 
 
 def check_outputs(sim, obs, reward):
@@ -436,7 +436,7 @@ CHILD = textwrap.dedent("""
             continue
         w, n = env.unwrapped.sim.reward_weights, env.n_vessels
         lb = -(w.formation * FORMATION_CAP + w.path * PATH_CAP + w.effort * EFFORT_CAP + w.collision
-               + w.obstacle + w.edge * max(n - 1, 0) + w.divergence)
+               + w.obstacle + w.edge * max(n - 1, 0) + w.divergence + w.proximity + w.clearance + w.stretch)
         assert np.all(np.isfinite(obs)) and np.abs(obs).max() <= 10.0
         for _ in range(steps):
             obs, r, term, trunc, info = env.step(np.full(3 * n, act))

@@ -29,7 +29,7 @@ from asv_envs.tools.reproduce import metrics
 def lower_bound(w: RewardWeights, n_vessels: int) -> float:
     """The documented least per-vessel reward: every term at its cap, every incident edge broken."""
     return -(w.formation * FORMATION_CAP + w.path * PATH_CAP + w.effort * EFFORT_CAP + w.collision + w.obstacle
-             + w.edge * (n_vessels - 1) + w.divergence)
+             + w.edge * (n_vessels - 1) + w.divergence + w.proximity + w.clearance + w.stretch)
 
 
 def snapshot(sim: FleetSim) -> dict:

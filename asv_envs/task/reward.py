@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from .. import _validate as V
-from ..core.state import R_BAR_M, R_COLLISION, ST_EFFORT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
+from ..core.state import R_BAR, R_BAR_M, R_COLLISION, R_M, R_OBSTACLE_MARGIN, ST_EFFORT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
 from .safety import accumulate_safety, broken_edges, reset_safety
 
 
@@ -26,6 +26,11 @@ class RewardWeights:
     obstacle: float = 500.0  # when inside an obstacle
     edge: float = 5.0  # per incident graph edge longer than R_bar_m
     divergence: float = 500.0  # when the state diverges numerically (at least the collision penalty)
+    # dense shaping inside the bands of the law's own potentials (default off: the first release's reward);
+    # each is -w x^2 with x in [0, 1] the depth of the band reached during the agent step
+    proximity: float = 0.0  # nearest other vessel inside (R, R_bar): x = (R_bar - d) / (R_bar - R)
+    clearance: float = 0.0  # nearest obstacle inside its margin: x = (margin - clearance) / margin
+    stretch: float = 0.0  # longest incident edge inside (R_m, R_bar_m): x = (d - R_m) / (R_bar_m - R_m)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -35,7 +40,8 @@ class RewardWeights:
 # ----------------------------------------------------------------------------- the reward kernel
 
 # per-agent reward terms, in the kernel's order (RewardOut.terms[k]); the last row is the formation error [m]
-REWARD_TERMS = ("formation", "path", "effort", "collision", "obstacle", "edge", "divergence")
+REWARD_TERMS = ("formation", "path", "effort", "collision", "obstacle", "edge", "divergence", "proximity", "clearance",
+                "stretch")
 T_FORMATION_ERROR = len(REWARD_TERMS)
 FORMATION_CAP = 20.0  # [m] the formation term's error is capped here
 PATH_CAP = 10.0  # the path term's relative speed error is capped here
@@ -50,6 +56,9 @@ TERM_DOCS = (
     ("obstacle", "obstacle", "−w when inside an obstacle (terminates)"),
     ("edge", "edge", "−w per incident graph edge longer than R_bar_m"),
     ("divergence", "divergence", "−w when the state diverges numerically (terminates)"),
+    ("proximity", "proximity", "−w × x², x = (R_bar − d) / (R_bar − R) clipped to [0, 1], d the nearest other vessel during the step"),
+    ("clearance", "clearance", "−w × x², x = (margin − c) / margin clipped to [0, 1], c the clearance to the nearest obstacle"),
+    ("stretch", "stretch", "−w × x², x = (l − R_m) / (R_bar_m − R_m) clipped to [0, 1], l the longest incident edge"),
 )
 
 
@@ -79,6 +88,15 @@ def formation_error(eta, eta_des, out):
         dx = eta[i, 0] - eta_des[i, 0]
         dy = eta[i, 1] - eta_des[i, 1]
         out[i] = math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def band_depth(lo, hi, v):
+    """x^2 with x = (v - lo) / (hi - lo) clipped to [0, 1]: how deep v reached into the band from lo to hi."""
+    x = (v - lo) / (hi - lo)  # v = inf (no other vessel, no obstacle) gives -inf
+    if not x > 0.0:  # also NaN
+        return 0.0
+    return 1.0 if x > 1.0 else x * x
 
 
 @njit(cache=True)
@@ -126,10 +144,12 @@ def rewards(st, task, net, agent_dt, theta0, active, w, out, done):
                 nb = 1
             out.broken[b, i] = nb
             e = err[i]
+            stretch = band_depth(radii[R_M], radii[R_BAR_M], stats[ST_MAX_EDGE])
             if net is not None:
                 if net.faults.lost[b, i]:
                     e = 0.0
                     nb = 0
+                    stretch = 0.0
                     out.broken[b, i] = 0
             effort = stats[ST_EFFORT]
             out.terms[0, b, i] = -w[0] * (FORMATION_CAP if e > FORMATION_CAP else e)
@@ -139,6 +159,9 @@ def rewards(st, task, net, agent_dt, theta0, active, w, out, done):
             out.terms[4, b, i] = -w[4] * (1.0 if obs else 0.0)
             out.terms[5, b, i] = -w[5] * nb
             out.terms[6, b, i] = -w[6] * (1.0 if div else 0.0)
+            out.terms[7, b, i] = -w[7] * band_depth(radii[R_BAR], radii[R_COLLISION], stats[ST_MIN_PAIR])
+            out.terms[8, b, i] = -w[8] * band_depth(radii[R_OBSTACLE_MARGIN], 0.0, stats[ST_MIN_CLEARANCE])
+            out.terms[9, b, i] = -w[9] * stretch
             out.flags[0, b, i] = col
             out.flags[1, b, i] = obs
             hit = hit or col or obs
