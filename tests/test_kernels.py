@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -32,8 +33,11 @@ TOL = 1e-9
 
 @contextlib.contextmanager
 def pure_python():
+    """Every compiled kernel replaced by its Python source, in the kernel modules and in every other
+    loaded asv_envs module that imported one by name (FleetSim calls the step kernels it imported)."""
     swapped = []
-    for mod in MODULES:
+    users = tuple(m for name, m in sorted(sys.modules.items()) if name.startswith("asv_envs.") and m not in MODULES)
+    for mod in (*MODULES, *users):
         for name, obj in list(vars(mod).items()):
             if isinstance(obj, CPUDispatcher):
                 swapped.append((mod, name, obj))
@@ -144,6 +148,40 @@ def test_fleet_step_matches_pure_python(case):
         assert list(info1) == list(info2)
         for k in info1:
             assert_close(info1[k], info2[k], k)
+
+
+def test_pure_rl_inner_steps_write_only_the_informed_rows():
+    """Pure RL computes eq. (22) between agent steps for the leader-informed vessels only (the path
+    update law's q); the state, observation and reward equal those of computing every row at every
+    control step (the pure-Python reference with `informed_only` ignored)."""
+    rs = np.random.default_rng(12)
+    scs = [make_scenario("peng2020").replace(sensor=Sensor(position_noise=0.01, heading_noise=0.005)),
+           random_scenario(n_vessels=5, rng=rs)]
+    compiled, reference = _sims(scs, dt=0.02, control_dt=0.005, parallel=False, residual=False)
+    assert all(0 < len(sc.leader) < 5 for sc in scs)
+    rng1, rng2 = np.random.default_rng(4), np.random.default_rng(4)
+    compiled.reset(rng1)
+    with pure_python():
+        reference.reset(rng2)
+    calls = []
+    act = np.random.default_rng(5)
+    theta0 = compiled.state.theta.copy()
+    for _ in range(3):
+        a = act.uniform(-1.0, 1.0, (compiled.B, compiled.N, 3))
+        r1 = compiled.step(a, rng1)
+        with pure_python():
+            every_row = sim_step.error_terms
+
+            def all_rows(*args):
+                calls.append(args[-1])
+                return every_row(*args[:-1], False)
+
+            sim_step.error_terms = all_rows
+            r2 = reference.step(a, rng2)
+        assert_step_close(r1, r2)
+        assert_state_close(compiled, reference)
+    assert calls.count(True) == 3 * 2 * 3 and calls.count(False) == 3 * 2  # 4 inner steps, 2 fleets, 3 steps
+    assert np.all(compiled.state.theta != theta0)  # the path law ran on the informed rows
 
 
 @pytest.mark.parametrize("residual", [False, True])

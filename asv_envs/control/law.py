@@ -123,7 +123,7 @@ def pair_candidates(pairs, i, n):
 
 
 @njit(cache=True)
-def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q, pairs):
+def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q, pairs, informed_only=False):
     """The worker of `formation_errors` on one fleet's arrays, written into z1 and q (N, 3).
 
     eta_m (N, 3) measured poses; graph `FleetGraph`; obst (K, 3), radii (6,) the fleet's rows;
@@ -133,6 +133,8 @@ def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q, pairs):
     edges: edges are only removed within an agent step) and the vessels closer than R_bar (a sweep
     along x of eta_m), merged in ascending order. Every pair left out has exact-zero terms, so the
     sums add the same non-zero terms in the same order: z1 and q equal the all-pairs result.
+    informed_only: only the rows of vessels with a_i0 != 0 are written (the others keep theirs);
+    pure RL needs no more between agent steps, where only the path update law (eq. 27) reads q.
     """
     adj, a0, base = graph.adj, graph.a0, graph.offsets
     path, scale_fn = guide.path, guide.scale_fn
@@ -143,6 +145,8 @@ def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q, pairs):
     if pairs is not None:
         sweep_close_pairs(eta_m, Rb, pairs.order, pairs.cnt, pairs.close)
     for i in range(n):
+        if informed_only and a0[i] == 0.0:
+            continue
         ex = 0.0
         ey = 0.0
         ep = 0.0

@@ -164,8 +164,11 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
         # 0. faults and links
         if net is not None:
             links_and_faults(b, k, t, st, task, net)
-        # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref
-        error_terms(eta_m, graph, obst, radii, guide, t, st.theta[b], held, z1, q, fp)
+        # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref;
+        # in pure RL only the path update law reads q, so until the last inner step (whose z1 the observation
+        # shows) only the leader-informed vessels' rows are needed
+        informed_only = not cfg.residual and k < cfg.n_inner - 1
+        error_terms(eta_m, graph, obst, radii, guide, t, st.theta[b], held, z1, q, fp, informed_only)
         if cfg.residual and cfg.los_gains is not None:  # reference="los" (the paper's law compiles without it)
             los_law_stage(b, cfg.los_gains, st, task, law, net)
         elif cfg.residual:
