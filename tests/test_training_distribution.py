@@ -11,6 +11,7 @@ from gymnasium.utils import seeding
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "training"))
 import distribution as dist  # noqa: E402
+import pick_safe  # noqa: E402
 import select_checkpoint as sel  # noqa: E402
 import train as train_script  # noqa: E402
 
@@ -118,3 +119,27 @@ def test_validation_episodes_give_consecutive_seeds():
     for bad in (0, 401, 2.0, True):
         with pytest.raises(ValueError, match="validation episodes"):
             sel.validation_seeds(bad)
+
+
+def _val_json(path, seed, steps, policy_eps, rms):
+    eps = [dict(completed=c, collision=col, obstacle=ob, broken_edge_steps=be) for c, col, ob, be in policy_eps]
+    path.write_text(json.dumps({"policy_file": str(path).replace(".val.json", ".zip"), "episodes": {"policy": eps},
+                                "policy_metadata": {"seed": seed, "total_timesteps": steps},
+                                "summary": {"policy": {"rms_after_20s": rms}, "reference": {"rms_after_20s": 2.0}}}))
+    return path
+
+
+def test_pick_safe_counts_clean_episodes_then_takes_the_lower_rms(tmp_path, capsys):
+    ok, hit, edge, cut = (True, False, False, 0), (False, True, False, 0), (True, False, False, 3), (False, False, False, 0)
+    files = [_val_json(tmp_path / "a.val.json", 0, 1000, [ok, ok, hit, ok], 1.0),  # 3 clean, the lowest RMS
+             _val_json(tmp_path / "b.val.json", 1, 2000, [ok, ok, ok, edge], 3.0),  # 3 clean
+             _val_json(tmp_path / "c.val.json", 2, 3000, [ok, ok, ok, ok], 5.0),  # 4 clean: the pick
+             _val_json(tmp_path / "d.val.json", 2, 4000, [ok, ok, ok, cut], 0.5)]  # unfinished is not clean
+    rows = [pick_safe.row(f) for f in files]
+    assert [r["clean"] for r in rows] == [3, 3, 4, 3]
+    assert (rows[0]["collisions"], rows[1]["broken_edges"], rows[3]["clean"]) == (1, 1, 3)
+    assert pick_safe.pick(rows)["file"].endswith("c.zip")
+    assert pick_safe.pick(rows[:2])["file"].endswith("a.zip") and pick_safe.pick([rows[1], rows[3]])["steps"] == 4000
+    assert pick_safe.main([str(f) for f in files]) == 0 and "pick: " + str(tmp_path / "c.zip") in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="no such result file"):
+        pick_safe.main([str(tmp_path / "missing.json")])
