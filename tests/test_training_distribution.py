@@ -106,9 +106,13 @@ def test_kind_weights_set_the_draw_frequencies():
     n = sum(d.counts.values())
     assert abs(d.counts["nominal"] / n - 3 / 15) < 0.03 and abs(d.counts["currents"] / n - 2 / 15) < 0.03
     assert abs(d.counts["noise"] / n - 1 / 15) < 0.02
-    for bad in ({"nominl": 2}, {"nominal": 0}, {"nominal": 1.5}, {"nominal": True}, [["nominal", 2]]):
+    for bad in ({"nominl": 2}, {"nominal": -1}, {"nominal": 1.5}, {"nominal": True}, [["nominal", 2]],
+                dict.fromkeys(dist.KINDS, 0)):
         with pytest.raises(ValueError, match="kind"):
             dist.weighted_kinds(bad)
+    # a specialist: every kind but one at 0
+    only = dist.weighted_kinds({**dict.fromkeys(dist.KINDS, 0), "currents": 1})
+    assert only == ("currents",) and dist.weighted_kinds({"nominal": 0}) == dist.KINDS[1:]
 
 
 def test_validation_episodes_give_consecutive_seeds():

@@ -99,8 +99,9 @@ def draw_scenario(rng: np.random.Generator, kinds=KINDS):
 
 
 def weighted_kinds(weights=None) -> tuple:
-    """KINDS with kind k repeated weights[k] times (a whole number >= 1; unnamed kinds once), for
-    `SuiteDistribution`: a uniform draw over the result draws kind k with probability weights[k] / sum."""
+    """KINDS with kind k repeated weights[k] times (a whole number >= 0; 0 leaves it out, unnamed kinds
+    once), for `SuiteDistribution`: a uniform draw over the result draws kind k with probability
+    weights[k] / sum. A specialist trains on one kind: every other kind at 0."""
     if weights is not None and not isinstance(weights, dict):
         raise ValueError(f"kind weights must be a dict {{kind: whole number}}, got {type(weights).__name__}")
     weights = dict(weights or {})
@@ -108,9 +109,12 @@ def weighted_kinds(weights=None) -> tuple:
     if bad:
         raise ValueError(f"unknown training kind(s) {bad} in the kind weights; known: {list(KINDS)}")
     for k, w in weights.items():
-        if isinstance(w, bool) or not isinstance(w, int) or w < 1:
-            raise ValueError(f"kind weight of {k!r} must be a whole number >= 1, got {w!r}")
-    return tuple(k for k in KINDS for _ in range(weights.get(k, 1)))
+        if isinstance(w, bool) or not isinstance(w, int) or w < 0:
+            raise ValueError(f"kind weight of {k!r} must be a whole number >= 0, got {w!r}")
+    kinds = tuple(k for k in KINDS for _ in range(weights.get(k, 1)))
+    if not kinds:
+        raise ValueError("the kind weights leave no kind to draw: give at least one a weight >= 1")
+    return kinds
 
 
 class SuiteDistribution:

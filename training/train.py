@@ -43,7 +43,7 @@ DEFAULTS = {
     "gain_range": None,  # (low, high) factors of omega, K1, K2 in the "gains" mode (None: the env's default)
     "gain_filter": 0.0,  # [s] filter time constant of the gain factors in the "gains" mode
     "distribution": None,  # "suite": train on training/distribution.py's mixture of the suite's kinds of case
-    "kind_weights": None,  # with --distribution suite: {kind: whole-number weight} (default: every kind once)
+    "kind_weights": None,  # with --distribution suite: {kind: whole-number weight >= 0} (default: every kind once)
     "dt": 0.1,
     "control_dt": 0.005,
     "control_params": None,  # dict of ControlParams fields for the internal reference law (residual mode)
@@ -139,7 +139,8 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
       help="train on a mixture of the benchmark suite's kinds of case (training/distribution.py) instead of "
            "one scenario; the saved env stays --scenario")
     a("--kind-weights", type=json.loads, default=S, metavar="JSON",
-      help='with --distribution suite: whole-number weights of the kinds, e.g. \'{"nominal": 3}\' (default: all 1)')
+      help='with --distribution suite: whole-number weights of the kinds, e.g. \'{"nominal": 3}\' (default: all 1; '
+           '0 leaves a kind out)')
     a("--control-params", type=json.loads, default=S, metavar="JSON",
       help='gains of the internal reference law as JSON, e.g. \'{"omega": 5, "K2": [20, 20, 2]}\' (default: the paper\'s)')
     a("--reward-weights", type=json.loads, default=S, metavar="JSON",
