@@ -263,6 +263,11 @@ def _jsonable(x):
     return x
 
 
+def short_commit(commit: str) -> str:
+    """A 40-hex commit as its first 12 digits; anything else (e.g. "unknown (not a git checkout)") whole."""
+    return commit[:12] if len(commit) == 40 and all(c in "0123456789abcdef" for c in commit) else commit
+
+
 def code_version() -> dict:
     """Git commit of the checkout and whether asv_envs/ differs from it (results depend on the env's semantics)."""
     import subprocess
@@ -317,7 +322,8 @@ def results_header(command, wall, machine, n_episodes, n_errors, version, cases,
             + (f" ({reused} episodes reused from `{reused_from}`, whose case and controller definitions are "
                f"unchanged; {verified} of them re-run with identical metrics; the wall time is this run's)"
                if reused else "")
-            + f". Code: commit {version['commit'][:12]}"
+            + f". Code: commit {short_commit(version['commit'])}"
+            + (f" ({version['commit_source']})" if version.get("commit_source") else "")
             + (" with local changes in asv_envs/" if version["asv_envs_modified"] else "")
             + f".\n\nCases:\n\n{suite_mod.case_table(cases)}\n\nControllers:\n\n"
             + "\n".join(f"- `{k.name}`: {k.description}" for k in controllers) + "\n\n")
