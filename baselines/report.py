@@ -265,7 +265,7 @@ def _jsonable(x):
 
 def short_commit(commit: str) -> str:
     """A 40-hex commit as its first 12 digits; anything else (e.g. "unknown (not a git checkout)") whole."""
-    return commit[:12] if len(commit) == 40 and all(c in "0123456789abcdef" for c in commit) else commit
+    return commit[:12] if len(commit) == 40 and all(c in "0123456789abcdefABCDEF" for c in commit) else commit
 
 
 def code_version() -> dict:
@@ -279,6 +279,10 @@ def code_version() -> dict:
                                check=True).stdout.strip()
         return {"commit": commit, "asv_envs_modified": bool(dirty)}
     except (OSError, subprocess.CalledProcessError):
+        given = os.environ.get("ASV_ENVS_COMMIT", "").strip()  # a run from `git archive <commit>` names it
+        if given:
+            return {"commit": given, "asv_envs_modified": None,
+                    "commit_source": "ASV_ENVS_COMMIT: the run's directory was not a git checkout"}
         return {"commit": "unknown (not a git checkout)", "asv_envs_modified": None}
 
 

@@ -17,6 +17,7 @@ from gymnasium.vector.utils import batch_space
 
 import asv_envs  # noqa: F401  (registers the ids)
 from asv_envs.adapters.gym_vector_env import ASVFormationVectorEnv
+from asv_envs.task.reward import REWARD_TERMS
 
 IDS = ("ASVFormation-v0", "ASVFormationResidual-v0")
 SHORT = {"scenario_overrides": {"duration": 1.0}}  # 10 agent steps per episode
@@ -84,7 +85,7 @@ def test_the_reward_is_the_mean_over_the_vessels_of_the_summed_terms():
     venv.reset(seed=1)
     _, rew, _, _, infos = venv.step(actions(venv, 1)[0])
     terms = infos["reward_terms"]
-    per_vessel = sum(terms[k] for k in ("formation", "path", "effort", "collision", "obstacle", "edge", "divergence"))
+    per_vessel = sum(terms[k] for k in REWARD_TERMS)
     assert per_vessel.shape == (2, 7)
     np.testing.assert_allclose(rew, per_vessel.mean(axis=1), rtol=1e-12, atol=1e-12)
     assert not np.allclose(rew, per_vessel.sum(axis=1))

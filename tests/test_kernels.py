@@ -228,7 +228,9 @@ def test_reward_terms_match_independent_numpy():
     seen = {"collision": False, "edge": False, "proximity": False, "clearance": False, "stretch": False}
     for k in range(40):
         if k in (5, 20):  # hand-placed starts: fleet 0 with a pair closer than R, fleet 1 with a stretched edge
-            for b, scale in ((0, 0.5 * sim.task.radii[0, 0]), (1, 1.5 * sim.task.radii[1, 3])):
+            # (broken at k = 5, halfway between R_m and R_bar_m at k = 20)
+            stretched = 1.5 * sim.task.radii[1, 3] if k == 5 else 0.5 * (sim.task.radii[1, 2] + sim.task.radii[1, 3])
+            for b, scale in ((0, 0.5 * sim.task.radii[0, 0]), (1, stretched)):
                 i, j = sim.scenarios[b].edges[0]
                 eta = sim.scenarios[b].initial_eta.copy()
                 eta[j, :2] = eta[i, :2] + [scale, 0.0]
@@ -291,7 +293,7 @@ def test_reward_terms_match_independent_numpy():
             np.testing.assert_allclose(info["formation_error"], err[b], rtol=TOL)
         if sim.done.any():
             sim.reset(rng, fleets=np.flatnonzero(sim.done))
-    assert seen["collision"] and seen["edge"], seen
+    assert all(seen.values()), seen
 
 
 def test_pure_python_swaps_every_kernel():

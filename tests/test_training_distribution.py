@@ -125,10 +125,12 @@ def test_validation_episodes_give_consecutive_seeds():
             sel.validation_seeds(bad)
 
 
-def _val_json(path, seed, steps, policy_eps, rms):
-    eps = [dict(completed=c, collision=col, obstacle=ob, broken_edge_steps=be) for c, col, ob, be in policy_eps]
+def _val_json(path, seed, steps, policy_eps, rms, first_seed=500):
+    eps = [dict(seed=first_seed + k, completed=c, collision=col, obstacle=ob, broken_edge_steps=be)
+           for k, (c, col, ob, be) in enumerate(policy_eps)]
+    meta = {"seed": seed, "total_timesteps": steps} if steps is not None else {}
     path.write_text(json.dumps({"policy_file": str(path).replace(".val.json", ".zip"), "episodes": {"policy": eps},
-                                "policy_metadata": {"seed": seed, "total_timesteps": steps},
+                                "policy_metadata": meta,
                                 "summary": {"policy": {"rms_after_20s": rms}, "reference": {"rms_after_20s": 2.0}}}))
     return path
 
@@ -147,3 +149,8 @@ def test_pick_safe_counts_clean_episodes_then_takes_the_lower_rms(tmp_path, caps
     assert pick_safe.main([str(f) for f in files]) == 0 and "pick: " + str(tmp_path / "c.zip") in capsys.readouterr().out
     with pytest.raises(SystemExit, match="no such result file"):
         pick_safe.main([str(tmp_path / "missing.json")])
+    other = _val_json(tmp_path / "e.val.json", 10, 1000, [ok, ok, ok, ok], 1.0, first_seed=1000)
+    with pytest.raises(SystemExit, match="validation seeds"):
+        pick_safe.main([str(files[0]), str(other)])
+    bare = _val_json(tmp_path / "f.val.json", None, None, [ok, ok, ok, ok], 1.0)  # no metadata, no _stepN
+    assert pick_safe.main([str(files[0]), str(bare)]) == 0 and "| None | **?** | **4/4**" in capsys.readouterr().out

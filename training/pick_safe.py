@@ -10,6 +10,8 @@ Each argument is the `--json` of ``python training/evaluate.py CHECKPOINT --seed
    broken edge;
 2. the pick has the most clean episodes; ties go to the lower formation RMS (t > 20 s).
 
+Every result must have run the same validation seeds (refused otherwise).
+
 Prints one row per checkpoint (grouped by the training seed in its metadata) and the pick.
 """
 
@@ -36,10 +38,20 @@ def row(path: pathlib.Path) -> dict:
         m = re.search(r"_step(\d+)", path.name)
         steps = int(m.group(1)) if m else None
     return {"file": d.get("policy_file", str(path)), "seed": meta.get("seed"), "steps": steps, "episodes": len(pol),
+            "validation_seeds": [e.get("seed") for e in pol],
             "clean": sum(clean(e) for e in pol), "collisions": sum(bool(e["collision"]) for e in pol),
             "obstacles": sum(bool(e["obstacle"]) for e in pol),
             "broken_edges": sum(e["broken_edge_steps"] > 0 for e in pol),
             "rms": d["summary"]["policy"]["rms_after_20s"], "reference_rms": d["summary"]["reference"]["rms_after_20s"]}
+
+
+def same_episodes(rows: list[dict], names) -> None:
+    """Raise SystemExit unless every result ran the same validation seeds (counts are compared)."""
+    first = rows[0]["validation_seeds"]
+    for r, name in zip(rows, names):
+        if r["validation_seeds"] != first:
+            raise SystemExit(f"{name} ran validation seeds {r['validation_seeds']}, not those of {names[0]} "
+                             f"({first}): clean-episode counts compare only on the same episodes")
 
 
 def pick(rows: list[dict]) -> dict:
@@ -50,9 +62,14 @@ def pick(rows: list[dict]) -> dict:
 def table(rows: list[dict], best: dict) -> str:
     out = ["| training seed | vessel steps | clean episodes | collisions | obstacle entries | broken edges | "
            "formation RMS [m] | reference law [m] |", "|---|---|---|---|---|---|---|---|"]
-    for r in sorted(rows, key=lambda r: (str(r["seed"]), r["steps"] or 0)):
+    def order(r):
+        seed = r["seed"]
+        return (0, seed, "") if isinstance(seed, int) else (1, 0, str(seed)), r["steps"] or 0
+
+    for r in sorted(rows, key=order):
         mark = "**" if r is best else ""
-        out.append(f"| {r['seed']} | {mark}{r['steps']:,}{mark} | {mark}{r['clean']}/{r['episodes']}{mark} | "
+        steps = f"{r['steps']:,}" if isinstance(r["steps"], int) else "?"
+        out.append(f"| {r['seed']} | {mark}{steps}{mark} | {mark}{r['clean']}/{r['episodes']}{mark} | "
                    f"{r['collisions']} | {r['obstacles']} | {r['broken_edges']} | {r['rms']:.3f} | "
                    f"{r['reference_rms']:.3f} |")
     return "\n".join(out)
@@ -68,6 +85,7 @@ def main(argv=None) -> int:
     if missing:
         raise SystemExit(f"no such result file: {', '.join(missing)}")
     rows = [row(p) for p in args.results]
+    same_episodes(rows, [str(p) for p in args.results])
     best = pick(rows)
     text = table(rows, best)
     print(text)

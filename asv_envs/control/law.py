@@ -134,7 +134,8 @@ def error_terms(eta_m, graph, obst, radii, guide, t, theta, held, z1, q, pairs, 
     along x of eta_m), merged in ascending order. Every pair left out has exact-zero terms, so the
     sums add the same non-zero terms in the same order: z1 and q equal the all-pairs result.
     informed_only: only the rows of vessels with a_i0 != 0 are written (the others keep theirs);
-    pure RL needs no more between agent steps, where only the path update law (eq. 27) reads q.
+    pure RL needs no more at the control steps inside an agent step (all but its last), where only
+    the path update law (eq. 27) reads q.
     """
     adj, a0, base = graph.adj, graph.a0, graph.offsets
     path, scale_fn = guide.path, guide.scale_fn

@@ -115,8 +115,8 @@ def truth_figures(eta, eta_des, adj, obst, stats, err):
 def rewards(st, task, net, agent_dt, theta0, active, w, out, done):
     """Per-vessel reward terms (see `TERM_DOCS`), termination and truncation of every fleet.
 
-    A lost vessel (faults) has no formation or edge terms (its edges dropped); it still
-    collides: it stays a physical obstacle.
+    A lost vessel (faults) has no formation, edge or stretch terms (its edges dropped); it still
+    collides and keeps its proximity and clearance terms: it stays a physical obstacle.
 
     Args:
         st, task: the FleetState and FleetTask after the agent step; net: links and faults.
