@@ -436,16 +436,13 @@ def choose_numba_layer(layer: str) -> str:
     """
     import numba
 
-    import asv_envs.sim.step  # noqa: F401  (sets the package's default first)
+    from asv_envs.sim.step import fixed_threading_layer  # (importing it sets the package's default first)
 
     if layer not in ("omp", "workqueue"):
         raise SystemExit(f"--numba-layer must be omp or workqueue, got {layer!r}")
-    try:
-        return numba.threading_layer()  # a parallel kernel already ran: its layer stays
-    except ValueError:
-        pass
-    if "NUMBA_THREADING_LAYER" in os.environ:
-        return numba.config.THREADING_LAYER
+    fixed = fixed_threading_layer()
+    if fixed is not None:
+        return fixed
     if layer == "omp":
         try:  # a named layer does not fall back: without an OpenMP runtime keep workqueue
             from numba.np.ufunc import omppool  # noqa: F401

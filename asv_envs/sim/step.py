@@ -43,6 +43,18 @@ from ..task.reward import rewards
 from ..task.safety import accumulate_safety, accumulate_safety_near, reset_safety
 
 
+def fixed_threading_layer():
+    """numba's threading layer if it can no longer be chosen here, else None: the layer a parallel
+    kernel already ran with, or the user's NUMBA_THREADING_LAYER."""
+    try:
+        return numba.threading_layer()  # raises ValueError while no layer is initialised
+    except ValueError:
+        pass
+    if "NUMBA_THREADING_LAYER" in os.environ:
+        return numba.config.THREADING_LAYER
+    return None
+
+
 def _prefer_workqueue():
     """Use numba's workqueue threading layer unless the user chose one.
 
@@ -52,11 +64,7 @@ def _prefer_workqueue():
     The workqueue layer has no such interaction. It can only be chosen before
     the first parallel launch; later it is left alone.
     """
-    if "NUMBA_THREADING_LAYER" in os.environ:
-        return
-    try:
-        numba.threading_layer()  # raises ValueError while no layer is initialised
-    except ValueError:
+    if fixed_threading_layer() is None:
         numba.config.THREADING_LAYER = "workqueue"
 
 
