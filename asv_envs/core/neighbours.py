@@ -163,6 +163,17 @@ def build_cells(xy, cutoff, cells):
     cells.start[0] = 0
 
 
+@njit(cache=True, inline="always")
+def _insert_ascending(out, count, j):
+    """Insert j into out[:count] (ascending) and return the new count."""
+    k = count
+    while k > 0 and out[k - 1] > j:
+        out[k] = out[k - 1]
+        k -= 1
+    out[k] = j
+    return count + 1
+
+
 # The queries are inlined into the caller's loop and never raise (a `raise` there measured much
 # slower); a cutoff above the build cutoff is answered by the scan instead.
 @njit(cache=True, inline="always")
@@ -195,13 +206,7 @@ def _gather(xy, cells, i, cutoff, j_min, out):
                 dx = xi - xy[j, 0]
                 dy = yi - xy[j, 1]
                 if dx * dx + dy * dy < c2:
-                    # insertion keeps out[:count] ascending (lists are short)
-                    k = count
-                    while k > 0 and out[k - 1] > j:
-                        out[k] = out[k - 1]
-                        k -= 1
-                    out[k] = j
-                    count += 1
+                    count = _insert_ascending(out, count, j)  # keeps out[:count] ascending (lists are short)
     return count
 
 
@@ -343,21 +348,10 @@ def sweep_close_pairs(xy, cutoff, order, cnt, lst):
             dx = xi - xy[j, 0]
             dy = yi - xy[j, 1]
             if dx * dx + dy * dy < c2:
-                _insert_sorted(lst, cnt, i, j)
-                _insert_sorted(lst, cnt, j, i)
+                cnt[i] = _insert_ascending(lst[i], cnt[i], j)
+                cnt[j] = _insert_ascending(lst[j], cnt[j], i)
                 pairs += 1
     return pairs
-
-
-@njit(cache=True, inline="always")
-def _insert_sorted(lst, cnt, i, j):
-    """Insert j into row i of lst (its first cnt[i] entries ascending)."""
-    k = cnt[i]
-    while k > 0 and lst[i, k - 1] > j:
-        lst[i, k] = lst[i, k - 1]
-        k -= 1
-    lst[i, k] = j
-    cnt[i] += 1
 
 
 @njit(cache=True)
