@@ -541,6 +541,10 @@ class FleetSim:
             torch = sys.modules.get("torch")  # never imported here: only a process that uses torch has it
             n_torch = torch.get_num_threads() if torch is not None else 0
             try:
+                if step_parallel not in self._entry:
+                    # start numba's thread pool first: a kernel cached while its parallel callee came from the cache
+                    # does not start the pool when loaded, and its first parallel launch segfaults (numba issue #8578)
+                    numba.get_num_threads()
                 self._call(step_parallel, args)  # advance, observe, reward: one call
             finally:
                 if torch is not None and torch.get_num_threads() != n_torch:
