@@ -184,15 +184,25 @@ def test_pure_rl_inner_steps_write_only_the_informed_rows():
     assert np.all(compiled.state.theta != theta0)  # the path law ran on the informed rows
 
 
+@pytest.mark.parametrize("net", [False, True], ids=["perfect", "links-faults"])
 @pytest.mark.parametrize("residual", [False, True])
-def test_parallel_fleet_kernel_equals_serial(residual):
+def test_parallel_fleet_kernel_equals_serial(residual, net):
+    """Every output and array of the prange step (advance, observe and reward each fleet on a thread)
+    equals the serial step's, with the perfect exchange and with lossy links and faults (its own kernel)."""
     rs = np.random.default_rng(6)
     scs = [random_scenario(n_vessels=4, rng=rs) for _ in range(6)]
     scs[1] = scs[1].replace(sensor=Sensor(position_noise=0.02, heading_noise=0.01))
     scs[2] = scs[2].replace(disturbance=Disturbance(kind="gauss_markov"))
     scs[3] = scs[3].replace(disturbance=Disturbance(kind="sinusoid"))
+    if net:
+        lossy = {"period": 0.05, "loss": 0.3, "delay": 0.1}
+        scs[0] = scs[0].replace(comm=lossy, faults=({"kind": "vessel_lost", "vessel": 2, "start": 0.3},))
+        scs[4] = scs[4].replace(comm=lossy, faults=({"kind": "actuator", "vessel": 1, "start": 0.0,
+                                                     "effectiveness": [0.5, 0.2, 1.0]},
+                                                    {"kind": "sensor_dropout", "vessel": 0, "start": 0.4, "end": 0.9}))
     serial = FleetSim(scs, SimSettings(residual=residual), parallel=False)
     par = FleetSim(scs, SimSettings(residual=residual), parallel=True)
+    assert (par.net is not None) == net
     rng1, rng2 = np.random.default_rng(3), np.random.default_rng(3)
     serial.reset(rng1)
     par.reset(rng2)

@@ -38,9 +38,9 @@ def _run(cache: Path):
 def test_parallel_step_recompiled_against_a_cached_parallel_callee_loads_and_runs(tmp_path):
     cold = _run(tmp_path)  # compiles and caches every kernel
     assert cold.returncode == 0, cold.stderr
-    wrappers = [p for p in tmp_path.rglob("step.*") if p.name.startswith(("step.step_parallel-", "step.advance_parallel-"))]
-    assert wrappers, "the parallel kernels were not cached where expected"
-    for p in wrappers:  # the wrappers alone recompile next time, against the cached _advance_parallel_perfect
+    wrappers = [p for p in tmp_path.rglob("step.step_parallel-*")]
+    assert wrappers, "the parallel kernel was not cached where expected"
+    for p in wrappers:  # the wrapper alone recompiles next time, against the cached _step_parallel_perfect
         p.unlink()
     rebuilt = _run(tmp_path)
     assert rebuilt.returncode == 0, rebuilt.stderr

@@ -41,7 +41,7 @@ from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
-from .step import Post, finish, los_law_stage, observe_all, refresh_errors, start_state, step_parallel, step_serial
+from .step import Post, finish, los_law_stage, observe_fleets, refresh_errors, start_state, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
 
@@ -464,11 +464,13 @@ class FleetSim:
                 else:
                     control_law(b, st, self.task, self.law, self.net)
                 st.ctrl[b] = ctrl
-        self._observe()
+        self._observe(fleets)  # the other fleets' observations are unchanged
         return self.obs
 
-    def _observe(self):
-        observe_all(self.state, self.task, self.net, self.dt, self._lay, self.obs)
+    def _observe(self, fleets=None):
+        """Recompute the observations of the given fleets (all by default) from the state."""
+        fleets = np.arange(self.B) if fleets is None else fleets
+        observe_fleets(fleets, self.state, self.task, self.net, self.dt, self._lay, self.obs)
         self._observe_gains()
 
     def _observe_gains(self):

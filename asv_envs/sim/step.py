@@ -39,7 +39,7 @@ from ..core.state import DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, 
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
 from ..task.observation import observe_fleet
-from ..task.reward import rewards
+from ..task.reward import fleet_rewards, rewards
 from ..task.safety import accumulate_safety, accumulate_safety_near, reset_safety
 
 
@@ -226,30 +226,6 @@ def advance_serial(cfg, inp, st, task, law, net, pairs):
 
 
 @njit(cache=True)
-def advance_parallel(cfg, inp, st, task, law, net, pairs):
-    """advance_fleet for every active fleet, fleets spread over numba's threads."""
-    if net is None:
-        _advance_parallel_perfect(cfg, inp, st, task, law, pairs)
-    else:
-        _advance_parallel_net(cfg, inp, st, task, law, net.links, net.table, net.faults, net.uniforms, net.payload, pairs)
-
-
-@njit(cache=True, parallel=True)
-def _advance_parallel_perfect(cfg, inp, st, task, law, pairs):
-    for b in prange(st.eta.shape[0]):
-        if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law, None, pairs)
-
-
-@njit(cache=True, parallel=True)
-def _advance_parallel_net(cfg, inp, st, task, law, links, table, faults, uniforms, payload, pairs):
-    # numba's parallel loops cannot take a namedtuple of namedtuples: Net is passed in parts and rebuilt
-    for b in prange(st.eta.shape[0]):
-        if inp.active[b]:
-            advance_fleet(b, cfg, inp, st, task, law, Net(links, table, faults, uniforms, payload), pairs)
-
-
-@njit(cache=True)
 def refresh_errors(fleets, st, task, net):
     """Formation errors z1, q and targets eta_des of the given fleets (after a reset)."""
     for b in fleets:
@@ -309,6 +285,13 @@ def observe_all(st, task, net, agent_dt, lay, obs):
 
 
 @njit(cache=True)
+def observe_fleets(fleets, st, task, net, agent_dt, lay, obs):
+    """Observations of the given fleets (an int64 array) only, e.g. those just reset."""
+    for b in fleets:
+        observe_fleet(b, st, task, net, agent_dt, lay, obs)
+
+
+@njit(cache=True)
 def finish(st, task, net, post):
     """After advancing: observations of every fleet, then rewards, terminations and truncations."""
     observe_all(st, task, net, post.agent_dt, post.lay, post.obs)
@@ -326,8 +309,39 @@ def step_serial(cfg, inp, st, task, law, net, post, pairs):
 
 
 @njit(cache=True)
+def finish_fleet(b, st, task, net, agent_dt, lay, obs, theta0, active, weights, out, done):
+    """`finish` of fleet b alone: its observations, then its rewards, termination and truncation."""
+    observe_fleet(b, st, task, net, agent_dt, lay, obs)
+    fleet_rewards(b, b + 1, st, task, net, agent_dt, theta0, active, weights, out, done)
+
+
+@njit(cache=True)
 def step_parallel(cfg, inp, st, task, law, net, post, pairs):
-    """As step_serial, with the fleets spread over numba's threads."""
+    """As step_serial, with the fleets spread over numba's threads: each thread advances a fleet, then
+    observes and rewards it (fleets share nothing, so the results equal the serial step's)."""
     save_start(st, post.start)
-    advance_parallel(cfg, inp, st, task, law, net, pairs)
-    finish(st, task, net, post)
+    # numba's parallel loops cannot take a namedtuple of namedtuples: Net and Post are passed in parts
+    if net is None:
+        _step_parallel_perfect(cfg, inp, st, task, law, pairs, post.lay, post.agent_dt, post.obs, post.theta0,
+                               post.weights, post.out, post.done)
+    else:
+        _step_parallel_net(cfg, inp, st, task, law, net.links, net.table, net.faults, net.uniforms, net.payload, pairs,
+                           post.lay, post.agent_dt, post.obs, post.theta0, post.weights, post.out, post.done)
+
+
+@njit(cache=True, parallel=True)
+def _step_parallel_perfect(cfg, inp, st, task, law, pairs, lay, agent_dt, obs, theta0, weights, out, done):
+    for b in prange(st.eta.shape[0]):
+        if inp.active[b]:
+            advance_fleet(b, cfg, inp, st, task, law, None, pairs)
+        finish_fleet(b, st, task, None, agent_dt, lay, obs, theta0, inp.active, weights, out, done)
+
+
+@njit(cache=True, parallel=True)
+def _step_parallel_net(cfg, inp, st, task, law, links, table, faults, uniforms, payload, pairs, lay, agent_dt, obs,
+                       theta0, weights, out, done):
+    for b in prange(st.eta.shape[0]):
+        net = Net(links, table, faults, uniforms, payload)
+        if inp.active[b]:
+            advance_fleet(b, cfg, inp, st, task, law, net, pairs)
+        finish_fleet(b, st, task, net, agent_dt, lay, obs, theta0, inp.active, weights, out, done)

@@ -123,8 +123,14 @@ def rewards(st, task, net, agent_dt, theta0, active, w, out, done):
         agent_dt: agent step [s]; theta0: (B,) theta at its start; active: (B,) bool.
         w: (len(REWARD_TERMS),) weights; out: RewardOut to fill; done: (B,) bool, updated.
     """
-    B, n = st.eta.shape[0], st.eta.shape[1]
-    for b in range(B):
+    fleet_rewards(0, st.eta.shape[0], st, task, net, agent_dt, theta0, active, w, out, done)
+
+
+@njit(cache=True)
+def fleet_rewards(b0, b1, st, task, net, agent_dt, theta0, active, w, out, done):
+    """`rewards` of fleets b0 to b1 - 1 only (the parallel step rewards each fleet on its own thread)."""
+    n = st.eta.shape[1]
+    for b in range(b0, b1):
         err = out.terms[T_FORMATION_ERROR, b]
         formation_error(st.eta[b], st.eta_des[b], err)
         radii = task.radii[b]
