@@ -667,7 +667,7 @@ def main(args=None) -> int:
     rows.append(_gym_env("ASVFormationResidual-v0", 2_000.0, q))
     rows.append(_parallel_env(q))
     log("bench: batched fleets ...")
-    for residual, target in ((False, 300_000.0), (True, 100_000.0)):
+    for residual, target in ((False, 400_000.0), (True, 100_000.0)):  # pure: the fleets issue's target
         rows.append(_vec_env(residual, target, q))
         rows.append(_fleet_sim(residual, target, q))
         rows.append(_fleet_sim(residual, None, q, parallel=False))
