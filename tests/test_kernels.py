@@ -348,3 +348,50 @@ def test_openmp_layer_leaves_torch_thread_count_as_it_was():
         pytest.skip("numba's OpenMP layer is not available here")
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["omp", "1"]
+
+
+def test_a_process_forked_after_openmp_runs_the_serial_kernel_with_the_same_results():
+    """GNU OpenMP terminates a forked child at its first parallel launch when the parent had launched OpenMP
+    threads (numba's default layer here): such a child's FleetSim runs the serial kernel, by default without
+    a word and with parallel=True after a RuntimeWarning, and its results equal the parent's parallel ones."""
+    import os
+    import subprocess
+    import sys
+
+    if not hasattr(os, "fork"):
+        pytest.skip("no fork on this platform")
+    code = """
+import os, warnings, numpy as np, numba
+from asv_envs.sim.fleet_sim import FleetSim
+from asv_envs.task.presets import make_scenario
+
+def run(**kw):
+    sim = FleetSim([make_scenario('peng2020')] * 16, **kw)
+    rng = np.random.default_rng(0); sim.reset(rng)
+    act = np.random.default_rng(1).uniform(-1, 1, (16, 5, 3))
+    return sim, [sim.step(act, rng)[1].copy() for _ in range(3)]
+
+sim, ref = run()
+assert sim.parallel and numba.threading_layer() == "omp", numba.threading_layer()
+r, w = os.pipe()
+pid = os.fork()
+if pid == 0:
+    child, got = run()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        forced, got2 = run(parallel=True)
+    ok = (not child.parallel and all(np.array_equal(a, b) for a, b in zip(ref, got + got2))
+          and sum("forked" in str(c.message) for c in caught) == 1)
+    os.write(w, b"ok" if ok else b"mismatch")
+    os._exit(0)
+os.close(w)
+_, status = os.waitpid(pid, 0)
+print(os.read(r, 16).decode() or "no-answer", status)
+"""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    env.pop("NUMBA_THREADING_LAYER", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    if "threading_layer" in out.stderr and "omp" not in out.stderr:
+        pytest.skip("numba's OpenMP layer is not available here")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["ok", "0"], (out.stdout, out.stderr[-2000:])

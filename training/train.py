@@ -429,7 +429,7 @@ def choose_numba_layer(layer: str) -> str:
     """Use numba threading layer `layer` in this process unless NUMBA_THREADING_LAYER chose one or a
     parallel kernel already ran; returns the layer that will run.
 
-    The package defaults to workqueue (`asv_envs.sim.step`); in a training process OpenMP made the
+    The package prefers OpenMP where it loads (`asv_envs.sim.step`); in a training process OpenMP made the
     env step 1.7x and the whole PPO run 1.4x faster, measured over 2 M vessel steps
     (`scripts/threading_layers.py`), with `FleetSim.step` restoring torch's thread count after each
     OpenMP launch.

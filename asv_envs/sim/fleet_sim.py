@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import warnings
 
 import numba
 import numpy as np
@@ -41,7 +42,7 @@ from ..core.state import PACKET_LEN, PK_POSE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
-from .step import Post, finish, los_law_stage, observe_fleets, refresh_errors, start_state, step_parallel, step_serial
+from .step import Post, finish, forked_after_openmp, los_law_stage, observe_fleets, refresh_errors, start_state, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
 
@@ -259,7 +260,7 @@ class FleetSim:
         self.gain_filter = va.real("gain_filter", gain_filter, nonneg=True)
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
-        self.parallel = self.B >= 16 if parallel is None else bool(parallel)
+        self.parallel = self.B >= 16 and not forked_after_openmp() if parallel is None else bool(parallel)
         obstacle_capacity = va.integer("obstacle_capacity", obstacle_capacity, lo=0, hi=4096)
         self.K = max(self.max_obstacles, obstacle_capacity, max(len(s.obstacles) for s in scenarios))
         # links and faults: on when any scenario has a comm model or faults (else the paper's perfect exchange)
@@ -318,6 +319,7 @@ class FleetSim:
         self._w_src, self._w = None, None  # reward weights as the kernel's vector, rebuilt if reward_weights changes
         self._out = reward_out(B, N)
         self._entry = {}  # kernel -> compiled entry point (see _call)
+        self._warned_fork = False  # the forked-after-OpenMP warning (step) is given once
         self._rs = self.residual_scale if self.residual else np.ones(3)
         self._zero_action = z((B, N, 3))
         self._start = start_state(self.state)  # scratch: the state at the start of a step (restored on divergence)
@@ -539,7 +541,15 @@ class FleetSim:
         start = self._start  # the kernel copies the starting state here first (save_start)
         post = Post(self._lay, self.dt, self.obs, start.theta, inp.active, self._w, self._out, self.done, start)
         args = (self._cfg, inp, st, self.task, self.law, self.net, post, self._pairs)
-        if self.parallel:
+        if self.parallel and forked_after_openmp():  # GNU OpenMP would terminate this process at the launch
+            if not self._warned_fork:
+                self._warned_fork = True
+                warnings.warn("this process was forked from one that had launched numba's OpenMP threads: "
+                              "FleetSim runs its serial kernel (same results; use a 'spawn' or 'forkserver' "
+                              "start method, or NUMBA_THREADING_LAYER=workqueue, for the parallel one)",
+                              RuntimeWarning, stacklevel=2)
+            self._call(step_serial, args)
+        elif self.parallel:
             torch = sys.modules.get("torch")  # never imported here: only a process that uses torch has it
             n_torch = torch.get_num_threads() if torch is not None else 0
             try:

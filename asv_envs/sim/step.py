@@ -55,20 +55,41 @@ def fixed_threading_layer():
     return None
 
 
-def _prefer_workqueue():
-    """Use numba's workqueue threading layer unless the user chose one.
+def _prefer_openmp():
+    """Use numba's OpenMP threading layer where it loads, else workqueue, unless the user chose one.
 
-    With the default OpenMP layer, the parallel fleet kernel switches the
-    process-wide OpenMP thread count that torch also uses, and torch's CPU ops
-    then run about 50x slower (measured: tanh on 4096x64 from 0.1 ms to 8 ms).
-    The workqueue layer has no such interaction. It can only be chosen before
-    the first parallel launch; later it is left alone.
+    OpenMP ran the 256-fleet vec env about 1.3x faster than workqueue here, in a bare process and
+    inside SB3 training (README, Speed). Its two hazards are handled where they arise:
+    `FleetSim.step` restores torch's thread count after each parallel launch (OpenMP sets the
+    process-wide count that torch's CPU ops use), and a process forked from one that already
+    launched OpenMP threads runs the serial kernel (`forked_after_openmp`; GNU OpenMP is not
+    fork-safe and terminates such a child at its first parallel launch). The layer can only be
+    chosen before the first parallel launch; later it is left alone.
     """
-    if fixed_threading_layer() is None:
-        numba.config.THREADING_LAYER = "workqueue"
+    if fixed_threading_layer() is None and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+        numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+        numba.config.THREADING_LAYER = "default"
 
 
-_prefer_workqueue()
+_prefer_openmp()
+_FORKED_AFTER_OPENMP = False
+
+
+def _note_fork():
+    global _FORKED_AFTER_OPENMP
+    try:
+        _FORKED_AFTER_OPENMP = numba.threading_layer() == "omp"  # the parent's layer, if it had launched one
+    except ValueError:  # the parent had launched no threads: this process may choose and launch its own
+        pass
+
+
+os.register_at_fork(after_in_child=_note_fork)
+
+
+def forked_after_openmp() -> bool:
+    """True in a process forked from one that had already launched numba's OpenMP threads: a parallel
+    kernel here would be terminated by GNU OpenMP ("fork() called from a process already using GNU OpenMP")."""
+    return _FORKED_AFTER_OPENMP
 
 
 @njit(cache=True, inline="always")
