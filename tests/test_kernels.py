@@ -350,18 +350,26 @@ def test_openmp_layer_leaves_torch_thread_count_as_it_was():
     assert out.stdout.split() == ["omp", "1"]
 
 
-def test_a_process_forked_after_openmp_runs_the_serial_kernel_with_the_same_results():
-    """GNU OpenMP terminates a forked child at its first parallel launch when the parent had launched OpenMP
-    threads (numba's default layer here): such a child's FleetSim runs the serial kernel, by default without
-    a word and with parallel=True after a RuntimeWarning, and its results equal the parent's parallel ones."""
+def _run_forking(code):
+    """Run `code` in a fresh interpreter with numba's default layer choice (no user override)."""
     import os
     import subprocess
     import sys
 
     if not hasattr(os, "fork"):
         pytest.skip("no fork on this platform")
-    code = """
-import os, warnings, numpy as np, numba
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    env.pop("NUMBA_THREADING_LAYER", None)
+    env.pop("NUMBA_THREADING_LAYER_PRIORITY", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    if out.stdout.startswith("no-omp"):
+        pytest.skip("numba's OpenMP layer is not available here")
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out
+
+
+_FORK_PRELUDE = """
+import os, signal, sys, warnings, numpy as np, numba
 from asv_envs.sim.fleet_sim import FleetSim
 from asv_envs.task.presets import make_scenario
 
@@ -371,27 +379,66 @@ def run(**kw):
     act = np.random.default_rng(1).uniform(-1, 1, (16, 5, 3))
     return sim, [sim.step(act, rng)[1].copy() for _ in range(3)]
 
+def fork(child):
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        signal.alarm(60)  # a hung OpenMP launch ends the child instead of the test
+        os.write(w, child().encode())
+        os._exit(0)
+    os.close(w)
+    _, status = os.waitpid(pid, 0)
+    print(os.read(r, 64).decode() or "no-answer", status)
+"""
+
+
+def test_a_process_forked_after_openmp_runs_the_serial_kernel_with_the_same_results():
+    """GNU OpenMP terminates a forked child at its first parallel launch when the parent had launched OpenMP
+    threads (numba's default layer here): such a child's FleetSim runs the serial kernel, silently by default
+    and after one RuntimeWarning with parallel=True, and its results equal the parent's parallel ones."""
+    code = _FORK_PRELUDE + """
 sim, ref = run()
-assert sim.parallel and numba.threading_layer() == "omp", numba.threading_layer()
-r, w = os.pipe()
-pid = os.fork()
-if pid == 0:
-    child, got = run()
+if numba.threading_layer() != "omp":
+    print("no-omp", numba.threading_layer()); sys.exit(0)
+
+def child():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        default, got = run()
+        n_default = len(caught)
         forced, got2 = run(parallel=True)
-    ok = (not child.parallel and all(np.array_equal(a, b) for a, b in zip(ref, got + got2))
-          and sum("forked" in str(c.message) for c in caught) == 1)
-    os.write(w, b"ok" if ok else b"mismatch")
-    os._exit(0)
-os.close(w)
-_, status = os.waitpid(pid, 0)
-print(os.read(r, 16).decode() or "no-answer", status)
+    same = all(np.array_equal(a, b) for a, b in zip(ref + ref, got + got2))
+    ok = same and not default.parallel and n_default == 0 and sum("forked" in str(c.message) for c in caught) == 1
+    return "ok" if ok else f"bad {same} {default.parallel} {n_default} {len(caught)}"
+
+fork(child)
 """
-    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
-    env.pop("NUMBA_THREADING_LAYER", None)
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
-    if "threading_layer" in out.stderr and "omp" not in out.stderr:
-        pytest.skip("numba's OpenMP layer is not available here")
-    assert out.returncode == 0, out.stderr[-2000:]
+    out = _run_forking(code)
     assert out.stdout.split() == ["ok", "0"], (out.stdout, out.stderr[-2000:])
+
+
+def test_a_process_forked_after_torch_threads_runs_the_parallel_kernel_on_workqueue():
+    """torch's CPU ops start OpenMP threads (the libgomp numba's OpenMP layer would use too); a child forked
+    after them hung at its first OpenMP launch. A forked child that launched no numba threads yet uses
+    workqueue, and its parallel results equal the parent's."""
+    pytest.importorskip("torch")
+    code = """
+import torch
+torch.set_num_threads(2)
+x = torch.randn(512, 512)
+torch.tanh(x @ x)
+""" + _FORK_PRELUDE + """
+try:
+    from numba.np.ufunc import omppool  # noqa: F401
+except ImportError:
+    print("no-omp"); sys.exit(0)
+
+def child():
+    sim, got = run()
+    return f"{numba.threading_layer()} {sim.parallel} " + ("same" if all(np.array_equal(a, b) for a, b in zip(ref, got)) else "diff")
+
+ref = [np.asarray(r) for r in run(parallel=False)[1]]  # the serial kernel launches no threads in the parent
+fork(child)
+"""
+    out = _run_forking(code)
+    assert out.stdout.split() == ["workqueue", "True", "same", "0"], (out.stdout, out.stderr[-2000:])

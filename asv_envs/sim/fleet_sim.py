@@ -261,6 +261,7 @@ class FleetSim:
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 and not forked_after_openmp() if parallel is None else bool(parallel)
+        self._parallel_asked = parallel is not None and bool(parallel)  # (the forked-child warning, step)
         obstacle_capacity = va.integer("obstacle_capacity", obstacle_capacity, lo=0, hi=4096)
         self.K = max(self.max_obstacles, obstacle_capacity, max(len(s.obstacles) for s in scenarios))
         # links and faults: on when any scenario has a comm model or faults (else the paper's perfect exchange)
@@ -542,7 +543,7 @@ class FleetSim:
         post = Post(self._lay, self.dt, self.obs, start.theta, inp.active, self._w, self._out, self.done, start)
         args = (self._cfg, inp, st, self.task, self.law, self.net, post, self._pairs)
         if self.parallel and forked_after_openmp():  # GNU OpenMP would terminate this process at the launch
-            if not self._warned_fork:
+            if self._parallel_asked and not self._warned_fork:
                 self._warned_fork = True
                 warnings.warn("this process was forked from one that had launched numba's OpenMP threads: "
                               "FleetSim runs its serial kernel (same results; use a 'spawn' or 'forkserver' "

@@ -63,8 +63,9 @@ def _prefer_openmp():
     `FleetSim.step` restores torch's thread count after each parallel launch (OpenMP sets the
     process-wide count that torch's CPU ops use), and a process forked from one that already
     launched OpenMP threads runs the serial kernel (`forked_after_openmp`; GNU OpenMP is not
-    fork-safe and terminates such a child at its first parallel launch). The layer can only be
-    chosen before the first parallel launch; later it is left alone.
+    fork-safe and terminates such a child at its first parallel launch), and any other forked child
+    uses workqueue (`_note_fork`). The layer can only be chosen before the first parallel launch;
+    later it is left alone.
     """
     if fixed_threading_layer() is None and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
         numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
@@ -76,11 +77,16 @@ _FORKED_AFTER_OPENMP = False
 
 
 def _note_fork():
+    """In a forked child: never launch OpenMP threads here. If the parent had launched numba's OpenMP
+    threads, the parallel kernel must not run (`forked_after_openmp`); if it had launched none, the
+    parent may still have used OpenMP through torch (the same libgomp), and numba's OpenMP layer would
+    then hang at its first launch here, so a layer the user did not choose becomes workqueue."""
     global _FORKED_AFTER_OPENMP
     try:
         _FORKED_AFTER_OPENMP = numba.threading_layer() == "omp"  # the parent's layer, if it had launched one
-    except ValueError:  # the parent had launched no threads: this process may choose and launch its own
-        pass
+    except ValueError:  # no numba threads yet: this process launches its own, but not OpenMP's
+        if fixed_threading_layer() is None and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+            numba.config.THREADING_LAYER = "workqueue"
 
 
 os.register_at_fork(after_in_child=_note_fork)
