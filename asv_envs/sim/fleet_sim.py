@@ -542,15 +542,16 @@ class FleetSim:
         start = self._start  # the kernel copies the starting state here first (save_start)
         post = Post(self._lay, self.dt, self.obs, start.theta, inp.active, self._w, self._out, self.done, start)
         args = (self._cfg, inp, st, self.task, self.law, self.net, post, self._pairs)
-        if self.parallel and forked_after_openmp():  # GNU OpenMP would terminate this process at the launch
+        parallel = self.parallel
+        if parallel and forked_after_openmp():  # GNU OpenMP would terminate this process at the launch
+            parallel = False
             if self._parallel_asked and not self._warned_fork:
                 self._warned_fork = True
                 warnings.warn("this process was forked from one that had launched numba's OpenMP threads: "
                               "FleetSim runs its serial kernel (same results; use a 'spawn' or 'forkserver' "
                               "start method, or NUMBA_THREADING_LAYER=workqueue, for the parallel one)",
                               RuntimeWarning, stacklevel=2)
-            self._call(step_serial, args)
-        elif self.parallel:
+        if parallel:
             torch = sys.modules.get("torch")  # never imported here: only a process that uses torch has it
             n_torch = torch.get_num_threads() if torch is not None else 0
             try:

@@ -55,6 +55,12 @@ def fixed_threading_layer():
     return None
 
 
+def _layer_is_ours():
+    """True while the package may still choose numba's layer: none launched, none chosen by the user
+    (NUMBA_THREADING_LAYER or NUMBA_THREADING_LAYER_PRIORITY)."""
+    return fixed_threading_layer() is None and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ
+
+
 def _prefer_openmp():
     """Use numba's OpenMP threading layer where it loads, else workqueue, unless the user chose one.
 
@@ -67,7 +73,7 @@ def _prefer_openmp():
     uses workqueue (`_note_fork`). The layer can only be chosen before the first parallel launch;
     later it is left alone.
     """
-    if fixed_threading_layer() is None and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+    if _layer_is_ours():
         numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
         numba.config.THREADING_LAYER = "default"
 
@@ -85,7 +91,7 @@ def _note_fork():
     try:
         _FORKED_AFTER_OPENMP = numba.threading_layer() == "omp"  # the parent's layer, if it had launched one
     except ValueError:  # no numba threads yet: this process launches its own, but not OpenMP's
-        if fixed_threading_layer() is None and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+        if _layer_is_ours():
             numba.config.THREADING_LAYER = "workqueue"
 
 
