@@ -33,7 +33,7 @@ from numba import njit
 
 from ..core.neighbours import sweep_close_pairs
 from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, to_earth, wrap
-from ..core.state import (CTRL_LEN, ETA_HAT, GS_K1, GS_K2, GS_OMEGA, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR, R_BAR_M,
+from ..core.state import (CTRL_LEN, ETA_HAT, GS_K1, GS_K2, GS_OMEGA, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE, R_BAR, R_BAR_M,
                           R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT, FleetGraph, FleetPairs, Guidance, LawOut)
 from ..task.guidance import formation_scale, path_eval
 from .params import ControlParams  # noqa: F401  (re-exported: the law's gains)
@@ -50,12 +50,45 @@ G_OMEGA = 8  # observer bandwidth omega [rad/s], eq. (16)
 G_GAMMA = 9  # TD gain gamma, eq. (31)
 G_TD_K1, G_TD_K2 = 10, 11  # TD gains k1, k2
 G_RHO1, G_RHO2 = 12, 13  # TD exponents rho1, rho2 = 2 rho1 / (1 + rho1)
+G_PREDICT = 14  # link prediction horizon [s] (0: received values used as they are)
 VARTHETA_BOUND = 5.0  # |vartheta| <= 5 u_s: theta_dot stays within [-4 u_s, 6 u_s]
 
 
 @njit(cache=True, inline="always")
 def _sig(x, a):
     return math.copysign(abs(x) ** a, x)
+
+
+@njit(cache=True, inline="always")
+def predict_packets(held, age, topo, horizon, out):
+    """The law's link prediction: what a receiver takes a held packet to say *now* (one fleet's arrays).
+
+    held (N, N + 1, PACKET_LEN) the held packets, age (N, N + 1) their ages [s], topo (N, N + 1)
+    the links; out (N, N + 1, PACKET_LEN) is written. With horizon h > 0, a vessel's packet is
+    carried forward by a = min(age, h) at the velocity it reports, constant in the earth frame:
+    x + a (cos psi u - sin psi v), y + a (sin psi u + cos psi v), psi + a r (nu_hat = (u, v, r));
+    the leader's theta by a theta_dot. Every other entry, and every entry with h = 0, is copied:
+    the packet as received. A delay d on a path at speed U otherwise leaves each consensus edge a
+    bias of about U d, which the graph's Laplacian adds up along the tree (0.2-0.5 m in the
+    comm-loss case, README "Communication and faults").
+    """
+    n = held.shape[0]
+    for i in range(n):
+        for j in range(n + 1):
+            for d in range(held.shape[2]):
+                out[i, j, d] = held[i, j, d]
+            if horizon <= 0.0 or not topo[i, j]:
+                continue
+            a = min(age[i, j], horizon)
+            if j < n:
+                psi = held[i, j, PK_POSE + 2]
+                u, v, r = held[i, j, PK_NU_HAT], held[i, j, PK_NU_HAT + 1], held[i, j, PK_NU_HAT + 2]
+                c, s = math.cos(psi), math.sin(psi)
+                out[i, j, PK_POSE] += a * (c * u - s * v)
+                out[i, j, PK_POSE + 1] += a * (s * u + c * v)
+                out[i, j, PK_POSE + 2] += a * r
+            else:
+                out[i, j, PK_THETA] += a * held[i, j, PK_THETA_RATE]
 
 
 @njit(cache=True, inline="always")
@@ -69,8 +102,8 @@ def formation_errors(b, st, task, net):
 
     Information: a vessel senses the others' positions (potentials: their measured
     poses); what it knows of a neighbour for the consensus term, and of theta where
-    a_i0 = 1, is what it *received* (net.links.held) when `net` is given, else (None) the perfect
-    exchange of the paper. Edges incident to a lost vessel are dropped.
+    a_i0 = 1, is what it *received* when `net` is given (net.links.predicted: the held packets, carried
+    forward by the law's link prediction if it has one), else (None) the perfect exchange of the paper. Edges incident to a lost vessel are dropped.
     """
     graph = FleetGraph(task.adj[b], task.a0[b], task.offsets[b])
     guide = Guidance(task.path[b], task.scale_fn[b])
@@ -79,7 +112,7 @@ def formation_errors(b, st, task, net):
                     st.z1[b], st.q[b], None)
     else:
         error_terms(st.eta_m[b], graph, task.obstacles[b], task.radii[b], guide, st.t[b], st.theta[b],
-                    net.links.held[b], st.z1[b], st.q[b], None)
+                    net.links.predicted[b], st.z1[b], st.q[b], None)
 
 
 @njit(cache=True)
@@ -223,7 +256,7 @@ def control_law(b, st, task, law, net):
                   st.ctrl_init[b], law, None, out)
     else:
         law_terms(st.eta_m[b], graph, guide, st.t[b], st.theta[b], task.u_s[b], st.ctrl[b], st.gain_scale[b],
-                  st.ctrl_init[b], law, net.links.held[b], out)
+                  st.ctrl_init[b], law, net.links.predicted[b], out)
 
 
 @njit(cache=True)

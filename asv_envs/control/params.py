@@ -22,12 +22,18 @@ class ControlParams:
     k1: float = 1.0
     k2: float = 1.0
     rho1: float = 0.5
+    # horizon [s] of the link prediction: each received pose and theta is carried forward by
+    # min(age, horizon) with the velocity estimate it came with (`predict_packets`); 0, the paper's
+    # law (and the default): used as received. Matters only with a comm model.
+    link_prediction: float = 0.0
 
     def __post_init__(self):
         for name in ("K1", "K2"):
             object.__setattr__(self, name, V.vector(f"ControlParams.{name}", getattr(self, name), 3, positive=True))
         for name in ("Delta1", "Delta2", "omega", "gamma", "k1", "k2"):
             object.__setattr__(self, name, V.real(f"ControlParams.{name}", getattr(self, name), positive=True))
+        object.__setattr__(self, "link_prediction", V.real("ControlParams.link_prediction", self.link_prediction,
+                                                           nonneg=True))
         object.__setattr__(self, "rho1", V.real("ControlParams.rho1", self.rho1, lo=0.0, hi=1.0, lo_open=True, hi_open=True))
 
     @property
@@ -36,6 +42,7 @@ class ControlParams:
 
     def vector(self) -> np.ndarray:
         return np.array(
-            [*self.K1, self.Delta1, self.Delta2, *self.K2, self.omega, self.gamma, self.k1, self.k2, self.rho1, self.rho2],
+            [*self.K1, self.Delta1, self.Delta2, *self.K2, self.omega, self.gamma, self.k1, self.k2, self.rho1, self.rho2,
+             self.link_prediction],
             dtype=np.float64,
         )

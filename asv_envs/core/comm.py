@@ -177,7 +177,7 @@ def as_comm(comm) -> Comm | None:
 
 LinkState = collections.namedtuple(
     "LinkState",
-    ["params", "topo", "held", "stamp", "age", "next_send", "ge_bad",
+    ["params", "topo", "held", "predicted", "stamp", "age", "next_send", "ge_bad",
      "slot_on", "slot_arrive", "slot_stamp", "slot_payload", "sent", "delivered"],
 )
 LinkState.__doc__ = """Per-fleet link state, batched over B fleets (receiver i, sender j; S = N + 1, j = N the leader).
@@ -185,6 +185,8 @@ LinkState.__doc__ = """Per-fleet link state, batched over B fleets (receiver i, 
 params (B, COMM_LEN) float: Comm.vector() of each fleet.
 topo (B, N, S) bool: directed link j -> i exists (graph edge, or a_i0 = 1 for j = N).
 held (B, N, S, 3) float: payload of the held (freshest delivered) packet.
+predicted (B, N, S, 3) float: what the receiver's law uses of it: the held payload, carried forward to now
+    by the law's link prediction where it has one (`asv_envs.control.law.predict_packets`), else equal to held.
 stamp (B, N, S) float: send time of the held packet [s].
 age (B, N, S) float: t - stamp at the last comm_step [s].
 next_send (B, S) float: next scheduled send time of each sender [s].
@@ -211,7 +213,8 @@ def alloc_links(n_fleets: int, n_vessels: int, capacity: int, width: int = 3) ->
     f = np.float64
     return LinkState(
         params=np.zeros((B, COMM_LEN), f), topo=np.zeros((B, N, S), np.bool_),
-        held=np.zeros((B, N, S, int(width)), f), stamp=np.zeros((B, N, S), f), age=np.zeros((B, N, S), f),
+        held=np.zeros((B, N, S, int(width)), f), predicted=np.zeros((B, N, S, int(width)), f),
+        stamp=np.zeros((B, N, S), f), age=np.zeros((B, N, S), f),
         next_send=np.zeros((B, S), f), ge_bad=np.zeros((B, N, S), np.bool_),
         slot_on=np.zeros((B, N, S, C), np.bool_), slot_arrive=np.zeros((B, N, S, C), f),
         slot_stamp=np.zeros((B, N, S, C), f), slot_payload=np.zeros((B, N, S, C, int(width)), f),
@@ -246,6 +249,7 @@ def reset_links(links: LinkState, b: int, comm: Comm, adj, a0, payload0, rng: np
     topo[:, N] = a0 != 0
     links.topo[b] = topo
     links.held[b] = payload0[None, :, :]
+    links.predicted[b] = payload0[None, :, :]
     links.stamp[b] = t0
     links.age[b] = 0.0
     links.next_send[b] = t0

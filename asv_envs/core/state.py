@@ -152,8 +152,9 @@ class StepInputs(NamedTuple):
 
 
 # packet payload of a vessel over a link: its measured pose, then its observer's nu_hat; the virtual
-# leader (sender N) sends its path variable theta in column PK_THETA
-PK_POSE, PK_NU_HAT, PK_THETA, PACKET_LEN = 0, 3, 0, 6
+# leader (sender N) sends its path variable theta in column PK_THETA and its rate theta_dot (eq. 27) in
+# PK_THETA_RATE
+PK_POSE, PK_NU_HAT, PK_THETA, PK_THETA_RATE, PACKET_LEN = 0, 3, 0, 1, 6
 
 N_ACT = 5  # actuator state per vessel (n1, n2, n3, delta1, delta2), as `asv_envs.core.actuators.N_ACT`
 

@@ -30,12 +30,13 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import error_terms, fleet_pairs, formation_errors, law_terms, observer_td_step, path_speed
+from ..control.law import (G_PREDICT, error_terms, fleet_pairs, formation_errors, law_terms, observer_td_step,
+                           path_speed, predict_packets)
 from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
 from ..core.comm import comm_step
-from ..core.state import DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, R_BAR_M, ST_EFFORT, ST_SATURATION
+from ..core.state import DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE, R_BAR_M, ST_EFFORT, ST_SATURATION
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
 from ..task.observation import observe_fleet
@@ -105,8 +106,9 @@ def forked_after_openmp() -> bool:
 
 
 @njit(cache=True, inline="always")
-def links_and_faults(b, k, t, st, task, net):
-    """Stage 0: the fault state at t and the link model's sends and deliveries of fleet b."""
+def links_and_faults(b, k, t, st, task, net, horizon):
+    """Stage 0: the fault state at t, the link model's sends and deliveries of fleet b, and what its
+    vessels' law takes the held packets to say now (`predict_packets` with the law's horizon [s])."""
     fault_state_at(b, net.table, t, net.faults)
     pay = net.payload[b]
     n = st.eta.shape[1]
@@ -120,8 +122,11 @@ def links_and_faults(b, k, t, st, task, net):
         for d in range(3):
             pay[j, PK_POSE + d] = st.eta_m[b, j, d]
             pay[j, PK_NU_HAT + d] = st.ctrl[b, j, NU_HAT + d]
-    pay[n, PK_THETA] = st.theta[b]  # the virtual leader sends theta
+    pay[n, PK_THETA] = st.theta[b]  # the virtual leader sends theta and its rate, eq. (27)
+    pay[n, PK_THETA_RATE] = task.u_s[b] - st.vartheta[b]
     comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])
+    lk = net.links
+    predict_packets(lk.held[b], lk.age[b], lk.topo[b], horizon, lk.predicted[b])
 
 
 @njit(cache=True)
@@ -141,13 +146,13 @@ def faulty_actuators(b, tau, tau_plant, net):
 def fleet_net(b, net):
     """What the stages of fleet b read from links and faults, or four None (the perfect exchange).
 
-    Returns held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`, the current force (3,),
+    Returns the law's view of the held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`, the current force (3,),
     sensor dropout flags (N,) and outlier offsets (N, 3) of `asv_envs.task.faults`.
     """
     if net is None:
         return None, None, None, None
     f = net.faults
-    return net.links.held[b], f.current[b], f.sensor_dropout[b], f.outlier[b]
+    return net.links.predicted[b], f.current[b], f.sensor_dropout[b], f.outlier[b]
 
 
 @njit(cache=True)
@@ -204,7 +209,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
         t = st.t[b]
         # 0. faults and links
         if net is not None:
-            links_and_faults(b, k, t, st, task, net)
+            links_and_faults(b, k, t, st, task, net, law.gains[G_PREDICT])
         # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref;
         # in pure RL only the path update law reads q, so until the last inner step (whose z1 the observation
         # shows) only the leader-informed vessels' rows are needed

@@ -1,0 +1,109 @@
+"""The law's link prediction (ControlParams.link_prediction, asv_envs.control.law.predict_packets).
+
+Checked against an independent numpy computation of the extrapolation, and in closed loop
+against the steady state the graph predicts: with delayed links and no prediction, each
+consensus edge carries a bias of (path velocity) x (age), and the formation settles where
+(L + A0) e = -(bias summed over each vessel's edges); with the prediction, that bias is gone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import asv_envs  # noqa: F401  (registers the envs)
+from asv_envs.control.law import predict_packets
+from asv_envs.control.params import ControlParams
+from asv_envs.core.state import PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE, PACKET_LEN
+
+
+def _reference(held, age, topo, horizon):
+    out = held.copy()
+    if horizon <= 0:
+        return out
+    n = held.shape[0]
+    a = np.minimum(age, horizon)
+    for i in range(n):
+        for j in range(n):
+            if topo[i, j]:
+                psi = held[i, j, PK_POSE + 2]
+                rot = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
+                out[i, j, PK_POSE:PK_POSE + 2] += a[i, j] * rot @ held[i, j, PK_NU_HAT:PK_NU_HAT + 2]
+                out[i, j, PK_POSE + 2] += a[i, j] * held[i, j, PK_NU_HAT + 2]
+        if topo[i, n]:
+            out[i, n, PK_THETA] += a[i, n] * held[i, n, PK_THETA_RATE]
+    return out
+
+
+@pytest.mark.parametrize("horizon", [0.0, 0.15, 1.0])
+def test_predict_packets_matches_numpy(horizon):
+    rng = np.random.default_rng(3)
+    n = 4
+    held = rng.normal(size=(n, n + 1, PACKET_LEN))
+    age = rng.uniform(0.0, 0.4, size=(n, n + 1))
+    topo = rng.random((n, n + 1)) < 0.6
+    out = np.full_like(held, np.nan)
+    predict_packets(held, age, topo, horizon, out)
+    np.testing.assert_allclose(out, _reference(held, age, topo, horizon), rtol=0, atol=1e-13)
+    if horizon == 0.0:
+        assert np.array_equal(out, held)  # the packet as received, bit for bit
+    else:
+        moved = np.any(out != held, axis=2)
+        assert not moved[~topo].any()  # only existing links are predicted
+        assert moved[topo & (age > 0)].all()
+
+
+def test_prediction_horizon_caps_the_age():
+    held = np.zeros((1, 2, PACKET_LEN))
+    held[0, 0, PK_NU_HAT] = 2.0  # u = 2 m/s at heading 0 (topo[0, 0] is set here only to exercise the arithmetic)
+    held[0, 1, PK_THETA_RATE] = 3.0
+    age = np.array([[5.0, 5.0]])
+    out = np.zeros_like(held)
+    predict_packets(held, age, np.ones((1, 2), bool), 0.5, out)
+    assert out[0, 0, PK_POSE] == pytest.approx(1.0) and out[0, 1, PK_THETA] == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, "1"])
+def test_link_prediction_rejects_bad_values(bad):
+    with pytest.raises((ValueError, TypeError), match="link_prediction"):
+        ControlParams(link_prediction=bad)
+
+
+def _static_offsets(link_prediction):
+    """Mean eta - eta_des (x, y) per vessel over t > 215 s, the paper's law with 0.2 s delayed links at 200 Hz
+    (the leader's theta perfect), and the path velocity there."""
+    comm = {"period": 0.005, "delay": 0.2, "loss": 0.0, "leader": False}
+    env = gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", comm=comm,
+                   control_params=ControlParams(link_prediction=link_prediction))
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape)
+    off, vel, t_prev, des_prev = [], [], None, None
+    while True:
+        _, _, term, trunc, info = env.step(a)
+        if info["t"] > 215.0:
+            off.append(info["eta"][:, :2] - info["eta_des"][:, :2])
+            if des_prev is not None:
+                vel.append((info["eta_des"][0, :2] - des_prev) / (info["t"] - t_prev))
+            t_prev, des_prev = info["t"], info["eta_des"][0, :2].copy()
+        if term or trunc:
+            break
+    return np.mean(off, axis=0), np.mean(vel, axis=0), env
+
+
+@pytest.mark.slow
+def test_delay_bias_is_the_graph_steady_state_and_prediction_removes_it():
+    off, vel, env = _static_offsets(0.0)
+    task = env.unwrapped.sim.task
+    adj, a0 = task.adj[0], task.a0[0]
+    lap = np.diag(adj.sum(1)) - adj + np.diag(a0)
+    age = 0.2 + 0.005  # the delay, and the control step the packet waits for
+    # each edge sees the neighbour where it was `age` ago: sum_j a_ij (e_i - e_j + U age) + a_i0 e_i = 0
+    expected = -np.linalg.solve(lap, adj.sum(1))[:, None] * (vel * age)[None, :]
+    np.testing.assert_allclose(off, expected, atol=0.02)
+    assert np.abs(off).max() > 0.3  # the bias is large: vessel 5 is 0.37 m behind in each axis
+    off_p, *_ = _static_offsets(1.0)
+    # what is left (2-4 cm across the path, none along it) is not the delay's: 5x smaller at least
+    assert np.abs(off_p).max() < 0.05 and np.abs(off_p).mean() < np.abs(off).mean() / 5
