@@ -76,6 +76,10 @@ RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0", "ASVF
 PURE_IDS = ("ASVFormation-v0", "ASVFormationUnderactuated-v0")
 # the cases a controller on the LOS reference law (reference="los", underactuated fleets only) runs on
 UNDERACTUATED_CASES = ("underactuated",)
+# the law with link prediction (ControlParams.link_prediction): run where links are modelled; in every other case
+# it is the paper's law itself (no packets to predict)
+PREDICTION_HORIZON = 1.0  # [s], fixed before its first run: about twice the comm-burst case's mean outage (0.45 s)
+LINK_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 # Policies the training issue promises; a missing one is reported, not an error.
 EXPECTED_POLICIES = {
     "residual PPO, peng2020-saturated + noise": ("residual", "saturated", "noise"),
@@ -124,6 +128,15 @@ def builtin_controllers() -> list:
         Controller("reference-paper", "zero", {"residual": True}, description="Peng et al. 2020 law, paper's gains"),
         Controller("reference-tuned", "zero", {"residual": True, "control_params": tuned_params()},
                    description=f"Peng et al. 2020 law, gains from tune_gains.py ({_gains_text(tuned_params())})"),
+        Controller("reference-predictive", "zero",
+                   {"residual": True, "control_params": ControlParams(link_prediction=PREDICTION_HORIZON)},
+                   cases=LINK_CASES,
+                   description=f"Peng et al. 2020 law, paper's gains, received poses and theta carried forward by "
+                               f"their age (at most {PREDICTION_HORIZON:g} s) at the velocity they report"),
+        Controller("reference-tuned-predictive", "zero",
+                   {"residual": True, "control_params": dataclasses.replace(tuned_params(),
+                                                                            link_prediction=PREDICTION_HORIZON)},
+                   cases=LINK_CASES, description="the tuned law with the same link prediction"),
         Controller("zero-action", "zero", {"residual": False}, description="tau = 0 (floor)"),
         Controller("underactuated-los", "zero", {"residual": True, "reference": "los"}, cases=UNDERACTUATED_CASES,
                    description="the LOS formation law of the underactuated variant (asv_envs.control.los, "

@@ -1,12 +1,15 @@
 """A controller against the better of the paper's and the tuned law, case by case, from a benchmark run.
 
     python baselines/goals.py baselines/results gains_suite
+    python baselines/goals.py baselines/results gains_suite_v4 --comm-goal     # the communication and fault cases
 
 Reads the run's summary.csv. Per case the *better law* is whichever of reference-paper and
 reference-tuned has the lower mean formation RMS (t > 20 s). The goals (the training issue's):
 the controller's mean over cases at least 10 % below the better laws' mean, no case more than
 5 % worse, and no case with fewer successful episodes. Cases the controller did not run are
-listed and left out of the means.
+listed and left out of the means. `--comm-goal` checks the issue's other goal instead: in the
+communication and fault cases (COMM_CASES), every case at least 25 % below the *best analytic law*
+(the paper's, the tuned and the predictive law, `reference-predictive`), with no fewer successes.
 """
 
 from __future__ import annotations
@@ -18,14 +21,18 @@ import pathlib
 import sys
 
 LAWS = ("reference-paper", "reference-tuned")
+ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive")
+COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 
-def compare(summary_rows, controller: str) -> dict:
+def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
+    """The controller against the better of `laws` in each case (every case of the run, or `cases`)."""
     by = {(r["case"], r["controller"]): r for r in summary_rows}
-    cases = list(dict.fromkeys(r["case"] for r in summary_rows))
+    cases = [c for c in dict.fromkeys(r["case"] for r in summary_rows) if cases is None or c in cases]
+    law_names = laws
     out, mine, best = [], [], []
     for c in cases:
-        laws = [by[(c, k)] for k in LAWS if (c, k) in by]
+        laws = [by[(c, k)] for k in law_names if (c, k) in by]
         me = by.get((c, controller))
         if not laws or me is None:
             out.append({"case": c, "ran": False})
@@ -48,7 +55,7 @@ def compare(summary_rows, controller: str) -> dict:
             "unfinished": [r["case"] for r in ran if not math.isfinite(r["rms"])]}
 
 
-def markdown(res: dict, controller: str) -> str:
+def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
     lines = [f"| case | better law | its RMS [m], successes | {controller} RMS [m], successes | change |",
              "|---|---|---|---|---|"]
     for r in res["rows"]:
@@ -60,6 +67,9 @@ def markdown(res: dict, controller: str) -> str:
     goals = [("mean over cases at least 10 % lower", res["mean_change"] <= -0.10),
              ("no case more than 5 % worse", res["worst_change"] <= 0.05),
              ("no case with fewer successes", not res["fewer_successes"])]
+    if comm_goal:
+        goals = [("every case at least 25 % lower than the best analytic law", res["worst_change"] <= -0.25),
+                 ("no case with fewer successes", not res["fewer_successes"])]
     lines.append("")
     lines.append(f"Mean over cases: {res['mean']:.3f} m against {res['mean_law']:.3f} m ({100 * res['mean_change']:+.1f} %); "
                  f"worst case {100 * res['worst_change']:+.1f} %; fewer successes in: "
@@ -72,13 +82,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=pathlib.Path, help="benchmark output directory (its summary.csv)")
     ap.add_argument("controller")
+    ap.add_argument("--comm-goal", action="store_true",
+                    help="the communication and fault cases against the best analytic law (predictive included)")
     args = ap.parse_args(argv)
     with open(args.run / "summary.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     if not any(r["controller"] == args.controller for r in rows):
         raise SystemExit(f"{args.controller!r} is not in {args.run}/summary.csv; controllers: "
                          f"{sorted({r['controller'] for r in rows})}")
-    print(markdown(compare(rows, args.controller), args.controller))
+    if args.comm_goal:
+        res = compare(rows, args.controller, laws=ANALYTIC_LAWS, cases=COMM_CASES)
+    else:
+        res = compare(rows, args.controller)
+    print(markdown(res, args.controller, comm_goal=args.comm_goal))
     return 0
 
 

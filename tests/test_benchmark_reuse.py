@@ -87,3 +87,19 @@ def test_goals_compare_per_case_better_law():
     assert res["mean"] == pytest.approx(0.95) and res["mean_law"] == pytest.approx(1.0)
     assert res["mean_change"] == pytest.approx(-0.05) and res["worst_change"] == pytest.approx(0.1)
     assert res["fewer_successes"] == ["b"]
+
+
+def test_goals_comm_goal_takes_the_best_analytic_law_and_only_its_cases():
+    import goals
+
+    rows = [{"case": c, "controller": k, "formation_rms_mean": str(v), "successes": str(s), "episodes": "20"}
+            for c, k, v, s in [("comm-loss", "reference-paper", 1.1, 20), ("comm-loss", "reference-tuned", 1.2, 20),
+                               ("comm-loss", "reference-predictive", 0.7, 20), ("comm-loss", "x", 0.6, 20),
+                               ("noise", "reference-paper", 2.0, 20), ("noise", "x", 0.1, 20)]]
+    res = goals.compare(rows, "x", laws=goals.ANALYTIC_LAWS, cases=goals.COMM_CASES)
+    assert [r["case"] for r in res["rows"]] == ["comm-loss"]  # only the communication and fault cases
+    assert res["rows"][0]["law"] == "reference-predictive"
+    assert res["worst_change"] == pytest.approx(0.6 / 0.7 - 1)  # -14 %: not the 25 % of the goal
+    assert "NOT met: every case at least 25 % lower" in goals.markdown(res, "x", comm_goal=True)
+    # without the predictive law the better law is the paper's, and x is 45 % better than it
+    assert goals.compare(rows, "x", cases=goals.COMM_CASES)["worst_change"] == pytest.approx(0.6 / 1.1 - 1)

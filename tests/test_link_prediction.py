@@ -107,3 +107,32 @@ def test_delay_bias_is_the_graph_steady_state_and_prediction_removes_it():
     off_p, *_ = _static_offsets(1.0)
     # what is left (2-4 cm across the path, none along it) is not the delay's: 5x smaller at least
     assert np.abs(off_p).max() < 0.05 and np.abs(off_p).mean() < np.abs(off).mean() / 5
+
+
+def test_link_prediction_round_trips_through_the_config():
+    from asv_envs.config import EnvConfig
+    cfg = EnvConfig.from_kwargs(scenario="peng2020-saturated", residual=True, comm={"period": 0.1, "delay": 0.2},
+                                control_params={"link_prediction": 0.5})
+    back = EnvConfig.from_json(cfg.to_json())
+    assert back.control_params.link_prediction == 0.5 and back == cfg
+
+
+def test_observation_shows_the_packets_as_received():
+    """The law reads the predicted packets; the observation is built from what was received (held, age)."""
+    env = gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", comm={"period": 0.1, "delay": 0.2},
+                   control_params=ControlParams(link_prediction=1.0))
+    env.reset(seed=1)
+    for _ in range(10):  # 1 s: the held packets are no longer the handshake's (nu_hat = 0)
+        env.step(np.zeros(env.action_space.shape))
+    sim = env.unwrapped.sim
+    links = sim.net.links
+    topo = links.topo[0]
+    assert np.any(links.predicted[0] != links.held[0], axis=2)[topo].all()  # every link's packet is predicted
+    sim._observe()
+    before = sim.obs.copy()
+    links.predicted[0] = 1e6  # the law's view, spoiled: the observation must not change
+    sim._observe()
+    np.testing.assert_array_equal(sim.obs, before)
+    links.held[0, :, :, PK_POSE] += 1.0  # what was received, moved by 1 m: the observation must change
+    sim._observe()
+    assert not np.array_equal(sim.obs, before)

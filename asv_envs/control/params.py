@@ -1,4 +1,4 @@
-"""Gains of the reference law (`ControlParams`), defaults the paper's."""
+"""Gains of the reference law (`ControlParams`), defaults the paper's, and its link prediction horizon."""
 
 from __future__ import annotations
 
@@ -11,7 +11,12 @@ from .. import _validate as V
 
 @dataclasses.dataclass(frozen=True)
 class ControlParams:
-    """Gains of the reference law; defaults are the paper's (section V, spec section 2)."""
+    """Gains of the reference law; defaults are the paper's (section V, spec section 2).
+
+    `link_prediction` [s] is not a gain of the paper: with a comm model, the horizon up to which the law
+    carries each received pose and theta forward by its age (`asv_envs.control.law.predict_packets`);
+    0 (the default) uses them as received, the paper's law.
+    """
 
     K1: tuple = (0.2, 0.2, 0.2)
     Delta1: float = 1.0

@@ -38,7 +38,7 @@ from ..task.reward import REWARD_TERMS, RewardWeights, reward_out, weight_vector
 from ..task.safety import accumulate_safety, reset_safety
 from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
-from ..core.state import PACKET_LEN, PK_POSE, Net
+from ..core.state import PACKET_LEN, PK_POSE, PK_THETA, PK_THETA_RATE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
@@ -456,6 +456,8 @@ class FleetSim:
                 sc = self.scenarios[b]
                 payload0 = np.zeros((self.N + 1, PACKET_LEN))
                 payload0[: self.N, PK_POSE:PK_POSE + 3] = st.eta_m[b]
+                payload0[self.N, PK_THETA] = st.theta[b]  # the leader's theta and theta_dot (eq. 27)
+                payload0[self.N, PK_THETA_RATE] = self.task.u_s[b] - st.vartheta[b]
                 reset_links(self.net.links, b, sc.comm or self._perfect, sc.adjacency, sc.leader_weights, payload0, rng)
                 fault_state_at(b, self.net.table, 0.0, self.net.faults)
         refresh_errors(fleets, st, self.task, self.net)
