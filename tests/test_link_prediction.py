@@ -32,7 +32,6 @@ def _reference(held, age, topo, horizon):
                 psi = held[i, j, PK_POSE + 2]
                 rot = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
                 out[i, j, PK_POSE:PK_POSE + 2] += a[i, j] * rot @ held[i, j, PK_NU_HAT:PK_NU_HAT + 2]
-                out[i, j, PK_POSE + 2] += a[i, j] * held[i, j, PK_NU_HAT + 2]
         if topo[i, n]:
             out[i, n, PK_THETA] += a[i, n] * held[i, n, PK_THETA_RATE]
     return out

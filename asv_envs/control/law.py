@@ -64,13 +64,15 @@ def predict_packets(held, age, topo, horizon, out):
     """The law's link prediction: what a receiver takes a held packet to say *now* (one fleet's arrays).
 
     held (N, N + 1, PACKET_LEN) the held packets, age (N, N + 1) their ages [s], topo (N, N + 1)
-    the links; out (N, N + 1, PACKET_LEN) is written. With horizon h > 0, a vessel's packet is
+    the links; out (N, N + 1, PACKET_LEN) is written. With horizon h > 0, a vessel's position is
     carried forward by a = min(age, h) at the velocity it reports, constant in the earth frame:
-    x + a (cos psi u - sin psi v), y + a (sin psi u + cos psi v), psi + a r (nu_hat = (u, v, r));
-    the leader's theta by a theta_dot. Every other entry, and every entry with h = 0, is copied:
-    the packet as received. A delay d on a path at speed U otherwise leaves each consensus edge a
-    bias of about U d, which the graph's Laplacian adds up along the tree (0.2-0.5 m in the
-    comm-loss case, README "Communication and faults").
+    x + a (cos psi u - sin psi v), y + a (sin psi u + cos psi v) (nu_hat = (u, v, r)); the leader's
+    theta by a theta_dot. Every other entry, and every entry with h = 0, is copied: the packet as
+    received. A delay d on a path at speed U otherwise leaves each consensus edge a bias of about
+    U d, which the graph's Laplacian adds up along the tree (0.2-0.5 m in the comm-loss case, README
+    "Communication and faults"). The heading is not carried forward: on the scenarios' paths it
+    hardly moves, and psi + a r with the tuned law's slow yaw-rate estimate (omega 0.75 rad/s) made
+    that law diverge under the comm-loss links (formation RMS 3.1 m against 0.67 m without it).
     """
     n = held.shape[0]
     for i in range(n):
@@ -82,11 +84,10 @@ def predict_packets(held, age, topo, horizon, out):
             a = min(age[i, j], horizon)
             if j < n:
                 psi = held[i, j, PK_POSE + 2]
-                u, v, r = held[i, j, PK_NU_HAT], held[i, j, PK_NU_HAT + 1], held[i, j, PK_NU_HAT + 2]
+                u, v = held[i, j, PK_NU_HAT], held[i, j, PK_NU_HAT + 1]
                 c, s = math.cos(psi), math.sin(psi)
                 out[i, j, PK_POSE] += a * (c * u - s * v)
                 out[i, j, PK_POSE + 1] += a * (s * u + c * v)
-                out[i, j, PK_POSE + 2] += a * r
             else:
                 out[i, j, PK_THETA] += a * held[i, j, PK_THETA_RATE]
 
