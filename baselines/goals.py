@@ -9,7 +9,8 @@ the controller's mean over cases at least 10 % below the better laws' mean, no c
 5 % worse, and no case with fewer successful episodes. Cases the controller did not run are
 listed and left out of the means. `--comm-goal` checks the issue's other goal instead: in the
 communication and fault cases (COMM_CASES), every case at least 25 % below the *best analytic law*
-(the paper's, the tuned and the predictive law, `reference-predictive`), with no fewer successes.
+(the paper's and the tuned law, each also with link prediction: `reference-predictive`,
+`reference-tuned-predictive`), with no fewer successes.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import pathlib
 import sys
 
 LAWS = ("reference-paper", "reference-tuned")
-ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive")
+ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 

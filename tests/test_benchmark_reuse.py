@@ -94,11 +94,12 @@ def test_goals_comm_goal_takes_the_best_analytic_law_and_only_its_cases():
 
     rows = [{"case": c, "controller": k, "formation_rms_mean": str(v), "successes": str(s), "episodes": "20"}
             for c, k, v, s in [("comm-loss", "reference-paper", 1.1, 20), ("comm-loss", "reference-tuned", 1.2, 20),
-                               ("comm-loss", "reference-predictive", 0.7, 20), ("comm-loss", "x", 0.6, 20),
+                               ("comm-loss", "reference-predictive", 0.75, 20),
+                               ("comm-loss", "reference-tuned-predictive", 0.7, 20), ("comm-loss", "x", 0.6, 20),
                                ("noise", "reference-paper", 2.0, 20), ("noise", "x", 0.1, 20)]]
     res = goals.compare(rows, "x", laws=goals.ANALYTIC_LAWS, cases=goals.COMM_CASES)
     assert [r["case"] for r in res["rows"]] == ["comm-loss"]  # only the communication and fault cases
-    assert res["rows"][0]["law"] == "reference-predictive"
+    assert res["rows"][0]["law"] == "reference-tuned-predictive"  # the best of the four
     assert res["worst_change"] == pytest.approx(0.6 / 0.7 - 1)  # -14 %: not the 25 % of the goal
     assert "NOT met: every case at least 25 % lower" in goals.markdown(res, "x", comm_goal=True)
     # without the predictive law the better law is the paper's, and x is 45 % better than it
