@@ -76,8 +76,8 @@ RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0", "ASVF
 PURE_IDS = ("ASVFormation-v0", "ASVFormationUnderactuated-v0")
 # the cases a controller on the LOS reference law (reference="los", underactuated fleets only) runs on
 UNDERACTUATED_CASES = ("underactuated",)
-# the law with link prediction (ControlParams.link_prediction): run where links are modelled; in every other case
-# it is the paper's law itself (no packets to predict)
+# the law with link prediction (ControlParams.link_prediction): run on the cases with links; where packets never age
+# (no comm model and no link fault) it is the law itself
 PREDICTION_HORIZON = 1.0  # [s], fixed before its first run: about twice the comm-burst case's mean outage (0.45 s)
 LINK_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 # Policies the training issue promises; a missing one is reported, not an error.
@@ -131,7 +131,7 @@ def builtin_controllers() -> list:
         Controller("reference-predictive", "zero",
                    {"residual": True, "control_params": ControlParams(link_prediction=PREDICTION_HORIZON)},
                    cases=LINK_CASES,
-                   description=f"Peng et al. 2020 law, paper's gains, received poses and theta carried forward by "
+                   description=f"Peng et al. 2020 law, paper's gains, received positions and theta carried forward by "
                                f"their age (at most {PREDICTION_HORIZON:g} s) at the velocity they report"),
         Controller("reference-tuned-predictive", "zero",
                    {"residual": True, "control_params": dataclasses.replace(tuned_params(),

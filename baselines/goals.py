@@ -30,15 +30,14 @@ def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
     """The controller against the better of `laws` in each case (every case of the run, or `cases`)."""
     by = {(r["case"], r["controller"]): r for r in summary_rows}
     cases = [c for c in dict.fromkeys(r["case"] for r in summary_rows) if cases is None or c in cases]
-    law_names = laws
     out, mine, best = [], [], []
     for c in cases:
-        laws = [by[(c, k)] for k in law_names if (c, k) in by]
+        found = [by[(c, k)] for k in laws if (c, k) in by]
         me = by.get((c, controller))
-        if not laws or me is None:
+        if not found or me is None:
             out.append({"case": c, "ran": False})
             continue
-        law = min(laws, key=lambda r: float(r["formation_rms_mean"]))
+        law = min(found, key=lambda r: float(r["formation_rms_mean"]))
         lr, cr = float(law["formation_rms_mean"]), float(me["formation_rms_mean"])
         out.append({"case": c, "ran": True, "law": law["controller"], "law_rms": lr, "law_ok": int(law["successes"]),
                     "rms": cr, "ok": int(me["successes"]), "episodes": int(me["episodes"]),

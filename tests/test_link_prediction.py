@@ -102,7 +102,7 @@ def test_delay_bias_is_the_graph_steady_state_and_prediction_removes_it():
     # each edge sees the neighbour where it was `age` ago: sum_j a_ij (e_i - e_j + U age) + a_i0 e_i = 0
     expected = -np.linalg.solve(lap, adj.sum(1))[:, None] * (vel * age)[None, :]
     np.testing.assert_allclose(off, expected, atol=0.02)
-    assert np.abs(off).max() > 0.3  # the bias is large: vessel 5 is 0.37 m behind in each axis
+    assert np.abs(off).max() > 0.3  # the bias is large: vessel 4, the far end of the tree, is 0.37 m behind in each axis
     off_p, *_ = _static_offsets(1.0)
     # what is left (2-4 cm across the path, none along it) is not the delay's: 5x smaller at least
     assert np.abs(off_p).max() < 0.05 and np.abs(off_p).mean() < np.abs(off).mean() / 5
@@ -135,3 +135,82 @@ def test_observation_shows_the_packets_as_received():
     links.held[0, :, :, PK_POSE] += 1.0  # what was received, moved by 1 m: the observation must change
     sim._observe()
     assert not np.array_equal(sim.obs, before)
+
+
+def _comm_env(h, seed=1, steps=10, **kw):
+    env = gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", comm={"period": 0.1, "delay": 0.2},
+                   control_params=ControlParams(link_prediction=h), **kw)
+    env.reset(seed=seed)
+    for _ in range(steps):
+        env.step(np.zeros(env.action_space.shape))
+    return env
+
+
+def test_the_law_reads_the_prediction_not_the_held_packets():
+    from asv_envs.control.law import control_law
+    env = _comm_env(1.0)
+    sim = env.unwrapped.sim
+    st, links = sim.state, sim.net.links
+    saved = {k: getattr(st, k)[0].copy() for k in ("ctrl", "z1", "q", "nu_c", "tau_ref")}
+
+    def law_output():
+        for k, v in saved.items():
+            getattr(st, k)[0] = v
+        control_law(0, st, sim.task, sim.law, sim.net)
+        return st.tau_ref[0].copy()
+
+    ref = law_output()
+    held = links.held[0].copy()
+    links.held[0, :, :, PK_POSE] += 1.0  # the held packets moved: the law must not notice
+    np.testing.assert_array_equal(law_output(), ref)
+    links.held[0] = held
+    links.predicted[0, :, :, PK_POSE] += 1.0  # the prediction moved: the law must
+    assert not np.array_equal(law_output(), ref)
+
+
+def test_leader_packet_carries_theta_dot_and_the_prediction_tracks_theta():
+    env = _comm_env(1.0, steps=0)
+    sim = env.unwrapped.sim
+    st, links, n = sim.state, sim.net.links, sim.N
+    record = {}  # the path state at the end of each agent step = at the first control instant of the next
+    for _ in range(40):  # 4 s: theta_dot = u_s - vartheta is well away from 0 and from u_s
+        record[round(float(st.t[0]), 6)] = (float(st.theta[0]), float(sim.task.u_s[0] - st.vartheta[0]))
+        env.step(np.zeros(env.action_space.shape))
+    informed = np.flatnonzero(links.topo[0, :, n])
+    assert informed.size
+    for i in informed:
+        theta_sent, rate_sent = record[round(float(links.stamp[0, i, n]), 6)]  # the leader sends at 10 Hz
+        assert links.held[0, i, n, PK_THETA] == pytest.approx(theta_sent, abs=1e-12)
+        assert links.held[0, i, n, PK_THETA_RATE] == pytest.approx(rate_sent, abs=1e-12)
+        assert 0.2 < rate_sent < 1.8
+        age = links.age[0, i, n]
+        assert links.predicted[0, i, n, PK_THETA] == pytest.approx(theta_sent + age * rate_sent, abs=1e-12)
+        # and the prediction is far closer to the leader's theta now than the packet as received
+        assert abs(links.predicted[0, i, n, PK_THETA] - st.theta[0]) < abs(theta_sent - st.theta[0]) / 4
+
+
+def test_observer_backstepping_uses_its_own_horizon():
+    """The policy predicts the held packets with its own ControlParams, not with the env's law's horizon."""
+    import copy
+
+    from asv_envs.control.policy import ObserverBackstepping
+    env = gym.make("ASVFormation-v0", scenario="peng2020-saturated", comm={"period": 0.1, "delay": 0.2},
+                   dt=0.005, control_params=ControlParams(link_prediction=1.0))
+    obs, info = env.reset(seed=2)
+    pols = {h: ObserverBackstepping(env.unwrapped, ControlParams(link_prediction=h)) for h in (0.0, 1.0)}
+    for _ in range(200):  # 1 s, the paper's law driving the pure-RL env
+        a = pols[0.0](obs, info)
+        pols[1.0].tau(info)
+        obs, _, _, _, info = env.step(a)
+    links = env.unwrapped.sim.net.links
+    states = {h: copy.deepcopy(p._st) for h, p in pols.items()}
+
+    def tau(h):
+        pols[h]._st = copy.deepcopy(states[h])
+        return pols[h].tau(info)
+
+    t0, t1 = tau(0.0), tau(1.0)
+    assert not np.allclose(t0, t1)  # its own horizon matters
+    links.predicted[0] += 1.0  # the env's prediction (h = 1) spoiled: neither policy reads it
+    np.testing.assert_array_equal(tau(0.0), t0)
+    np.testing.assert_array_equal(tau(1.0), t1)

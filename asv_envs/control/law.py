@@ -72,7 +72,8 @@ def predict_packets(held, age, topo, horizon, out):
     U d, which the graph's Laplacian adds up along the tree (0.2-0.5 m in the comm-loss case, README
     "Communication and faults"). The heading is not carried forward: on the scenarios' paths it
     hardly moves, and psi + a r with the tuned law's slow yaw-rate estimate (omega 0.75 rad/s) made
-    that law diverge under the comm-loss links (formation RMS 3.1 m against 0.67 m without it).
+    that law diverge under the comm-loss links (formation RMS 3.1 m against 0.67 m without it, measured
+    on the benchmark's seeds 10000-10003 with that first version).
     """
     n = held.shape[0]
     for i in range(n):

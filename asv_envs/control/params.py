@@ -13,9 +13,11 @@ from .. import _validate as V
 class ControlParams:
     """Gains of the reference law; defaults are the paper's (section V, spec section 2).
 
-    `link_prediction` [s] is not a gain of the paper: with a comm model, the horizon up to which the law
-    carries each received pose and theta forward by its age (`asv_envs.control.law.predict_packets`);
-    0 (the default) uses them as received, the paper's law.
+    `link_prediction` [s] is not a gain of the paper: the horizon up to which the law carries each
+    received neighbour position and theta forward by its age (`asv_envs.control.law.predict_packets`);
+    0 (the default) uses them as received, the paper's law. It acts wherever held packets age (a comm
+    model, or `link_down` / `leader_outage` faults) and wherever the consensus errors z1 are computed:
+    the law, the path update law and the observation's z1 features, in the residual and the pure envs.
     """
 
     K1: tuple = (0.2, 0.2, 0.2)
@@ -27,9 +29,9 @@ class ControlParams:
     k1: float = 1.0
     k2: float = 1.0
     rho1: float = 0.5
-    # horizon [s] of the link prediction: each received pose and theta is carried forward by
-    # min(age, horizon) with the velocity estimate it came with (`predict_packets`); 0, the paper's
-    # law (and the default): used as received. Matters only with a comm model.
+    # horizon [s] of the link prediction: each received position and theta is carried forward by
+    # min(age, horizon) with the velocity it came with (`predict_packets`); 0, the paper's law (and
+    # the default): used as received
     link_prediction: float = 0.0
 
     def __post_init__(self):

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..core.actuation import actuate_force
 from ..core.state import ETA_HAT, NU_HAT, ZETA_HAT, LawParams, zero_state
-from .law import control_law, control_update
+from .law import control_law, control_update, predict_packets
 from .params import ControlParams
 
 
@@ -51,6 +51,7 @@ class ObserverBackstepping:
         self._law = LawParams(self.params.vector(), sim.law.plant_nominal)
         self._st = zero_state(1, sim.N)  # the policy's own view: measured poses, time, theta, its observer and TD
         self._zero = np.zeros((sim.N, 3))
+        self._predicted = None  # its own link prediction of the held packets (params.link_prediction), not the env's
 
     @property
     def cs(self) -> np.ndarray:
@@ -93,7 +94,14 @@ class ObserverBackstepping:
             st.ctrl[0] = 0.0
             st.ctrl[0, :, ETA_HAT:ETA_HAT + 3] = st.eta_m[0]  # eta_hat(0) = measured eta(0)
         lim = np.minimum(s.task.limits[0], s.task.action_scale[0])  # what the env can apply through a normalised action
-        control_law(0, st, s.task, self._law, s.net)  # the same law, stages and bundles as the residual env
+        net = s.net
+        if net is not None:  # what it received, carried forward by its own horizon (the env's law may have another)
+            lk = net.links
+            if self._predicted is None or self._predicted.shape != lk.predicted[:1].shape:
+                self._predicted = np.zeros_like(lk.predicted[:1])
+            predict_packets(lk.held[0], lk.age[0], lk.topo[0], self.params.link_prediction, self._predicted[0])
+            net = net._replace(links=lk._replace(predicted=self._predicted))
+        control_law(0, st, s.task, self._law, net)  # the same law, stages and bundles as the residual env
         actuate_force(self._zero, st.tau_ref[0], True, np.zeros(3), s.task.action_scale[0], lim, st.tau[0])
         control_update(0, st, self._law, self.dt)
         st.ctrl_init[0] = True
