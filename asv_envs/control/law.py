@@ -33,7 +33,8 @@ from numba import njit
 
 from ..core.neighbours import sweep_close_pairs
 from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, minv, to_body, to_earth, wrap
-from ..core.state import (CTRL_LEN, ETA_HAT, GS_K1, GS_K2, GS_OMEGA, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE, R_BAR, R_BAR_M,
+from ..core.state import (CTRL_LEN, ETA_HAT, GS_K1, GS_K2, GS_OMEGA, NU_HAT, NUC_HAT, NUCD_HAT, PK_NU_HAT, PK_POSE, PK_THETA,
+                          PK_THETA_RATE, R_BAR, R_BAR_M,
                           R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT, FleetGraph, FleetPairs, Guidance, LawOut)
 from ..task.guidance import formation_scale, path_eval
 from .params import ControlParams  # noqa: F401  (re-exported: the law's gains)
@@ -105,7 +106,8 @@ def formation_errors(b, st, task, net):
     Information: a vessel senses the others' positions (potentials: their measured
     poses); what it knows of a neighbour for the consensus term, and of theta where
     a_i0 = 1, is what it *received* when `net` is given (net.links.predicted: the held packets, carried
-    forward by the law's link prediction if it has one), else (None) the perfect exchange of the paper. Edges incident to a lost vessel are dropped.
+    forward by the law's link prediction if it has one), else (None) the perfect exchange of the paper.
+    Edges incident to a lost vessel are dropped.
     """
     graph = FleetGraph(task.adj[b], task.a0[b], task.offsets[b])
     guide = Guidance(task.path[b], task.scale_fn[b])

@@ -36,7 +36,8 @@ from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
 from ..core.comm import comm_step
-from ..core.state import DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE, R_BAR_M, ST_EFFORT, ST_SATURATION
+from ..core.state import (DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE,
+                          R_BAR_M, ST_EFFORT, ST_SATURATION)
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
 from ..task.observation import observe_fleet
