@@ -29,13 +29,13 @@ def run(**kw):
     env = gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", disable_env_checker=True, **kw)
     env.reset(seed=0)
     t, rms, lag = [], [], []
-    prev = env.unwrapped.sim.state.eta_des[0, 4, :2].copy() if hasattr(env.unwrapped.sim.state, "eta_des") else None
+    prev = env.unwrapped.sim.state.eta_des[0, 4, :2].copy()  # vessel 4's target at the reset
     done = False
     while not done:
         _, _, term, trunc, info = env.step(np.zeros(env.action_space.shape, np.float32))
         done = term or trunc
         e = info["eta"][4, :2] - info["eta_des"][4, :2]
-        d = info["eta_des"][4, :2] - prev if prev is not None else np.zeros(2)  # the target's motion: along track
+        d = info["eta_des"][4, :2] - prev  # the target's motion: along track
         prev = info["eta_des"][4, :2].copy()
         tangent = d / max(np.linalg.norm(d), 1e-12)
         t.append(info["t"])

@@ -65,7 +65,8 @@ def predict_packets(held, age, topo, horizon, out):
     """The law's link prediction: what a receiver takes a held packet to say *now* (one fleet's arrays).
 
     held (N, N + 1, PACKET_LEN) the held packets, age (N, N + 1) their ages [s], topo (N, N + 1)
-    the links; out (N, N + 1, PACKET_LEN) is written. With horizon h > 0, a vessel's position is
+    the links; out (N, N + 1, PACKET_LEN) is written (the simulator calls it only for h > 0; the law
+    then reads `out`, see `law_packets`). With horizon h > 0, a vessel's position is
     carried forward by a = min(age, h) at the velocity it reports, constant in the earth frame:
     x + a (cos psi u - sin psi v), y + a (sin psi u + cos psi v) (nu_hat = (u, v, r)); the leader's
     theta by a theta_dot. Every other entry, and every entry with h = 0, is copied: the packet as
@@ -95,7 +96,15 @@ def predict_packets(held, age, topo, horizon, out):
 
 
 @njit(cache=True, inline="always")
-def formation_errors(b, st, task, net):
+def law_packets(links, b, horizon):
+    """What fleet b's law reads of the packets its vessels hold: with a link prediction horizon > 0 the
+    prediction (`links.predicted`, filled by `predict_packets` at every control instant), else the held
+    packets themselves."""
+    return links.predicted[b] if horizon > 0.0 else links.held[b]
+
+
+@njit(cache=True, inline="always")
+def formation_errors(b, st, task, law, net):
     """z1_i (eq. 22) and q_i = z1_i + R_i^T z3_i (spec section 4) of fleet b.
 
     Reads st.eta_m[b], st.t[b], st.theta[b] and the fleet's task; writes st.z1[b] and
@@ -105,7 +114,7 @@ def formation_errors(b, st, task, net):
 
     Information: a vessel senses the others' positions (potentials: their measured
     poses); what it knows of a neighbour for the consensus term, and of theta where
-    a_i0 = 1, is what it *received* when `net` is given (net.links.predicted: the held packets, carried
+    a_i0 = 1, is what it *received* when `net` is given (`law_packets`: the held packets, carried
     forward by the law's link prediction if it has one), else (None) the perfect exchange of the paper.
     Edges incident to a lost vessel are dropped.
     """
@@ -116,7 +125,7 @@ def formation_errors(b, st, task, net):
                     st.z1[b], st.q[b], None)
     else:
         error_terms(st.eta_m[b], graph, task.obstacles[b], task.radii[b], guide, st.t[b], st.theta[b],
-                    net.links.predicted[b], st.z1[b], st.q[b], None)
+                    law_packets(net.links, b, law.gains[G_PREDICT]), st.z1[b], st.q[b], None)
 
 
 @njit(cache=True)
@@ -251,7 +260,7 @@ def control_law(b, st, task, law, net):
     (spec section 2) in place. Neighbours' headings and velocity estimates nu_hat_j
     (eq. 25) and theta are the received ones when `net` is given (see `formation_errors`).
     """
-    formation_errors(b, st, task, net)
+    formation_errors(b, st, task, law, net)
     graph = FleetGraph(task.adj[b], task.a0[b], task.offsets[b])
     guide = Guidance(task.path[b], task.scale_fn[b])
     out = LawOut(st.q[b], st.nu_c[b], st.tau_ref[b])
@@ -260,7 +269,7 @@ def control_law(b, st, task, law, net):
                   st.ctrl_init[b], law, None, out)
     else:
         law_terms(st.eta_m[b], graph, guide, st.t[b], st.theta[b], task.u_s[b], st.ctrl[b], st.gain_scale[b],
-                  st.ctrl_init[b], law, net.links.predicted[b], out)
+                  st.ctrl_init[b], law, law_packets(net.links, b, law.gains[G_PREDICT]), out)
 
 
 @njit(cache=True)

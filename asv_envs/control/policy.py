@@ -95,7 +95,9 @@ class ObserverBackstepping:
             st.ctrl[0, :, ETA_HAT:ETA_HAT + 3] = st.eta_m[0]  # eta_hat(0) = measured eta(0)
         lim = np.minimum(s.task.limits[0], s.task.action_scale[0])  # what the env can apply through a normalised action
         net = s.net
-        if net is not None:  # what it received, carried forward by its own horizon (the env's law may have another)
+        if net is not None and self.params.link_prediction > 0.0:
+            # what it received, carried forward by its own horizon (the env's law may have another); without a
+            # horizon its law reads the held packets (`law_packets`)
             lk = net.links
             if self._predicted is None or self._predicted.shape != lk.predicted[:1].shape:
                 self._predicted = np.zeros_like(lk.predicted[:1])

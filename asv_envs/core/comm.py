@@ -185,8 +185,9 @@ LinkState.__doc__ = """Per-fleet link state, batched over B fleets (receiver i, 
 params (B, COMM_LEN) float: Comm.vector() of each fleet.
 topo (B, N, S) bool: directed link j -> i exists (graph edge, or a_i0 = 1 for j = N).
 held (B, N, S, P) float: payload of the held (freshest delivered) packet (P = `width`).
-predicted (B, N, S, P) float: what the receiver's law uses of it: the held payload, carried forward to now
-    by the law's link prediction where it has one (`asv_envs.control.law.predict_packets`), else equal to held.
+predicted (B, N, S, P) float: the held payload carried forward to now by the law's link prediction
+    (`asv_envs.control.law.predict_packets`), kept only when the law has one; the law reads it then,
+    else `held` (`asv_envs.control.law.law_packets`).
 stamp (B, N, S) float: send time of the held packet [s].
 age (B, N, S) float: t - stamp at the last comm_step [s].
 next_send (B, S) float: next scheduled send time of each sender [s].

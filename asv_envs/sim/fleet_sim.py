@@ -460,7 +460,7 @@ class FleetSim:
                 payload0[self.N, PK_THETA_RATE] = self.task.u_s[b] - st.vartheta[b]
                 reset_links(self.net.links, b, sc.comm or self._perfect, sc.adjacency, sc.leader_weights, payload0, rng)
                 fault_state_at(b, self.net.table, 0.0, self.net.faults)
-        refresh_errors(fleets, st, self.task, self.net)
+        refresh_errors(fleets, st, self.task, self.law, self.net)
         if self.residual:  # the reference law's first output, for the observation
             for b in fleets:
                 ctrl = st.ctrl[b].copy()
@@ -574,7 +574,7 @@ class FleetSim:
                 getattr(st, k)[div] = v[div]
             st.eta_m[div] = st.eta_prev[div]
             st.stats[div] = np.nan_to_num(st.stats[div], nan=0.0, posinf=1e3, neginf=-1e3)
-            refresh_errors(np.flatnonzero(div), st, self.task, self.net)
+            refresh_errors(np.flatnonzero(div), st, self.task, self.law, self.net)
             finish(st, self.task, self.net, post)
         self._observe_gains()
         return self.obs, *self._reward_results()

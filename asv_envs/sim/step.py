@@ -30,8 +30,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import (G_PREDICT, error_terms, fleet_pairs, formation_errors, law_terms, observer_td_step,
-                           path_speed, predict_packets)
+from ..control.law import (G_PREDICT, error_terms, fleet_pairs, formation_errors, law_packets, law_terms,
+                           observer_td_step, path_speed, predict_packets)
 from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
@@ -126,8 +126,9 @@ def links_and_faults(b, k, t, st, task, net, horizon):
     pay[n, PK_THETA] = st.theta[b]  # the virtual leader sends theta and its rate, eq. (27)
     pay[n, PK_THETA_RATE] = task.u_s[b] - st.vartheta[b]
     comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])
-    lk = net.links
-    predict_packets(lk.held[b], lk.age[b], lk.topo[b], horizon, lk.predicted[b])
+    if horizon > 0.0:  # without a horizon the law reads the held packets themselves (`law_packets`)
+        lk = net.links
+        predict_packets(lk.held[b], lk.age[b], lk.topo[b], horizon, lk.predicted[b])
 
 
 @njit(cache=True)
@@ -144,16 +145,17 @@ def faulty_actuators(b, tau, tau_plant, net):
 
 
 @njit(cache=True)
-def fleet_net(b, net):
+def fleet_net(b, net, horizon):
     """What the stages of fleet b read from links and faults, or four None (the perfect exchange).
 
-    Returns the law's view of the held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`, the current force (3,),
+    Returns what the law reads of the held packets (N, N + 1, PACKET_LEN) of `asv_envs.core.comm`
+    (`law_packets` with the law's link prediction horizon [s]), the current force (3,),
     sensor dropout flags (N,) and outlier offsets (N, 3) of `asv_envs.task.faults`.
     """
     if net is None:
         return None, None, None, None
     f = net.faults
-    return net.links.predicted[b], f.current[b], f.sensor_dropout[b], f.outlier[b]
+    return law_packets(net.links, b, horizon), f.current[b], f.sensor_dropout[b], f.outlier[b]
 
 
 @njit(cache=True)
@@ -204,7 +206,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
     nu, tau, tau_ref, tau_plant, bias = st.nu[b], st.tau[b], st.tau_ref[b], st.tau_plant[b], st.bias[b]
     gains, pnom, dt, scale, limits = law.gains, law.plant_nominal, cfg.dt, task.action_scale[b], task.limits[b]
     graph, guide, law_out = FleetGraph(adj, a0, base), Guidance(path, scale_fn), LawOut(q, nu_c, tau_ref)
-    held, current, dropout, outlier = fleet_net(b, net)
+    held, current, dropout, outlier = fleet_net(b, net, law.gains[G_PREDICT])
     fp = fleet_pairs(b, pairs, adj)
     for k in range(cfg.n_inner):
         t = st.t[b]
@@ -265,10 +267,10 @@ def advance_serial(cfg, inp, st, task, law, net, pairs):
 
 
 @njit(cache=True)
-def refresh_errors(fleets, st, task, net):
+def refresh_errors(fleets, st, task, law, net):
     """Formation errors z1, q and targets eta_des of the given fleets (after a reset)."""
     for b in fleets:
-        formation_errors(b, st, task, net)
+        formation_errors(b, st, task, law, net)
         formation_targets(b, st, task)
 
 
