@@ -68,6 +68,12 @@ MODELS_DIR = HERE / "models"
 # Search: omega, K2 scale, K1 on the noise case, training seeds 0-2, safe also on nominal and saturated;
 # the paper's gains give 1.912 m RMS there, these 0.686 m.
 TUNED_GAINS = {"K1": (0.0881, 0.0881, 0.0881), "K2": (58.6407, 76.8239, 6.2732), "omega": 0.7539}
+# Gains of `reference-filtered`, the filter-controller (ControlParams.observer_pose: the law reads its
+# observer's pose estimates): `python baselines/tune_gains.py --observer-pose --objective static` (results in
+# baselines/results/tuning_filtered): the lowest static-line RMS on the noise case (training seeds 0-2) with
+# the 20-210 s RMS no worse than the noise-free paper law's. No candidate of that search is safe without
+# actuator limits (stage 3, the nominal case, diverges in every one): it is a law for saturated actuators.
+FILTERED_GAINS = {"K1": (0.1504, 0.1504, 0.1504), "K2": (55.8104, 73.116, 5.9704), "omega": 1.9735, "observer_pose": True}
 
 # Keywords a policy brings from its training env (the rest comes from the case).
 INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "gain_filter", "max_vessels", "max_obstacles",
@@ -123,6 +129,10 @@ def tuned_params() -> ControlParams:
     return dataclasses.replace(ControlParams(), **{k: tuple(v) if isinstance(v, list) else v for k, v in TUNED_GAINS.items()})
 
 
+def filtered_params() -> ControlParams:
+    return dataclasses.replace(ControlParams(), **FILTERED_GAINS)
+
+
 def builtin_controllers() -> list:
     return [
         Controller("reference-paper", "zero", {"residual": True}, description="Peng et al. 2020 law, paper's gains"),
@@ -137,6 +147,9 @@ def builtin_controllers() -> list:
                    {"residual": True, "control_params": dataclasses.replace(tuned_params(),
                                                                             link_prediction=PREDICTION_HORIZON)},
                    cases=LINK_CASES, description="the tuned law with the same link prediction"),
+        Controller("reference-filtered", "zero", {"residual": True, "control_params": filtered_params()},
+                   description=f"the filter-controller: the law on its observer's pose estimates, gains from "
+                               f"tune_gains.py --observer-pose --objective static ({_gains_text(filtered_params())})"),
         Controller("zero-action", "zero", {"residual": False}, description="tau = 0 (floor)"),
         Controller("underactuated-los", "zero", {"residual": True, "reference": "los"}, cases=UNDERACTUATED_CASES,
                    description="the LOS formation law of the underactuated variant (asv_envs.control.los, "
@@ -352,6 +365,23 @@ def _definition(c):
     return json.dumps(_jsonable(c), sort_keys=True, default=str)
 
 
+_PARAM_DEFAULTS = _jsonable(ControlParams())
+
+
+def _without_defaults(ctrl: dict) -> dict:
+    """A controller record whose interface's control_params leave out the fields at their defaults.
+
+    A ControlParams field added later (link_prediction, observer_pose) defaults to the law as it was,
+    so a record written before it existed defines the same controller: `reuse_rows` compares records
+    this way (and `--verify` re-runs some of the reused episodes, which must come out identical)."""
+    iface = dict(ctrl.get("interface") or {})
+    cp = iface.get("control_params")
+    if isinstance(cp, dict):
+        iface["control_params"] = {k: v for k, v in cp.items() if k not in _PARAM_DEFAULTS
+                                   or _definition(v) != _definition(_PARAM_DEFAULTS[k])}
+    return {**ctrl, "interface": iface}
+
+
 def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, workers: int):
     """Episodes of an earlier run to keep: (rows, verification records).
 
@@ -377,7 +407,8 @@ def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, worke
                    "interface": _jsonable(k.interface), "description": k.description}
             # the case filter ("cases" in run.json) says which pairs ran, not how: the rows below show that
             if not (same_case and ok is not None
-                    and _definition({f: v for f, v in ok.items() if f != "cases"}) == _definition(now)):
+                    and _definition(_without_defaults({f: v for f, v in ok.items() if f != "cases"}))
+                    == _definition(_without_defaults(now))):
                 continue
             if any((c.name, s) in record for s in c.seeds):
                 continue

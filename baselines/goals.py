@@ -22,7 +22,8 @@ import pathlib
 import sys
 
 LAWS = ("reference-paper", "reference-tuned")
-ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive")
+ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive",
+                 "reference-filtered")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 

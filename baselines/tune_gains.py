@@ -33,6 +33,15 @@ diverges within 50 s.
 
 Writes tuning.csv (every candidate) and best.json to --out and prints the
 `TUNED_GAINS` line for benchmark.py.
+
+The filter-controller (`--observer-pose`: `ControlParams(observer_pose=True)`, the law reads its
+observer's pose estimates) is tuned with the same stages and `--objective static`: the
+objective is then the mean static-line RMS (t > 210 s, `formation_rms_static`), and a candidate
+is feasible only if, besides the safety constraint, its mean 20-210 s RMS is no worse than that
+of the paper's law *without noise* (the `saturated` case) on the same seeds, computed here first
+(the issue's bar for that phase):
+
+    python baselines/tune_gains.py --observer-pose --objective static --out baselines/results/tuning_filtered
 """
 
 from __future__ import annotations
@@ -61,8 +70,12 @@ PAPER_K2 = (129.0, 169.0, 13.8)
 GRID = {"omega": (1.0, 2.0, 4.0, 7.0, 12.0, 20.0), "k2_scale": (0.03, 0.1, 0.3, 1.0), "k1": (0.05, 0.1, 0.2, 0.4)}
 
 
+OBSERVER_POSE = False  # set by --observer-pose: every candidate is the filter-controller
+
+
 def params_of(omega, k2_scale, k1) -> ControlParams:
-    return ControlParams(K1=(k1, k1, k1), K2=tuple(k2_scale * g for g in PAPER_K2), omega=omega)
+    return ControlParams(K1=(k1, k1, k1), K2=tuple(k2_scale * g for g in PAPER_K2), omega=omega,
+                         observer_pose=OBSERVER_POSE)
 
 
 def gains_dict(omega, k2_scale, k1) -> dict:
@@ -75,8 +88,11 @@ def candidate(name, omega, k2_scale, k1):
                             description=f"omega={omega:.4g}, K2 scale={k2_scale:.4g}, K1={k1:.4g}")
 
 
-def evaluate(cands, case_name, seeds, workers, min_pair, progress=True):
-    """Run every candidate (name -> (omega, k2_scale, k1)) on the case; returns rows sorted best first."""
+def evaluate(cands, case_name, seeds, workers, min_pair, progress=True, objective="rms", mid_bound=math.inf):
+    """Run every candidate (name -> (omega, k2_scale, k1)) on the case; returns rows sorted best first.
+
+    objective "rms": the mean formation_rms; "static": the mean formation_rms_static, feasible only
+    with a mean formation_rms_mid <= mid_bound."""
     cases = suite_mod.make_suite("default", episodes=len(seeds), seed=seeds[0], cases=[case_name],
                                  allow_training_seeds=True)
     cases = [dataclasses.replace(c, seeds=tuple(seeds)) for c in cases]
@@ -86,10 +102,15 @@ def evaluate(cands, case_name, seeds, workers, min_pair, progress=True):
     for n, (om, ks, k1) in cands.items():
         sel = [r for r in rows if r["controller"] == n]
         rms = np.array([r.get("formation_rms", math.nan) for r in sel], dtype=float)
+        mid = float(np.mean([r.get("formation_rms_mid", math.nan) for r in sel]))
+        static = np.array([r.get("formation_rms_static", math.nan) for r in sel], dtype=float)
         ok = all(r.get("success", 0) for r in sel) and min(r.get("closest_pair", 0.0) for r in sel) >= min_pair
+        ok = ok and not mid > mid_bound  # (a NaN mid fails)
+        target = static if objective == "static" else rms
         out.append({"name": n, "omega": om, "k2_scale": ks, "k1": k1, "feasible": int(ok),
-                    "objective": float(np.mean(rms)) if np.all(np.isfinite(rms)) else math.inf,
-                    "rms_per_seed": " ".join(f"{x:.4f}" for x in rms),
+                    "objective": float(np.mean(target)) if np.all(np.isfinite(target)) else math.inf,
+                    "rms_per_seed": " ".join(f"{x:.4f}" for x in rms), "rms_mid": mid,
+                    "rms_static": float(np.mean(static)),
                     "successes": sum(r.get("success", 0) for r in sel),
                     "closest_pair": min(r.get("closest_pair", math.nan) for r in sel),
                     "longest_edge": max(r.get("longest_edge", math.nan) for r in sel),
@@ -113,16 +134,31 @@ def main(argv=None):
                    help="stage 3: the chosen gains must also be safe on these cases")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--search-seed", type=int, default=0, help="seed of the stage-2 sampler")
+    p.add_argument("--observer-pose", action="store_true",
+                   help="tune the filter-controller: ControlParams(observer_pose=True)")
+    p.add_argument("--objective", choices=["rms", "static"], default="rms",
+                   help="rms: mean RMS after 20 s; static: mean static-line RMS with the 20-210 s RMS no worse "
+                        "than the noise-free paper law's")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
+    global OBSERVER_POSE
+    OBSERVER_POSE = bool(args.observer_pose)
     if any(s >= suite_mod.TRAINING_SEED_LIMIT for s in args.seeds):
         p.error(f"tuning seeds must be training seeds (< {suite_mod.TRAINING_SEED_LIMIT})")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    mid_bound = math.inf
+    if args.objective == "static":  # the bar of the 20-210 s phase: the paper's law without noise, these seeds
+        cases = [dataclasses.replace(c, seeds=tuple(args.seeds)) for c in suite_mod.make_suite(
+            "default", episodes=len(args.seeds), seed=args.seeds[0], cases=["saturated"], allow_training_seeds=True)]
+        ref, _ = bench.run(cases, [bench.builtin_controllers()[0]], workers=args.workers, progress=False)
+        mid_bound = float(np.mean([r["formation_rms_mid"] for r in ref]))
+        print(f"20-210 s bar (the paper's law, saturated, no noise, seeds {args.seeds}): {mid_bound:.4f} m")
+    ev = dict(objective=args.objective, mid_bound=mid_bound)
     grid = {f"g{i:03d}": g for i, g in enumerate(itertools.product(GRID["omega"], GRID["k2_scale"], GRID["k1"]))}
     print(f"stage 1: {len(grid)} grid candidates x {len(args.seeds)} seeds on case {args.case!r}")
-    rows = evaluate(grid, args.case, args.seeds, args.workers, args.min_pair, not args.quiet)
+    rows = evaluate(grid, args.case, args.seeds, args.workers, args.min_pair, not args.quiet, **ev)
     for r in rows:
         r["stage"] = 1
     rng = np.random.default_rng(args.search_seed)
@@ -134,7 +170,7 @@ def main(argv=None):
         rand[f"r{i:03d}"] = tuple(float(x) for x in (b["omega"] * f[0], b["k2_scale"] * f[1], b["k1"] * f[2]))
     if rand:
         print(f"stage 2: {len(rand)} random candidates around {[b['name'] for b in best]}")
-        rows2 = evaluate(rand, args.case, args.seeds, args.workers, args.min_pair, not args.quiet)
+        rows2 = evaluate(rand, args.case, args.seeds, args.workers, args.min_pair, not args.quiet, **ev)
         for r in rows2:
             r["stage"] = 2
         rows += rows2
@@ -168,14 +204,16 @@ def main(argv=None):
         w.writerows(rows)
     wall = time.perf_counter() - t0
     gd = gains_dict(top["omega"], top["k2_scale"], top["k1"])
+    if OBSERVER_POSE:
+        gd["observer_pose"] = True
     res = {"command": "python baselines/tune_gains.py " + " ".join(sys.argv[1:] if argv is None else argv),
-           "case": args.case, "seeds": args.seeds, "best": top, "tuned_gains": gd, "paper": paper,
+           "objective": args.objective, "mid_bound": mid_bound, "case": args.case, "seeds": args.seeds, "best": top, "tuned_gains": gd, "paper": paper,
            "candidates": len(rows), "wall_time_s": wall, "machine": bench.machine_info(), "code": bench.code_version()}
     (out / "best.json").write_text(json.dumps(res, indent=1, default=float))
     print("\nbest 10 (feasible first):")
     for r in rows[:10]:
         print(f"  {r['name']}: omega={r['omega']:.3g} K2x{r['k2_scale']:.3g} K1={r['k1']:.3g}  "
-              f"rms={r['objective']:.4f}  feasible={r['feasible']}  closest pair={r['closest_pair']:.3f}  "
+              f"objective={r['objective']:.4f} mid={r['rms_mid']:.4f}  feasible={r['feasible']}  closest pair={r['closest_pair']:.3f}  "
               f"saturated={r['saturation']:.2f}  " + " ".join(f"{c}: {r[c]}" for c in checks if c in r))
     print(f"chosen (best that passes stage 3): {top['name']}")
     if paper:

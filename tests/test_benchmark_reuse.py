@@ -63,6 +63,26 @@ def test_reuse_skips_a_changed_case_definition(tmp_path):
     assert json.loads((second / "run.json").read_text())["reused_episodes"] == 0
 
 
+def test_without_defaults_leaves_out_only_default_valued_control_params():
+    """A record from before a ControlParams field existed defines the same controller; a changed value does not."""
+    import dataclasses
+
+    from asv_envs.control import ControlParams
+    tuned = dataclasses.asdict(bench.tuned_params())
+    old = {"name": "x", "interface": {"residual": True, "control_params": {k: v for k, v in tuned.items()
+                                                                           if k != "observer_pose"}}}
+    now = {"name": "x", "interface": {"residual": True, "control_params": tuned}}
+    same = bench._definition(bench._without_defaults(old)) == bench._definition(bench._without_defaults(now))
+    assert same
+    changed = {"name": "x", "interface": {"residual": True, "control_params": {**tuned, "observer_pose": True}}}
+    assert bench._definition(bench._without_defaults(changed)) != bench._definition(bench._without_defaults(old))
+    paper = {"name": "x", "interface": {"residual": True, "control_params": dataclasses.asdict(ControlParams())}}
+    assert bench._without_defaults(paper)["interface"]["control_params"] == {}
+    # a list stored in JSON and the tuple of the dataclass are the same value
+    assert bench._without_defaults({"interface": {"control_params": {"K1": [0.2, 0.2, 0.2]}}})["interface"] == {
+        "control_params": {}}
+
+
 def test_skip_leaves_a_pair_out_and_reuse_still_takes_the_rest(tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     assert bench.main([*ARGS, "--out", str(first)]) == 0

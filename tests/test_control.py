@@ -396,11 +396,16 @@ def test_tracking_differentiator_tracks_sin_and_its_derivative(spec, gamma, tol)
 # ----------------------------------------------------------------------------- the sampled-data loop
 
 
-@pytest.mark.parametrize("residual", [True, False], ids=["residual", "pure"])
-def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual):
-    """Measure, law, clip, Euler observer/TD and path law (eq. 27), RK4 plant with tau and w(t) held."""
+@pytest.mark.parametrize("residual,observer_pose", [(True, False), (False, False), (True, True)],
+                         ids=["residual", "pure", "observer-pose"])
+def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual, observer_pose):
+    """Measure, law, clip, Euler observer/TD and path law (eq. 27), RK4 plant with tau and w(t) held.
+
+    observer-pose: `ControlParams(observer_pose=True)`, the law (eqs. 22-29 and 27) on the observer's
+    pose estimate eta_hat (1 cm and 0.01 rad off the measurement here), the observer on the measurement."""
     sc = make_scenario("peng2020-saturated")
-    sim = FleetSim([sc], SimSettings(dt=DT, control_dt=DT, residual=residual))
+    sim = FleetSim([sc], SimSettings(dt=DT, control_dt=DT, residual=residual,
+                                     control_params=ControlParams(observer_pose=observer_pose)))
     rng = np.random.default_rng(8)
     sim.reset(rng)
     t0, theta0, vt0 = 37.0, 15.0, 0.3
@@ -424,8 +429,9 @@ def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual):
     a0 = np.array([1.0, 0, 0, 1.0, 0])
     path = Path0((3.0, 3.0), (0.09, 0.09))
     params = ControlParams()
+    pose = cs0[:, 0:3] if observer_pose else eta  # what the law reads
     z1, z3, q, nu_c, tau_ref, _, _ = spec_law(
-        spec, eta, t0, theta0, 2.0, A, a0, path, spec.offsets_unit, spec.a(t0), spec.a_dot(t0), spec.obstacles,
+        spec, pose, t0, theta0, 2.0, A, a0, path, spec.offsets_unit, spec.a(t0), spec.a_dot(t0), spec.obstacles,
         (1.0, 2.0, 5.0, 6.0, 1.0), params, est[0], est[1], est[3])
     if residual:
         tau = np.clip(np.clip(tau_ref, -lim, lim) + 0.5 * lim * action[0], -lim, lim)
@@ -438,7 +444,7 @@ def test_one_control_instant_of_the_simulator_is_spec_section_5(spec, residual):
     np.testing.assert_allclose(sim.state.tau[0], tau, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(sim.state.q[0], q, rtol=1e-12, atol=1e-12)
     # eq. (27): vartheta_dot = -lambda (vartheta + mu sum_i a_i0 eta_0^theta^T R_i q_i), theta_dot = u_s - vartheta
-    acc = sum(a0[i] * path.eta0_theta(theta0) @ (spec.R(eta[i, 2]) @ q[i]) for i in range(5))
+    acc = sum(a0[i] * path.eta0_theta(theta0) @ (spec.R(pose[i, 2]) @ q[i]) for i in range(5))
     assert sim.state.vartheta[0] == pytest.approx(vt0 + DT * (-10.0 * (vt0 + 10.0 * acc)), abs=1e-13)
     assert sim.state.theta[0] == pytest.approx(theta0 + DT * (2.0 - vt0), abs=1e-13)
     assert sim.state.t[0] == pytest.approx(t0 + DT, abs=1e-13)

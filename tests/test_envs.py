@@ -463,15 +463,19 @@ def test_each_env_owns_its_metadata(cls):
 # ----------------------------------------------------------------------------- residual env vs reference policy
 
 
+@pytest.mark.parametrize("observer_pose", [False, True], ids=["measured", "observer-pose"])
 @pytest.mark.parametrize("api", ["gym", "pettingzoo"])
-def test_zero_residual_equals_the_reference_policy_on_the_pure_env(api):
+def test_zero_residual_equals_the_reference_policy_on_the_pure_env(api, observer_pose):
     """At dt = control_dt = 0.005 both run the law once per step; they differ only by the float32
-    round trip of tau through the normalised action."""
+    round trip of tau through the normalised action. observer-pose: both laws read their observer's
+    pose estimates (the pure env has no law of its own; the policy brings its ControlParams)."""
+    from asv_envs.control import ControlParams
+    cp = ControlParams(observer_pose=observer_pose)
     kw = dict(scenario="peng2020-saturated", dt=0.005, control_dt=0.005)
-    pure, res = make(api, False, **kw), make(api, True, **kw)
+    pure, res = make(api, False, **kw), make(api, True, control_params=cp, **kw)
     obs_p, info_p = pure.reset(seed=0)
     obs_r, info_r = res.reset(seed=0)
-    policy = ObserverBackstepping(pure.unwrapped)
+    policy = ObserverBackstepping(pure.unwrapped, cp)
     zero = random_action(api, res, np.random.default_rng(0), scale=0.0)
     sat = 0
     for _ in range(400):
@@ -483,7 +487,8 @@ def test_zero_residual_equals_the_reference_policy_on_the_pure_env(api):
     assert sat > 50  # the limits are active for much of the run
     np.testing.assert_allclose(sp.state.eta, sr.state.eta, rtol=0, atol=1e-7)
     np.testing.assert_allclose(sp.state.nu, sr.state.nu, rtol=0, atol=1e-7)
-    np.testing.assert_allclose(sp.state.theta, sr.state.theta, rtol=0, atol=1e-7)
+    # the virtual leader's path update (eq. 27) is the env's: the pure env's reads q of the measured poses
+    np.testing.assert_allclose(sp.state.theta, sr.state.theta, rtol=0, atol=1e-4 if observer_pose else 1e-7)
     np.testing.assert_allclose(policy.cs, sr.state.ctrl[0], rtol=0, atol=1e-6)
     assert np.abs(sp.state.eta - sp.scenarios[0].initial_eta).max() > 0.1  # they did move
 

@@ -52,6 +52,7 @@ G_GAMMA = 9  # TD gain gamma, eq. (31)
 G_TD_K1, G_TD_K2 = 10, 11  # TD gains k1, k2
 G_RHO1, G_RHO2 = 12, 13  # TD exponents rho1, rho2 = 2 rho1 / (1 + rho1)
 G_PREDICT = 14  # link prediction horizon [s] (0: received values used as they are)
+G_OBS_POSE = 15  # 1: the law reads the observer's pose estimates eta_hat in place of the measured poses
 VARTHETA_BOUND = 5.0  # |vartheta| <= 5 u_s: theta_dot stays within [-4 u_s, 6 u_s]
 
 
@@ -93,6 +94,20 @@ def predict_packets(held, age, topo, horizon, out):
                 out[i, j, PK_POSE + 1] += a * (s * u + c * v)
             else:
                 out[i, j, PK_THETA] += a * held[i, j, PK_THETA_RATE]
+
+
+@njit(cache=True, inline="always")
+def law_poses(eta_m, cs, gains, buf):
+    """The poses fleet b's law reads (N, 3): the measured eta_m, or with `ControlParams.observer_pose`
+    each vessel's observer estimate eta_hat (the ETA_HAT columns of cs, copied into buf, which is returned).
+    At a reset eta_hat = eta_m, so the stages that run only there (`formation_errors` in `refresh_errors`)
+    read eta_m either way."""
+    if gains[G_OBS_POSE] == 0.0:
+        return eta_m
+    for i in range(eta_m.shape[0]):
+        for d in range(3):
+            buf[i, d] = cs[i, ETA_HAT + d]
+    return buf
 
 
 @njit(cache=True, inline="always")

@@ -1,4 +1,4 @@
-"""Gains of the reference law (`ControlParams`), defaults the paper's, and its link prediction horizon."""
+"""Gains of the reference law (`ControlParams`), defaults the paper's, its link prediction horizon and pose source."""
 
 from __future__ import annotations
 
@@ -18,6 +18,15 @@ class ControlParams:
     0 (the default) uses them as received, the paper's law. It acts wherever held packets age (a comm
     model, or `link_down` / `leader_outage` faults) and wherever the consensus errors z1 are computed:
     the law, the path update law and the observation's z1 features, in the residual and the pure envs.
+
+    `observer_pose` is not the paper's either: with True the law reads each vessel's pose as its
+    observer's estimate eta_hat (eq. 16), not the raw measurement, everywhere it reads a pose (the
+    errors z1 and potentials of eq. 22, the rotations of eqs. 25 and 29, the path update law,
+    eq. 27), and each vessel sends that estimate to its neighbours; the observer itself still
+    runs on the measurements. The observer is then also the law's pose filter (bandwidth
+    about 3 omega), which makes it a filter-controller (README "A filter-controller"). It needs a
+    law with its observer: the residual env with reference="backstepping", or `ObserverBackstepping`.
+    False (the default) is the paper's law.
     """
 
     K1: tuple = (0.2, 0.2, 0.2)
@@ -33,6 +42,8 @@ class ControlParams:
     # min(age, horizon) with the velocity it came with (`predict_packets`); 0, the paper's law (and
     # the default): used as received
     link_prediction: float = 0.0
+    # True: the law reads the observer's pose estimates eta_hat in place of the measured poses (see above)
+    observer_pose: bool = False
 
     def __post_init__(self):
         for name in ("K1", "K2"):
@@ -41,6 +52,7 @@ class ControlParams:
             object.__setattr__(self, name, V.real(f"ControlParams.{name}", getattr(self, name), positive=True))
         object.__setattr__(self, "link_prediction", V.real("ControlParams.link_prediction", self.link_prediction,
                                                            nonneg=True))
+        object.__setattr__(self, "observer_pose", V.flag("ControlParams.observer_pose", self.observer_pose))
         object.__setattr__(self, "rho1", V.real("ControlParams.rho1", self.rho1, lo=0.0, hi=1.0, lo_open=True, hi_open=True))
 
     @property
@@ -50,6 +62,6 @@ class ControlParams:
     def vector(self) -> np.ndarray:
         return np.array(
             [*self.K1, self.Delta1, self.Delta2, *self.K2, self.omega, self.gamma, self.k1, self.k2, self.rho1, self.rho2,
-             self.link_prediction],
+             self.link_prediction, float(self.observer_pose)],
             dtype=np.float64,
         )

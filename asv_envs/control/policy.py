@@ -6,7 +6,7 @@ import numpy as np
 
 from ..core.actuation import actuate_force
 from ..core.state import ETA_HAT, NU_HAT, ZETA_HAT, LawParams, zero_state
-from .law import control_law, control_update, predict_packets
+from .law import control_law, control_update, law_poses, predict_packets
 from .params import ControlParams
 
 
@@ -20,7 +20,8 @@ class ObserverBackstepping:
     the law of `control_law` for every vessel (with the neighbours' communicated
     nu_hat), clips tau to what the env can apply and advances its observer and
     TD over one agent step with that applied tau. It never reads true
-    velocities or disturbances.
+    velocities or disturbances. With `ControlParams(observer_pose=True)` its law
+    reads the poses its observers estimate (`law_poses`).
 
     The law runs once per agent step: the paper's gains need dt = control_dt =
     0.005 s (spec section 5). For larger agent steps use the residual env, which
@@ -103,7 +104,11 @@ class ObserverBackstepping:
                 self._predicted = np.zeros_like(lk.predicted[:1])
             predict_packets(lk.held[0], lk.age[0], lk.topo[0], self.params.link_prediction, self._predicted[0])
             net = net._replace(links=lk._replace(predicted=self._predicted))
+        meas = st.eta_m[0].copy()
+        if self.params.observer_pose:  # the law reads its observer's pose estimates; the observer the measurements
+            st.eta_m[0] = law_poses(meas, st.ctrl[0], self._law.gains, np.empty_like(meas))
         control_law(0, st, s.task, self._law, net)  # the same law, stages and bundles as the residual env
+        st.eta_m[0] = meas
         actuate_force(self._zero, st.tau_ref[0], True, np.zeros(3), s.task.action_scale[0], lim, st.tau[0])
         control_update(0, st, self._law, self.dt)
         st.ctrl_init[0] = True

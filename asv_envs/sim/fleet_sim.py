@@ -282,6 +282,10 @@ class FleetSim:
         self.reference, self.los_params = check_reference(reference, los_params, self.residual, self.residual_mode,
                                                           actuators, self.links_on)
         self.los_on = self.reference == "los"
+        if self.control_params.observer_pose and (not self.residual or self.los_on):
+            raise ValueError("ControlParams(observer_pose=True) makes the paper's law read its observer's pose estimates: "
+                             "it needs residual=True with reference='backstepping' (the pure env and reference='los' run "
+                             "no such observer)")
         self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual, act_mode, act_params,
                                self.los_params.vector() if self.los_on else None)
         B, N, K = self.B, self.N, self.K

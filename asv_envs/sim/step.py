@@ -5,7 +5,8 @@ paper's loop:
 
 0. faults and links (only with a comm model or faults): the fault state at t, then
    every due packet sent and every arrived one delivered (`asv_envs.core.comm`);
-1. law: the reference law on the measured poses (residual mode: the paper's law, or with
+1. law: the reference law on the measured poses (or with `ControlParams.observer_pose` on its
+   observer's estimates, `law_poses`) (residual mode: the paper's law, or with
    reference="los" the underactuated LOS law of `asv_envs.control.los`), else only the
    formation errors q that the path update needs (`asv_envs.control.law`);
 2. actuate: action (and tau_ref) -> applied tau, scaling and clipping in one place
@@ -30,7 +31,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import (G_PREDICT, error_terms, fleet_pairs, formation_errors, law_packets, law_terms,
+from ..control.law import (G_OBS_POSE, G_PREDICT, error_terms, fleet_pairs, formation_errors, law_packets, law_poses, law_terms,
                            observer_td_step, path_speed, predict_packets)
 from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
@@ -107,9 +108,10 @@ def forked_after_openmp() -> bool:
 
 
 @njit(cache=True, inline="always")
-def links_and_faults(b, k, t, st, task, net, horizon):
+def links_and_faults(b, k, t, st, task, net, horizon, poses):
     """Stage 0: the fault state at t, the link model's sends and deliveries of fleet b, and what its
-    vessels' law takes the held packets to say now (`predict_packets` with the law's horizon [s])."""
+    vessels' law takes the held packets to say now (`predict_packets` with the law's horizon [s]).
+    poses (N, 3): the poses the vessels send, those their law reads (`law_poses`)."""
     fault_state_at(b, net.table, t, net.faults)
     pay = net.payload[b]
     n = st.eta.shape[1]
@@ -119,9 +121,9 @@ def links_and_faults(b, k, t, st, task, net, horizon):
             for j in range(n):
                 task.adj[b, i, j] = 0.0
                 task.adj[b, j, i] = 0.0
-    for j in range(n):  # each vessel sends what it measures and its observer's velocity estimate
+    for j in range(n):  # each vessel sends the pose its law reads (measured, or its estimate) and its velocity estimate
         for d in range(3):
-            pay[j, PK_POSE + d] = st.eta_m[b, j, d]
+            pay[j, PK_POSE + d] = poses[j, d]
             pay[j, PK_NU_HAT + d] = st.ctrl[b, j, NU_HAT + d]
     pay[n, PK_THETA] = st.theta[b]  # the virtual leader sends theta and its rate, eq. (27)
     pay[n, PK_THETA_RATE] = task.u_s[b] - st.vartheta[b]
@@ -208,20 +210,23 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
     graph, guide, law_out = FleetGraph(adj, a0, base), Guidance(path, scale_fn), LawOut(q, nu_c, tau_ref)
     held, current, dropout, outlier = fleet_net(b, net, law.gains[G_PREDICT])
     fp = fleet_pairs(b, pairs, adj)
+    obs_pose = cfg.residual and law.gains[G_OBS_POSE] != 0.0  # the law reads eta_hat (`law_poses`)
+    buf = np.empty_like(eta_m) if obs_pose else eta_m
     for k in range(cfg.n_inner):
         t = st.t[b]
+        pose = law_poses(eta_m, ctrl, gains, buf) if obs_pose else eta_m  # what the law takes the poses to be
         # 0. faults and links
         if net is not None:
-            links_and_faults(b, k, t, st, task, net, law.gains[G_PREDICT])
+            links_and_faults(b, k, t, st, task, net, law.gains[G_PREDICT], pose)
         # 1. law at the control instant, from measured and received values: errors q (eq. 22), nu_c and tau_ref;
         # in pure RL only the path update law reads q, so until the last inner step (whose z1 the observation
         # shows) only the leader-informed vessels' rows are needed
         informed_only = not cfg.residual and k < cfg.n_inner - 1
-        error_terms(eta_m, graph, obst, radii, guide, t, st.theta[b], held, z1, q, fp, informed_only)
+        error_terms(pose, graph, obst, radii, guide, t, st.theta[b], held, z1, q, fp, informed_only)
         if cfg.residual and cfg.los_gains is not None:  # reference="los" (the paper's law compiles without it)
             los_law_stage(b, cfg.los_gains, st, task, law, net)
         elif cfg.residual:
-            law_terms(eta_m, graph, guide, t, st.theta[b], u_s, ctrl, gs, st.ctrl_init[b], law, held, law_out)
+            law_terms(pose, graph, guide, t, st.theta[b], u_s, ctrl, gs, st.ctrl_init[b], law, held, law_out)
         # 2. actuate: the force box, or the actuator layer (cfg.act_params; the force box compiles without it)
         if cfg.act_params is None:
             actuate_force(inp.action[b], tau_ref, cfg.residual, inp.residual_scale, scale, limits, tau)
@@ -235,7 +240,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
             observer_td_step(eta_m, tau, nu_c, gs, gains, pnom, dt, ctrl)
             st.ctrl_init[b] = True
         # 4. path update law, eq. (27)
-        st.theta[b], st.vartheta[b] = path_speed(eta_m, q, a0, path, path_gains, u_s, st.theta[b], st.vartheta[b], dt)
+        st.theta[b], st.vartheta[b] = path_speed(pose, q, a0, path, path_gains, u_s, st.theta[b], st.vartheta[b], dt)
         # 5. plant
         w0, w1, w2 = plant_force(t, task.dist_kind[b], task.dist_scale[b], current)
         if task.dist_kind[b] == DIST_WAVES:  # each vessel's wave force at its pose, held over dt
