@@ -231,7 +231,7 @@ def test_reward_terms_match_independent_numpy():
     rs = np.random.default_rng(7)
     scs = [random_scenario(n_vessels=5, rng=rs) for _ in range(4)]
     w = RewardWeights(formation=1.3, path=0.2, effort=0.05, collision=7.0, obstacle=3.0, edge=2.0, proximity=0.7,
-                      clearance=0.3, stretch=1.1)
+                      clearance=0.3, stretch=1.1, precision=0.4)
     sim = FleetSim(scs, SimSettings(reward_weights=w), parallel=False)
     rng = np.random.default_rng(8)
     sim.reset(rng)
@@ -278,6 +278,7 @@ def test_reward_terms_match_independent_numpy():
             "proximity": -w.proximity * np.clip((Rb - sim.state.stats[..., 0]) / (Rb - R), 0, 1) ** 2,
             "clearance": -w.clearance * np.clip((margin - sim.state.stats[..., 1]) / margin, 0, 1) ** 2,
             "stretch": -w.stretch * np.clip((sim.state.stats[..., 2] - Rm) / (Rbm - Rm), 0, 1) ** 2,
+            "precision": -w.precision * np.log(1.0 + np.minimum(err, 20.0) / 0.01),
         }
         total = sum(expect.values())
         np.testing.assert_allclose(reward, np.where(active[:, None], total, 0.0), rtol=TOL, atol=TOL)

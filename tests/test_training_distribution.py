@@ -81,6 +81,23 @@ def test_selection_rule_against_hand_computed_scores():
     assert s["missing_successes"] == 1 and not s["eligible"]
 
 
+def test_static_selection_rule_against_hand_computed_figures():
+    def fig(rms, mid, static, ok):
+        return {"rms": rms, "rms_mid": mid, "rms_static": static, "success": ok}
+    laws = {"reference-paper": {"noise": fig(1.9, 1.9, 2.0, 2), "saturated": fig(0.68, 0.75, 0.001, 2)},
+            "reference-tuned": {"noise": fig(0.69, 0.75, 0.06, 2), "saturated": fig(0.68, 0.75, 0.06, 2)}}
+    good = {"noise": fig(0.6, 0.74, 0.008, 2), "saturated": fig(0.6, 0.7, 0.005, 2)}
+    s = sel.score_static(good, laws)
+    assert s["score"] == 0.008 and s["eligible"] and s["mid_bar"] == 0.75  # the noise-free paper law's 20-210 s
+    assert s["rms_ratio"] == pytest.approx((0.6 / 0.69 + 0.6 / 0.68) / 2)
+    slow = {**good, "noise": fig(0.6, 0.76, 0.004, 2)}  # a better static line, but the 20-210 s phase above the bar
+    assert not sel.score_static(slow, laws)["eligible"]
+    lost = {**good, "saturated": fig(0.6, 0.7, 0.005, 1)}  # a missing success
+    assert not sel.score_static(lost, laws)["eligible"]
+    with pytest.raises(ValueError, match="noise and saturated"):
+        sel.select([], cases=["noise"], objective="static")
+
+
 def test_training_cli_gains_on_the_suite_distribution(tmp_path):
     out = tmp_path / "g.zip"
     cfg = train_script.resolve(["--residual", "--residual-mode", "gains", "--distribution", "suite",

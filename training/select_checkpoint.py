@@ -15,6 +15,11 @@ The rule (fixed in advance; the held-out benchmark seeds >= 10,000 are never use
    better law. Its *score* is the mean over cases of (its RMS / the better law's RMS).
 4. The pick is the eligible checkpoint with the lowest score; if none is eligible, the one
    with the fewest missing successes, then the lowest score.
+
+With `--objective static` (the static-line goal; needs the cases `noise` and `saturated`), rule 3
+becomes: a checkpoint is eligible if in no case it has fewer successful episodes than the better
+law *and* its mean 20-210 s RMS on `noise` is no worse than the paper's law's on `saturated`
+(without noise, the same seeds); its score is its mean static-line RMS (t > 210 s) on `noise`.
 """
 
 from __future__ import annotations
@@ -60,10 +65,13 @@ def _per_case(rows, name):
     for r in rows:
         if r["controller"] != name:
             continue
-        c = out.setdefault(r["case"], {"rms": [], "success": 0})
+        c = out.setdefault(r["case"], {"rms": [], "mid": [], "static": [], "success": 0})
         c["rms"].append(r.get("formation_rms", math.nan))
+        c["mid"].append(r.get("formation_rms_mid", math.nan))
+        c["static"].append(r.get("formation_rms_static", math.nan))
         c["success"] += int(r.get("success", 0))
-    return {k: {"rms": float(np.mean(v["rms"])), "success": v["success"]} for k, v in out.items()}
+    return {k: {"rms": float(np.mean(v["rms"])), "rms_mid": float(np.mean(v["mid"])),
+                "rms_static": float(np.mean(v["static"])), "success": v["success"]} for k, v in out.items()}
 
 
 def score(cand: dict, laws: dict) -> dict:
@@ -77,7 +85,20 @@ def score(cand: dict, laws: dict) -> dict:
             "eligible": missing == 0}
 
 
-def select(paths, workers=2, cases=None, progress=True, episodes=None) -> dict:
+def score_static(cand: dict, laws: dict) -> dict:
+    """`--objective static`: the static-line RMS on noise, eligible with the 20-210 s RMS there no worse than the
+    noise-free paper law's and no fewer successes than the better law in any case."""
+    base = score(cand, laws)
+    bar = laws["reference-paper"]["saturated"]["rms_mid"]
+    mid, static = cand["noise"]["rms_mid"], cand["noise"]["rms_static"]
+    ok = base["eligible"] and mid <= bar
+    return {"score": static if math.isfinite(static) else math.inf, "missing_successes": base["missing_successes"],
+            "rms_ratio": base["score"], "mid": mid, "mid_bar": bar, "eligible": bool(ok)}
+
+
+def select(paths, workers=2, cases=None, progress=True, episodes=None, objective="rms") -> dict:
+    if objective == "static" and not {"noise", "saturated"} <= set(cases or VALIDATION_CASES):
+        raise ValueError("--objective static needs the cases noise and saturated")
     cs = validation_cases(cases, episodes)
     laws = [c for c in bm.builtin_controllers() if c.name in ("reference-paper", "reference-tuned")]
     ctrls = list(laws)
@@ -90,13 +111,19 @@ def select(paths, workers=2, cases=None, progress=True, episodes=None) -> dict:
     cands = []
     for c in ctrls[len(laws):]:
         fig = _per_case(rows, c.name)
-        cands.append({"name": c.name, "path": c.path, "cases": fig, **score(fig, law_fig)})
-    pick = min(cands, key=lambda x: (x["missing_successes"], x["score"]))
+        cands.append({"name": c.name, "path": c.path, "cases": fig,
+                      **(score_static(fig, law_fig) if objective == "static" else score(fig, law_fig))})
+    if objective == "static":  # eligible first (mid bar and successes), then the static line
+        pick = min(cands, key=lambda x: (not x["eligible"], x["missing_successes"], x["score"]))
+    else:
+        pick = min(cands, key=lambda x: (x["missing_successes"], x["score"]))
     seeds = validation_seeds(episodes)
     rule = __doc__.split("The rule")[1].strip()
     if seeds != VALIDATION_SEEDS:
         rule += f"\n\nThis run: validation seeds {list(seeds)} instead of VALIDATION_SEEDS (--episodes {len(seeds)})."
-    return {"rule": rule, "validation_seeds": list(seeds),
+    if objective == "static":
+        rule += "\n\nThis run: --objective static."
+    return {"rule": rule, "objective": objective, "validation_seeds": list(seeds),
             "laws": law_fig, "candidates": cands, "pick": pick["path"], "wall_s": round(time.time() - t0, 1)}
 
 
@@ -109,14 +136,19 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=None,
                     help=f"validation episodes per case: seeds {VALIDATION_SEEDS[0]}, {VALIDATION_SEEDS[0] + 1}, ... "
                          f"(default {len(VALIDATION_SEEDS)}: VALIDATION_SEEDS)")
+    ap.add_argument("--objective", choices=["rms", "static"], default="rms",
+                    help="rms: the mean RMS ratio to the better law; static: the static-line RMS on noise, with the "
+                         "20-210 s RMS no worse than the noise-free paper law's (see the rule)")
     args = ap.parse_args(argv)
     try:
-        out = select(args.policies, args.workers, args.cases, episodes=args.episodes)
+        out = select(args.policies, args.workers, args.cases, episodes=args.episodes, objective=args.objective)
     except ValueError as err:
         raise SystemExit(f"select_checkpoint: {err}") from None
     for c in out["candidates"]:
-        print(f"{c['name']}: score {c['score']:.3f} (RMS / better law, mean over cases), "
-              f"missing successes {c['missing_successes']}")
+        what = "static-line RMS on noise [m]" if args.objective == "static" else "RMS / better law, mean over cases"
+        extra = f", 20-210 s {c['mid']:.4f} (bar {c['mid_bar']:.4f})" if args.objective == "static" else ""
+        print(f"{c['name']}: score {c['score']:.4f} ({what}), missing successes {c['missing_successes']}{extra}, "
+              f"eligible {c['eligible']}")
     print(f"pick: {out['pick']}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))

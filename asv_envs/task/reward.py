@@ -31,6 +31,9 @@ class RewardWeights:
     proximity: float = 0.0  # nearest other vessel inside (R, R_bar): x = (R_bar - d) / (R_bar - R)
     clearance: float = 0.0  # nearest obstacle inside its margin: x = (margin - clearance) / margin
     stretch: float = 0.0  # longest incident edge inside (R_m, R_bar_m): x = (d - R_m) / (R_bar_m - R_m)
+    # precision shaping (default off): -w log(1 + e / PRECISION_SCALE), e the formation error; its slope
+    # 1 / (PRECISION_SCALE + e) makes centimetres count where the linear formation term hardly sees them
+    precision: float = 0.0
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -41,9 +44,10 @@ class RewardWeights:
 
 # per-agent reward terms, in the kernel's order (RewardOut.terms[k]); the last row is the formation error [m]
 REWARD_TERMS = ("formation", "path", "effort", "collision", "obstacle", "edge", "divergence", "proximity", "clearance",
-                "stretch")
+                "stretch", "precision")
 T_FORMATION_ERROR = len(REWARD_TERMS)
-FORMATION_CAP = 20.0  # [m] the formation term's error is capped here
+FORMATION_CAP = 20.0  # [m] the formation term's error is capped here (also the precision term's)
+PRECISION_SCALE = 0.01  # [m] the precision term's error scale
 PATH_CAP = 10.0  # the path term's relative speed error is capped here
 EFFORT_CAP = 10.0  # the effort term's mean (tau / action_scale)^2 is capped here (tau is unbounded without limits)
 
@@ -59,6 +63,7 @@ TERM_DOCS = (
     ("proximity", "proximity", "−w × x², x = (R_bar − d) / (R_bar − R) clipped to [0, 1], d the nearest other vessel during the step"),
     ("clearance", "clearance", "−w × x², x = (margin − c) / margin clipped to [0, 1], c the clearance to the nearest obstacle"),
     ("stretch", "stretch", "−w × x², x = (l − R_m) / (R_bar_m − R_m) clipped to [0, 1], l the longest incident edge"),
+    ("precision", "precision", "−w × log(1 + ‖p_i − p_i,des‖ / 0.01 m) (error capped at 20 m): centimetre-level shaping"),
 )
 
 
@@ -158,7 +163,8 @@ def fleet_rewards(b0, b1, st, task, net, agent_dt, theta0, active, w, out, done)
                     stretch = 0.0
                     out.broken[b, i] = 0
             effort = stats[ST_EFFORT]
-            out.terms[0, b, i] = -w[0] * (FORMATION_CAP if e > FORMATION_CAP else e)
+            ec = FORMATION_CAP if e > FORMATION_CAP else e
+            out.terms[0, b, i] = -w[0] * ec
             out.terms[1, b, i] = -w[1] * path_err
             out.terms[2, b, i] = -w[2] * (EFFORT_CAP if effort > EFFORT_CAP else effort)
             out.terms[3, b, i] = -w[3] * (1.0 if col else 0.0)
@@ -168,6 +174,7 @@ def fleet_rewards(b0, b1, st, task, net, agent_dt, theta0, active, w, out, done)
             out.terms[7, b, i] = -w[7] * band_depth(radii[R_BAR], radii[R_COLLISION], stats[ST_MIN_PAIR])
             out.terms[8, b, i] = -w[8] * band_depth(radii[R_OBSTACLE_MARGIN], 0.0, stats[ST_MIN_CLEARANCE])
             out.terms[9, b, i] = -w[9] * stretch
+            out.terms[10, b, i] = -w[10] * math.log1p(ec / PRECISION_SCALE)
             out.flags[0, b, i] = col
             out.flags[1, b, i] = obs
             hit = hit or col or obs
