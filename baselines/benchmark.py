@@ -216,7 +216,7 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
             log(f"[policies] loaded {p.name}: env {pol.env_id}, interface {_jsonable(iface)}")
     for c in list(found):  # a residual policy on retuned gains: also run those gains alone, to separate the two
         cp = c.interface.get("control_params")
-        if c.residual and cp is not None and cp not in (ControlParams(), tuned_params()):  # not a builtin law again
+        if c.residual and cp is not None and cp not in (ControlParams(), tuned_params(), filtered_params()):  # not a builtin law again
             found.append(Controller(f"zero-residual:{c.name}", "zero", dict(c.interface), cases=c.cases,
                                     description=f"the reference law with the gains `{c.name}` was trained on "
                                                 f"({_gains_text(cp)}), zero residual"))

@@ -24,7 +24,7 @@ class ControlParams:
     errors z1 and potentials of eq. 22, the rotations of eqs. 25 and 29, the path update law,
     eq. 27), and each vessel sends that estimate to its neighbours; the observer itself still
     runs on the measurements. The observer is then also the law's pose filter (bandwidth
-    about 3 omega), which makes it a filter-controller (README "A filter-controller"). It needs a
+    about 3 omega), which makes it a filter-controller (README "The static line"). It needs a
     law with its observer: the residual env with reference="backstepping", or `ObserverBackstepping`.
     False (the default) is the paper's law.
     """
