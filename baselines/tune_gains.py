@@ -105,7 +105,8 @@ def evaluate(cands, case_name, seeds, workers, min_pair, progress=True, objectiv
         mid = float(np.mean([r.get("formation_rms_mid", math.nan) for r in sel]))
         static = np.array([r.get("formation_rms_static", math.nan) for r in sel], dtype=float)
         ok = all(r.get("success", 0) for r in sel) and min(r.get("closest_pair", 0.0) for r in sel) >= min_pair
-        ok = ok and not mid > mid_bound  # (a NaN mid fails)
+        if objective == "static":  # the 20-210 s bar (a NaN mid, an episode ended early, fails it)
+            ok = ok and mid <= mid_bound
         target = static if objective == "static" else rms
         out.append({"name": n, "omega": om, "k2_scale": ks, "k1": k1, "feasible": int(ok),
                     "objective": float(np.mean(target)) if np.all(np.isfinite(target)) else math.inf,

@@ -97,3 +97,13 @@ def test_noise_reaches_the_law_only_through_the_observer():
     np.testing.assert_array_equal(tau1, tau0)  # the law read eta_hat, the same in both
     np.testing.assert_array_equal(z1, z0)
     assert not np.array_equal(c1, c0)  # the observer read the measurement
+
+
+def test_policy_refuses_links_with_observer_pose():
+    """On the pure env the packets and the path update are the env's, on measured poses: refused, and clearly."""
+    from asv_envs.control.policy import ObserverBackstepping
+    env = gym.make("ASVFormation-v0", scenario="peng2020-saturated", comm={"period": 0.1}, dt=0.005)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="perfect exchange"):
+        ObserverBackstepping(env.unwrapped, ControlParams(observer_pose=True))
+    ObserverBackstepping(env.unwrapped, ControlParams())  # the measured-pose law is fine with links

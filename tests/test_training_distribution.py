@@ -96,6 +96,11 @@ def test_static_selection_rule_against_hand_computed_figures():
     assert not sel.score_static(lost, laws)["eligible"]
     with pytest.raises(ValueError, match="noise and saturated"):
         sel.select([], cases=["noise"], objective="static")
+    # the pick: eligible first, then the lower static line (a lower but ineligible one is passed over)
+    cands = [{"name": "slow", **sel.score_static(slow, laws)}, {"name": "good", **sel.score_static(good, laws)},
+             {"name": "lost", **sel.score_static(lost, laws)}]
+    assert sel.pick_candidate(cands, "static")["name"] == "good"
+    assert sel.pick_candidate(cands[:1], "static")["name"] == "slow"  # none eligible: still a pick
 
 
 def test_training_cli_gains_on_the_suite_distribution(tmp_path):

@@ -96,6 +96,14 @@ def score_static(cand: dict, laws: dict) -> dict:
             "rms_ratio": base["score"], "mid": mid, "mid_bar": bar, "eligible": bool(ok)}
 
 
+def pick_candidate(cands, objective="rms") -> dict:
+    """Rule 4: the fewest missing successes, then the lowest score; with objective "static" the eligible
+    ones (the 20-210 s bar and no missing success) first."""
+    if objective == "static":
+        return min(cands, key=lambda x: (not x["eligible"], x["missing_successes"], x["score"]))
+    return min(cands, key=lambda x: (x["missing_successes"], x["score"]))
+
+
 def select(paths, workers=2, cases=None, progress=True, episodes=None, objective="rms") -> dict:
     if objective == "static" and not {"noise", "saturated"} <= set(cases or VALIDATION_CASES):
         raise ValueError("--objective static needs the cases noise and saturated")
@@ -113,10 +121,7 @@ def select(paths, workers=2, cases=None, progress=True, episodes=None, objective
         fig = _per_case(rows, c.name)
         cands.append({"name": c.name, "path": c.path, "cases": fig,
                       **(score_static(fig, law_fig) if objective == "static" else score(fig, law_fig))})
-    if objective == "static":  # eligible first (mid bar and successes), then the static line
-        pick = min(cands, key=lambda x: (not x["eligible"], x["missing_successes"], x["score"]))
-    else:
-        pick = min(cands, key=lambda x: (x["missing_successes"], x["score"]))
+    pick = pick_candidate(cands, objective)
     seeds = validation_seeds(episodes)
     rule = __doc__.split("The rule")[1].strip()
     if seeds != VALIDATION_SEEDS:

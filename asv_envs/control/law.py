@@ -100,8 +100,9 @@ def predict_packets(held, age, topo, horizon, out):
 def law_poses(eta_m, cs, gains, buf):
     """The poses fleet b's law reads (N, 3): the measured eta_m, or with `ControlParams.observer_pose`
     each vessel's observer estimate eta_hat (the ETA_HAT columns of cs, copied into buf, which is returned).
-    At a reset eta_hat = eta_m, so the stages that run only there (`formation_errors` in `refresh_errors`)
-    read eta_m either way."""
+    The step kernel and `ObserverBackstepping` call it; `refresh_errors` (`formation_errors` on st.eta_m)
+    does not: at a reset eta_hat = eta_m, and after a divergence the terminal observation's z1 comes from
+    the restored measurements (the observer's state may not be finite then)."""
     if gains[G_OBS_POSE] == 0.0:
         return eta_m
     for i in range(eta_m.shape[0]):

@@ -25,7 +25,9 @@ class ControlParams:
     eq. 27), and each vessel sends that estimate to its neighbours; the observer itself still
     runs on the measurements. The observer is then also the law's pose filter (bandwidth
     about 3 omega), which makes it a filter-controller (README "The static line"). It needs a
-    law with its observer: the residual env with reference="backstepping", or `ObserverBackstepping`.
+    law with its observer: the residual env with reference="backstepping", or `ObserverBackstepping`
+    (there only the policy's own law reads the estimates; the pure env's path update and packets
+    stay on the measurements, so links are refused).
     False (the default) is the paper's law.
     """
 

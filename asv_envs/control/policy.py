@@ -21,7 +21,9 @@ class ObserverBackstepping:
     nu_hat), clips tau to what the env can apply and advances its observer and
     TD over one agent step with that applied tau. It never reads true
     velocities or disturbances. With `ControlParams(observer_pose=True)` its law
-    reads the poses its observers estimate (`law_poses`).
+    reads the poses its observers estimate (`law_poses`); the virtual leader's path
+    update stays the env's (on measured poses), and links are refused (the env's
+    vessels would send measured poses).
 
     The law runs once per agent step: the paper's gains need dt = control_dt =
     0.005 s (spec section 5). For larger agent steps use the residual env, which
@@ -53,6 +55,10 @@ class ObserverBackstepping:
         self._st = zero_state(1, sim.N)  # the policy's own view: measured poses, time, theta, its observer and TD
         self._zero = np.zeros((sim.N, 3))
         self._predicted = None  # its own link prediction of the held packets (params.link_prediction), not the env's
+        if self.params.observer_pose and sim.net is not None:
+            raise ValueError("ObserverBackstepping with ControlParams(observer_pose=True) needs the paper's perfect "
+                             "exchange: with links (comm or faults) the pure env's vessels send measured poses and its "
+                             "path update reads them; use the residual env with control_params=... instead")
 
     @property
     def cs(self) -> np.ndarray:

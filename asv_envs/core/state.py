@@ -106,7 +106,7 @@ R_COLLISION, R_BAR, R_M, R_BAR_M, R_OBSTACLE_MARGIN, R_DETECTION = 0, 1, 2, 3, 4
 
 
 class LawParams(NamedTuple):
-    gains: np.ndarray  # (14,) `ControlParams.vector()`, columns G_* in asv_envs.control.law
+    gains: np.ndarray  # (16,) `ControlParams.vector()`, columns G_* in asv_envs.control.law
     plant_nominal: np.ndarray  # (N_PARAMS,) the controller's vessel model
 
 

@@ -1,0 +1,80 @@
+"""A probe: what gain scheduling on the filter-controller can do for the static line (training seeds only).
+
+    python baselines/static_schedule.py          # about 1 min on 1 core
+
+The noise case of the suite (peng2020-saturated, pose noise 1 cm / 0.005 rad) on training seeds 0-2, in
+the gain-scheduling env on the filter-controller (`benchmark.FILTERED_GAINS`, the specialists' gain range),
+driven by hand-made schedules: a zero action (the law itself) until t = T, then fixed factors on
+(omega, K1, K2) for every vessel. The formation becomes a static line at 210 s. A schedule that knows
+the scenario's timing is not a controller of the benchmark; it shows what the interface can reach.
+Prints the 20-210 s and static-line (t > 210 s) RMS, mean over the seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import sys
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import benchmark as bm  # noqa: E402
+import suite as suite_mod  # noqa: E402
+from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
+from asv_envs.config import STATIC_PHASE, TRANSIENT  # noqa: E402
+from asv_envs.sim.fleet_sim import gain_factors  # noqa: E402
+
+GAIN_RANGE = np.array([[0.5, 2.0], [0.25, 4.0], [0.125, 4.0]])  # the specialists' (omega, K1, K2) factor range
+SEEDS = (0, 1, 2)
+# (switch time [s], factors on omega, K1, K2)
+SCHEDULES = ((None, (1.0, 1.0, 1.0)), (200.0, (1.0, 2.0, 1.0)), (200.0, (1.0, 3.0, 1.0)), (200.0, (0.7, 3.0, 1.0)),
+             (200.0, (0.7, 3.0, 1.32)))
+
+
+def action_of(factors) -> np.ndarray:
+    """The normalised action whose `gain_factors` are `factors` (each within GAIN_RANGE)."""
+    f = np.asarray(factors, dtype=np.float64)
+    lo, hi = GAIN_RANGE[:, 0], GAIN_RANGE[:, 1]
+    a = np.where(f >= 1.0, np.log(f) / np.log(hi), -np.log(f) / np.log(lo))
+    assert np.allclose(gain_factors(a, GAIN_RANGE), f)
+    return a.astype(np.float32)
+
+
+def run(case, seed, t_switch, factors):
+    kw, options = case.episode(seed)
+    kw.update(residual=True, residual_mode="gains", gain_range=GAIN_RANGE.tolist(), control_params=bm.filtered_params())
+    env = ASVFormationEnv(**kw)
+    _, info = env.reset(seed=seed, options=options)
+    n = env.unwrapped.n_vessels
+    on = np.tile(action_of(factors), (n, 1)).reshape(env.action_space.shape)
+    off = np.zeros(env.action_space.shape, np.float32)
+    t, err = [], []
+    done = False
+    while not done:
+        act = on if t_switch is not None and info["t"] >= t_switch else off
+        _, _, term, trunc, info = env.step(act)
+        done = term or trunc
+        t.append(info["t"])
+        err.append(info["formation_error"].copy())
+    t, err = np.array(t), np.array(err)
+    mid = err[(t > TRANSIENT) & (t <= STATIC_PHASE)]
+    return float(np.sqrt(np.mean(mid ** 2))), float(np.sqrt(np.mean(err[t > STATIC_PHASE] ** 2)))
+
+
+def main():
+    case = suite_mod.make_suite("default", episodes=len(SEEDS), seed=SEEDS[0], cases=["noise"], allow_training_seeds=True)[0]
+    case = dataclasses.replace(case, seeds=SEEDS)
+    print("| from t [s] | factors on omega, K1, K2 | RMS 20-210 s [m] | RMS t > 210 s [m] |\n|---|---|---|---|")
+    for t_switch, factors in SCHEDULES:
+        mid, static = np.mean([run(case, s, t_switch, factors) for s in SEEDS], axis=0)
+        when = "never" if t_switch is None else f"{t_switch:g}"
+        print(f"| {when} | {', '.join(f'{x:g}' for x in factors)} | {mid:.4f} | {static:.4f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
