@@ -231,10 +231,13 @@ def test_reward_terms_match_independent_numpy():
     rs = np.random.default_rng(7)
     scs = [random_scenario(n_vessels=5, rng=rs) for _ in range(4)]
     w = RewardWeights(formation=1.3, path=0.2, effort=0.05, collision=7.0, obstacle=3.0, edge=2.0, proximity=0.7,
-                      clearance=0.3, stretch=1.1, precision=0.4)
+                      clearance=0.3, stretch=1.1, precision=0.4, static_precision=0.6)
     sim = FleetSim(scs, SimSettings(reward_weights=w), parallel=False)
     rng = np.random.default_rng(8)
     sim.reset(rng)
+    # static_precision acts where the pattern does not move: the constant formations (fleets 1-3 here), not a sinusoid
+    still = np.array([float(sc.formation.scale == "constant") for sc in scs])
+    assert 0 < still.sum() < len(scs)
     seen = {"collision": False, "edge": False, "proximity": False, "clearance": False, "stretch": False}
     for k in range(40):
         if k in (5, 20):  # hand-placed starts: fleet 0 with a pair closer than R, fleet 1 with a stretched edge
@@ -279,6 +282,7 @@ def test_reward_terms_match_independent_numpy():
             "clearance": -w.clearance * np.clip((margin - sim.state.stats[..., 1]) / margin, 0, 1) ** 2,
             "stretch": -w.stretch * np.clip((sim.state.stats[..., 2] - Rm) / (Rbm - Rm), 0, 1) ** 2,
             "precision": -w.precision * np.log(1.0 + np.minimum(err, 20.0) / 0.01),
+            "static_precision": -w.static_precision * still[:, None] * np.log(1.0 + np.minimum(err, 20.0) / 0.01),
         }
         total = sum(expect.values())
         np.testing.assert_allclose(reward, np.where(active[:, None], total, 0.0), rtol=TOL, atol=TOL)

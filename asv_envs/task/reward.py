@@ -11,6 +11,7 @@ from numba import njit
 
 from .. import _validate as V
 from ..core.state import R_BAR, R_BAR_M, R_COLLISION, R_M, R_OBSTACLE_MARGIN, ST_EFFORT, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR
+from .guidance import formation_scale
 from .safety import accumulate_safety, broken_edges, reset_safety
 
 
@@ -34,6 +35,9 @@ class RewardWeights:
     # precision shaping (default off): -w log(1 + e / PRECISION_SCALE), e the formation error; its slope
     # 1 / (PRECISION_SCALE + e) makes centimetres count where the linear formation term hardly sees them
     precision: float = 0.0
+    # the same, only while the formation pattern does not move (a_dot = 0: the paper's static line after
+    # 210 s, a constant formation), where the formation is feasible exactly and centimetres are what is left
+    static_precision: float = 0.0
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -44,7 +48,7 @@ class RewardWeights:
 
 # per-agent reward terms, in the kernel's order (RewardOut.terms[k]); the last row is the formation error [m]
 REWARD_TERMS = ("formation", "path", "effort", "collision", "obstacle", "edge", "divergence", "proximity", "clearance",
-                "stretch", "precision")
+                "stretch", "precision", "static_precision")
 T_FORMATION_ERROR = len(REWARD_TERMS)
 FORMATION_CAP = 20.0  # [m] the formation term's error is capped here (also the precision term's)
 PRECISION_SCALE = 0.01  # [m] the precision term's error scale
@@ -64,6 +68,7 @@ TERM_DOCS = (
     ("clearance", "clearance", "−w × x², x = (margin − c) / margin clipped to [0, 1], c the clearance to the nearest obstacle"),
     ("stretch", "stretch", "−w × x², x = (l − R_m) / (R_bar_m − R_m) clipped to [0, 1], l the longest incident edge"),
     ("precision", "precision", "−w × log(1 + ‖p_i − p_i,des‖ / 0.01 m) (error capped at 20 m): centimetre-level shaping"),
+    ("static_precision", "static_precision", "the same, only while the formation pattern does not move (a_dot = 0)"),
 )
 
 
@@ -144,6 +149,8 @@ def fleet_rewards(b0, b1, st, task, net, agent_dt, theta0, active, w, out, done)
         path_err = abs((st.theta[b] - theta0[b]) / agent_dt - u_s) / u_s
         path_err = PATH_CAP if path_err > PATH_CAP else path_err
         div = st.diverged[b] and active[b]
+        _, adot = formation_scale(task.scale_fn[b], st.t[b])
+        still = 1.0 if adot == 0.0 else 0.0  # the formation pattern does not move
         hit = div
         for i in range(n):
             stats = st.stats[b, i]
@@ -175,6 +182,7 @@ def fleet_rewards(b0, b1, st, task, net, agent_dt, theta0, active, w, out, done)
             out.terms[8, b, i] = -w[8] * band_depth(radii[R_OBSTACLE_MARGIN], 0.0, stats[ST_MIN_CLEARANCE])
             out.terms[9, b, i] = -w[9] * stretch
             out.terms[10, b, i] = -w[10] * math.log1p(ec / PRECISION_SCALE)
+            out.terms[11, b, i] = -w[11] * still * math.log1p(ec / PRECISION_SCALE)
             out.flags[0, b, i] = col
             out.flags[1, b, i] = obs
             hit = hit or col or obs
