@@ -110,11 +110,12 @@ class ObserverBackstepping:
                 self._predicted = np.zeros_like(lk.predicted[:1])
             predict_packets(lk.held[0], lk.age[0], lk.topo[0], self.params.link_prediction, self._predicted[0])
             net = net._replace(links=lk._replace(predicted=self._predicted))
-        meas = st.eta_m[0].copy()
         if self.params.observer_pose:  # the law reads its observer's pose estimates; the observer the measurements
-            st.eta_m[0] = law_poses(meas, st.ctrl[0], self._law.gains, np.empty_like(meas))
+            meas = st.eta_m[0].copy()
+            law_poses(meas, st.ctrl[0], self._law.gains, st.eta_m[0])  # eta_hat written into the law's view
         control_law(0, st, s.task, self._law, net)  # the same law, stages and bundles as the residual env
-        st.eta_m[0] = meas
+        if self.params.observer_pose:
+            st.eta_m[0] = meas
         actuate_force(self._zero, st.tau_ref[0], True, np.zeros(3), s.task.action_scale[0], lim, st.tau[0])
         control_update(0, st, self._law, self.dt)
         st.ctrl_init[0] = True

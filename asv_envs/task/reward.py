@@ -181,8 +181,9 @@ def fleet_rewards(b0, b1, st, task, net, agent_dt, theta0, active, w, out, done)
             out.terms[7, b, i] = -w[7] * band_depth(radii[R_BAR], radii[R_COLLISION], stats[ST_MIN_PAIR])
             out.terms[8, b, i] = -w[8] * band_depth(radii[R_OBSTACLE_MARGIN], 0.0, stats[ST_MIN_CLEARANCE])
             out.terms[9, b, i] = -w[9] * stretch
-            out.terms[10, b, i] = -w[10] * math.log1p(ec / PRECISION_SCALE)
-            out.terms[11, b, i] = -w[11] * still * math.log1p(ec / PRECISION_SCALE)
+            prec = math.log1p(ec / PRECISION_SCALE)  # both precision terms' value
+            out.terms[10, b, i] = -w[10] * prec
+            out.terms[11, b, i] = -w[11] * still * prec
             out.flags[0, b, i] = col
             out.flags[1, b, i] = obs
             hit = hit or col or obs
