@@ -25,7 +25,7 @@ if str(HERE) not in sys.path:
 import benchmark as bm  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
-from asv_envs.config import STATIC_PHASE, TRANSIENT  # noqa: E402
+from asv_envs.metrics import episode_metrics, stack, step_record  # noqa: E402
 from asv_envs.sim.fleet_sim import gain_factors  # noqa: E402
 
 GAIN_RANGE = np.array([[0.5, 2.0], [0.25, 4.0], [0.125, 4.0]])  # the specialists' (omega, K1, K2) factor range
@@ -52,17 +52,16 @@ def run(case, seed, t_switch, factors):
     n = env.unwrapped.n_vessels
     on = np.tile(action_of(factors), (n, 1)).reshape(env.action_space.shape)
     off = np.zeros(env.action_space.shape, np.float32)
-    t, err = [], []
-    done = False
-    while not done:
+    w_effort = env.unwrapped.sim.reward_weights.effort
+    steps = [step_record(info, None, w_effort, env)]  # the benchmark's metrics, phase windows included
+    term = trunc = False
+    while not (term or trunc):
         act = on if t_switch is not None and info["t"] >= t_switch else off
         _, _, term, trunc, info = env.step(act)
-        done = term or trunc
-        t.append(info["t"])
-        err.append(info["formation_error"].copy())
-    t, err = np.array(t), np.array(err)
-    mid = err[(t > TRANSIENT) & (t <= STATIC_PHASE)]
-    return float(np.sqrt(np.mean(mid ** 2))), float(np.sqrt(np.mean(err[t > STATIC_PHASE] ** 2)))
+        steps.append(step_record(info, info.get("reward_terms"), w_effort, env))
+    m = episode_metrics(stack(steps), env.unwrapped.scenario, env.unwrapped.dt, terminated=term)
+    env.close()
+    return m["formation_rms_mid"], m["formation_rms_static"]
 
 
 def main():
