@@ -23,7 +23,7 @@ import sys
 
 LAWS = ("reference-paper", "reference-tuned")
 ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive",
-                 "reference-filtered")
+                 "reference-filtered", "reference-filtered-still")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 

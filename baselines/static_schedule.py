@@ -7,7 +7,9 @@ the gain-scheduling env on the filter-controller (`benchmark.FILTERED_GAINS`, th
 driven by hand-made schedules: a zero action (the law itself) until t = T, then fixed factors on
 (omega, K1, K2) for every vessel. The formation becomes a static line at 210 s. A schedule that knows
 the scenario's timing is not a controller of the benchmark; it shows what the interface can reach.
-Prints the 20-210 s and static-line (t > 210 s) RMS, mean over the seeds.
+The last row is the benchmark's `reference-filtered-still`, which needs no timing: the last factors
+wherever a vessel's own observed formation-offset rate is 0 (`StillFormationSchedule`, with the
+benchmark's gain filter of 1 s). Prints the 20-210 s and static-line (t > 210 s) RMS, mean over the seeds.
 """
 
 from __future__ import annotations
@@ -26,22 +28,13 @@ import benchmark as bm  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.metrics import episode_metrics, stack, step_record  # noqa: E402
-from asv_envs.sim.fleet_sim import gain_factors  # noqa: E402
+from asv_envs.sim.fleet_sim import gain_action  # noqa: E402
 
-GAIN_RANGE = np.array([[0.5, 2.0], [0.25, 4.0], [0.125, 4.0]])  # the specialists' (omega, K1, K2) factor range
+GAIN_RANGE = np.array(bm.SPECIALIST_GAIN_RANGE)  # the specialists' (omega, K1, K2) factor range
 SEEDS = (0, 1, 2)
 # (switch time [s], factors on omega, K1, K2)
 SCHEDULES = ((None, (1.0, 1.0, 1.0)), (200.0, (1.0, 2.0, 1.0)), (200.0, (1.0, 3.0, 1.0)), (200.0, (0.7, 3.0, 1.0)),
              (200.0, (0.7, 3.0, 1.32)))
-
-
-def action_of(factors) -> np.ndarray:
-    """The normalised action whose `gain_factors` are `factors` (each within GAIN_RANGE)."""
-    f = np.asarray(factors, dtype=np.float64)
-    lo, hi = GAIN_RANGE[:, 0], GAIN_RANGE[:, 1]
-    a = np.where(f >= 1.0, np.log(f) / np.log(hi), -np.log(f) / np.log(lo))
-    assert np.allclose(gain_factors(a, GAIN_RANGE), f)
-    return a.astype(np.float32)
 
 
 def run(case, seed, t_switch, factors):
@@ -50,7 +43,7 @@ def run(case, seed, t_switch, factors):
     env = ASVFormationEnv(**kw)
     _, info = env.reset(seed=seed, options=options)
     n = env.unwrapped.n_vessels
-    on = np.tile(action_of(factors), (n, 1)).reshape(env.action_space.shape)
+    on = np.tile(gain_action(factors, GAIN_RANGE).astype(np.float32), (n, 1)).reshape(env.action_space.shape)
     off = np.zeros(env.action_space.shape, np.float32)
     w_effort = env.unwrapped.sim.reward_weights.effort
     steps = [step_record(info, None, w_effort, env)]  # the benchmark's metrics, phase windows included
@@ -72,6 +65,10 @@ def main():
         mid, static = np.mean([run(case, s, t_switch, factors) for s in SEEDS], axis=0)
         when = "never" if t_switch is None else f"{t_switch:g}"
         print(f"| {when} | {', '.join(f'{x:g}' for x in factors)} | {mid:.4f} | {static:.4f} |", flush=True)
+    still = next(c for c in bm.builtin_controllers() if c.name == "reference-filtered-still")
+    ms = [bm.run_episode(case, s, still)["metrics"] for s in SEEDS]
+    mid, static = (float(np.mean([m[k] for m in ms])) for k in ("formation_rms_mid", "formation_rms_static"))
+    print(f"| where the own offset is still | {', '.join(f'{x:g}' for x in still.schedule)} | {mid:.4f} | {static:.4f} |")
     return 0
 
 

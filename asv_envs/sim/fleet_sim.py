@@ -136,6 +136,23 @@ def gain_factors(action, gain_range) -> np.ndarray:
     return np.where(action >= 0.0, hi ** action, lo ** (-action))
 
 
+def gain_action(factors, gain_range) -> np.ndarray:
+    """The normalised action whose `gain_factors` are `factors` on (omega, K1, K2), (..., 3) -> (..., 3).
+
+    The inverse of `gain_factors`: log(f) / log(high) for f >= 1, -log(f) / log(low) for f < 1.
+    Raises ValueError unless every factor is finite and within its (low, high) of `gain_range`
+    (validated by `check_gain_range`).
+    """
+    r = check_gain_range(gain_range)
+    f = np.asarray(factors, dtype=np.float64)
+    lo, hi = r[:, 0], r[:, 1]
+    if f.shape[-1:] != (3,) or not (np.isfinite(f).all() and (f >= lo).all() and (f <= hi).all()):
+        raise ValueError(f"gain factors must be finite (omega, K1, K2) factors within gain_range {r.tolist()}, got {f.tolist()}")
+    with np.errstate(divide="ignore", invalid="ignore"):  # a bound of 1 divides by log(1) = 0 in a branch not taken
+        a = np.where(f > 1.0, np.log(f) / np.log(hi), -np.log(f) / np.log(lo))
+    return np.where(f == 1.0, 0.0, a)
+
+
 def _ctrl_params(control_params):
     if control_params is None:
         return ControlParams()
