@@ -71,6 +71,9 @@ KWARG_DOCS = {
                    "actions -1 and +1 (geometric in between, 1 at 0)"),
     "gain_filter": ("0", 'residual_mode="gains": time constant [s] of a first-order filter on the log factors '
                     "(0: the factors follow the action at once)"),
+    "still_gains": ("None", 'residual_mode="gains": factors on omega, K1, K2 the law takes on top of the action\'s '
+                    "where a vessel's observed formation-offset rate is 0 (its offset is still): a rule-based schedule, "
+                    "which a zero action then is; None: none"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
     "reference": ('"backstepping"', 'internal reference law of the residual env: "backstepping" (the paper\'s, eq. 29) or '
                   '"los" (the underactuated LOS law of `asv_envs.control.los`, sway force 0; needs residual=True, '
@@ -142,6 +145,7 @@ class EnvConfig:
     residual_mode: str = "force"
     gain_range: object = None
     gain_filter: float = 0.0
+    still_gains: tuple | None = None
     control_params: ControlParams | None = None
     reference: str = "backstepping"
     los_params: object = None
@@ -215,7 +219,7 @@ class EnvConfig:
         rs = self.residual_scale
         s("residual_scale", V.real("residual_scale", rs, nonneg=True) if not hasattr(rs, "__len__")
           else V.vector("residual_scale", rs, 3, nonneg=True))
-        from .sim.fleet_sim import RESIDUAL_MODES, check_gain_range
+        from .sim.fleet_sim import RESIDUAL_MODES, check_gain_range, check_still_gains
 
         s("residual_mode", V.choice("residual_mode", self.residual_mode, RESIDUAL_MODES, what="residual mode"))
         if self.residual_mode == "gains" and not self.residual:
@@ -226,6 +230,10 @@ class EnvConfig:
             raise ValueError("gain_filter applies only to residual_mode='gains'")
         if self.gain_range is not None:
             s("gain_range", tuple(tuple(float(x) for x in row) for row in check_gain_range(self.gain_range)))
+        if self.still_gains is not None:
+            s("still_gains", tuple(float(x) for x in check_still_gains(self.still_gains)))
+            if self.residual_mode != "gains":
+                raise ValueError("still_gains applies only to residual_mode='gains'")
         from .core.actuation import actuator_setup
 
         actuator_setup(self.actuators, self.action_level)  # ValueError naming actuators / action_level
@@ -336,7 +344,8 @@ class EnvConfig:
                            action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,
                            actuators=self.actuators, action_level=self.action_level, residual=self.residual,
                            residual_scale=self.residual_scale, residual_mode=self.residual_mode,
-                           gain_range=self.gain_range, gain_filter=self.gain_filter, control_params=self.control_params,
+                           gain_range=self.gain_range, gain_filter=self.gain_filter, still_gains=self.still_gains,
+                           control_params=self.control_params,
                            reference=self.reference, los_params=self.los_params, max_vessels=self.max_vessels,
                            max_obstacles=self.max_obstacles, reward_weights=self.reward_weights)
 

@@ -55,7 +55,6 @@ if str(HERE) not in sys.path:
 
 import suite as suite_mod  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
-from asv_envs.control.schedule import StillFormationSchedule  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.metrics import TRANSIENT, episode_metrics, stack, step_record  # noqa: E402,F401
 from report import (  # noqa: E402,F401  (re-exported: the tests, tune_gains.py and select_checkpoint.py use bench.*)
@@ -75,15 +74,16 @@ TUNED_GAINS = {"K1": (0.0881, 0.0881, 0.0881), "K2": (58.6407, 76.8239, 6.2732),
 # the 20-210 s RMS no worse than the noise-free paper law's. No candidate of that search is safe without
 # actuator limits (stage 3, the nominal case, diverges in every one): it is a law for saturated actuators.
 FILTERED_GAINS = {"K1": (0.1504, 0.1504, 0.1504), "K2": (55.8104, 73.116, 5.9704), "omega": 1.9735, "observer_pose": True}
-# `reference-filtered-still`: the filter-controller in the gain-scheduling env, driven by
-# `StillFormationSchedule` (factors on omega, K1, K2 where a vessel's own formation offset is still, the law
-# elsewhere). Factors from the schedule probe `python baselines/static_schedule.py` (training seeds 0-2), in
-# the specialists' gain range and gain filter; fixed before the held-out run.
+# `reference-filtered-still`: the filter-controller in the gain-scheduling env with the rule-based schedule
+# `still_gains` (factors on omega, K1, K2 where a vessel's observed formation-offset rate is 0, the law
+# elsewhere) at a zero action. Factors from the schedule probe `python baselines/static_schedule.py`
+# (training seeds 0-2), with the specialists' gain range and gain filter; fixed before the held-out run.
 STILL_FACTORS = (0.7, 3.0, 1.0)
 SPECIALIST_GAIN_RANGE = ((0.5, 2.0), (0.25, 4.0), (0.125, 4.0))
 
 # Keywords a policy brings from its training env (the rest comes from the case).
-INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "gain_filter", "max_vessels", "max_obstacles",
+INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "gain_filter", "still_gains",
+                  "max_vessels", "max_obstacles",
                   "control_params", "reference", "los_params")
 RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0", "ASVFormationUnderactuatedResidual-v0")
 PURE_IDS = ("ASVFormation-v0", "ASVFormationUnderactuated-v0")
@@ -109,9 +109,8 @@ POLICY_SUFFIXES = (".zip", ".pt", ".pth", ".pkl")
 class Controller:
     """A controller of the benchmark.
 
-    kind: "zero" (zero action; with residual=True that is the reference law),
-    "policy" (a file loaded by `asv_envs.rl.load_policy`) or "schedule" (`StillFormationSchedule`
-    with the factors `schedule`, in a gain-scheduling interface). `interface` holds the
+    kind: "zero" (zero action; with residual=True that is the reference law) or
+    "policy" (a file loaded by `asv_envs.rl.load_policy`). `interface` holds the
     env keywords the controller needs (residual, dt, control_params, reference, ...);
     the task keywords (scenario, actuators, ...) come from the case. `cases`: the names
     of the cases it can run (None: all); the others get no rows and "–" in the tables.
@@ -123,7 +122,6 @@ class Controller:
     path: str | None = None
     description: str = ""
     cases: tuple | None = None
-    schedule: tuple | None = None
 
     @property
     def residual(self) -> bool:
@@ -159,12 +157,12 @@ def builtin_controllers() -> list:
         Controller("reference-filtered", "zero", {"residual": True, "control_params": filtered_params()},
                    description=f"the filter-controller: the law on its observer's pose estimates, gains from "
                                f"tune_gains.py --observer-pose --objective static ({_gains_text(filtered_params())})"),
-        Controller("reference-filtered-still", "schedule",
+        Controller("reference-filtered-still", "zero",
                    {"residual": True, "residual_mode": "gains", "gain_range": SPECIALIST_GAIN_RANGE, "gain_filter": 1.0,
-                    "control_params": filtered_params()}, schedule=STILL_FACTORS,
-                   description=f"the filter-controller with a rule-based gain schedule (StillFormationSchedule): gain "
-                               f"factors {STILL_FACTORS} on (omega, K1, K2) where a vessel's own formation offset is "
-                               f"still, the law elsewhere"),
+                    "still_gains": STILL_FACTORS, "control_params": filtered_params()},
+                   description=f"the filter-controller with a rule-based gain schedule (still_gains): factors "
+                               f"{STILL_FACTORS} on (omega, K1, K2) where a vessel's observed formation-offset rate is "
+                               f"0, the law elsewhere"),
         Controller("zero-action", "zero", {"residual": False}, description="tau = 0 (floor)"),
         Controller("underactuated-los", "zero", {"residual": True, "reference": "los"}, cases=UNDERACTUATED_CASES,
                    description="the LOS formation law of the underactuated variant (asv_envs.control.los, "
@@ -284,12 +282,7 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
     sc = env.unwrapped.scenario
     n = env.unwrapped.n_vessels
     d = env.unwrapped.obs_dim
-    if ctrl.kind == "policy":
-        policy = _get_policy(ctrl.path)
-    elif ctrl.kind == "schedule":
-        policy = StillFormationSchedule(env.unwrapped.sim.gain_range, ctrl.schedule)
-    else:
-        policy = None
+    policy = _get_policy(ctrl.path) if ctrl.kind == "policy" else None
     zero = np.zeros((n, 3), dtype=np.float32)
     w_effort = env.unwrapped.sim.reward_weights.effort
     steps = [step_record(info, None, w_effort, env)]
@@ -424,8 +417,7 @@ def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, worke
                 continue
             ok = old_ctrls.get(k.name)
             now = {"name": k.name, "kind": k.kind, "path": os.path.relpath(k.path, HERE.parent) if k.path else None,
-                   "interface": _jsonable(k.interface), "description": k.description,
-                   **({"schedule": list(k.schedule)} if k.schedule is not None else {})}
+                   "interface": _jsonable(k.interface), "description": k.description}
             # the case filter ("cases" in run.json) says which pairs ran, not how: the rows below show that
             if not (same_case and ok is not None
                     and _definition(_without_defaults({f: v for f, v in ok.items() if f != "cases"}))
@@ -559,8 +551,7 @@ def main(argv=None):
                 "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],
                 "controllers": [{"name": k.name, "kind": k.kind,
                                  "path": os.path.relpath(k.path, HERE.parent) if k.path else None, "interface": _jsonable(k.interface),
-                                 "description": k.description, "cases": k.cases,
-                                 **({"schedule": list(k.schedule)} if k.schedule is not None else {})} for k in controllers],
+                                 "description": k.description, "cases": k.cases} for k in controllers],
                 "figures": figures}
     (out / "run.json").write_text(json.dumps(_jsonable(run_info), indent=1, default=str))
     header = results_header(command, wall, run_info["machine"], len(rows), len(errors), version, cases, controllers,

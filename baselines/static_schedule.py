@@ -8,8 +8,8 @@ driven by hand-made schedules: a zero action (the law itself) until t = T, then 
 (omega, K1, K2) for every vessel. The formation becomes a static line at 210 s. A schedule that knows
 the scenario's timing is not a controller of the benchmark; it shows what the interface can reach.
 The last row is the benchmark's `reference-filtered-still`, which needs no timing: the last factors
-wherever a vessel's own observed formation-offset rate is 0 (`StillFormationSchedule`, with the
-benchmark's gain filter of 1 s). Prints the 20-210 s and static-line (t > 210 s) RMS, mean over the seeds.
+wherever a vessel's own observed formation-offset rate is 0 (the env keyword `still_gains` at a zero
+action, with the benchmark's gain filter of 1 s). Prints the 20-210 s and static-line (t > 210 s) RMS, mean over the seeds.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def main():
     still = next(c for c in bm.builtin_controllers() if c.name == "reference-filtered-still")
     ms = [bm.run_episode(case, s, still)["metrics"] for s in SEEDS]
     mid, static = (float(np.mean([m[k] for m in ms])) for k in ("formation_rms_mid", "formation_rms_static"))
-    print(f"| where the own offset is still | {', '.join(f'{x:g}' for x in still.schedule)} | {mid:.4f} | {static:.4f} |")
+    print(f"| where the own offset is still | {', '.join(f'{x:g}' for x in still.interface['still_gains'])} | {mid:.4f} | {static:.4f} |")
     return 0
 
 

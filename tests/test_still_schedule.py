@@ -1,8 +1,8 @@
-"""`gain_action` (the inverse of `gain_factors`) and `StillFormationSchedule`, the rule-based gain schedule.
+"""`gain_action` (the inverse of `gain_factors`) and `still_gains`, the rule-based gain schedule.
 
-Checked against independent computations: the factors the env applies (its gain_scale) after an
-action of the schedule, the analytic a_dot of the peng2020 pattern (zero after 210 s), and a vessel
-whose formation offset is zero.
+Checked against independent computations: the factors the env applies (its gain_scale), the
+analytic a_dot of the peng2020 pattern (zero after 210 s), a vessel whose formation offset is zero,
+and the rule applied by hand through the action.
 """
 
 import math
@@ -12,9 +12,7 @@ import numpy as np
 import pytest
 
 import asv_envs  # noqa: F401  (registers the ids)
-from asv_envs.control.schedule import StillFormationSchedule
 from asv_envs.sim.fleet_sim import check_gain_range, gain_action, gain_factors
-from asv_envs.task.observation import observation_layout
 
 RANGE = [[0.5, 2.0], [0.25, 4.0], [0.125, 4.0]]
 
@@ -38,63 +36,71 @@ def test_gain_action_with_a_bound_of_one_and_bad_factors():
             gain_action(bad, RANGE)
 
 
-def test_schedule_rejects_bad_arguments():
-    with pytest.raises(ValueError, match="gain factors"):
-        StillFormationSchedule(RANGE, factors=(4.0, 1.0, 1.0))
-    with pytest.raises(ValueError, match="gain_range"):
-        StillFormationSchedule([[2.0, 1.0], [1, 1], [1, 1]])
-    with pytest.raises(ValueError, match="tol"):
-        StillFormationSchedule(RANGE, tol=-1.0)
-    with pytest.raises(TypeError, match="tol"):
-        StillFormationSchedule(RANGE, tol="0")
-    pi = StillFormationSchedule(RANGE)
-    with pytest.raises(ValueError, match="observations"):
-        pi.predict(np.zeros((5, pi.obs_dim - 1)))
+def test_still_gains_rejects_bad_values_and_other_modes():
+    for bad in [(1.0, 1.0), (0.0, 1.0, 1.0), (float("nan"), 1.0, 1.0), "abc", (-1.0, 2.0, 1.0)]:
+        with pytest.raises(ValueError, match="still_gains"):
+            gym.make("ASVFormationGainScheduled-v0", disable_env_checker=True, still_gains=bad)
+    with pytest.raises(ValueError, match="still_gains applies only"):
+        gym.make("ASVFormationResidual-v0", disable_env_checker=True, still_gains=(0.7, 3.0, 1.0))
 
 
-def test_schedule_reads_only_the_own_offset_rate():
-    pi = StillFormationSchedule(RANGE, factors=(0.7, 3.0, 1.0), tol=0.01)
-    start, _, names = observation_layout(8, 4, residual=True, links=True, gains=True)["self"]
-    ix, iy = start + names.index("offset_rate_x"), start + names.index("offset_rate_y")
-    obs = np.random.default_rng(0).uniform(-1, 1, (4, 120)).astype(np.float32)
-    obs[0, [ix, iy]] = 0.0  # still
-    obs[1, [ix, iy]] = (0.005, -0.01)  # within tol
-    obs[2, [ix, iy]] = (0.0, 0.02)  # y moves
-    obs[3, [ix, iy]] = (0.03, 0.0)  # x moves
-    act, state = pi.predict(obs)
-    assert state is None and act.dtype == np.float32 and act.shape == (4, 3)
-    on = gain_action((0.7, 3.0, 1.0), RANGE).astype(np.float32)
-    np.testing.assert_array_equal(act, [on, on, np.zeros(3), np.zeros(3)])
-    np.testing.assert_array_equal(pi.predict(obs[0])[0], on)  # one vessel's (d,) observation
-
-
-def test_schedule_in_the_env_switches_at_the_static_line():
-    """peng2020: a_dot = 0 from 210 s (spec), so every vessel with a nonzero offset switches there and not
-    before, the vessel with a zero offset always; the env then applies exactly the factors (gain_scale)."""
+def _gain_run(steps, action_fn, **kw):
     env = gym.make("ASVFormationGainScheduled-v0", disable_env_checker=True, scenario="peng2020-saturated",
-                   gain_range=RANGE, dt=0.5, control_dt=0.005)
+                   gain_range=RANGE, dt=0.5, control_dt=0.005, **kw)
     u = env.unwrapped
-    pi = StillFormationSchedule(u.sim.gain_range, factors=(0.7, 3.0, 1.0))
     obs, info = env.reset(seed=0)
     n, d = u.n_vessels, u.obs_dim
-    zero_offset = np.all(u.scenario.formation.offsets[:, :2] == 0.0, axis=1)  # the pattern's centre vessel(s)
-    assert zero_offset.tolist() == [True, False, False, False, False]
-    first = np.full(n, np.nan)
-    t = 0.0
-    term = trunc = False
-    while not (term or trunc):
-        act, _ = pi.predict(obs.reshape(n, d))
-        on = np.abs(act).sum(axis=1) > 0
-        first[np.isnan(first) & on] = t
-        obs, _, term, trunc, info = env.step(act.reshape(env.action_space.shape))
-        if on.any():  # without a gain filter the factors apply from this step
-            np.testing.assert_allclose(u.sim.state.gain_scale[0][on], np.tile([0.7, 3.0, 1.0], (on.sum(), 1)), rtol=1e-6)
-        np.testing.assert_array_equal(u.sim.state.gain_scale[0][~on], np.ones(((~on).sum(), 3)))
-        t = info["t"]
+    scales, etas, ts = [], [], []
+    for k in range(steps):
+        obs_before = obs.reshape(n, d).copy()
+        obs, _, term, trunc, info = env.step(action_fn(obs_before, u).reshape(env.action_space.shape))
+        scales.append(u.sim.state.gain_scale[0].copy())
+        etas.append(u.sim.state.eta[0].copy())
+        ts.append(info["t"])
+        if term or trunc:
+            break
     env.close()
-    np.testing.assert_array_equal(first[zero_offset], 0.0)  # a zero offset never moves: the factors throughout
-    # the others from the first observation after 210 s (agent step 0.5 s; a_dot = -0.006 (t - 210) before)
-    np.testing.assert_allclose(first[~zero_offset], 210.5, atol=1e-9)
+    return np.array(scales), np.array(etas), np.array(ts), u
+
+
+def _rate_cols(u):
+    start, _, names = u.sim.obs_layout["self"]
+    return [start + names.index("offset_rate_x"), start + names.index("offset_rate_y")]
+
+
+def test_still_gains_switch_at_the_static_line():
+    """peng2020: a_dot = 0 from 210 s (spec), so the vessels with a nonzero offset take the factors from the
+    first observation after 210 s and not before, the vessel with a zero offset from the start."""
+    zero = lambda o, u: np.zeros((u.n_vessels, 3), np.float32)  # noqa: E731
+    scales, _, ts, u = _gain_run(460, zero, still_gains=(0.7, 3.0, 1.0))
+    zero_offset = np.all(u.scenario.formation.offsets[:, :2] == 0.0, axis=1)  # the pattern's centre vessel
+    assert zero_offset.tolist() == [True, False, False, False, False]
+    on = (scales != 1.0).any(axis=2)  # (steps, N)
+    np.testing.assert_allclose(scales[on], np.tile([0.7, 3.0, 1.0], (on.sum(), 1)), rtol=1e-15)
+    np.testing.assert_array_equal(scales[~on], 1.0)
+    assert on[:, zero_offset].all()
+    first = ts[np.argmax(on[:, ~zero_offset], axis=0)] - 0.5  # the time of the observation that switched it
+    np.testing.assert_allclose(first, 210.5, atol=1e-9)  # a_dot = -0.006 (t - 210) at 210 s - rounding
+
+
+def test_still_gains_multiply_the_action_and_equal_the_rule_by_hand():
+    """A constant action with the rule = by hand, the same action times the factors where the observed
+    offset rate is 0 (the gain_action of the product; float32 actions: 1e-6)."""
+    a = np.array([0.3, -0.2, 0.1], np.float32)
+    const = lambda o, u: np.tile(a, (u.n_vessels, 1))  # noqa: E731
+    s_rule, e_rule, _, u = _gain_run(60, const, still_gains=(0.7, 1.5, 1.0))
+    f_a = gain_factors(a.astype(np.float64), check_gain_range(RANGE))
+
+    def by_hand(o, u):
+        still = (o[:, _rate_cols(u)] == 0.0).all(axis=1)
+        return np.where(still[:, None], gain_action(f_a * [0.7, 1.5, 1.0], RANGE), a).astype(np.float32)
+
+    s_hand, e_hand, _, _ = _gain_run(60, by_hand)
+    np.testing.assert_allclose(s_rule[:, 0], np.tile(f_a * [0.7, 1.5, 1.0], (60, 1)), rtol=1e-12)
+    np.testing.assert_allclose(s_rule[:, 1:], np.tile(f_a, (60, 4, 1)), rtol=1e-12)
+    np.testing.assert_allclose(s_hand, s_rule, rtol=1e-6)
+    np.testing.assert_allclose(e_hand, e_rule, rtol=0, atol=1e-5)
+    assert np.abs(e_rule - _gain_run(60, const)[1]).max() > 1e-4  # the rule moves the fleet
 
 
 def _bench():
@@ -109,12 +115,13 @@ def _bench():
 
 def test_benchmark_schedule_controller_equals_an_independent_rollout():
     """`reference-filtered-still` in the benchmark: the same episode as the gain-scheduling env on the
-    filter-controller driven by hand, the factors where the observed offset rate is exactly 0."""
+    filter-controller driven by hand, the factors' action where the observed offset rate is exactly 0
+    (float32 actions: 1e-6 m)."""
     import dataclasses
 
     bm = _bench()
     ctrl = next(c for c in bm.builtin_controllers() if c.name == "reference-filtered-still")
-    assert ctrl.kind == "schedule" and ctrl.schedule == bm.STILL_FACTORS
+    assert ctrl.kind == "zero" and ctrl.interface["still_gains"] == bm.STILL_FACTORS
     case = next(c for c in bm.suite_mod.make_suite("default", episodes=1, seed=10000, cases=["noise"]))
     case = dataclasses.replace(case, duration=6.0)
     res = bm.run_episode(case, 10000, ctrl, record=True)
@@ -135,5 +142,5 @@ def test_benchmark_schedule_controller_equals_an_independent_rollout():
         errs.append(info["formation_error"].copy())
     env.close()
     assert res["metrics"]["success"] == 1
-    np.testing.assert_array_equal(res["traj"]["formation_error"][1:], np.array(errs))  # [0]: at the reset
+    np.testing.assert_allclose(res["traj"]["formation_error"][1:], np.array(errs), rtol=0, atol=1e-6)  # [0]: reset
     assert np.ptp(np.array(errs)[:, 0]) > 0.0

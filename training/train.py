@@ -42,6 +42,7 @@ DEFAULTS = {
     "residual_mode": "force",  # "force" (a force correction) or "gains" (gain scheduling of the law), residual only
     "gain_range": None,  # (low, high) factors of omega, K1, K2 in the "gains" mode (None: the env's default)
     "gain_filter": 0.0,  # [s] filter time constant of the gain factors in the "gains" mode
+    "still_gains": None,  # factors on omega, K1, K2 where a vessel's offset is still (the env's rule), "gains" mode
     "distribution": None,  # "suite": train on training/distribution.py's mixture of the suite's kinds of case
     "kind_weights": None,  # with --distribution suite: {kind: whole-number weight >= 0} (default: every kind once)
     "dt": 0.1,
@@ -135,6 +136,9 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
     a("--gain-range", type=json.loads, default=S, metavar="JSON",
       help="gain-scheduling factors, [[lo, hi] of omega, [lo, hi] of K1, [lo, hi] of K2] (default: the env's)")
     a("--gain-filter", type=float, default=S, help="time constant [s] of the gain-factor filter (default 0: none)")
+    a("--still-gains", type=json.loads, default=S, metavar="JSON",
+      help="the env's rule-based schedule, [omega, K1, K2] factors where a vessel's formation offset is still "
+           "(a zero action is then that rule; default: none)")
     a("--distribution", choices=["suite"], default=S,
       help="train on a mixture of the benchmark suite's kinds of case (training/distribution.py) instead of "
            "one scenario; the saved env stays --scenario")
@@ -216,6 +220,8 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
             kw["gain_filter"] = float(cfg["gain_filter"])
         if cfg["gain_range"] is not None:
             kw["gain_range"] = [list(r) for r in cfg["gain_range"]]
+        if cfg["still_gains"] is not None:
+            kw["still_gains"] = [float(x) for x in cfg["still_gains"]]
     if cfg["control_params"]:
         kw["control_params"] = dict(cfg["control_params"])
     if training and cfg["train_duration"] is not None:

@@ -3,15 +3,13 @@
 `asv_envs.control.ObserverBackstepping` and `asv_envs.control.ControlParams` are
 the public names; the kernels live in `asv_envs.control.law`. The underactuated
 variant's reference controller (sway unactuated) is `LOSFormation` with gains
-`LOSParams`; its kernels live in `asv_envs.control.los`. `StillFormationSchedule` is a rule-based
-policy for the gain-scheduling env (gain factors where a vessel's formation offset is still).
+`LOSParams`; its kernels live in `asv_envs.control.los`.
 """
 
 from .law import STATE_LEN, control_law, control_update, formation_errors, path_update
 from .los import LOSFormation, LOSParams
 from .params import ControlParams
 from .policy import ObserverBackstepping
-from .schedule import StillFormationSchedule
 
 __all__ = [
            "STATE_LEN",
@@ -19,7 +17,6 @@ __all__ = [
            "LOSFormation",
            "LOSParams",
            "ObserverBackstepping",
-           "StillFormationSchedule",
            "control_law",
            "control_update",
            "formation_errors",

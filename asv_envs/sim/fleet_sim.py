@@ -136,6 +136,17 @@ def gain_factors(action, gain_range) -> np.ndarray:
     return np.where(action >= 0.0, hi ** action, lo ** (-action))
 
 
+def check_still_gains(value) -> np.ndarray:
+    """The (3,) array of validated `still_gains` factors on omega, K1, K2 (finite, > 0)."""
+    try:
+        f = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"still_gains must be three factors on omega, K1, K2, got {value!r}") from None
+    if f.shape != (3,) or not (np.isfinite(f).all() and (f > 0).all()):
+        raise ValueError(f"still_gains must be three finite factors > 0 on omega, K1, K2, got {value!r}")
+    return f
+
+
 def gain_action(factors, gain_range) -> np.ndarray:
     """The normalised action whose `gain_factors` are `factors` on (omega, K1, K2), (..., 3) -> (..., 3).
 
@@ -184,6 +195,10 @@ class SimSettings:
             "gains" mode (0: the factors follow the action at once). Smooth schedules keep the
             observer's time-varying bandwidth from exciting it (fast switching of omega made the
             unlimited-actuator case diverge in training).
+        still_gains: None, or factors on (omega, K1, K2) the "gains" mode multiplies into the action's
+            (before the filter) for each vessel whose formation-offset rate in the observation the
+            action was chosen on is exactly 0 (its offset is still: in peng2020 after 210 s, and
+            always for a zero offset). A zero action is then this rule-based schedule.
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         actuators: "force" (the force box), "underactuated" (the force box, sway force 0),
@@ -208,6 +223,7 @@ class SimSettings:
     residual_mode: str = "force"
     gain_range: object = None
     gain_filter: float = 0.0
+    still_gains: object = None
     control_params: object = None
     reference: str = "backstepping"
     los_params: object = None
@@ -275,6 +291,9 @@ class FleetSim:
             raise ValueError('residual_mode="gains" schedules the reference law\'s gains: it needs residual=True')
         self.gain_range = check_gain_range(gain_range)
         self.gain_filter = va.real("gain_filter", gain_filter, nonneg=True)
+        self.still_gains = None if ss.still_gains is None else check_still_gains(ss.still_gains)
+        if self.still_gains is not None and self.residual_mode != "gains":
+            raise ValueError("still_gains applies only to residual_mode='gains'")
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 and not forked_after_openmp() if parallel is None else bool(parallel)
@@ -288,6 +307,8 @@ class FleetSim:
         self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
         self._lay = kernel_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
         self._gain_cols = self.obs_layout["gains"][0] if g else -1
+        start, _, names = self.obs_layout["self"]
+        self._rate_cols = np.array([start + names.index("offset_rate_x"), start + names.index("offset_rate_y")])
         act_mode, act_params, self.act_dim = actuator_setup(actuators, action_level)
         if act_mode == ACT_DIRECT and self.residual and not np.all(self.residual_scale == self.residual_scale[0]):
             raise ValueError("residual_scale must be one number (or three equal ones) with action_level='actuator': "
@@ -551,6 +572,9 @@ class FleetSim:
             self.net.uniforms[:] = rng.random(self.net.uniforms.shape)
         if self.residual_mode == "gains":  # the action schedules the law's gains; no force correction
             target = gain_factors(a[active], self.gain_range)
+            if self.still_gains is not None:  # the rule, on the observation the action was chosen on
+                still = (self.obs[active][..., self._rate_cols] == 0.0).all(axis=-1)
+                target = np.where(still[..., None], target * self.still_gains, target)
             if self.gain_filter > 0.0:  # first order in log(factor): exact steady state, factor 1 stays 1
                 k = -math.expm1(-self.dt / self.gain_filter)
                 g = np.log(st.gain_scale[active])
