@@ -5,7 +5,8 @@
 The benchmark's `noise` case (peng2020-saturated, pose noise 1 cm / 0.005 rad at 200 Hz), held-out episode
 seed 10000, run by the benchmark's own harness (`baselines/benchmark.py: run_episode`) for the tuned law,
 the filter-controller `reference-filtered` (ControlParams(observer_pose=True)) and the specialists
-`baselines/models/gains_noise_filtered.zip` and `gains_noise_static.zip`. Fleet formation error RMS over vessels at each agent step,
+`baselines/models/gains_noise_filtered.zip` and `gains_noise_static.zip`, the rule-based schedule `reference-filtered-still` and
+the specialist on it, `gains_noise_still.zip`. Fleet formation error RMS over vessels at each agent step,
 log scale; the static-line phase (t > 210 s) shaded, with the issue's 0.01 m goal.
 """
 
@@ -27,7 +28,8 @@ from asv_envs.config import STATIC_PHASE  # noqa: E402
 
 OUT = ROOT / "docs" / "img" / "static_line.png"
 SEED = 10000
-CONTROLLERS = ("reference-tuned", "reference-filtered", "gains_noise_filtered", "gains_noise_static")
+CONTROLLERS = ("reference-tuned", "reference-filtered", "gains_noise_filtered", "gains_noise_static", "reference-filtered-still",
+               "gains_noise_still")
 
 
 def main():
