@@ -72,8 +72,9 @@ KWARG_DOCS = {
     "gain_filter": ("0", 'residual_mode="gains": time constant [s] of a first-order filter on the log factors '
                     "(0: the factors follow the action at once)"),
     "still_gains": ("None", 'residual_mode="gains": factors on omega, K1, K2 the law takes on top of the action\'s '
-                    "where a vessel's observed formation-offset rate is 0 (its offset is still): a rule-based schedule, "
-                    "which a zero action then is; None: none"),
+                    "where a vessel's observed formation-offset rate is 0 (its offset is still: in peng2020 every vessel "
+                    "after 210 s and the centre vessel throughout; in a formation of constant size every vessel from t = 0): "
+                    "a rule-based schedule, which a zero action then is; gain_range bounds only the action's part; None: none"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
     "reference": ('"backstepping"', 'internal reference law of the residual env: "backstepping" (the paper\'s, eq. 29) or '
                   '"los" (the underactuated LOS law of `asv_envs.control.los`, sway force 0; needs residual=True, '

@@ -6,11 +6,12 @@
 Reads the run's summary.csv. Per case the *better law* is whichever of reference-paper and
 reference-tuned has the lower mean formation RMS (t > 20 s). The goals (the training issue's):
 the controller's mean over cases at least 10 % below the better laws' mean, no case more than
-5 % worse, and no case with fewer successful episodes. Cases the controller did not run are
+5 % worse, and no case with fewer successful episodes than any of the laws compared (the most
+successes among them, which need not be the better law's). Cases the controller did not run are
 listed and left out of the means. `--comm-goal` checks the issue's other goal instead: in the
 communication and fault cases (COMM_CASES), every case at least 25 % below the *best analytic law*
-(the paper's and the tuned law, each also with link prediction: `reference-predictive`,
-`reference-tuned-predictive`), with no fewer successes.
+(`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction, the filter-controller
+and its rule-based schedule), with no fewer successes than any of them.
 """
 
 from __future__ import annotations
@@ -39,8 +40,10 @@ def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
             out.append({"case": c, "ran": False})
             continue
         law = min(found, key=lambda r: float(r["formation_rms_mean"]))
+        most = max(found, key=lambda r: int(r["successes"]))  # the first of the laws with the most successes
         lr, cr = float(law["formation_rms_mean"]), float(me["formation_rms_mean"])
         out.append({"case": c, "ran": True, "law": law["controller"], "law_rms": lr, "law_ok": int(law["successes"]),
+                    "most_ok": int(most["successes"]), "most_ok_law": most["controller"],
                     "rms": cr, "ok": int(me["successes"]), "episodes": int(me["episodes"]),
                     "change": (cr - lr) / lr if lr > 0 else math.nan})
         if math.isfinite(cr) and math.isfinite(lr):
@@ -52,7 +55,7 @@ def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
     return {"rows": out, "mean": mean_me, "mean_law": mean_law,
             "mean_change": (mean_me - mean_law) / mean_law if mean_law else math.nan,
             "worst_change": max((r["change"] for r in ran if math.isfinite(r["change"])), default=math.nan),
-            "fewer_successes": [r["case"] for r in ran if r["ok"] < r["law_ok"]],
+            "fewer_successes": [r["case"] for r in ran if r["ok"] < r["most_ok"]],
             "unfinished": [r["case"] for r in ran if not math.isfinite(r["rms"])]}
 
 
@@ -63,7 +66,8 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
         if not r["ran"]:
             lines.append(f"| {r['case']} | - | - | not run | - |")
             continue
-        lines.append(f"| {r['case']} | {r['law']} | {r['law_rms']:.3f}, {r['law_ok']}/{r['episodes']} | "
+        most = (f" ({r['most_ok_law']}: {r['most_ok']}/{r['episodes']})" if r["most_ok"] > r["law_ok"] else "")
+        lines.append(f"| {r['case']} | {r['law']} | {r['law_rms']:.3f}, {r['law_ok']}/{r['episodes']}{most} | "
                      f"{r['rms']:.3f}, {r['ok']}/{r['episodes']} | {100 * r['change']:+.1f} % |")
     goals = [("mean over cases at least 10 % lower", res["mean_change"] <= -0.10),
              ("no case more than 5 % worse", res["worst_change"] <= 0.05),

@@ -60,7 +60,8 @@ def run(case, seed, t_switch, factors):
 def main():
     case = suite_mod.make_suite("default", episodes=len(SEEDS), seed=SEEDS[0], cases=["noise"], allow_training_seeds=True)[0]
     case = dataclasses.replace(case, seeds=SEEDS)
-    print("| from t [s] | factors on omega, K1, K2 | RMS 20-210 s [m] | RMS t > 210 s [m] |\n|---|---|---|---|")
+    print("| from t [s] (no gain filter unless said) | factors on omega, K1, K2 | RMS 20-210 s [m] | RMS t > 210 s [m] |\n"
+          "|---|---|---|---|")
     for t_switch, factors in SCHEDULES:
         mid, static = np.mean([run(case, s, t_switch, factors) for s in SEEDS], axis=0)
         when = "never" if t_switch is None else f"{t_switch:g}"
@@ -68,7 +69,8 @@ def main():
     still = next(c for c in bm.builtin_controllers() if c.name == "reference-filtered-still")
     ms = [bm.run_episode(case, s, still)["metrics"] for s in SEEDS]
     mid, static = (float(np.mean([m[k] for m in ms])) for k in ("formation_rms_mid", "formation_rms_static"))
-    print(f"| where the own offset is still | {', '.join(f'{x:g}' for x in still.interface['still_gains'])} | {mid:.4f} | {static:.4f} |")
+    print(f"| where the own offset is still (1 s gain filter; benchmark harness) | "
+          f"{', '.join(f'{x:g}' for x in still.interface['still_gains'])} | {mid:.4f} | {static:.4f} |")
     return 0
 
 

@@ -106,7 +106,10 @@ def test_goals_compare_per_case_better_law():
     assert [r["law"] for r in res["rows"]] == ["reference-tuned", "reference-paper"]  # the better law per case
     assert res["mean"] == pytest.approx(0.95) and res["mean_law"] == pytest.approx(1.0)
     assert res["mean_change"] == pytest.approx(-0.05) and res["worst_change"] == pytest.approx(0.1)
-    assert res["fewer_successes"] == ["b"]
+    # a: fewer than the paper's law (20), though the better law (tuned, lower RMS) has 18; b: fewer than both
+    assert res["fewer_successes"] == ["a", "b"]
+    assert (res["rows"][0]["most_ok"], res["rows"][0]["most_ok_law"]) == (20, "reference-paper")
+    assert "1.000, 18/20 (reference-paper: 20/20)" in goals.markdown(res, "x")
 
 
 def test_goals_comm_goal_takes_the_best_analytic_law_and_only_its_cases():

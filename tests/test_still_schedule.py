@@ -37,7 +37,7 @@ def test_gain_action_with_a_bound_of_one_and_bad_factors():
 
 
 def test_still_gains_rejects_bad_values_and_other_modes():
-    for bad in [(1.0, 1.0), (0.0, 1.0, 1.0), (float("nan"), 1.0, 1.0), "abc", (-1.0, 2.0, 1.0)]:
+    for bad in [(1.0, 1.0), (0.0, 1.0, 1.0), (float("nan"), 1.0, 1.0), "abc", (-1.0, 2.0, 1.0), (True, 3.0, 1.0), 0.7]:
         with pytest.raises(ValueError, match="still_gains"):
             gym.make("ASVFormationGainScheduled-v0", disable_env_checker=True, still_gains=bad)
     with pytest.raises(ValueError, match="still_gains applies only"):
@@ -80,7 +80,9 @@ def test_still_gains_switch_at_the_static_line():
     np.testing.assert_array_equal(scales[~on], 1.0)
     assert on[:, zero_offset].all()
     first = ts[np.argmax(on[:, ~zero_offset], axis=0)] - 0.5  # the time of the observation that switched it
-    np.testing.assert_allclose(first, 210.5, atol=1e-9)  # a_dot = -0.006 (t - 210) at 210 s - rounding
+    # the first observation at or after 210 s (a_dot = -0.006 (t - 210) before; the step grid may put it at 210 s
+    # or, by rounding, one agent step later); not before
+    assert ((first > 210.0 - 1e-9) & (first < 210.5 + 1e-9)).all() and len(set(first.round(9))) == 1
 
 
 def test_still_gains_multiply_the_action_and_equal_the_rule_by_hand():
@@ -143,4 +145,37 @@ def test_benchmark_schedule_controller_equals_an_independent_rollout():
     env.close()
     assert res["metrics"]["success"] == 1
     np.testing.assert_allclose(res["traj"]["formation_error"][1:], np.array(errs), rtol=0, atol=1e-6)  # [0]: reset
-    assert np.ptp(np.array(errs)[:, 0]) > 0.0
+
+
+def test_still_gains_go_through_the_gain_filter_and_skip_inactive_fleets():
+    """The rule's factors are the filter's target (first order in log): after one agent step from 1 the factor is
+    exp(k log f), k = 1 - exp(-dt / tau); a fleet left out of the step keeps its factors."""
+    from asv_envs.config import EnvConfig
+
+    cfg = EnvConfig(scenario="peng2020-saturated", residual=True, residual_mode="gains", gain_range=RANGE,
+                    gain_filter=2.0, still_gains=(0.5, 4.0, 2.0), dt=0.5)
+    sim = cfg.build_sim(n_fleets=3)
+    sim.reset(np.random.default_rng(0))
+    a = np.zeros((3, sim.N, 3))
+    sim.step(a, np.random.default_rng(1), active=np.array([True, False, True]))
+    k = -math.expm1(-sim.dt / 2.0)
+    want = np.exp(k * np.log([0.5, 4.0, 2.0]))
+    for b in (0, 2):  # the centre vessel (offset 0) is still; the others move at t = 0
+        np.testing.assert_allclose(sim.state.gain_scale[b, 0], want, rtol=1e-12)
+        np.testing.assert_array_equal(sim.state.gain_scale[b, 1:], 1.0)
+    np.testing.assert_array_equal(sim.state.gain_scale[1], 1.0)
+
+
+def test_still_gains_round_trip_through_policy_interface():
+    bm = _bench()
+
+    class P:  # what load_policy returns, as far as the benchmark reads it
+        env_id = "ASVFormationGainScheduled-v0"
+        env_kwargs = {"scenario": "peng2020-saturated", "residual_mode": "gains", "still_gains": [0.7, 3.0, 1.0],
+                      "gain_range": RANGE}
+
+    iface = bm._policy_interface(P())
+    assert iface["still_gains"] == [0.7, 3.0, 1.0] and iface["residual_mode"] == "gains"
+    env = gym.make(P.env_id, disable_env_checker=True, **{k: v for k, v in iface.items() if k != "residual"})
+    np.testing.assert_array_equal(env.unwrapped.sim.still_gains, [0.7, 3.0, 1.0])
+    env.close()

@@ -221,7 +221,9 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
         if cfg["gain_range"] is not None:
             kw["gain_range"] = [list(r) for r in cfg["gain_range"]]
         if cfg["still_gains"] is not None:
-            kw["still_gains"] = [float(x) for x in cfg["still_gains"]]
+            from asv_envs.sim.fleet_sim import check_still_gains
+
+            kw["still_gains"] = [float(x) for x in check_still_gains(cfg["still_gains"])]  # ValueError naming it
     if cfg["control_params"]:
         kw["control_params"] = dict(cfg["control_params"])
     if training and cfg["train_duration"] is not None:

@@ -137,12 +137,18 @@ def gain_factors(action, gain_range) -> np.ndarray:
 
 
 def check_still_gains(value) -> np.ndarray:
-    """The (3,) array of validated `still_gains` factors on omega, K1, K2 (finite, > 0)."""
+    """The (3,) array of validated `still_gains` factors on omega, K1, K2 (real, finite, > 0; no bools).
+
+    The factors multiply the action's, so the product may leave `gain_range`, which bounds the
+    action's part only."""
+    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
+    if items is None or len(items) != 3 or any(isinstance(x, (bool, np.bool_)) for x in items):
+        raise ValueError(f"still_gains must be three factors on omega, K1, K2, got {value!r}")
     try:
-        f = np.asarray(value, dtype=np.float64)
+        f = np.asarray(items, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"still_gains must be three factors on omega, K1, K2, got {value!r}") from None
-    if f.shape != (3,) or not (np.isfinite(f).all() and (f > 0).all()):
+        raise ValueError(f"still_gains must be three real factors on omega, K1, K2, got {value!r}") from None
+    if not (np.isfinite(f).all() and (f > 0).all()):
         raise ValueError(f"still_gains must be three finite factors > 0 on omega, K1, K2, got {value!r}")
     return f
 
@@ -198,7 +204,9 @@ class SimSettings:
         still_gains: None, or factors on (omega, K1, K2) the "gains" mode multiplies into the action's
             (before the filter) for each vessel whose formation-offset rate in the observation the
             action was chosen on is exactly 0 (its offset is still: in peng2020 after 210 s, and
-            always for a zero offset). A zero action is then this rule-based schedule.
+            throughout for the centre vessel, whose offset is 0; in a formation of constant size,
+            every vessel from t = 0). A zero action is then this rule-based schedule. `gain_range`
+            bounds the action's factors only, not the product.
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         actuators: "force" (the force box), "underactuated" (the force box, sway force 0),
@@ -526,7 +534,7 @@ class FleetSim:
             return
         c, st = self._gain_cols, self.state
         self.obs[:, :, c:c + 3] = np.clip(st.tau / self.task.action_scale[:, None, :], -OBS_CLIP, OBS_CLIP)
-        self.obs[:, :, c + 3:c + 6] = np.log(st.gain_scale) / GAIN_LOG_SCALE
+        self.obs[:, :, c + 3:c + 6] = np.clip(np.log(st.gain_scale) / GAIN_LOG_SCALE, -OBS_CLIP, OBS_CLIP)
         if self.net is not None:  # a lost vessel's observation stays all zeros
             self.obs[self.net.faults.lost, c:c + 6] = 0.0
 
@@ -573,7 +581,9 @@ class FleetSim:
         if self.residual_mode == "gains":  # the action schedules the law's gains; no force correction
             target = gain_factors(a[active], self.gain_range)
             if self.still_gains is not None:  # the rule, on the observation the action was chosen on
-                still = (self.obs[active][..., self._rate_cols] == 0.0).all(axis=-1)
+                still = (self.obs[:, :, self._rate_cols][active] == 0.0).all(axis=-1)
+                if self.net is not None:  # a lost vessel's observation is all zeros: not a still offset
+                    still &= ~self.net.faults.lost[active]
                 target = np.where(still[..., None], target * self.still_gains, target)
             if self.gain_filter > 0.0:  # first order in log(factor): exact steady state, factor 1 stays 1
                 k = -math.expm1(-self.dt / self.gain_filter)
