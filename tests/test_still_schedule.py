@@ -179,3 +179,20 @@ def test_still_gains_round_trip_through_policy_interface():
     env = gym.make(P.env_id, disable_env_checker=True, **{k: v for k, v in iface.items() if k != "residual"})
     np.testing.assert_array_equal(env.unwrapped.sim.still_gains, [0.7, 3.0, 1.0])
     env.close()
+
+
+@pytest.mark.parametrize("col", [0, 1])
+def test_still_gains_need_both_rate_entries_zero(col):
+    """Either entry of the offset rate nonzero (x or y) keeps the vessel off the rule: an `any` in place of
+    `all`, or one entry read, fails here."""
+    from asv_envs.config import EnvConfig
+
+    sim = EnvConfig(scenario="peng2020-saturated", residual=True, residual_mode="gains", gain_range=RANGE,
+                    still_gains=(0.5, 4.0, 2.0), dt=0.5).build_sim(n_fleets=1)
+    sim.reset(np.random.default_rng(0))
+    start, _, names = sim.obs_layout["self"]
+    cols = [start + names.index("offset_rate_x"), start + names.index("offset_rate_y")]
+    assert (sim.obs[0, 0, cols] == 0.0).all()  # the centre vessel: still
+    sim.obs[0, 0, cols[col]] = 0.25  # as if its offset moved along one axis
+    sim.step(np.zeros((1, sim.N, 3)), np.random.default_rng(1))
+    np.testing.assert_array_equal(sim.state.gain_scale[0], 1.0)
