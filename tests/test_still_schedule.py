@@ -196,3 +196,21 @@ def test_still_gains_need_both_rate_entries_zero(col):
     sim.obs[0, 0, cols[col]] = 0.25  # as if its offset moved along one axis
     sim.step(np.zeros((1, sim.N, 3)), np.random.default_rng(1))
     np.testing.assert_array_equal(sim.state.gain_scale[0], 1.0)
+
+
+def test_train_script_passes_still_gains_to_the_env_config_which_refuses_them_outside_gains():
+    import pathlib
+    import sys
+
+    from asv_envs.config import EnvConfig
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
+    import train as train_script
+
+    cfg = {**train_script.DEFAULTS, "residual": True, "residual_mode": "gains", "still_gains": [0.7, 3.0, 1.0]}
+    kw = train_script.env_kwargs_for(cfg, training=False)
+    assert kw["still_gains"] == [0.7, 3.0, 1.0]
+    assert EnvConfig(residual=True, **kw).still_gains == (0.7, 3.0, 1.0)  # (the env id sets residual)
+    for bad in ({"residual": False}, {"residual": True, "residual_mode": "force"}):  # not silently dropped
+        with pytest.raises(ValueError, match="still_gains applies only"):
+            EnvConfig(residual=bad["residual"], **train_script.env_kwargs_for({**cfg, **bad}, training=False))

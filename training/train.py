@@ -220,10 +220,8 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
             kw["gain_filter"] = float(cfg["gain_filter"])
         if cfg["gain_range"] is not None:
             kw["gain_range"] = [list(r) for r in cfg["gain_range"]]
-        if cfg["still_gains"] is not None:
-            from asv_envs.sim.fleet_sim import check_still_gains
-
-            kw["still_gains"] = [float(x) for x in check_still_gains(cfg["still_gains"])]  # ValueError naming it
+    if cfg["still_gains"] is not None:  # as given (JSON); the env config validates it, and refuses it outside "gains"
+        kw["still_gains"] = cfg["still_gains"]
     if cfg["control_params"]:
         kw["control_params"] = dict(cfg["control_params"])
     if training and cfg["train_duration"] is not None:
