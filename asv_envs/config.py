@@ -231,6 +231,8 @@ class EnvConfig:
             raise ValueError("gain_filter applies only to residual_mode='gains'")
         if self.gain_range is not None:
             s("gain_range", tuple(tuple(float(x) for x in row) for row in check_gain_range(self.gain_range)))
+            if self.residual_mode != "gains":
+                raise ValueError("gain_range applies only to residual_mode='gains'")
         if self.still_gains is not None:
             s("still_gains", tuple(float(x) for x in check_still_gains(self.still_gains)))
             if self.residual_mode != "gains":

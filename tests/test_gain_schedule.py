@@ -88,6 +88,8 @@ def test_factors_are_per_vessel():
     (dict(residual=True, residual_mode="gains", gain_range=((0.5, 2.0), (0.5, 2.0))), "gain_range"),
     (dict(residual=True, residual_mode="gains", gain_range=((1.5, 2.0), (0.5, 2.0), (0.5, 2.0))), "low <= 1"),
     (dict(residual=True, residual_mode="gains", gain_range=((0.0, 2.0), (0.5, 2.0), (0.5, 2.0))), "0 < low"),
+    (dict(residual=True, gain_range=((0.5, 2.0), (0.5, 2.0), (0.5, 2.0))), "gain_range applies only"),
+    (dict(residual=True, gain_filter=1.0), "gain_filter applies only"),
 ])
 def test_bad_settings_are_named(kw, msg):
     with pytest.raises(ValueError, match=msg):

@@ -211,6 +211,31 @@ def test_train_script_passes_still_gains_to_the_env_config_which_refuses_them_ou
     kw = train_script.env_kwargs_for(cfg, training=False)
     assert kw["still_gains"] == [0.7, 3.0, 1.0]
     assert EnvConfig(residual=True, **kw).still_gains == (0.7, 3.0, 1.0)  # (the env id sets residual)
-    for bad in ({"residual": False}, {"residual": True, "residual_mode": "force"}):  # not silently dropped
-        with pytest.raises(ValueError, match="still_gains applies only"):
+    for bad, msg in (({"residual": False}, "needs residual=True"),  # not silently dropped
+                     ({"residual": False, "residual_mode": "force"}, "still_gains applies only"),
+                     ({"residual": True, "residual_mode": "force"}, "still_gains applies only")):
+        with pytest.raises(ValueError, match=msg):
             EnvConfig(residual=bad["residual"], **train_script.env_kwargs_for({**cfg, **bad}, training=False))
+
+
+@pytest.mark.parametrize("flag, value, msg", [
+    ("gain_range", [[0.5, 2], [0.5, 2], [0.5, 2]], "gain_range applies only"),
+    ("gain_filter", 1.0, "gain_filter applies only"),
+    ("residual_mode", "gains", "needs residual=True"),
+])
+def test_train_script_never_drops_a_gains_flag_without_residual(flag, value, msg):
+    import pathlib
+    import sys
+
+    from asv_envs.config import EnvConfig
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
+    import train as train_script
+
+    gains = {"residual": True, "residual_mode": "gains"}
+    kw = train_script.env_kwargs_for({**train_script.DEFAULTS, **gains, flag: value}, training=False)
+    assert kw[flag] == value  # with --residual and the gains mode: passed on as given
+    EnvConfig(residual=True, **kw)
+    cfg = {**train_script.DEFAULTS, flag: value}  # no --residual: the config names the flag instead of ignoring it
+    with pytest.raises(ValueError, match=msg):
+        EnvConfig(residual=cfg["residual"], **train_script.env_kwargs_for(cfg, training=False))

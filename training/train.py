@@ -214,14 +214,13 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
         kw["sensor_noise"] = list(cfg["sensor_noise"])
     if cfg["residual"]:
         kw["residual_scale"] = cfg["residual_scale"]
-        if cfg["residual_mode"] != "force":
-            kw["residual_mode"] = cfg["residual_mode"]
-        if cfg["gain_filter"]:
-            kw["gain_filter"] = float(cfg["gain_filter"])
-        if cfg["gain_range"] is not None:
-            kw["gain_range"] = [list(r) for r in cfg["gain_range"]]
-    if cfg["still_gains"] is not None:  # as given (JSON); the env config validates it, and refuses it outside "gains"
-        kw["still_gains"] = cfg["still_gains"]
+    # the gains-mode keywords as given (JSON), with or without --residual: the env config validates them and
+    # refuses them outside residual_mode="gains", so a flag is never silently dropped
+    if cfg["residual_mode"] != "force":
+        kw["residual_mode"] = cfg["residual_mode"]
+    for key in ("gain_filter", "gain_range", "still_gains"):
+        if cfg[key] is not None and cfg[key] != 0:
+            kw[key] = cfg[key]
     if cfg["control_params"]:
         kw["control_params"] = dict(cfg["control_params"])
     if training and cfg["train_duration"] is not None:
