@@ -93,6 +93,9 @@ UNDERACTUATED_CASES = ("underactuated",)
 # (no comm model and no link fault) it is the law itself
 PREDICTION_HORIZON = 1.0  # [s], fixed before its first run: about twice the comm-burst case's mean outage (0.45 s)
 LINK_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
+# the law with dead reckoning (ControlParams.dead_reckoning): run on the cases with a sensor dropout; where every
+# vessel has its fix it is the law itself
+DROPOUT_CASES = ("gnss-outage",)
 # Policies the training issue promises; a missing one is reported, not an error.
 EXPECTED_POLICIES = {
     "residual PPO, peng2020-saturated + noise": ("residual", "saturated", "noise"),
@@ -154,6 +157,13 @@ def builtin_controllers() -> list:
                    {"residual": True, "control_params": dataclasses.replace(tuned_params(),
                                                                             link_prediction=PREDICTION_HORIZON)},
                    cases=LINK_CASES, description="the tuned law with the same link prediction"),
+        Controller("reference-dead-reckoning", "zero",
+                   {"residual": True, "control_params": ControlParams(dead_reckoning=True)}, cases=DROPOUT_CASES,
+                   description="Peng et al. 2020 law, paper's gains; a vessel without a pose fix dead-reckons on its "
+                               "observer (no innovation) and the law reads and sends that estimate"),
+        Controller("reference-tuned-dead-reckoning", "zero",
+                   {"residual": True, "control_params": dataclasses.replace(tuned_params(), dead_reckoning=True)},
+                   cases=DROPOUT_CASES, description="the tuned law with the same dead reckoning"),
         Controller("reference-filtered", "zero", {"residual": True, "control_params": filtered_params()},
                    description=f"the filter-controller: the law on its observer's pose estimates, gains from "
                                f"tune_gains.py --observer-pose --objective static ({_gains_text(filtered_params())})"),

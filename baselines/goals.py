@@ -10,8 +10,8 @@ the controller's mean over cases at least 10 % below the better laws' mean, no c
 successes among them, which need not be the better law's). Cases the controller did not run are
 listed and left out of the means. `--comm-goal` checks the issue's other goal instead: in the
 communication and fault cases (COMM_CASES), every case at least 25 % below the *best analytic law*
-(`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction, the filter-controller
-and its rule-based schedule), with no fewer successes than any of them.
+(`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction and with dead reckoning,
+the filter-controller and its rule-based schedule), with no fewer successes than any of them.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ import sys
 
 LAWS = ("reference-paper", "reference-tuned")
 ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive",
-                 "reference-filtered", "reference-filtered-still")
+                 "reference-dead-reckoning", "reference-tuned-dead-reckoning", "reference-filtered",
+                 "reference-filtered-still")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 

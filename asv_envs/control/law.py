@@ -53,6 +53,7 @@ G_TD_K1, G_TD_K2 = 10, 11  # TD gains k1, k2
 G_RHO1, G_RHO2 = 12, 13  # TD exponents rho1, rho2 = 2 rho1 / (1 + rho1)
 G_PREDICT = 14  # link prediction horizon [s] (0: received values used as they are)
 G_OBS_POSE = 15  # 1: the law reads the observer's pose estimates eta_hat in place of the measured poses
+G_DEAD_RECKON = 16  # 1: a vessel without a pose fix (sensor dropout) dead-reckons on its observer (`dead_reckoned`)
 VARTHETA_BOUND = 5.0  # |vartheta| <= 5 u_s: theta_dot stays within [-4 u_s, 6 u_s]
 
 
@@ -108,6 +109,21 @@ def law_poses(eta_m, cs, gains, buf):
     for i in range(eta_m.shape[0]):
         for d in range(3):
             buf[i, d] = cs[i, ETA_HAT + d]
+    return buf
+
+
+@njit(cache=True)
+def dead_reckoned(eta_m, cs, dropout, buf):
+    """The poses fleet b's observer and law take as measured with `ControlParams.dead_reckoning` (N, 3):
+    eta_m, with each vessel in sensor dropout (dropout (N,) bool: no fix) at its observer estimate eta_hat
+    (the ETA_HAT columns of cs), written into buf, which is returned. The observer's innovation
+    eta_hat - pose is then 0 for that vessel, so it runs on its own prediction until the fix returns.
+    Without faults (dropout None) every fix is present: eta_m itself."""
+    if dropout is None:
+        return eta_m
+    for i in range(eta_m.shape[0]):
+        for d in range(3):
+            buf[i, d] = cs[i, ETA_HAT + d] if dropout[i] else eta_m[i, d]
     return buf
 
 

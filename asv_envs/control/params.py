@@ -1,4 +1,4 @@
-"""Gains of the reference law (`ControlParams`), defaults the paper's, its link prediction horizon and pose source."""
+"""Gains of the reference law (`ControlParams`), defaults the paper's, its link prediction horizon, pose source and dead reckoning."""
 
 from __future__ import annotations
 
@@ -29,6 +29,15 @@ class ControlParams:
     (there only the policy's own law reads the estimates; the pure env's path update and packets
     stay on the measurements, so links are refused).
     False (the default) is the paper's law.
+
+    `dead_reckoning` is not the paper's either: with True a vessel whose pose measurement is missing
+    (a GNSS outage, the `sensor_dropout` fault: its receiver reports no fix) runs its observer on its
+    own prediction, without the innovation (eta_hat from nu_hat, nu_hat from zeta_hat and the applied
+    force, zeta_hat held), and the law reads and sends that vessel's eta_hat in place of the held
+    measurement (`asv_envs.control.law.dead_reckoned`). Where every fix is present it changes
+    nothing. It needs the residual env with reference="backstepping" (the env knows each vessel's
+    fix status; `ObserverBackstepping`, on the observations' poses only, refuses it).
+    False (the default) is the paper's law.
     """
 
     K1: tuple = (0.2, 0.2, 0.2)
@@ -46,6 +55,8 @@ class ControlParams:
     link_prediction: float = 0.0
     # True: the law reads the observer's pose estimates eta_hat in place of the measured poses (see above)
     observer_pose: bool = False
+    # True: a vessel without a pose fix (sensor dropout) dead-reckons on its observer (see above)
+    dead_reckoning: bool = False
 
     def __post_init__(self):
         for name in ("K1", "K2"):
@@ -55,6 +66,7 @@ class ControlParams:
         object.__setattr__(self, "link_prediction", V.real("ControlParams.link_prediction", self.link_prediction,
                                                            nonneg=True))
         object.__setattr__(self, "observer_pose", V.flag("ControlParams.observer_pose", self.observer_pose))
+        object.__setattr__(self, "dead_reckoning", V.flag("ControlParams.dead_reckoning", self.dead_reckoning))
         object.__setattr__(self, "rho1", V.real("ControlParams.rho1", self.rho1, lo=0.0, hi=1.0, lo_open=True, hi_open=True))
 
     @property
@@ -64,6 +76,6 @@ class ControlParams:
     def vector(self) -> np.ndarray:
         return np.array(
             [*self.K1, self.Delta1, self.Delta2, *self.K2, self.omega, self.gamma, self.k1, self.k2, self.rho1, self.rho2,
-             self.link_prediction, float(self.observer_pose)],
+             self.link_prediction, float(self.observer_pose), float(self.dead_reckoning)],
             dtype=np.float64,
         )

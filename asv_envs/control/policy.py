@@ -55,6 +55,10 @@ class ObserverBackstepping:
         self._st = zero_state(1, sim.N)  # the policy's own view: measured poses, time, theta, its observer and TD
         self._zero = np.zeros((sim.N, 3))
         self._predicted = None  # its own link prediction of the held packets (params.link_prediction), not the env's
+        if self.params.dead_reckoning:
+            raise ValueError("ObserverBackstepping cannot use ControlParams(dead_reckoning=True): it reads the "
+                             "observations' poses and does not know a vessel's fix status; use the residual env with "
+                             "control_params=... instead")
         if self.params.observer_pose and sim.net is not None:
             raise ValueError("ObserverBackstepping with ControlParams(observer_pose=True) needs the paper's perfect "
                              "exchange: with links (comm or faults) the pure env's vessels send measured poses and its "

@@ -332,6 +332,10 @@ class FleetSim:
             raise ValueError("ControlParams(observer_pose=True) makes the paper's law read its observer's pose estimates: "
                              "it needs residual=True with reference='backstepping' (the pure env and reference='los' run "
                              "no such observer)")
+        if self.control_params.dead_reckoning and (not self.residual or self.los_on):
+            raise ValueError("ControlParams(dead_reckoning=True) makes the paper's law dead-reckon a vessel without a "
+                             "pose fix on its observer: it needs residual=True with reference='backstepping' (the pure "
+                             "env and reference='los' run no such observer)")
         self._cfg = StepConfig(self.n_inner, self.control_dt, self.residual, act_mode, act_params,
                                self.los_params.vector() if self.los_on else None)
         B, N, K = self.B, self.N, self.K

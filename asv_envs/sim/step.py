@@ -6,14 +6,15 @@ paper's loop:
 0. faults and links (only with a comm model or faults): the fault state at t, then
    every due packet sent and every arrived one delivered (`asv_envs.core.comm`);
 1. law: the reference law on the measured poses (or with `ControlParams.observer_pose` on its
-   observer's estimates, `law_poses`) (residual mode: the paper's law, or with
+   observer's estimates, `law_poses`; with `ControlParams.dead_reckoning` a vessel without a
+   fix at its estimate, `dead_reckoned`) (residual mode: the paper's law, or with
    reference="los" the underactuated LOS law of `asv_envs.control.los`), else only the
    formation errors q that the path update needs (`asv_envs.control.law`);
 2. actuate: action (and tau_ref) -> applied tau, scaling and clipping in one place
    (`asv_envs.core.actuation`; with `actuators="cybership2"` through the thrust
    allocation, shaft lag and rate limits to the produced force), then actuator faults
    -> the force the plant receives;
-3. observer and TD, driven by the applied tau (residual mode);
+3. observer and TD, driven by the applied tau and the measured (or dead-reckoned) poses (residual mode);
 4. path update law of the virtual leader, eq. (27);
 5. plant: RK4 with tau and w held (`asv_envs.core.plant`);
 6. measure: sample-and-hold pose measurement with noise;
@@ -31,8 +32,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import (G_OBS_POSE, G_PREDICT, error_terms, fleet_pairs, formation_errors, law_packets, law_poses, law_terms,
-                           observer_td_step, path_speed, predict_packets)
+from ..control.law import (G_DEAD_RECKON, G_OBS_POSE, G_PREDICT, dead_reckoned, error_terms, fleet_pairs, formation_errors,
+                           law_packets, law_poses, law_terms, observer_td_step, path_speed,
+                           predict_packets)
 from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
@@ -212,9 +214,13 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
     fp = fleet_pairs(b, pairs, adj)
     obs_pose = cfg.residual and law.gains[G_OBS_POSE] != 0.0  # the law reads eta_hat (`law_poses`)
     buf = np.empty_like(eta_m) if obs_pose else eta_m
+    # without a fix a vessel's observer and law take its eta_hat as measured (`dead_reckoned`)
+    reckon = cfg.residual and law.gains[G_DEAD_RECKON] != 0.0
+    rbuf = np.empty_like(eta_m) if reckon else eta_m
     for k in range(cfg.n_inner):
         t = st.t[b]
-        pose = law_poses(eta_m, ctrl, gains, buf) if obs_pose else eta_m  # what the law takes the poses to be
+        meas = dead_reckoned(eta_m, ctrl, dropout, rbuf) if reckon else eta_m  # (the flags the last measurement had)
+        pose = law_poses(meas, ctrl, gains, buf) if obs_pose else meas  # what the law takes the poses to be
         # 0. faults and links
         if net is not None:
             links_and_faults(b, k, t, st, task, net, law.gains[G_PREDICT], pose)
@@ -237,7 +243,7 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
         if cfg.residual and cfg.los_gains is not None:
             los_observer_stage(b, cfg.los_gains, st, law, cfg.dt)
         elif cfg.residual:
-            observer_td_step(eta_m, tau, nu_c, gs, gains, pnom, dt, ctrl)
+            observer_td_step(meas, tau, nu_c, gs, gains, pnom, dt, ctrl)
             st.ctrl_init[b] = True
         # 4. path update law, eq. (27)
         st.theta[b], st.vartheta[b] = path_speed(pose, q, a0, path, path_gains, u_s, st.theta[b], st.vartheta[b], dt)
