@@ -45,6 +45,7 @@ DEFAULTS = {
     "still_gains": None,  # factors on omega, K1, K2 where a vessel's offset is still (the env's rule), "gains" mode
     "distribution": None,  # "suite": train on training/distribution.py's mixture of the suite's kinds of case
     "kind_weights": None,  # with --distribution suite: {kind: whole-number weight >= 0} (default: every kind once)
+    "actuator_mix": None,  # {actuators: fleets}: that many of the n_fleets with that actuator layer (parameter sharing)
     "dt": 0.1,
     "control_dt": 0.005,
     "control_params": None,  # dict of ControlParams fields for the internal reference law (residual mode)
@@ -155,6 +156,9 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
       help="training episode length [s] (default: the scenario's); the saved env keeps the scenario's")
     a("--total-timesteps", type=int, default=S, help=f"vessel steps (default {d['total_timesteps']})")
     a("--n-fleets", type=int, default=S, help=f"fleets simulated in parallel (default {d['n_fleets']})")
+    a("--actuator-mix", type=json.loads, default=S, metavar="JSON",
+      help="train on several actuator layers at once, e.g. '{\"underactuated\": 4}': that many of the --n-fleets "
+           "fleets with that actuator layer (one simulator each), the rest with the env's (default: none)")
     a("--seed", type=int, default=S, help=f"seed (default {d['seed']}); fleet b uses seed + b")
     a("--out", type=pathlib.Path, default=S, help="policy file to write (.zip)")
     a("--learning-rate", type=float, default=S)
@@ -259,6 +263,43 @@ def prefix_obs(venv, dim: int):
     return PrefixObs(venv)
 
 
+def actuator_mix(cfg) -> list:
+    """[(actuators or None for the env's, fleets), ...] of `--actuator-mix`, the env's own first; SystemExit if bad."""
+    mix = cfg.get("actuator_mix")
+    if mix is None:
+        return [(None, cfg["n_fleets"])]
+    if cfg["centralised"]:
+        raise SystemExit("--actuator-mix needs parameter sharing (FleetVecEnv), not --centralised")
+    if not isinstance(mix, dict) or not mix:
+        raise SystemExit(f"--actuator-mix must be a JSON object {{actuators: fleets}}, got {mix!r}")
+    for name, k in mix.items():
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise SystemExit(f"--actuator-mix: the fleets of {name!r} must be a whole number >= 1, got {k!r}")
+    rest = cfg["n_fleets"] - sum(mix.values())
+    if rest < 1:
+        raise SystemExit(f"--actuator-mix takes {sum(mix.values())} of the {cfg['n_fleets']} fleets (--n-fleets): "
+                         "leave at least one to the env's actuators")
+    return [(None, rest), *mix.items()]
+
+
+def fleet_vec_env(cfg, kw, **extra):
+    """FleetVecEnv of cfg's fleets; with --actuator-mix one per actuator layer, stacked (`ConcatVecEnv`),
+    fleet b of the whole seeded seed + b as in one FleetVecEnv."""
+    from asv_envs.vec_env import FleetVecEnv
+
+    parts, offset = [], 0
+    for actuators, n in actuator_mix(cfg):
+        pkw = dict(kw) if actuators is None else {**kw, "actuators": actuators}
+        parts.append(FleetVecEnv(n_fleets=n, residual=cfg["residual"], seed=cfg["seed"] + offset, stagger=True,
+                                 **extra, **pkw))
+        offset += n
+    if len(parts) == 1:
+        return parts[0]
+    from mixed_vec_env import ConcatVecEnv
+
+    return ConcatVecEnv(parts)
+
+
 def make_training_env(cfg):
     """(VecEnv possibly wrapped in VecNormalize, the unwrapped env)."""
     if cfg.get("kind_weights") and (cfg["distribution"] != "suite" or cfg["centralised"]):
@@ -278,8 +319,6 @@ def make_training_env(cfg):
             kw["reward_weights"] = RewardWeights(**kw["reward_weights"])
         venv = make_vec_env(env_id_for(cfg), n_envs=cfg["n_fleets"], seed=cfg["seed"], env_kwargs=kw)
     else:
-        from asv_envs.vec_env import FleetVecEnv
-
         if cfg["distribution"] == "suite":  # every reset draws a case kind; links on for the comm and fault kinds
             from distribution import LINKS_COMM, N_VESSELS, SuiteDistribution, weighted_kinds
 
@@ -289,13 +328,12 @@ def make_training_env(cfg):
                 raise SystemExit(f"--distribution suite draws fleets of {N_VESSELS}; use a peng2020 --scenario")
             kw.update(comm=LINKS_COMM, scenario_overrides=None)
             kw = {k: v for k, v in kw.items() if v is not None}
-            venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True,
-                               scenario_fn=SuiteDistribution(weighted_kinds(cfg["kind_weights"])), **kw)
+            venv = fleet_vec_env(cfg, kw, scenario_fn=SuiteDistribution(weighted_kinds(cfg["kind_weights"])))
             base = venv
             venv = prefix_obs(venv, observation_size(base.sim.max_vessels, base.sim.max_obstacles, cfg["residual"],
                                                      gains=cfg["residual"] and cfg["residual_mode"] == "gains"))
         else:
-            venv = FleetVecEnv(n_fleets=cfg["n_fleets"], residual=cfg["residual"], seed=cfg["seed"], stagger=True, **kw)
+            venv = fleet_vec_env(cfg, kw)
             base = venv
     if cfg["centralised"]:
         base = venv
