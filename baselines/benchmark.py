@@ -237,9 +237,14 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
                                                 f"{meta.get('algo', '?')}, {meta.get('total_timesteps', '?')} steps; "
                                                 f"trained with `{meta.get('command', '?')}`)"))
             log(f"[policies] loaded {p.name}: env {pol.env_id}, interface {_jsonable(iface)}")
+    zero_defs = set()  # one zero-residual controller per interface: policies trained on the same gains share it
     for c in list(found):  # a residual policy on retuned gains: also run those gains alone, to separate the two
         cp = c.interface.get("control_params")
         if c.residual and cp is not None and cp not in (ControlParams(), tuned_params(), filtered_params()):  # not a builtin law again
+            key = (_definition(c.interface), c.cases)
+            if key in zero_defs:
+                continue
+            zero_defs.add(key)
             found.append(Controller(f"zero-residual:{c.name}", "zero", dict(c.interface), cases=c.cases,
                                     description=f"the reference law with the gains `{c.name}` was trained on "
                                                 f"({_gains_text(cp)}), zero residual"))

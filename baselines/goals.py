@@ -90,7 +90,12 @@ def main(argv=None):
     ap.add_argument("controller")
     ap.add_argument("--comm-goal", action="store_true",
                     help="the communication and fault cases against the best analytic law (predictive included)")
+    ap.add_argument("--all-laws", action="store_true",
+                    help="every case against the best of every analytic law (ANALYTIC_LAWS), not only the paper's "
+                         "and the tuned law")
     args = ap.parse_args(argv)
+    if args.comm_goal and args.all_laws:
+        raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
     with open(args.run / "summary.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     if not any(r["controller"] == args.controller for r in rows):
@@ -99,7 +104,7 @@ def main(argv=None):
     if args.comm_goal:
         res = compare(rows, args.controller, laws=ANALYTIC_LAWS, cases=COMM_CASES)
     else:
-        res = compare(rows, args.controller)
+        res = compare(rows, args.controller, laws=ANALYTIC_LAWS if args.all_laws else LAWS)
     print(markdown(res, args.controller, comm_goal=args.comm_goal))
     return 0
 

@@ -23,10 +23,30 @@ def tables() -> dict:
     from asv_envs.task.reward import reward_table
 
     return {"observation": observation_table(), "reward": reward_table(), "kwargs": kwargs_table(),
-            "benchmark": benchmark_table()}
+            "benchmark": benchmark_table(), "dead_reckoning": dead_reckoning_table()}
 
 
 RESULTS = ROOT / "baselines" / "results" / "results.md"
+SUMMARY = ROOT / "baselines" / "results" / "summary.csv"
+DEAD_RECKONING_ROWS = (("reference-paper", "paper's gains"), ("reference-dead-reckoning", "paper's gains, dead reckoning"),
+                       ("reference-tuned", "tuned gains"), ("reference-tuned-dead-reckoning", "tuned gains, dead reckoning"))
+
+
+def dead_reckoning_table() -> str:
+    """The GNSS outage with and without `ControlParams.dead_reckoning`, from the committed benchmark's summary.csv."""
+    import csv
+
+    with open(SUMMARY, newline="") as f:
+        got = {r["controller"]: r for r in csv.DictReader(f) if r["case"] == "gnss-outage"}
+    missing = [c for c, _ in DEAD_RECKONING_ROWS if c not in got]
+    if missing:
+        raise SystemExit(f"{SUMMARY} has no gnss-outage rows of {missing}")
+    out = ["| law | successes | formation RMS (t > 20 s) | longest edge | closest pair |", "|---|---|---|---|---|"]
+    for name, label in DEAD_RECKONING_ROWS:
+        r = got[name]
+        out.append(f"| {label} | {r['successes']}/{r['episodes']} | {float(r['formation_rms_mean']):.3f} m | "
+                   f"{float(r['longest_edge_mean']):.2f} m | {float(r['closest_pair_mean']):.2f} m |")
+    return "\n".join(out)
 
 
 def benchmark_table() -> str:

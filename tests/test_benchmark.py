@@ -294,3 +294,32 @@ def test_underactuated_residual_policy_gets_the_los_interface(tmp_path):
     assert k.interface["reference"] == "los" and k.interface["residual"] is True
     assert "actuators" not in k.interface  # a task keyword: the case gives it
     assert k.cases == bench.UNDERACTUATED_CASES and not k.runs("saturated") and k.runs("underactuated")
+
+
+@pytest.mark.skipif(not HAVE_RL, reason="asv_envs.rl (policy files) not available")
+def test_policies_on_the_same_retuned_gains_share_one_zero_residual_controller(tmp_path):
+    import io
+    import json
+    import zipfile
+
+    from asv_envs.sim.fleet_sim import observation_size
+
+    d = observation_size(8, 4, True)
+
+    def write(name, omega):
+        meta = {"format_version": 1, "env_id": "ASVFormationResidual-v0", "algo": "ppo", "obs_norm": None,
+                "env_kwargs": {"scenario": "peng2020-saturated", "residual": True, "residual_scale": 0.3,
+                               "control_params": {"omega": omega}},
+                "actor": {"activations": ["identity"], "squash": False}}
+        buf = io.BytesIO()
+        np.savez(buf, W0=np.zeros((3, d)), b0=np.zeros(3), log_std=np.zeros(3))
+        with zipfile.ZipFile(tmp_path / name, "w") as z:
+            z.writestr("metadata.json", json.dumps(meta))
+            z.writestr("actor.npz", buf.getvalue())
+
+    write("a.zip", 5.0)
+    write("b.zip", 5.0)
+    write("c.zip", 7.0)
+    found = bench.discover_policies(tmp_path, log=lambda *_: None)
+    zero = sorted(c.name for c in found if c.kind == "zero")
+    assert zero == ["zero-residual:a", "zero-residual:c"]  # b's gains are a's: one controller for both

@@ -127,3 +127,27 @@ def test_goals_comm_goal_takes_the_best_analytic_law_and_only_its_cases():
     assert "NOT met: every case at least 25 % lower" in goals.markdown(res, "x", comm_goal=True)
     # without the predictive law the better law is the paper's, and x is 45 % better than it
     assert goals.compare(rows, "x", cases=goals.COMM_CASES)["worst_change"] == pytest.approx(0.6 / 1.1 - 1)
+
+
+def test_goals_all_laws_takes_the_best_analytic_law_in_every_case(tmp_path, capsys):
+    import csv
+
+    import goals
+
+    rows = [{"case": c, "controller": k, "formation_rms_mean": str(v), "successes": str(s), "episodes": "20"}
+            for c, k, v, s in [("gnss-outage", "reference-tuned", 0.72, 0), ("gnss-outage", "reference-dead-reckoning", 0.7, 0),
+                               ("gnss-outage", "x", 1.4, 0), ("noise", "reference-tuned", 0.7, 20),
+                               ("noise", "reference-filtered", 0.5, 20), ("noise", "x", 0.6, 20)]]
+    with open(tmp_path / "summary.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    goals.main([str(tmp_path), "x", "--all-laws"])
+    out = capsys.readouterr().out
+    assert "| gnss-outage | reference-dead-reckoning | 0.700, 0/20 | 1.400, 0/20 | +100.0 % |" in out
+    assert "| noise | reference-filtered | 0.500, 20/20 | 0.600, 20/20 | +20.0 % |" in out
+    goals.main([str(tmp_path), "x"])  # the paper's and the tuned law only
+    out = capsys.readouterr().out
+    assert "| noise | reference-tuned | 0.700, 20/20 | 0.600, 20/20 | -14.3 % |" in out
+    with pytest.raises(SystemExit, match="one of the two"):
+        goals.main([str(tmp_path), "x", "--all-laws", "--comm-goal"])

@@ -436,7 +436,8 @@ def test_paper_defaults_are_stored_unchanged():
                                          0.09 / math.hypot(0.09, 0.09)]
     assert sc.path_gains == (10.0, 10.0) and sc.u_s == 2.0 and sc.duration == 250.0
     assert ControlParams().vector().tolist() == [0.2, 0.2, 0.2, 1.0, 1.0, 129.0, 169.0, 13.8, 20.0, 10.0, 1.0, 1.0, 0.5,
-                                                 2 * 0.5 / 1.5, 0.0, 0.0]  # no link prediction, measured poses
+                                                 2 * 0.5 / 1.5, 0.0, 0.0, 0.0]  # no link prediction, measured poses,
+    # no dead reckoning
 
 
 # ----------------------------------------------------------------------------- JSON round trip
