@@ -160,7 +160,8 @@ def builtin_controllers() -> list:
         Controller("reference-dead-reckoning", "zero",
                    {"residual": True, "control_params": ControlParams(dead_reckoning=True)}, cases=DROPOUT_CASES,
                    description="Peng et al. 2020 law, paper's gains; a vessel without a pose fix dead-reckons on its "
-                               "observer (no innovation) and the law reads and sends that estimate"),
+                               "observer (no innovation) and the law reads and sends that estimate; when the fix "
+                               "returns, the observer's pose restarts at it"),
         Controller("reference-tuned-dead-reckoning", "zero",
                    {"residual": True, "control_params": dataclasses.replace(tuned_params(), dead_reckoning=True)},
                    cases=DROPOUT_CASES, description="the tuned law with the same dead reckoning"),

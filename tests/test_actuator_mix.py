@@ -32,7 +32,8 @@ def _roll(venv, steps=12):
 
 def test_two_parts_are_the_fleets_of_one_env():
     """Fleets 0 and 1 of a 2-fleet FleetVecEnv (seeds s, s + 1) against two 1-fleet parts seeded s and s + 1:
-    identical observations, rewards and dones, in the same order."""
+    identical observations, rewards and dones, in the same order (without sensor noise, random forces or
+    links: those come from each part's own step generator)."""
     whole = _roll(FleetVecEnv(n_fleets=2, seed=7, **KW))
     parts = _roll(ConcatVecEnv([FleetVecEnv(n_fleets=1, seed=7, **KW), FleetVecEnv(n_fleets=1, seed=8, **KW)]))
     np.testing.assert_array_equal(whole[0], parts[0])
@@ -42,9 +43,33 @@ def test_two_parts_are_the_fleets_of_one_env():
 
 
 def test_seed_counts_fleets_over_the_parts():
-    v = ConcatVecEnv([FleetVecEnv(n_fleets=2, seed=0, **KW), FleetVecEnv(n_fleets=1, seed=2, **KW)])
+    """seed(100) then reset: fleet b of the stack starts as fleet b of FleetVecEnv(n_fleets=3, seed=100)."""
+    kw = {**KW, "scenario": "random"}  # the scenario itself is drawn from the fleet's seed
+    v = ConcatVecEnv([FleetVecEnv(n_fleets=2, seed=0, **kw), FleetVecEnv(n_fleets=1, seed=5, **kw)])
     n = v.parts[0].n_vessels
     assert v.seed(100) == [100 + b for b in range(3) for _ in range(n)]
+    np.testing.assert_array_equal(v.reset(), FleetVecEnv(n_fleets=3, seed=100, **kw).reset())
+    assert len(set(v.seed(None)[::n])) == 3  # a random seed: still consecutive over the fleets
+
+
+def test_attributes_and_methods_go_to_the_parts_once():
+    v = ConcatVecEnv([FleetVecEnv(n_fleets=1, seed=0, **KW), FleetVecEnv(n_fleets=2, seed=1, **KW)])
+    n = v.parts[0].n_vessels
+    v.reset()
+    assert v.get_attr("n_fleets") == [1] * n + [2] * 2 * n
+    assert v.get_attr("n_fleets", np.int64(n)) == [2]  # a numpy index
+    v.set_attr("marker", 7)
+    assert [p.marker for p in v.parts] == [7, 7]
+    with pytest.raises(ValueError, match="needs all indices"):  # the parts share their attributes
+        v.set_attr("marker", 8, indices=[0])
+    calls = []
+    for p in v.parts:
+        p.count_call = lambda p=p: calls.append(p) or p.n_fleets
+    assert v.env_method("count_call") == [1] * n + [2] * 2 * n
+    assert len(calls) == 2  # once per part, as FleetVecEnv runs a shared method once
+    assert v.env_method("fleet_info", indices=[0, 2 * n])[1]["t"] == v.parts[1].sim.fleet_info(0)["t"]
+    with pytest.raises(IndexError, match="out of range"):
+        v.get_attr("n_fleets", [3 * n])
 
 
 def test_the_mix_builds_an_underactuated_part_that_applies_no_sway_force():
@@ -79,3 +104,9 @@ def test_training_cli_with_a_mix_records_it(tmp_path):
     p = load_policy(out)
     assert p.metadata["settings"]["actuator_mix"] == {"underactuated": 1}
     assert "actuators" not in p.env_kwargs  # the policy's env is the fully actuated one; the case sets the layer
+
+
+def test_a_mix_with_the_centralised_env_is_refused_before_anything_is_built():
+    cfg = {**train_script.DEFAULTS, "residual": True, "centralised": True, "actuator_mix": {"underactuated": 1}}
+    with pytest.raises(SystemExit, match="parameter sharing"):
+        train_script.make_training_env(cfg)

@@ -3,7 +3,8 @@
 A vessel without a pose fix (the `sensor_dropout` fault) runs its observer on its own prediction
 and the law reads and sends that estimate; where every fix is present nothing changes. Checked here:
 validation, the kernel against a by-hand Euler prediction, bit-identity without a dropout, the
-estimate against the true pose during an outage, and what the vessel sends.
+estimate against the true pose during an outage, the restart when the fix returns, and what the
+vessel sends.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 
 import asv_envs  # noqa: F401  (registers the envs)
-from asv_envs.control.law import G_DEAD_RECKON, dead_reckoned, observer_td_step
+from asv_envs.control.law import G_DEAD_RECKON, dead_reckoned, observer_td_step, restart_on_fix
 from asv_envs.control.params import ControlParams
 from asv_envs.core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33
 from asv_envs.core.state import CTRL_LEN, ETA_HAT, NU_HAT, PK_POSE, ZETA_HAT
@@ -65,6 +66,46 @@ def test_observer_without_a_fix_is_the_euler_prediction():
                                                                     + np.linalg.solve(mass, tau[1])), rtol=0, atol=1e-13)
     np.testing.assert_array_equal(cs[1, ZETA_HAT:ZETA_HAT + 3], before[1, ZETA_HAT:ZETA_HAT + 3])
     assert np.abs(cs[0, ZETA_HAT:ZETA_HAT + 3] - before[0, ZETA_HAT:ZETA_HAT + 3]).max() > 1e-3  # (a fix: corrected)
+
+
+def test_restart_on_fix_only_where_the_fix_just_returned():
+    rng = np.random.default_rng(2)
+    eta_m, cs = rng.normal(size=(3, 3)), rng.normal(size=(3, CTRL_LEN))
+    before = cs.copy()
+    restart_on_fix(eta_m, cs, np.array([True, True, False]), np.array([False, True, False]))
+    np.testing.assert_array_equal(cs[0, ETA_HAT:ETA_HAT + 3], eta_m[0])  # back: the pose restarts at the fix
+    np.testing.assert_array_equal(np.delete(cs, ETA_HAT + np.arange(3), axis=1), np.delete(before, ETA_HAT + np.arange(3), axis=1))
+    np.testing.assert_array_equal(cs[1:], before[1:])  # still without a fix; never without one
+    restart_on_fix(eta_m, cs, np.array([True, True, True]), None)  # no faults: nothing
+    np.testing.assert_array_equal(cs[1:], before[1:])
+
+
+def test_the_returning_fix_restarts_the_pose_without_a_peak():
+    """At the end of a 20 s outage the estimate is over a metre off; the first fresh fix restarts the observer's
+    pose, so its disturbance estimate stays at the size it had (an innovation step of that size would make the
+    20 rad/s observer's zeta_hat peak at tens of N per kg)."""
+    env = gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", faults=OUTAGE, control_params=DR)
+    env.reset(seed=0)
+    st = env.unwrapped.sim.state
+    err, peak = [], 0.0
+    for _ in range(256):
+        env.step(np.zeros(env.action_space.shape))
+        t = float(st.t[0])
+        err.append((t, np.linalg.norm(st.ctrl[0, 1, ETA_HAT:ETA_HAT + 2] - st.eta[0, 1, :2])))
+        if t > 25.0:
+            peak = max(peak, float(np.abs(st.ctrl[0, 1, ZETA_HAT:ZETA_HAT + 3]).max()))
+    assert dict((round(t, 6), e) for t, e in err)[25.0] > 1.0  # the drift when the fix returns
+    assert all(e < 1e-3 for t, e in err if t > 25.05)  # restarted at the fix (the observer then tracks it)
+    assert peak < 1.0
+
+
+def test_refuses_a_sensor_period_longer_than_the_control_step():
+    """Between samples the held pose would pass for a fresh fix after an outage: refused, naming the period."""
+    with pytest.raises(ValueError, match="sensor period 0.1"):
+        gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", sensor_period=0.1, faults=OUTAGE,
+                 control_params=DR)
+    gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", sensor_period=0.005, faults=OUTAGE,
+             control_params=DR).reset(seed=0)  # one sample per control step: fine
 
 
 def _run(faults, params, steps, seed=0):

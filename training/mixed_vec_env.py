@@ -5,7 +5,9 @@ training distribution over actuator layers (fully actuated fleets and fleets wit
 needs one simulator per layer. `ConcatVecEnv` stacks their sub-envs (vessels) in order: part 0's
 first, then part 1's, ...; actions are split the same way. Every part must have the same observation
 and action spaces (the layout does not depend on the actuators). Seeds: fleet b of the whole, counted
-over the parts in order, has seed `seed + b`, as in one FleetVecEnv.
+over the parts in order, draws its scenarios and initial states from seed `seed + b`, as in one
+FleetVecEnv; each part keeps its own step generator (sensor noise, Gauss-Markov forces, packet loss,
+the staggered first episodes), so with those the stack is not step for step one FleetVecEnv.
 """
 
 from __future__ import annotations
@@ -36,9 +38,9 @@ class ConcatVecEnv(VecEnv):
         return [slice(int(a), int(b)) for a, b in zip(self._starts, self._stops)]
 
     def seed(self, seed=None):
-        """Seed for the next reset: fleet b (over all parts, in order) has seed + b."""
+        """Seed for the next reset: fleet b (over all parts, in order) has seed + b (None: a random seed)."""
         if seed is None:
-            return [s for p in self.parts for s in p.seed(None)]
+            seed = int(np.random.SeedSequence().entropy % (2**31))
         return [s for p, off in zip(self.parts, self._fleet_offsets) for s in p.seed(int(seed) + int(off))]
 
     def reset(self):
@@ -67,21 +69,32 @@ class ConcatVecEnv(VecEnv):
         for p in self.parts:
             p.close()
 
-    def _split(self, indices):
-        idx = range(self.num_envs) if indices is None else ([indices] if isinstance(indices, int) else indices)
+    def _by_part(self, indices):
+        """[(part, its local indices)] for global sub-env indices (None: all), in order; parts without any left out."""
+        if indices is None:
+            idx = range(self.num_envs)
+        elif isinstance(indices, (int, np.integer)):
+            idx = [int(indices)]
+        else:
+            idx = [int(i) for i in indices]
+        out = {}
         for i in idx:
+            if not 0 <= i < self.num_envs:
+                raise IndexError(f"sub-env index {i} out of range 0..{self.num_envs - 1}")
             k = int(np.searchsorted(self._stops, i, side="right"))
-            yield self.parts[k], int(i - self._starts[k])
+            out.setdefault(k, []).append(i - int(self._starts[k]))
+        return [(self.parts[k], local) for k, local in sorted(out.items())]
 
     def get_attr(self, attr_name, indices=None):
-        return [p.get_attr(attr_name, [j])[0] for p, j in self._split(indices)]
+        return [v for p, local in self._by_part(indices) for v in p.get_attr(attr_name, local)]
 
     def set_attr(self, attr_name, value, indices=None):
-        for p, j in self._split(indices):
-            p.set_attr(attr_name, value, [j])
+        for p, local in self._by_part(indices):
+            p.set_attr(attr_name, value, local if len(local) < p.num_envs else None)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        return [p.env_method(method_name, *method_args, indices=[j], **method_kwargs)[0] for p, j in self._split(indices)]
+        return [v for p, local in self._by_part(indices)
+                for v in p.env_method(method_name, *method_args, indices=local, **method_kwargs)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
-        return [p.env_is_wrapped(wrapper_class, [j])[0] for p, j in self._split(indices)]
+        return [v for p, local in self._by_part(indices) for v in p.env_is_wrapped(wrapper_class, local)]

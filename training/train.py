@@ -302,6 +302,7 @@ def fleet_vec_env(cfg, kw, **extra):
 
 def make_training_env(cfg):
     """(VecEnv possibly wrapped in VecNormalize, the unwrapped env)."""
+    actuator_mix(cfg)  # validated first: a mix the chosen env cannot build is an error, not silently dropped
     if cfg.get("kind_weights") and (cfg["distribution"] != "suite" or cfg["centralised"]):
         raise SystemExit("--kind-weights weighs the kinds of --distribution suite (parameter sharing only)")
     kw = env_kwargs_for(cfg, training=True)

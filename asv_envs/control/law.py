@@ -127,6 +127,29 @@ def dead_reckoned(eta_m, cs, dropout, buf):
     return buf
 
 
+@njit(cache=True)
+def fix_flags(dropout, out):
+    """Copy fleet b's no-fix flags dropout (N,) into out (for `restart_on_fix`); nothing without faults (None)."""
+    if dropout is None:
+        return
+    for i in range(out.shape[0]):
+        out[i] = dropout[i]
+
+
+@njit(cache=True)
+def restart_on_fix(eta_m, cs, was, dropout):
+    """With `ControlParams.dead_reckoning`: a vessel whose fix returned in this control step (was[i], the flag
+    before the step's fault update, and not dropout[i]) restarts its observer's pose at the fresh
+    measurement, eta_hat = eta_m, keeping nu_hat and zeta_hat. Otherwise the drift of the outage would reach
+    the high-gain observer as one innovation step and make nu_hat and zeta_hat peak. Nothing without faults."""
+    if dropout is None:
+        return
+    for i in range(eta_m.shape[0]):
+        if was[i] and not dropout[i]:
+            for d in range(3):
+                cs[i, ETA_HAT + d] = eta_m[i, d]
+
+
 @njit(cache=True, inline="always")
 def law_packets(links, b, horizon):
     """What fleet b's law reads of the packets its vessels hold: with a link prediction horizon > 0 the

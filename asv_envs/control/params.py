@@ -34,9 +34,12 @@ class ControlParams:
     (a GNSS outage, the `sensor_dropout` fault: its receiver reports no fix) runs its observer on its
     own prediction, without the innovation (eta_hat from nu_hat, nu_hat from zeta_hat and the applied
     force, zeta_hat held), and the law reads and sends that vessel's eta_hat in place of the held
-    measurement (`asv_envs.control.law.dead_reckoned`). Where every fix is present it changes
+    measurement (`asv_envs.control.law.dead_reckoned`); when the fix returns, the observer's pose
+    restarts at it, keeping nu_hat and zeta_hat (`restart_on_fix`). Where every fix is present it changes
     nothing. It needs the residual env with reference="backstepping" (the env knows each vessel's
-    fix status; `ObserverBackstepping`, on the observations' poses only, refuses it).
+    fix status; `ObserverBackstepping`, on the observations' poses only, refuses it) and a pose
+    measurement at every control step (a scenario with a longer sensor period is refused: after an
+    outage its held pose would pass for a fresh one until the next sample).
     False (the default) is the paper's law.
     """
 

@@ -400,6 +400,9 @@ class FleetSim:
             every = round(ratio) if math.isfinite(ratio) and ratio < 1e9 else -1
             if every < 1 or abs(every * self.control_dt - period) > 1e-9:
                 raise ValueError(f"sensor period {period} s must be a positive multiple of control_dt = {self.control_dt}")
+        if every > 1 and self.control_params.dead_reckoning:  # (its fix flag would not say whether eta_m is fresh)
+            raise ValueError(f"ControlParams(dead_reckoning=True) needs a pose measurement at every control step: "
+                             f"scenario {sc.name!r} has sensor period {period} s, control_dt is {self.control_dt} s")
         lim = resolve_limits(self.actuator_limits, sc)
         params = PRESETS[sc.vessel]
         pnom = params.vector()

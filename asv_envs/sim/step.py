@@ -32,9 +32,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..control.law import (G_DEAD_RECKON, G_OBS_POSE, G_PREDICT, dead_reckoned, error_terms, fleet_pairs, formation_errors,
-                           law_packets, law_poses, law_terms, observer_td_step, path_speed,
-                           predict_packets)
+from ..control.law import (G_DEAD_RECKON, G_OBS_POSE, G_PREDICT, dead_reckoned, error_terms, fix_flags, fleet_pairs,
+                           formation_errors, law_packets, law_poses, law_terms, observer_td_step, path_speed,
+                           predict_packets, restart_on_fix)
 from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
@@ -217,10 +217,13 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
     # without a fix a vessel's observer and law take its eta_hat as measured (`dead_reckoned`)
     reckon = cfg.residual and law.gains[G_DEAD_RECKON] != 0.0
     rbuf = np.empty_like(eta_m) if reckon else eta_m
+    was = np.zeros(eta_m.shape[0] if reckon else 0, dtype=np.bool_)  # the no-fix flags before a step's fault update
     for k in range(cfg.n_inner):
         t = st.t[b]
         meas = dead_reckoned(eta_m, ctrl, dropout, rbuf) if reckon else eta_m  # (the flags the last measurement had)
         pose = law_poses(meas, ctrl, gains, buf) if obs_pose else meas  # what the law takes the poses to be
+        if reckon:
+            fix_flags(dropout, was)
         # 0. faults and links
         if net is not None:
             links_and_faults(b, k, t, st, task, net, law.gains[G_PREDICT], pose)
@@ -261,6 +264,8 @@ def advance_fleet(b, cfg, inp, st, task, law, net, pairs):
         # 6. measure
         st.meas_count[b] = measure_fleet(eta, eta_m, inp.noise, k, b, st.meas_count[b], task.meas_every[b], dropout,
                                          outlier)
+        if reckon:  # a fix back: the observer's pose restarts at it
+            restart_on_fix(eta_m, ctrl, was, dropout)
         # 7. safety figures on the true state
         if pairs is None:  # (pruned at compile time: fp is None exactly then)
             accumulate_safety(eta, adj, obst, stats)
