@@ -164,7 +164,7 @@ def builtin_controllers() -> list:
                                "returns, the observer's pose restarts at it"),
         Controller("reference-tuned-dead-reckoning", "zero",
                    {"residual": True, "control_params": dataclasses.replace(tuned_params(), dead_reckoning=True)},
-                   cases=DROPOUT_CASES, description="the tuned law with the same dead reckoning"),
+                   cases=DROPOUT_CASES, description="the tuned law with the same dead reckoning and restart on the fix"),
         Controller("reference-filtered", "zero", {"residual": True, "control_params": filtered_params()},
                    description=f"the filter-controller: the law on its observer's pose estimates, gains from "
                                f"tune_gains.py --observer-pose --objective static ({_gains_text(filtered_params())})"),
