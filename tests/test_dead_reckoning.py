@@ -120,8 +120,9 @@ def _run(faults, params, steps, seed=0):
     return out
 
 
-def test_changes_nothing_where_every_fix_is_present():
-    faults = [{"kind": "actuator", "vessel": 2, "start": 2.0, "effectiveness": [0.5, 0.5, 0.5]}]
+@pytest.mark.parametrize("faults", [[{"kind": "actuator", "vessel": 2, "start": 2.0, "effectiveness": [0.5, 0.5, 0.5]}],
+                                    None], ids=["other-fault", "no-faults"])
+def test_changes_nothing_where_every_fix_is_present(faults):
     for a, b in zip(_run(faults, ControlParams(), 60), _run(faults, DR, 60)):
         np.testing.assert_array_equal(a[1], b[1])
         np.testing.assert_array_equal(a[3], b[3])

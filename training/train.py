@@ -283,8 +283,9 @@ def actuator_mix(cfg) -> list:
 
 
 def fleet_vec_env(cfg, kw, **extra):
-    """FleetVecEnv of cfg's fleets; with --actuator-mix one per actuator layer, stacked (`ConcatVecEnv`),
-    fleet b of the whole seeded seed + b as in one FleetVecEnv."""
+    """FleetVecEnv of cfg's fleets; with --actuator-mix one per actuator layer, stacked (`ConcatVecEnv`), fleet b
+    of the whole drawing its scenarios and initial states from seed + b as in one FleetVecEnv (each part has its
+    own step generator for noise, random forces and packet loss)."""
     from asv_envs.vec_env import FleetVecEnv
 
     parts, offset = [], 0
