@@ -394,6 +394,12 @@ def _definition(c):
     return json.dumps(_jsonable(c), sort_keys=True, default=str)
 
 
+def _controller_record(k: Controller) -> dict:
+    """How run.json records controller k (without its case filter); `reuse_rows` compares these records."""
+    return {"name": k.name, "kind": k.kind, "path": os.path.relpath(k.path, HERE.parent) if k.path else None,
+            "interface": _jsonable(k.interface), "description": k.description}
+
+
 _PARAM_DEFAULTS = _jsonable(ControlParams())
 
 
@@ -432,8 +438,7 @@ def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, worke
             if not k.runs(c):
                 continue
             ok = old_ctrls.get(k.name)
-            now = {"name": k.name, "kind": k.kind, "path": os.path.relpath(k.path, HERE.parent) if k.path else None,
-                   "interface": _jsonable(k.interface), "description": k.description}
+            now = _controller_record(k)
             # the case filter ("cases" in run.json) says which pairs ran, not how: the rows below show that
             if not (same_case and ok is not None
                     and _definition(_without_defaults({f: v for f, v in ok.items() if f != "cases"}))
@@ -565,9 +570,7 @@ def main(argv=None):
     run_info = {"command": command, "wall_time_s": wall, "machine": machine_info(), "code": version, "episodes": len(rows),
                 "reused_episodes": len(reused), "reused_from": args.reuse, "verified_reruns": verified,
                 "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],
-                "controllers": [{"name": k.name, "kind": k.kind,
-                                 "path": os.path.relpath(k.path, HERE.parent) if k.path else None, "interface": _jsonable(k.interface),
-                                 "description": k.description, "cases": k.cases} for k in controllers],
+                "controllers": [{**_controller_record(k), "cases": k.cases} for k in controllers],
                 "figures": figures}
     (out / "run.json").write_text(json.dumps(_jsonable(run_info), indent=1, default=str))
     header = results_header(command, wall, run_info["machine"], len(rows), len(errors), version, cases, controllers,

@@ -198,15 +198,21 @@ def test_still_gains_need_both_rate_entries_zero(col):
     np.testing.assert_array_equal(sim.state.gain_scale[0], 1.0)
 
 
-def test_train_script_passes_still_gains_to_the_env_config_which_refuses_them_outside_gains():
+def _train_script():
+    """training/train.py as a module (the training scripts are not a package)."""
     import pathlib
     import sys
 
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
+    import train
+
+    return train
+
+
+def test_train_script_passes_still_gains_to_the_env_config_which_refuses_them_outside_gains():
     from asv_envs.config import EnvConfig
 
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
-    import train as train_script
-
+    train_script = _train_script()
     cfg = {**train_script.DEFAULTS, "residual": True, "residual_mode": "gains", "still_gains": [0.7, 3.0, 1.0]}
     kw = train_script.env_kwargs_for(cfg, training=False)
     assert kw["still_gains"] == [0.7, 3.0, 1.0]
@@ -224,14 +230,9 @@ def test_train_script_passes_still_gains_to_the_env_config_which_refuses_them_ou
     ("residual_mode", "gains", "needs residual=True"),
 ])
 def test_train_script_never_drops_a_gains_flag_without_residual(flag, value, msg):
-    import pathlib
-    import sys
-
     from asv_envs.config import EnvConfig
 
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
-    import train as train_script
-
+    train_script = _train_script()
     gains = {"residual": True, "residual_mode": "gains"}
     kw = train_script.env_kwargs_for({**train_script.DEFAULTS, **gains, flag: value}, training=False)
     assert kw[flag] == value  # with --residual and the gains mode: passed on as given
