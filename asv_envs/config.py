@@ -75,6 +75,8 @@ KWARG_DOCS = {
                     "where a vessel's observed formation-offset rate is 0 (its offset is still: in peng2020 every vessel "
                     "after 210 s and the centre vessel throughout; in a formation of constant size every vessel from t = 0): "
                     "a rule-based schedule, which a zero action then is; gain_range bounds only the action's part; None: none"),
+    "sensor_obs": ("False", 'append the "sensor" block to each observation: the own pose receiver\'s period between '
+                   "fixes [s] and a no-fix flag (1 in sensor dropout)"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
     "reference": ('"backstepping"', 'internal reference law of the residual env: "backstepping" (the paper\'s, eq. 29) or '
                   '"los" (the underactuated LOS law of `asv_envs.control.los`, sway force 0; needs residual=True, '
@@ -147,6 +149,7 @@ class EnvConfig:
     gain_range: object = None
     gain_filter: float = 0.0
     still_gains: tuple | None = None
+    sensor_obs: bool = False
     control_params: ControlParams | None = None
     reference: str = "backstepping"
     los_params: object = None
@@ -217,6 +220,7 @@ class EnvConfig:
         if self.action_scale is not None:
             s("action_scale", V.vector("action_scale", self.action_scale, 3, positive=True))
         s("residual", V.flag("residual", self.residual))
+        s("sensor_obs", V.flag("sensor_obs", self.sensor_obs))
         rs = self.residual_scale
         s("residual_scale", V.real("residual_scale", rs, nonneg=True) if not hasattr(rs, "__len__")
           else V.vector("residual_scale", rs, 3, nonneg=True))
@@ -348,7 +352,7 @@ class EnvConfig:
                            actuators=self.actuators, action_level=self.action_level, residual=self.residual,
                            residual_scale=self.residual_scale, residual_mode=self.residual_mode,
                            gain_range=self.gain_range, gain_filter=self.gain_filter, still_gains=self.still_gains,
-                           control_params=self.control_params,
+                           sensor_obs=self.sensor_obs, control_params=self.control_params,
                            reference=self.reference, los_params=self.los_params, max_vessels=self.max_vessels,
                            max_obstacles=self.max_obstacles, reward_weights=self.reward_weights)
 

@@ -207,6 +207,8 @@ class SimSettings:
             throughout for the centre vessel, whose offset is 0; in a formation of constant size,
             every vessel from t = 0). A zero action is then this rule-based schedule. `gain_range`
             bounds the action's factors only, not the product.
+        sensor_obs: append the "sensor" block to the observation: each vessel's pose receiver period
+            (the time between its fixes) and a no-fix flag (sensor dropout); see `observation_layout`.
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         actuators: "force" (the force box), "underactuated" (the force box, sway force 0),
@@ -232,6 +234,7 @@ class SimSettings:
     gain_range: object = None
     gain_filter: float = 0.0
     still_gains: object = None
+    sensor_obs: bool = False
     control_params: object = None
     reference: str = "backstepping"
     los_params: object = None
@@ -311,10 +314,14 @@ class FleetSim:
         # links and faults: on when any scenario has a comm model or faults (else the paper's perfect exchange)
         self.links_on = any(s.comm is not None or len(s.faults) > 0 for s in scenarios)
         g = self.residual_mode == "gains"
-        self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
-        self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
+        self.sensor_obs = va.flag("sensor_obs", ss.sensor_obs)
+        self.obs_layout = observation_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g,
+                                             self.sensor_obs)
+        self.obs_dim = observation_size(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g,
+                                        self.sensor_obs)
         self._lay = kernel_layout(self.max_vessels, self.max_obstacles, self.residual, self.links_on, g)
         self._gain_cols = self.obs_layout["gains"][0] if g else -1
+        self._sensor_cols = self.obs_layout["sensor"][0] if self.sensor_obs else -1
         start, _, names = self.obs_layout["self"]
         self._rate_cols = np.array([start + names.index("offset_rate_x"), start + names.index("offset_rate_y")])
         act_mode, act_params, self.act_dim = actuator_setup(actuators, action_level)
@@ -534,6 +541,7 @@ class FleetSim:
         fleets = np.arange(self.B) if fleets is None else fleets
         observe_fleets(fleets, self.state, self.task, self.net, self.dt, self._lay, self.obs)
         self._observe_gains()
+        self._observe_sensor()
 
     def _observe_gains(self):
         """The "gains" block (gain-scheduling mode): applied tau / action scale, log factors / log 16."""
@@ -544,6 +552,16 @@ class FleetSim:
         self.obs[:, :, c + 3:c + 6] = np.clip(np.log(st.gain_scale) / GAIN_LOG_SCALE, -OBS_CLIP, OBS_CLIP)
         if self.net is not None:  # a lost vessel's observation stays all zeros
             self.obs[self.net.faults.lost, c:c + 6] = 0.0
+
+    def _observe_sensor(self):
+        """The "sensor" block (sensor_obs): the receiver's period between fixes [s], 1 while without a fix."""
+        if self._sensor_cols < 0:
+            return
+        c = self._sensor_cols
+        self.obs[:, :, c] = (self.task.meas_every * self.control_dt)[:, None]
+        self.obs[:, :, c + 1] = 0.0 if self.net is None else self.net.faults.sensor_dropout
+        if self.net is not None:  # a lost vessel's observation stays all zeros
+            self.obs[self.net.faults.lost, c:c + 2] = 0.0
 
     # -- stepping -------------------------------------------------------------------
     def check_action(self, action) -> np.ndarray:
@@ -639,6 +657,7 @@ class FleetSim:
             refresh_errors(np.flatnonzero(div), st, self.task, self.law, self.net)
             finish(st, self.task, self.net, post)
         self._observe_gains()
+        self._observe_sensor()
         return self.obs, *self._reward_results()
 
     def _call(self, kernel, args):

@@ -35,6 +35,7 @@ OBSTACLE_FEATURES = ("valid", "rel_x", "rel_y", "clearance")
 RESIDUAL_FEATURES = ("nu_hat_u", "nu_hat_v", "nu_hat_r", "zeta_hat_u", "zeta_hat_v", "zeta_hat_r",
                      "tau_ref_u", "tau_ref_v", "tau_ref_r", "q_x", "q_y", "q_psi")
 LINK_FEATURES = ("age",)  # per other-vessel slot, then one for the leader's theta
+SENSOR_FEATURES = ("fix_period", "no_fix")  # own pose receiver: seconds between its fixes, 1 without a fix
 AGE_SCALE = 1.0  # [s] packet ages are divided by this
 
 GAIN_FEATURES = ("tau_x", "tau_y", "tau_n", "log_gain_omega", "log_gain_K1", "log_gain_K2")
@@ -60,6 +61,8 @@ BLOCK_DOCS = {
                "own feedback) and log of the current gain factors of omega, K1, K2 / log 16", "-")],
     "links": [(LINK_FEATURES, "with a comm model or faults only: age of the held packet of each other-vessel slot "
                "(0 for vessels only sensed), then of the leader's theta (0 unless a_i0 = 1)", "s")],
+    "sensor": [(SENSOR_FEATURES, "sensor_obs=True only: own pose receiver's period between fixes, and 1 while it has "
+                "no fix (sensor dropout), else 0", "s, -")],
 }
 
 
@@ -72,14 +75,16 @@ def _check_slots(max_vessels, max_obstacles):
 
 
 def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: bool = False, links: bool = False,
-                       gains: bool = False) -> dict:
+                       gains: bool = False, sensor: bool = False) -> dict:
     """Layout of one agent's observation vector: name -> (start, stop, feature names).
 
     Blocks: "self", "leader" (zeros unless a_i0 = 1), "others" (max_vessels - 1 slots,
     nearest first), "obstacles" (max_obstacles slots, nearest first), in residual
     mode "reference" (the reference law's own estimates and outputs), in the gain-scheduling
     mode "gains" (applied force and current gain factors; written by `FleetSim`, not by the
-    kernel) and, with a comm model or faults, "links" (ages of the received values), last.
+    kernel), with a comm model or faults, "links" (ages of the received values), and with
+    `sensor` "sensor" (the own pose receiver's period and fix status; written by `FleetSim`), last.
+    A policy trained without the later blocks reads its prefix of a layout with them.
     """
     _check_slots(max_vessels, max_obstacles)
     blocks = [("self", SELF_FEATURES, 1), ("leader", LEADER_FEATURES, 1),
@@ -90,6 +95,8 @@ def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: b
         blocks.append(("gains", GAIN_FEATURES, 1))
     if links:
         blocks.append(("links", tuple(f"{k}.age" for k in range(int(max_vessels) - 1)) + ("leader.age",), 1))
+    if sensor:
+        blocks.append(("sensor", SENSOR_FEATURES, 1))
     out, start = {}, 0
     for name, feats, slots in blocks:
         stop = start + len(feats) * slots
@@ -98,14 +105,14 @@ def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: b
     return out
 
 
-def observation_size(max_vessels=8, max_obstacles=4, residual=False, links=False, gains=False) -> int:
+def observation_size(max_vessels=8, max_obstacles=4, residual=False, links=False, gains=False, sensor=False) -> int:
     """Length of one agent's observation vector."""
-    return list(observation_layout(max_vessels, max_obstacles, residual, links, gains).values())[-1][1]
+    return list(observation_layout(max_vessels, max_obstacles, residual, links, gains, sensor).values())[-1][1]
 
 
-def observation_table(max_vessels=8, max_obstacles=4, residual=True, links=True, gains=True) -> str:
+def observation_table(max_vessels=8, max_obstacles=4, residual=True, links=True, gains=True, sensor=True) -> str:
     """The Markdown table of the observation (README, env docstrings), generated from the layout."""
-    lay = observation_layout(max_vessels, max_obstacles, residual, links, gains)
+    lay = observation_layout(max_vessels, max_obstacles, residual, links, gains, sensor)
     rows = ["| index | quantity (body frame of the vessel) | unit, scaling |", "|---|---|---|"]
     for name, (start, stop, _) in lay.items():
         slots = {"others": max_vessels - 1, "obstacles": max_obstacles}.get(name, 1)
