@@ -83,6 +83,7 @@ SPECIALIST_GAIN_RANGE = ((0.5, 2.0), (0.25, 4.0), (0.125, 4.0))
 
 # Keywords a policy brings from its training env (the rest comes from the case).
 INTERFACE_KEYS = ("dt", "control_dt", "residual_scale", "residual_mode", "gain_range", "gain_filter", "still_gains",
+                  "sensor_obs",
                   "max_vessels", "max_obstacles",
                   "control_params", "reference", "los_params")
 RESIDUAL_IDS = ("ASVFormationResidual-v0", "ASVFormationGainScheduled-v0", "ASVFormationUnderactuatedResidual-v0")
@@ -104,6 +105,7 @@ EXPECTED_POLICIES = {
     "SAC (optional)": ("sac",),  # SB3 SAC or BenchMARL MASAC
 }
 POLICY_SUFFIXES = (".zip", ".pt", ".pth", ".pkl")
+SWITCH_SUFFIX = ".switch.json"  # a SwitchedGainsPolicy spec (asv_envs.adapters.switched_policy)
 
 # ----------------------------------------------------------------------------- controllers
 
@@ -189,6 +191,18 @@ def _policy_cases(policy, iface) -> tuple | None:
     return UNDERACTUATED_CASES if under else None
 
 
+def _switch_text(pol, fname: str, sha: str) -> str:
+    """A switch's description: its spec and each expert's file hash (a changed expert re-runs its rows)."""
+    def side(e):
+        if e.policy is None:
+            return f"the law with {_gains_text(e.base)}"
+        path = pathlib.Path(e.source)
+        return f"`{path.name}` (sha256 {hashlib.sha256(path.read_bytes()).hexdigest()[:12]})"
+    return (f"SwitchedGainsPolicy `{fname}` (sha256 {sha}): {side(pol.rough)} where a vessel's pose-rate roughness "
+            f"over the first {pol.gate_time:g} s exceeds {pol.threshold:.4g} m/s or its receiver's period "
+            f"{pol.period_threshold:g} s, else {side(pol.clean)}")
+
+
 def _policy_interface(policy) -> dict:
     env_id = getattr(policy, "env_id", None)
     if env_id not in (*PURE_IDS, *RESIDUAL_IDS):
@@ -214,23 +228,29 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
         log(f"[policies] {models_dir} does not exist: no learned controllers, skipping them")
     else:
         try:
-            from asv_envs.rl import load_policy
+            from asv_envs.rl import load_policy, load_switched
         except ImportError as err:
             load_policy = None
             log(f"[policies] asv_envs.rl.load_policy is not available ({err}): skipping every learned controller")
         cands = sorted(p for p in models_dir.iterdir()
-                       if (p.is_file() and p.suffix in POLICY_SUFFIXES) or (p.is_dir() and not p.name.startswith(".")))
+                       if (p.is_file() and (p.suffix in POLICY_SUFFIXES or p.name.endswith(SWITCH_SUFFIX)))
+                       or (p.is_dir() and not p.name.startswith(".")))
         if not cands:
             log(f"[policies] no policy files in {models_dir}")
         for p in cands if load_policy is not None else ():
+            switch = p.name.endswith(SWITCH_SUFFIX)
             try:
-                pol = load_policy(str(p))
+                pol = load_switched(str(p)) if switch else load_policy(str(p))
                 iface = _policy_interface(pol)
             except Exception as err:  # a broken file must not stop the benchmark; say so
                 log(f"[policies] skipping {p.name}: could not load ({type(err).__name__}: {err})")
                 continue
-            name = p.stem if p.is_file() else p.name
+            name = p.name[:-len(SWITCH_SUFFIX)] if switch else p.stem if p.is_file() else p.name
             sha = hashlib.sha256(p.read_bytes()).hexdigest()[:12] if p.is_file() else "dir"
+            if switch:
+                found.append(Controller(name, "policy", iface, path=str(p), description=_switch_text(pol, p.name, sha)))
+                log(f"[policies] loaded {p.name}: {pol!r}")
+                continue
             meta = getattr(pol, "metadata", {}) or {}
             found.append(Controller(name, "policy", iface, path=str(p),
                                     cases=_policy_cases(pol, iface),
@@ -268,9 +288,9 @@ _POLICY_CACHE: dict = {}
 
 def _get_policy(path):
     if path not in _POLICY_CACHE:
-        from asv_envs.rl import load_policy  # numpy only: no torch in the workers
+        from asv_envs.rl import load_policy, load_switched  # numpy only: no torch in the workers
 
-        _POLICY_CACHE[path] = load_policy(path)
+        _POLICY_CACHE[path] = load_switched(path) if str(path).endswith(SWITCH_SUFFIX) else load_policy(path)
     return _POLICY_CACHE[path]
 
 
@@ -299,6 +319,8 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
     n = env.unwrapped.n_vessels
     d = env.unwrapped.obs_dim
     policy = _get_policy(ctrl.path) if ctrl.kind == "policy" else None
+    if hasattr(policy, "reset"):  # a policy with per-episode state (SwitchedGainsPolicy)
+        policy.reset()
     zero = np.zeros((n, 3), dtype=np.float32)
     w_effort = env.unwrapped.sim.reward_weights.effort
     steps = [step_record(info, None, w_effort, env)]
@@ -308,7 +330,7 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
         if policy is None:
             act = zero
         else:
-            pd = getattr(policy, "obs_dim", d)
+            pd = getattr(policy, "obs_dim", None) or d  # None: the whole per-vessel observation (a switch)
             if pd <= d:  # per vessel; with links the policy reads its own prefix of the layout (blocks appended)
                 act = policy.predict(obs.reshape(n, d)[:, :pd], deterministic=True)
             else:  # a centralised policy on the joint observation
@@ -323,6 +345,9 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
     env.close()
     m = episode_metrics(stack(steps), sc, env.unwrapped.dt, terminated=term)
     m.update({"case": case.name, "controller": ctrl.name, "seed": seed, "n_vessels": n, "wall_s": wall})
+    if getattr(policy, "roughness", None) is not None:  # what a switch measured, and how many vessels it moved
+        m.update({"switch_roughness": float(np.mean(policy.roughness)), "switch_fix_period": float(np.mean(policy.fix_period)),
+                  "switch_clean": int((policy.choice == 1).sum())})
     out = {"metrics": m}
     if record:
         st = stack(steps)

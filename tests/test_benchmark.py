@@ -9,6 +9,7 @@ separately recorded rollout of the public env.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import pathlib
 import sys
@@ -323,3 +324,23 @@ def test_policies_on_the_same_retuned_gains_share_one_zero_residual_controller(t
     found = bench.discover_policies(tmp_path, log=lambda *_: None)
     zero = sorted(c.name for c in found if c.kind == "zero")
     assert zero == ["zero-residual:a", "zero-residual:c"]  # b's gains are a's: one controller for both
+
+
+@pytest.mark.skipif(not HAVE_RL, reason="asv_envs.rl (policy files) not available")
+def test_a_switch_spec_is_a_benchmark_controller_that_reports_what_it_measured(tmp_path):
+    import json
+
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 1.0, "threshold": 0.05,
+            "period_threshold": 0.05, "rough": {"law": dict(bench.TUNED_GAINS)}, "clean": {"law": {}}}
+    (tmp_path / "laws.switch.json").write_text(json.dumps(spec))
+    found = bench.discover_policies(tmp_path, log=lambda *_: None)
+    (k,) = [c for c in found if c.kind == "policy"]
+    assert k.name == "laws" and k.interface["sensor_obs"] is True and k.interface["residual_mode"] == "gains"
+    assert "0.05 m/s" in k.description and "omega=0.7539" in k.description
+    (smooth,) = suite_mod.make_suite("smoke", cases=["saturated"])
+    noisy = dataclasses.replace(smooth, name="noisy", env_kwargs={**smooth.env_kwargs, "sensor_noise": (0.01, 0.005)})
+    slow = dataclasses.replace(smooth, name="slow", env_kwargs={**smooth.env_kwargs, "sensor_period": 0.1})
+    got = {c.name: bench.run_episode(c, c.seeds[0], k)["metrics"] for c in (smooth, noisy, slow)}
+    assert got["saturated"]["switch_clean"] == 5 and got["saturated"]["switch_roughness"] < 0.05
+    assert got["noisy"]["switch_clean"] == 0 and got["noisy"]["switch_roughness"] > 0.05  # rough: stays tuned
+    assert got["slow"]["switch_clean"] == 0 and got["slow"]["switch_fix_period"] == pytest.approx(0.1)

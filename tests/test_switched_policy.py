@@ -1,0 +1,191 @@
+"""SwitchedGainsPolicy: the roughness statistic, the base conversion, the latch, the spec file."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from asv_envs.adapters.policy_file import Policy, PolicyFileError
+from asv_envs.adapters.switched_policy import (
+    Expert,
+    RoughnessMeter,
+    SwitchedGainsPolicy,
+    base_log_ratio,
+    load_switched,
+)
+from asv_envs.control import ControlParams
+from asv_envs.task.observation import GAIN_LOG_SCALE, RATE_SCALE, observation_layout
+
+TUNED = ControlParams(K1=(0.0881,) * 3, K2=(58.6407, 76.8239, 6.2732), omega=0.7539)
+LAY = observation_layout(residual=True, gains=True, sensor=True)
+D = LAY["sensor"][1]  # the host env's observation: the sensor block last
+PERIOD = LAY["sensor"][0]
+RATE_X = LAY["self"][2].index("pose_rate_x")
+LOG_OMEGA = LAY["gains"][0] + LAY["gains"][2].index("log_gain_omega")
+
+
+def _linear_gains_policy(W, b, base=None, gain_range=None):
+    """A per-vessel gains policy a = W obs + b (one identity layer, no normalisation)."""
+    kw = {"residual_mode": "gains", "gain_filter": 1.0}
+    if base is not None:
+        kw["control_params"] = {k: list(v) if isinstance(v, tuple) else v
+                                for k, v in dataclasses.asdict(base).items() if k in ("omega", "K1", "K2")}
+    if gain_range is not None:
+        kw["gain_range"] = gain_range
+    meta = {"format_version": 2, "env_id": "ASVFormationGainScheduled-v0", "env_kwargs": kw, "algo": None,
+            "actor": {"activations": ["identity"], "squash": False}, "obs_norm": None}
+    return Policy(meta, {"W0": np.asarray(W, dtype=np.float64), "b0": np.asarray(b, dtype=np.float64)})
+
+
+def test_base_log_ratio_of_the_paper_over_the_tuned_gains():
+    r = base_log_ratio(ControlParams(), TUNED)
+    assert r[0] == pytest.approx(math.log(20.0 / 0.7539), rel=1e-12)
+    assert r[1] == pytest.approx(math.log(0.2 / 0.0881), rel=1e-12)
+    assert r[2] == pytest.approx(np.mean(np.log(np.array([129.0, 169.0, 13.8]) / [58.6407, 76.8239, 6.2732])), rel=1e-12)
+    assert np.array_equal(base_log_ratio(TUNED, TUNED), np.zeros(3))
+
+
+def test_base_log_ratio_refuses_a_K2_that_is_not_one_factor_of_the_hosts():
+    odd = dataclasses.replace(TUNED, K2=(58.6407, 2 * 76.8239, 6.2732))
+    with pytest.raises(ValueError, match="K2 .* not the host's .* times one factor"):
+        base_log_ratio(odd, TUNED)
+
+
+def test_roughness_is_the_rms_of_the_pose_rate_proxys_step_changes():
+    rng = np.random.default_rng(1)
+    rates = rng.standard_normal((12, 3, 2))  # steps, vessels, (x, y) in observation units
+    m = RoughnessMeter()
+    for r in rates:
+        obs = np.zeros((3, D))
+        obs[:, RATE_X:RATE_X + 2] = r
+        m.update(obs)
+    d = np.diff(rates[1:] * RATE_SCALE, axis=0)  # the reset observation (step 0) is not counted
+    assert m.count == 10
+    assert np.allclose(m.value, np.sqrt((d ** 2).sum(axis=2).mean(axis=0)), rtol=1e-12)
+
+
+def test_a_law_expert_asks_for_its_base_on_the_hosts_gains():
+    host = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                               host_kwargs={"control_params": TUNED})
+    f = host.clean.factors(np.zeros((2, D)), host._ratio["paper"])
+    assert np.allclose(f * [0.7539, 0.0881, 58.6407], [[20.0, 0.2, 129.0]] * 2, rtol=1e-5)
+    assert np.array_equal(host.rough.factors(np.zeros((2, D)), host._ratio["tuned"]), np.ones((2, 3)))
+
+
+def test_an_expert_reads_its_own_base_and_its_factors_move_to_the_hosts():
+    W = np.zeros((3, D))
+    W[0, LOG_OMEGA] = 1.0  # its omega action is the log-omega entry it reads
+    pol = _linear_gains_policy(W, [0.0, 0.25, 0.0], base=ControlParams(), gain_range=[[0.25, 4], [0.5, 2], [0.5, 2]])
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert.of_policy("p", pol), threshold=0.1,
+                             host_kwargs={"control_params": TUNED})
+    r = sw._ratio["p"]
+    host_log = np.array([0.2, -0.1])  # the host's log(omega factor) / log 16 on two vessels
+    obs = np.zeros((2, D))
+    obs[:, LOG_OMEGA] = host_log
+    f = sw.clean.factors(obs, r)
+    a = np.clip(host_log - r[0] / GAIN_LOG_SCALE, -1, 1)  # what it reads: its own base's log factor (= its action)
+    own = np.where(a >= 0, 4.0 ** a, 0.25 ** (-a))
+    assert np.allclose(f[:, 0], own * 20.0 / 0.7539, rtol=1e-6)  # float32 actions
+    assert np.allclose(f[:, 1], 2.0 ** 0.25 * 0.2 / 0.0881, rtol=1e-6)
+
+
+def _obs_with_rates(rates):
+    obs = np.zeros((len(rates), D))
+    obs[:, RATE_X] = rates
+    return obs
+
+
+def test_the_switch_latches_at_the_gate_per_vessel_and_stays():
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5,
+                             gate_time=1.0, host_kwargs={"control_params": TUNED, "dt": 0.1})
+    assert sw.gate_steps == 10
+    rough_paper = math.log(20.0 / 0.7539) / math.log(sw.gain_range[0, 1])  # the host action of the paper's omega
+    for k in range(10):  # t = 0 .. 0.9 s
+        a = sw.predict(_obs_with_rates([0.0, 4.0 * (k % 2)]))  # vessel 1 alternates: step changes 2 m/s
+        assert (sw.choice == -1).all() and np.array_equal(a, np.zeros((2, 3)))  # the rough law until the gate
+    a = sw.predict(_obs_with_rates([0.0, 0.0]))  # t = 1 s: the gate
+    assert sw.choice.tolist() == [1, 0]
+    assert sw.roughness[0] == 0.0 and sw.roughness[1] == pytest.approx(2.0)
+    assert a[0, 0] == pytest.approx(rough_paper, rel=1e-12) and np.array_equal(a[1], np.zeros(3))
+    for _ in range(5):  # vessel 1 is smooth now, vessel 0 rough: the latch holds
+        sw.predict(_obs_with_rates([40.0 * (_ % 2), 0.0]))
+    assert sw.choice.tolist() == [1, 0]
+    sw.reset()
+    assert sw.choice is None and sw.meter.steps == 0
+
+
+def test_the_switch_refuses_a_changed_fleet_without_reset():
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5,
+                             host_kwargs={"control_params": TUNED})
+    sw.predict(np.zeros((3, D)))
+    with pytest.raises(ValueError, match="call reset"):
+        sw.predict(np.zeros((4, D)))
+    assert sw.meter.steps == 1  # the refused call changed nothing
+
+
+@pytest.mark.parametrize("kw, match", [({"threshold": -1.0}, "threshold"), ({"threshold": True}, "threshold"),
+                                       ({"threshold": float("nan")}, "threshold"), ({"gate_time": 0.0}, "gate_time")])
+def test_bad_switch_parameters_are_refused(kw, match):
+    args = {"threshold": 0.1, "gate_time": 5.0} | kw
+    with pytest.raises(ValueError, match=match):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), host_kwargs={"control_params": TUNED},
+                            **args)
+
+
+def test_the_host_env_runs_the_clean_law_with_the_papers_gains(tmp_path):
+    """End to end: a law switch in its host env; after the gate the clean vessels' applied gains
+    converge to the paper's (the env's gain filter, 1 s), the rough ones stay at the tuned law's."""
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {}}}
+    p = tmp_path / "laws.switch.json"
+    p.write_text(json.dumps(spec))
+    sw = load_switched(p)
+    env = sw.make_env(scenario="peng2020-saturated")
+    obs, _ = env.reset(seed=0)
+    sw.reset()
+    n = env.unwrapped.n_vessels
+    for _ in range(200):  # 20 s
+        obs, *_ = env.step(sw.predict(obs.reshape(n, -1)))
+    g = env.unwrapped.sim.state.gain_scale[0]
+    assert (sw.choice == 1).all()
+    assert np.allclose(g * [0.7539, 0.0881, 58.6407], [20.0, 0.2, 129.0], rtol=1e-5)
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda s: s.update(format="other"), "not a asv-envs-switched-gains spec"),
+    (lambda s: s.update(rough={"policy": "../x.zip"}), "file name in the spec's folder"),
+    (lambda s: s.update(rough={"policy": "a.zip", "law": {}}), "must be"),
+    (lambda s: s.update(threshold="0.1"), "threshold"),
+    (lambda s: s.update(clean={"law": {"omega": -1.0}}), "law"),
+])
+def test_bad_spec_files_are_refused(tmp_path, change, match):
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 0.1,
+            "rough": {"law": {}}, "clean": {"law": {}}}
+    change(spec)
+    p = tmp_path / "bad.switch.json"
+    p.write_text(json.dumps(spec))
+    with pytest.raises(PolicyFileError, match=match):
+        load_switched(p)
+
+
+def test_a_slow_receiver_keeps_the_rough_expert_however_smooth():
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5, gate_time=0.5,
+                             period_threshold=0.05, host_kwargs={"control_params": TUNED, "dt": 0.1})
+    obs = np.zeros((3, D))
+    obs[:, PERIOD] = [0.005, 0.1, 0.05]  # the last at the threshold: clean (rough only above it)
+    for _ in range(6):
+        sw.predict(obs)
+    assert sw.choice.tolist() == [1, 0, 1]
+    assert sw.fix_period.tolist() == [0.005, 0.1, 0.05]
+
+
+def test_an_observation_without_the_sensor_block_is_refused():
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5,
+                             host_kwargs={"control_params": TUNED})
+    assert sw.env_kwargs["sensor_obs"] is True
+    with pytest.raises(ValueError, match="sensor_obs=True"):
+        sw.predict(np.zeros((2, LAY["gains"][1])))
+    assert sw.meter.steps == 0 and sw.choice is None
