@@ -261,6 +261,8 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
     zero_defs = set()  # one zero-residual controller per interface: policies trained on the same gains share it
     for c in list(found):  # a residual policy on retuned gains: also run those gains alone, to separate the two
         cp = c.interface.get("control_params")
+        if str(c.path).endswith(SWITCH_SUFFIX):  # a switch's host law is one of its experts' (run with them)
+            continue
         if c.residual and cp is not None and cp not in (ControlParams(), tuned_params(), filtered_params()):  # not a builtin law again
             key = (_definition(c.interface), c.cases)
             if key in zero_defs:
