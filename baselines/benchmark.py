@@ -54,6 +54,7 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 import suite as suite_mod  # noqa: E402
+from asv_envs.adapters.switched_policy import SWAY_RATIO  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.metrics import TRANSIENT, episode_metrics, stack, step_record  # noqa: E402,F401
@@ -198,9 +199,12 @@ def _switch_text(pol, fname: str, sha: str) -> str:
             return f"the law with {_gains_text(e.base)}"
         path = pathlib.Path(e.source)
         return f"`{path.name}` (sha256 {hashlib.sha256(path.read_bytes()).hexdigest()[:12]})"
+    third = "" if pol.unswayed is None else (f"; {side(pol.unswayed)} where its applied sway stays below "
+                                             f"{SWAY_RATIO:g} of its law's demand")
     return (f"SwitchedGainsPolicy `{fname}` (sha256 {sha}): {side(pol.rough)} where a vessel's pose-rate roughness "
-            f"over the first {pol.gate_time:g} s exceeds {pol.threshold:.4g} m/s or its receiver's period "
-            f"{pol.period_threshold:g} s, else {side(pol.clean)}")
+            f"over the first {pol.gate_time:g} s exceeds {pol.threshold:.4g} m/s, its receiver's period "
+            f"{pol.period_threshold:g} s or its actuation mismatch {pol.mismatch_threshold:.4g}, else "
+            f"{side(pol.clean)}{third}")
 
 
 def _policy_interface(policy) -> dict:
@@ -349,7 +353,8 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
     m.update({"case": case.name, "controller": ctrl.name, "seed": seed, "n_vessels": n, "wall_s": wall})
     if getattr(policy, "roughness", None) is not None:  # what a switch measured, and how many vessels it moved
         m.update({"switch_roughness": float(np.mean(policy.roughness)), "switch_fix_period": float(np.mean(policy.fix_period)),
-                  "switch_clean": int((policy.choice == 1).sum())})
+                  "switch_mismatch": float(np.mean(policy.mismatch)), "switch_sway_ratio": float(np.mean(policy.sway_ratio)),
+                  "switch_clean": int((policy.choice == 1).sum()), "switch_unswayed": int((policy.choice == 2).sum())})
     out = {"metrics": m}
     if record:
         st = stack(steps)

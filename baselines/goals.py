@@ -11,7 +11,8 @@ successes among them, which need not be the better law's). Cases the controller 
 listed and left out of the means. `--comm-goal` checks the issue's other goal instead: in the
 communication and fault cases (COMM_CASES), every case at least 25 % below the *best analytic law*
 (`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction and with dead reckoning,
-the filter-controller and its rule-based schedule), with no fewer successes than any of them.
+the filter-controller, its rule-based schedule and `switched_laws`, the switch between the tuned and the
+paper's law on measurement quality), with no fewer successes than any of them.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import sys
 LAWS = ("reference-paper", "reference-tuned")
 ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive",
                  "reference-dead-reckoning", "reference-tuned-dead-reckoning", "reference-filtered",
-                 "reference-filtered-still")
+                 "reference-filtered-still", "switched_laws")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 
 

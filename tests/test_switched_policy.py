@@ -189,3 +189,61 @@ def test_an_observation_without_the_sensor_block_is_refused():
     with pytest.raises(ValueError, match="sensor_obs=True"):
         sw.predict(np.zeros((2, LAY["gains"][1])))
     assert sw.meter.steps == 0 and sw.choice is None
+
+
+TAU = [LAY["gains"][0] + k for k in range(3)]
+TAU_REF = [LAY["reference"][0] + LAY["reference"][2].index("tau_ref_u") + k for k in range(3)]
+
+
+def test_the_actuation_statistics_against_a_direct_computation():
+    rng = np.random.default_rng(4)
+    ref = rng.uniform(-2, 2, (8, 2, 3))  # steps, vessels, (surge, sway, yaw) / action scale
+    tau = np.clip(ref, -1, 1) + rng.normal(0, 0.1, ref.shape)
+    tau[:, 1, 1] = 0.0  # vessel 1 without sway force
+    m = RoughnessMeter()
+    for k in range(8):
+        obs = np.zeros((2, D))
+        obs[:, TAU], obs[:, TAU_REF] = tau[k], ref[k]
+        m.update(obs)
+    t, r = tau[1:], ref[1:]  # the reset observation is not counted
+    mis = np.minimum(abs(t - r), abs(t - np.clip(r, -1, 1)))[..., [0, 2]]
+    assert np.allclose(m.mismatch, np.sqrt((mis ** 2).mean(axis=(0, 2))), rtol=1e-12)
+    sway = np.sqrt((t[..., 1] ** 2).sum(axis=0) / (np.clip(r[..., 1], -1, 1) ** 2).sum(axis=0))
+    assert np.allclose(m.sway_ratio, sway, rtol=1e-12) and m.sway_ratio[1] == 0.0
+
+
+def _gate(sw, obs, steps):
+    for _ in range(steps):
+        sw.predict(obs)
+    return sw.choice.tolist()
+
+
+def test_an_unswayed_vessel_takes_the_third_expert_and_a_mismatched_one_the_rough():
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5, gate_time=0.3,
+                             mismatch_threshold=0.1, unswayed=Expert("paper-x2", dataclasses.replace(
+                                 ControlParams(), omega=40.0)), host_kwargs={"control_params": TUNED, "dt": 0.1})
+    obs = np.zeros((3, D))
+    obs[:, TAU_REF] = [0.5, 0.5, 0.5]
+    obs[:, TAU] = [[0.5, 0.5, 0.5], [0.5, 0.0, 0.5], [0.2, 0.5, 0.5]]  # a force box; no sway; allocation lag
+    assert _gate(sw, obs, 5) == [1, 2, 0]
+    a = sw.predict(obs)
+    assert gain_factors_of(a[1], sw.gain_range)[0] == pytest.approx(40.0 / 0.7539, rel=1e-9)
+    forced = SwitchedGainsPolicy(sw.rough, sw.clean, threshold=0.5, gate_time=0.3, unswayed=sw.unswayed,
+                                 force="clean", host_kwargs={"control_params": TUNED, "dt": 0.1})
+    assert _gate(forced, obs, 5) == [1, 1, 1]
+    with pytest.raises(ValueError, match="force"):
+        SwitchedGainsPolicy(sw.rough, sw.clean, threshold=0.5, force="unswayed", host_kwargs={"control_params": TUNED})
+
+
+def gain_factors_of(action, gain_range):
+    from asv_envs.sim.fleet_sim import gain_factors
+
+    return gain_factors(np.asarray(action, dtype=np.float64), gain_range)
+
+
+def test_a_spec_with_an_unknown_field_is_refused(tmp_path):
+    p = tmp_path / "x.switch.json"
+    p.write_text(json.dumps({"format": "asv-envs-switched-gains", "version": 1, "threshold": 0.1,
+                             "rough": {"law": {}}, "clean": {"law": {}}, "treshold": 0.2}))
+    with pytest.raises(PolicyFileError, match="unknown field.*treshold"):
+        load_switched(p)

@@ -1,25 +1,28 @@
-"""Fit the threshold of a `SwitchedGainsPolicy` on training seeds, and write its spec file.
+"""Fit the thresholds of a `SwitchedGainsPolicy` on training seeds, and write its spec file.
 
-The rule, fixed before the first fit:
+The rule (steps 1-3 fixed before the first fit; the receiver period was added after it, when the
+low-rate case's roughness turned out the same as a fast receiver's, and the actuation mismatch and the
+unswayed side after the first held-out run, see baselines/models/README.md):
 
 1. Run every case of the benchmark suite on `--episodes` training seeds from `--seed` (default
    600-603: below 1,000, apart from the checkpoint validation's 500-501 and the held-out 10000+)
-   twice: with every vessel latched to the rough expert, and with every vessel latched to the clean
-   one after the gate (both run the rough expert until `--gate-time`, so both measure the same
-   roughness).
-2. Each episode j has a roughness r_j and a receiver period p_j (the fleet's means at the gate) and,
-   for each side e, a cost
-   c_ej = RMS_ej / min(RMS_rough,j, RMS_clean,j) + 1 if side e failed the episode and the other did not
+   once per side (rough, clean and, if given, unswayed) with every vessel latched to that side
+   after the gate (all run the rough expert until `--gate-time`, so all measure the same statistics).
+2. Each episode j has the fleet's means at the gate of the roughness r_j, the receiver period p_j and
+   the actuation mismatch m_j, and, for each side e, a cost
+   c_ej = RMS_ej / min over the sides of RMS_j + 1 if side e failed the episode and another did not
    (formation RMS after 20 s; an episode without one costs 10).
-3. The thresholds are the pair of candidates (for the roughness every midpoint between consecutive
-   sorted r_j, 0 below them all and one above; for the period every midpoint between consecutive
-   distinct p_j and none, i.e. any period) whose choice, clean where r_j <= threshold and
-   p_j <= period threshold, has the least total cost; among equal costs the one in the widest
-   roughness gap, then any period over a period threshold.
+3. A vessel of an episode takes the unswayed side where the fleet's mean sway ratio is below
+   `SWAY_RATIO` (fixed, not fitted; only with an unswayed side), else the clean side where
+   r_j <= threshold, p_j <= period threshold and m_j <= mismatch threshold, else the rough one. The
+   thresholds are the candidates (for the roughness every midpoint between consecutive sorted r_j, 0
+   below them all and one above; for the period and the mismatch every midpoint between consecutive
+   distinct values and none) whose choices have the least total cost; among equal costs the widest
+   roughness gap, then no period test, then no mismatch test, then the widest mismatch gap.
 
     python training/fit_switch.py --rough gains_suite_v9.zip --clean gains_currents.zip \\
-        --out baselines/models/switched_v9_currents.switch.json
-    python training/fit_switch.py --rough-law tuned --clean-law paper \\
+        --unswayed-law paper --out baselines/models/switched_suite.switch.json
+    python training/fit_switch.py --rough-law tuned --clean-law paper --unswayed-law paper \\
         --out baselines/models/switched_laws.switch.json      # the same switch between the two laws
 """
 
@@ -33,13 +36,15 @@ import sys
 import tempfile
 import time
 
+import numpy as np
+
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "baselines"))
 
 import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
 
-from asv_envs.adapters.switched_policy import SPEC_FORMAT, SPEC_VERSION  # noqa: E402
+from asv_envs.adapters.switched_policy import SIDES, SPEC_FORMAT, SPEC_VERSION, SWAY_RATIO  # noqa: E402
 
 MISSING_COST = 10.0
 
@@ -52,7 +57,9 @@ def _law(name: str) -> dict:
     raise ValueError(f"unknown law {name!r}: 'paper' or 'tuned'")
 
 
-def _side(policy, law, models: pathlib.Path, what: str) -> dict:
+def _side(policy, law, models: pathlib.Path, what: str, optional=False) -> dict | None:
+    if policy is None and law is None and optional:
+        return None
     if (policy is None) == (law is None):
         raise SystemExit(f"give exactly one of --{what} and --{what}-law")
     if policy is not None:
@@ -62,55 +69,84 @@ def _side(policy, law, models: pathlib.Path, what: str) -> dict:
     return {"law": _law(law)}
 
 
-def spec_of(rough: dict, clean: dict, threshold: float, gate_time: float, period_threshold=None,
-            fit: dict | None = None) -> dict:
-    out = {"format": SPEC_FORMAT, "version": SPEC_VERSION, "gate_time": gate_time, "threshold": threshold,
-           "period_threshold": period_threshold, "rough": rough, "clean": clean}
+def spec_of(sides: dict, gate_time: float, thresholds=(0.0, None, None), fit: dict | None = None, force=None) -> dict:
+    thr, pthr, mthr = thresholds
+    out = {"format": SPEC_FORMAT, "version": SPEC_VERSION, "gate_time": gate_time, "threshold": thr,
+           "period_threshold": pthr, "mismatch_threshold": mthr, **{k: v for k, v in sides.items() if v is not None}}
+    if force is not None:
+        out["force"] = force
     if fit is not None:
         out["fit"] = fit
     return out
 
 
-def costs(rows_rough: list, rows_clean: list) -> list:
-    """[(roughness, period, cost of rough, cost of clean, case, seed)] of paired episodes (step 2 of the rule)."""
-    by = {(m["case"], m["seed"]): m for m in rows_clean}
+def costs(rows_by_side: dict) -> list:
+    """[{r, p, m, s, cost: {side: c}, case, seed}] of the episodes every side ran (step 2 of the rule)."""
+    sides = list(rows_by_side)
+    keyed = {e: {(m["case"], m["seed"]): m for m in rows} for e, rows in rows_by_side.items()}
     out = []
-    for a in rows_rough:
-        b = by[(a["case"], a["seed"])]
-        ra, rb = a.get("formation_rms"), b.get("formation_rms")
-        ok = [x is not None and math.isfinite(x) for x in (ra, rb)]
-        best = min(x for x, o in zip((ra, rb), ok) if o) if any(ok) else None
-        sa, sb = int(a.get("success", 0)), int(b.get("success", 0))
-        ca = ra / best if ok[0] and best else MISSING_COST
-        cb = rb / best if ok[1] and best else MISSING_COST
-        ca += 1.0 if sb and not sa else 0.0
-        cb += 1.0 if sa and not sb else 0.0
-        out.append((float(a["switch_roughness"]), float(a["switch_fix_period"]), ca, cb, a["case"], a["seed"]))
+    for key, a in keyed[sides[0]].items():
+        ms = {e: keyed[e][key] for e in sides}
+        rms = {e: ms[e].get("formation_rms") for e in sides}
+        ok = {e: rms[e] is not None and math.isfinite(rms[e]) for e in sides}
+        best = min((rms[e] for e in sides if ok[e]), default=None)
+        won = {e: int(ms[e].get("success", 0)) for e in sides}
+        cost = {}
+        for e in sides:
+            c = rms[e] / best if ok[e] and best else MISSING_COST
+            cost[e] = c + (1.0 if not won[e] and any(won.values()) else 0.0)
+        out.append({"r": float(a["switch_roughness"]), "p": float(a["switch_fix_period"]),
+                    "m": float(a["switch_mismatch"]), "s": float(a["switch_sway_ratio"]), "cost": cost,
+                    "case": key[0], "seed": key[1]})
     return out
 
 
-def fit_thresholds(pairs: list) -> tuple[float, float | None, float]:
-    """(roughness threshold, period threshold or None for any, total cost) by step 3 of the rule."""
-    r = sorted({p[0] for p in pairs})
-    per = sorted({p[1] for p in pairs})
-    r_cands = [(0.0, r[0])] + [((a + b) / 2, b - a) for a, b in zip(r, r[1:])] + [(r[-1] * 2 + 1.0, math.inf)]
-    p_cands = [(None, 1)] + [((a + b) / 2, 0) for a, b in zip(per, per[1:])]
+def _cands(values, with_bounds: bool):
+    v = sorted(set(values))
+    mids = [((a + b) / 2, b - a) for a, b in zip(v, v[1:])]
+    if with_bounds:
+        return [(0.0, v[0])] + mids + [(v[-1] * 2 + 1.0, math.inf)]
+    return [(None, math.inf)] + mids
+
+
+def choose(ep: dict, thr: float, pthr, mthr) -> str:
+    """The side of one episode under the thresholds (step 3 of the rule)."""
+    if "unswayed" in ep["cost"] and ep["s"] < SWAY_RATIO:
+        return "unswayed"
+    clean = ep["r"] <= thr and (pthr is None or ep["p"] <= pthr) and (mthr is None or ep["m"] <= mthr)
+    return "clean" if clean else "rough"
+
+
+def fit_thresholds(eps: list) -> tuple[tuple, float]:
+    """((roughness, period or None, mismatch or None) thresholds, total cost) by step 3 of the rule."""
+    r = np.array([e["r"] for e in eps])
+    p = np.array([e["p"] for e in eps])
+    m = np.array([e["m"] for e in eps])
+    unsw = np.array(["unswayed" in e["cost"] and e["s"] < SWAY_RATIO for e in eps])
+    c = {k: np.array([e["cost"].get(k, np.nan) for e in eps]) for k in SIDES}
+    fixed = np.where(unsw, c["unswayed"], 0.0).sum() if unsw.any() else 0.0
+    r_c, p_c, m_c = _cands(r, True), _cands(p, False), _cands(m, False)
+    rt = np.array([t for t, _ in r_c])
     best = None
-    for thr, gap in r_cands:
-        for pthr, anyp in p_cands:
-            cost = sum(cc if rr <= thr and (pthr is None or pp <= pthr) else cr for rr, pp, cr, cc, *_ in pairs)
-            key = (round(cost, 9), -gap, -anyp)
-            if best is None or key < best[0]:
-                best = (key, thr, pthr, cost)
-    return best[1], best[2], best[3]
+    for pthr, _ in p_c:
+        for mthr, mgap in m_c:
+            ok = np.ones(len(eps), bool) if pthr is None else p <= pthr
+            if mthr is not None:
+                ok &= m <= mthr
+            clean = (r[None, :] <= rt[:, None]) & ok[None, :] & ~unsw[None, :]
+            tot = fixed + np.where(clean, c["clean"][None, :], np.where(unsw[None, :], 0.0, c["rough"][None, :])).sum(axis=1)
+            for k, (thr, gap) in enumerate(r_c):
+                key = (round(float(tot[k]), 9), -gap, pthr is not None, mthr is not None, -mgap)
+                if best is None or key < best[0]:
+                    best = (key, (thr, pthr, mthr), float(tot[k]))
+    return best[1], best[2]
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rough", help="policy file (in --models) of the rough side")
-    ap.add_argument("--clean", help="policy file (in --models) of the clean side")
-    ap.add_argument("--rough-law", choices=("paper", "tuned"))
-    ap.add_argument("--clean-law", choices=("paper", "tuned"))
+    for side in SIDES:
+        ap.add_argument(f"--{side}", help=f"policy file (in --models) of the {side} side")
+        ap.add_argument(f"--{side}-law", choices=("paper", "tuned"), help=f"a law as the {side} side")
     ap.add_argument("--models", type=pathlib.Path, default=bench.MODELS_DIR)
     ap.add_argument("--gate-time", type=float, default=5.0)
     ap.add_argument("--seed", type=int, default=600)
@@ -118,30 +154,30 @@ def main(argv=None):
     ap.add_argument("--cases", nargs="*", default=None)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, required=True, help="the spec file to write (*.switch.json)")
-    ap.add_argument("--json", type=pathlib.Path, help="also write every paired episode here")
+    ap.add_argument("--json", type=pathlib.Path, help="also write every episode's metrics here")
     args = ap.parse_args(argv)
     if not args.out.name.endswith(bench.SWITCH_SUFFIX):
         raise SystemExit(f"--out must end in {bench.SWITCH_SUFFIX}")
     if args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
         raise SystemExit(f"fit on training seeds only: --seed + --episodes must be <= {suite_mod.TRAINING_SEED_LIMIT}")
-    rough = _side(args.rough, args.rough_law, args.models, "rough")
-    clean = _side(args.clean, args.clean_law, args.models, "clean")
+    sides = {s: _side(getattr(args, s), getattr(args, f"{s}_law"), args.models, s, optional=s == "unswayed")
+             for s in SIDES}
+    run_sides = [s for s in SIDES if sides[s] is not None]
     cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases,
                                  allow_training_seeds=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
-        for side in (rough, clean):
-            if "policy" in side:
+        for side in sides.values():
+            if side is not None and "policy" in side and not (tmp / side["policy"]).exists():
                 (tmp / side["policy"]).symlink_to((args.models / side["policy"]).resolve())
         ctrls = []
-        for name, thr in (("rough", 0.0), ("clean", 1e9)):  # every vessel to one side after the gate
+        for name in run_sides:  # every vessel to one side after the gate
             p = tmp / f"fit_{name}{bench.SWITCH_SUFFIX}"
-            p.write_text(json.dumps(spec_of(rough, clean, thr, args.gate_time, None)))
+            p.write_text(json.dumps(spec_of(sides, args.gate_time, force=name)))
             pol = bench._get_policy(str(p))
-            ctrls.append(bench.Controller(f"fit-{name}", "policy", {k: v for k, v in pol.env_kwargs.items()
-                                                                    if k in bench.INTERFACE_KEYS} | {"residual": True},
-                                          path=str(p)))
+            iface = {k: v for k, v in pol.env_kwargs.items() if k in bench.INTERFACE_KEYS} | {"residual": True}
+            ctrls.append(bench.Controller(f"fit-{name}", "policy", iface, path=str(p)))
         rows, _ = bench.run(cases, ctrls, workers=args.workers)
         bench._POLICY_CACHE.clear()
     wall = time.perf_counter() - t0
@@ -149,21 +185,23 @@ def main(argv=None):
     if errors:
         raise SystemExit(f"{len(errors)} episodes failed to run, first: {errors[0]['case']} seed {errors[0]['seed']}: "
                          f"{errors[0]['failure']}\n{errors[0].get('traceback', '')}")
-    pairs = costs([m for m in rows if m["controller"] == "fit-rough"], [m for m in rows if m["controller"] == "fit-clean"])
-    thr, pthr, cost = fit_thresholds(pairs)
+    eps = costs({s: [m for m in rows if m["controller"] == f"fit-{s}"] for s in run_sides})
+    thresholds, cost = fit_thresholds(eps)
     fit = {"rule": "training/fit_switch.py (docstring)", "cases": [c.name for c in cases],
-           "seeds": [args.seed, args.seed + args.episodes - 1], "episodes": len(pairs), "total_cost": round(cost, 4),
-           "cost_all_rough": round(sum(p[2] for p in pairs), 4), "cost_all_clean": round(sum(p[3] for p in pairs), 4),
-           "wall_s": round(wall, 1)}
-    args.out.write_text(json.dumps(spec_of(rough, clean, thr, args.gate_time, pthr, fit), indent=1) + "\n")
-    print(f"threshold {thr:.4g} m/s, period threshold {pthr} s: cost {cost:.3f} over {len(pairs)} episodes (all rough {fit['cost_all_rough']:.3f}, "
-          f"all clean {fit['cost_all_clean']:.3f}); wrote {args.out} ({wall:.0f} s)")
-    for rr, pp, cr, cc, case, seed in sorted(pairs):
-        side = "clean" if rr <= thr and (pthr is None or pp <= pthr) else "rough"
-        print(f"  {case:22s} {seed:4d} roughness {rr:.4f} period {pp:.3f}  cost rough {cr:.3f} clean {cc:.3f}  -> {side}")
+           "seeds": [args.seed, args.seed + args.episodes - 1], "episodes": len(eps), "total_cost": round(cost, 4),
+           **{f"cost_all_{s}": round(sum(e["cost"][s] for e in eps), 4) for s in run_sides}, "wall_s": round(wall, 1)}
+    spec = spec_of(sides, args.gate_time, thresholds, fit)
+    args.out.write_text(json.dumps(spec, indent=1) + "\n")
+    thr, pthr, mthr = thresholds
+    alls = ", ".join(f"all {s} {fit['cost_all_' + s]:.3f}" for s in run_sides)
+    print(f"thresholds: roughness {thr:.4g} m/s, period {pthr} s, mismatch {mthr}: cost {cost:.3f} over {len(eps)} "
+          f"episodes ({alls}); wrote {args.out} ({wall:.0f} s)")
+    for e in sorted(eps, key=lambda e: (e["r"], e["case"], e["seed"])):
+        cs = " ".join(f"{s} {e['cost'][s]:.3f}" for s in run_sides)
+        print(f"  {e['case']:22s} {e['seed']:4d} roughness {e['r']:.4f} period {e['p']:.3f} mismatch {e['m']:.3f} "
+              f"sway {e['s']:.2f}  cost {cs}  -> {choose(e, *thresholds)}")
     if args.json:
-        args.json.write_text(json.dumps({"spec": spec_of(rough, clean, thr, args.gate_time, pthr, fit),
-                                         "episodes": [m for m in rows]}, indent=1, default=float) + "\n")
+        args.json.write_text(json.dumps({"spec": spec, "episodes": rows}, indent=1, default=float) + "\n")
 
 
 if __name__ == "__main__":

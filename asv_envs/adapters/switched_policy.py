@@ -12,7 +12,11 @@ sees noise, sample-and-hold and wave motion, and nothing of the true state), the
 episode (the env's gain filter smooths the step). A vessel whose pose receiver delivers fixes less often
 than every `period_threshold` seconds keeps the rough expert too: a slow receiver whose fixes come once
 per agent step leaves the agent-rate statistic as smooth as a fast one, so the switch reads the period
-from the host env's "sensor" block (`sensor_obs=True`: the time between the vessel's own fixes). Each
+from the host env's "sensor" block (`sensor_obs=True`: the time between the vessel's own fixes). A
+vessel whose applied force (the actuators' own feedback in the gains block) is far from its law's demand
+in surge and yaw (`mismatch_threshold`: allocated propellers and rudders, not a force box) keeps the
+rough expert as well. An optional third expert, *unswayed*, takes every vessel whose applied sway force
+stays below 1 % of its law's sway demand (`SWAY_RATIO`, fixed: a vessel without a sway actuator). Each
 expert is a gain-scheduling policy file or a law (its base gains at factor 1).
 
 The host env is the rough expert's (`env_id`, `env_kwargs`) with a `gain_range` wide enough for both
@@ -27,15 +31,17 @@ A spec file (``*.switch.json``) holds numbers and file names only (experts in th
 directory, no paths), so loading one runs nothing from it:
 
     {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 5.0, "threshold": 0.05,
-     "period_threshold": 0.05 (null: any period), "rough": {"policy": "gains_suite_v9.zip"}, "clean": {"policy": "gains_currents.zip"},
-     "fit": {...how the threshold was fitted, recorded, not read...}}
+     "period_threshold": 0.05, "mismatch_threshold": 0.1,      (null: no such test)
+     "rough": {"policy": "gains_suite_v9.zip"}, "clean": {"policy": "gains_currents.zip"},
+     "unswayed": {"law": {}},                                  (optional)
+     "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
 The policy keeps per-episode state: call `reset()` at every episode start (the benchmark does).
 
 Example:
     >>> from asv_envs.rl import load_switched
-    >>> p = load_switched("baselines/models/switched_v9_currents.switch.json")
+    >>> p = load_switched("baselines/models/switched_suite.switch.json")
     >>> env = p.make_env(scenario="peng2020-saturated")
     >>> obs, info = env.reset(seed=1000); p.reset()
     >>> obs, r, term, trunc, info = env.step(p.predict(obs))
@@ -60,12 +66,18 @@ SPEC_FORMAT = "asv-envs-switched-gains"
 SPEC_VERSION = 1
 GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
+SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
+             "unswayed", "gain_filter", "force", "fit")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
 
 _LAYOUT = observation_layout(residual=True, gains=True)
 _RATE = [_LAYOUT["self"][0] + _LAYOUT["self"][2].index(f) for f in ("pose_rate_x", "pose_rate_y")]
 _LOG_GAINS = [_LAYOUT["gains"][0] + _LAYOUT["gains"][2].index(f)
               for f in ("log_gain_omega", "log_gain_K1", "log_gain_K2")]
+_TAU = [_LAYOUT["gains"][0] + _LAYOUT["gains"][2].index(f) for f in ("tau_x", "tau_y", "tau_n")]
+_TAU_REF = [_LAYOUT["reference"][0] + _LAYOUT["reference"][2].index(f) for f in ("tau_ref_u", "tau_ref_v", "tau_ref_r")]
+SWAY_RATIO = 0.01  # fixed, not fitted: applied sway below 1 % of the demanded is a vessel without a sway actuator
+SIDES = ("rough", "clean", "unswayed")  # the choice codes 0, 1, 2
 _MIN_OBS = _LAYOUT["gains"][1]  # every expert reads at least the gains block
 
 
@@ -83,10 +95,20 @@ def base_log_ratio(expert: ControlParams, host: ControlParams, what: str = "expe
 
 
 class RoughnessMeter:
-    """Per-vessel RMS [m/s] of the step-to-step change of the measured pose-rate proxy.
+    """Per-vessel statistics of the first agent steps of an episode, from the observation only.
 
-    `update(obs)` takes one agent step's (N, D) observations; the first change counted is between the
-    observations after the first and the second step (the reset observation has no rate yet).
+    `update(obs)` takes one agent step's (N, D) observations (the host layout). Properties, each (N,):
+
+    - `value` (the roughness): RMS [m/s] of the step-to-step change of the measured pose-rate proxy;
+      the first change counted is between the observations after the first and the second step
+      (the reset observation has no rate yet);
+    - `mismatch`: RMS over surge and yaw of how far the applied force (the gains block's tau, the
+      actuators' own feedback) is from the law's demand (its tau_ref, unclipped or clipped to the
+      action scale, whichever is nearer), in action-scale units: exactly 0 behind a force box,
+      0.25-0.6 behind CyberShip II's allocated propellers and rudders;
+    - `sway_ratio`: RMS of the applied sway force over RMS of the (clipped) sway demand: 0 without a
+      sway actuator, about 1 or more otherwise (1 where nothing is asked).
+    The actuation statistics count every observation after the reset one.
     """
 
     def __init__(self):
@@ -97,24 +119,47 @@ class RoughnessMeter:
         self._prev = None
         self._sum = None
         self.count = 0
+        self._act = None  # sums of: mismatch^2 (surge + yaw), applied sway^2, demanded sway^2
+        self.act_count = 0
 
     def update(self, obs: np.ndarray) -> None:
-        rate = np.asarray(obs, dtype=np.float64)[:, _RATE] * RATE_SCALE
+        x = np.asarray(obs, dtype=np.float64)
+        rate = x[:, _RATE] * RATE_SCALE
         if self.steps >= 2:
             d = rate - self._prev
             self._sum = self._sum + (d * d).sum(axis=1)
             self.count += 1
         elif self.steps == 1:
             self._sum = np.zeros(rate.shape[0])
+        if self.steps >= 1:
+            tau, ref = x[:, _TAU], x[:, _TAU_REF]
+            clipped = np.clip(ref, -1.0, 1.0)
+            mis = np.minimum(np.abs(tau - ref), np.abs(tau - clipped))[:, [0, 2]]
+            add = np.stack([(mis * mis).sum(axis=1), tau[:, 1] ** 2, clipped[:, 1] ** 2])
+            self._act = add if self._act is None else self._act + add
+            self.act_count += 1
         self._prev = rate
         self.steps += 1
 
+    def _nan(self):
+        return np.full(0 if self._prev is None else self._prev.shape[0], np.nan)
+
     @property
     def value(self) -> np.ndarray:
-        """(N,) the RMS so far (NaN before two changes are counted)."""
-        if not self.count:
-            return np.full(0 if self._prev is None else self._prev.shape[0], np.nan)
-        return np.sqrt(self._sum / self.count)
+        """(N,) the roughness so far (NaN before two changes are counted)."""
+        return np.sqrt(self._sum / self.count) if self.count else self._nan()
+
+    @property
+    def mismatch(self) -> np.ndarray:
+        return np.sqrt(self._act[0] / (2 * self.act_count)) if self.act_count else self._nan()
+
+    @property
+    def sway_ratio(self) -> np.ndarray:
+        if not self.act_count:
+            return self._nan()
+        applied, asked = self._act[1], self._act[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(asked > 0, np.sqrt(applied / asked), 1.0)
 
 
 @dataclasses.dataclass
@@ -158,42 +203,59 @@ class Expert:
         return self.gain_range * np.exp(log_ratio)[:, None]
 
 
+def _number(name, v, lo, unit, inf_ok=False):
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v >= lo and (inf_ok or math.isfinite(v))
+    if not ok:
+        raise ValueError(f"{name} must be a {'' if inf_ok else 'finite '}number >= {lo} [{unit}]"
+                         f"{' (inf: none)' if inf_ok else ''}, got {v!r}")
+    return float(v)
+
+
 class SwitchedGainsPolicy:
     """See the module docstring. `predict((N, D) observations)` -> (N, 3) host actions in [-1, 1].
 
+    Args:
+        rough, clean: the two `Expert`s; unswayed: an optional third, for vessels whose applied sway
+            force stays below `SWAY_RATIO` of their law's demand over the gate (no sway actuator).
+        threshold [m/s], period_threshold [s], mismatch_threshold [action-scale units]: a vessel
+            above any of them at the gate keeps the rough expert (inf: no such test).
+        gate_time [s]: how long every vessel runs the rough expert and measures.
+        force: None, or one of `SIDES`: every vessel takes that side at the gate (for fitting).
+        host_kwargs: the host env's keywords (default: the rough expert's env_kwargs).
     Attributes:
         env_id, env_kwargs: the host env (``gym.make(env_id, **env_kwargs, **task)``).
-        obs_dim: None (it reads the whole per-vessel observation, the "sensor" block last); choice: (N,) 1 where a vessel latched to the clean
-            expert, 0 to the rough one, -1 before the gate; roughness: the (N,) statistic at the gate.
+        obs_dim: None (it reads the whole per-vessel observation, the "sensor" block last).
+        choice: (N,) the side each vessel latched to (codes of `SIDES`), -1 before the gate;
+        roughness, fix_period, mismatch, sway_ratio: the (N,) statistics at the gate.
     """
 
     def __init__(self, rough: Expert, clean: Expert, threshold: float, gate_time: float = 5.0,
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
-                 source=None):
-        if not (isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and math.isfinite(threshold)
-                and threshold >= 0):
-            raise ValueError(f"threshold must be a finite number >= 0 [m/s], got {threshold!r}")
-        if not (isinstance(period_threshold, (int, float)) and not isinstance(period_threshold, bool)
-                and period_threshold > 0):
-            raise ValueError(f"period_threshold must be a number > 0 [s] (inf: any period), got {period_threshold!r}")
-        if not (isinstance(gate_time, (int, float)) and not isinstance(gate_time, bool) and gate_time > 0
-                and math.isfinite(gate_time)):
-            raise ValueError(f"gate_time must be a finite number > 0 [s], got {gate_time!r}")
-        self.rough, self.clean = rough, clean
-        self.threshold, self.gate_time, self.period_threshold = float(threshold), float(gate_time), float(period_threshold)
+                 source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None):
+        self.threshold = _number("threshold", threshold, 0, "m/s")
+        self.period_threshold = _number("period_threshold", period_threshold, 0, "s", inf_ok=True)
+        self.mismatch_threshold = _number("mismatch_threshold", mismatch_threshold, 0, "-", inf_ok=True)
+        self.gate_time = _number("gate_time", gate_time, 0, "s")
+        if self.gate_time == 0 or self.period_threshold == 0:
+            raise ValueError(f"gate_time and period_threshold must be > 0, got {gate_time!r} and {period_threshold!r}")
+        if force is not None and (force not in SIDES or (force == "unswayed" and unswayed is None)):
+            raise ValueError(f"force must be None or one of the experts {SIDES[:2 + (unswayed is not None)]}, got {force!r}")
+        self.force = force
+        self.rough, self.clean, self.unswayed = rough, clean, unswayed
+        experts = [e for e in (rough, clean, unswayed) if e is not None]
+        if len({e.name for e in experts}) != len(experts):
+            raise ValueError(f"the experts need different names, got {[e.name for e in experts]}")
         host = dict(host_kwargs if host_kwargs is not None else getattr(rough.policy, "env_kwargs", {}) or {})
         for k in ("dt", "control_dt", "residual_scale", "gain_filter"):
-            for e in (rough, clean):
+            for e in experts:
                 if e.policy is not None and k in e.policy.env_kwargs and k in host and e.policy.env_kwargs[k] != host[k]:
                     raise ValueError(f"expert {e.name!r} was trained with {k}={e.policy.env_kwargs[k]!r}, the host env "
                                      f"has {host[k]!r}: the experts must share the agent step and the gain filter")
         host.setdefault("gain_filter", gain_filter)
         host_cp = host.get("control_params") or ControlParams()
         host["control_params"] = dataclasses.replace(host_cp, omega=rough.base.omega, K1=rough.base.K1, K2=rough.base.K2)
-        self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in (rough, clean)}
-        if rough.name == clean.name:
-            raise ValueError(f"the two experts need different names, got {rough.name!r} twice")
-        b = np.stack([e.factor_bounds(self._ratio[e.name]) for e in (rough, clean)])
+        self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in experts}
+        b = np.stack([e.factor_bounds(self._ratio[e.name]) for e in experts])
         lo, hi = np.minimum(b[..., 0].min(axis=0), 1.0), np.maximum(b[..., 1].max(axis=0), 1.0)
         self.gain_range = np.stack([lo, hi], axis=1)
         host["gain_range"] = self.gain_range.tolist()
@@ -212,15 +274,29 @@ class SwitchedGainsPolicy:
         self.reset()
 
     def __repr__(self):
-        return (f"SwitchedGainsPolicy(rough={self.rough.name}, clean={self.clean.name}, threshold={self.threshold:g} m/s, "
-                f"period_threshold={self.period_threshold:g} s, gate_time={self.gate_time:g} s)")
+        third = f", unswayed={self.unswayed.name}" if self.unswayed is not None else ""
+        return (f"SwitchedGainsPolicy(rough={self.rough.name}, clean={self.clean.name}{third}, "
+                f"threshold={self.threshold:g} m/s, period_threshold={self.period_threshold:g} s, "
+                f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s)")
 
     def reset(self) -> None:
         """Forget the episode: the next `predict` is its first step."""
         self.meter.reset()
         self.choice = None
-        self.roughness = None
-        self.fix_period = None
+        self.roughness = self.fix_period = self.mismatch = self.sway_ratio = None
+
+    def _latch(self, x):
+        m = self.meter
+        self.roughness, self.mismatch, self.sway_ratio = m.value, m.mismatch, m.sway_ratio
+        self.fix_period = x[:, -len(SENSOR_FEATURES)].copy()  # the "sensor" block is last
+        if self.force is not None:
+            return np.full(x.shape[0], SIDES.index(self.force))
+        rough = ((self.roughness > self.threshold) | (self.fix_period > self.period_threshold)
+                 | (self.mismatch > self.mismatch_threshold))
+        choice = np.where(rough, 0, 1)
+        if self.unswayed is not None:
+            choice = np.where(self.sway_ratio < SWAY_RATIO, 2, choice)
+        return choice
 
     def predict(self, obs, deterministic: bool = True) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float64)
@@ -229,17 +305,17 @@ class SwitchedGainsPolicy:
                              f"sensor_obs=True, D in {sorted(self._widths)}), got {x.shape}")
         if self.choice is not None and self.choice.shape[0] != x.shape[0]:
             raise ValueError(f"{x.shape[0]} vessels, {self.choice.shape[0]} at the episode start: call reset() between episodes")
-        self.meter.update(x)
+        if self.choice is None or (self.choice < 0).all():  # the statistics are of the gate only
+            self.meter.update(x)
         if self.choice is None:
             self.choice = np.full(x.shape[0], -1)
         if self.meter.steps > self.gate_steps and (self.choice < 0).all():
-            self.roughness = self.meter.value
-            self.fix_period = x[:, -len(SENSOR_FEATURES)].copy()  # the "sensor" block is last
-            self.choice = np.where((self.roughness > self.threshold) | (self.fix_period > self.period_threshold), 0, 1)
+            self.choice = self._latch(x)
         f = self.rough.factors(x, self._ratio[self.rough.name])
-        if (self.choice == 1).any():
-            c = self.choice == 1
-            f[c] = self.clean.factors(x[c], self._ratio[self.clean.name])
+        for code, e in ((1, self.clean), (2, self.unswayed)):
+            c = self.choice == code
+            if c.any():
+                f[c] = e.factors(x[c], self._ratio[e.name])
         lo, hi = self.gain_range[:, 0], self.gain_range[:, 1]
         return gain_action(np.clip(f, lo, hi), self.gain_range)
 
@@ -276,15 +352,23 @@ def load_switched(path) -> SwitchedGainsPolicy:
         spec = json.loads(p.read_text(encoding="utf-8"))
         if not isinstance(spec, dict) or spec.get("format") != SPEC_FORMAT or spec.get("version") != SPEC_VERSION:
             raise PolicyFileError(f"not a {SPEC_FORMAT} spec of version {SPEC_VERSION}")
+        unknown = sorted(set(spec) - set(SPEC_KEYS))
+        if unknown:
+            raise PolicyFileError(f"unknown field(s) {unknown}; known: {list(SPEC_KEYS)}")
         rough, clean = (_expert(spec.get(k), k, p.parent) for k in ("rough", "clean"))
+        third = None if spec.get("unswayed") is None else _expert(spec["unswayed"], "unswayed", p.parent)
         host = None
         if rough.policy is None:
-            host = {"control_params": rough.base, "gain_filter": float(spec.get("gain_filter", 1.0)),
-                    **{k: v for k, v in (spec.get("host") or {}).items() if k in ("dt", "control_dt", "residual_scale")}}
+            host = {"control_params": rough.base, "gain_filter": float(spec.get("gain_filter", 1.0))}
+
+        def limit(k):
+            return math.inf if spec.get(k) is None else spec[k]
+
         return SwitchedGainsPolicy(rough, clean, spec.get("threshold"), spec.get("gate_time", 5.0),
-                                   math.inf if spec.get("period_threshold") is None else spec["period_threshold"],
-                                   host_kwargs=host, source=str(p))
+                                   limit("period_threshold"), host_kwargs=host, source=str(p),
+                                   mismatch_threshold=limit("mismatch_threshold"), unswayed=third,
+                                   force=spec.get("force"))
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
-    except (ValueError, TypeError, KeyError, json.JSONDecodeError, UnicodeDecodeError) as err:
+    except (ValueError, TypeError, KeyError, json.JSONDecodeError, UnicodeDecodeError, OSError) as err:
         raise PolicyFileError(f"{p}: {type(err).__name__}: {err}"[:500]) from err
