@@ -337,6 +337,9 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
             act = zero
         else:
             pd = getattr(policy, "obs_dim", None) or d  # None: the whole per-vessel observation (a switch)
+            if pd < d and ctrl.interface.get("sensor_obs"):  # its sensor block would be read from the links block
+                raise ValueError(f"{ctrl.name} was trained with sensor_obs=True on {pd} entries, this case has {d}: "
+                                 "the sensor block comes after the links block")
             if pd <= d:  # per vessel; with links the policy reads its own prefix of the layout (blocks appended)
                 act = policy.predict(obs.reshape(n, d)[:, :pd], deterministic=True)
             else:  # a centralised policy on the joint observation

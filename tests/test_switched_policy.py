@@ -75,7 +75,7 @@ def test_a_law_expert_asks_for_its_base_on_the_hosts_gains():
 
 
 def test_an_expert_reads_its_own_base_and_its_factors_move_to_the_hosts():
-    W = np.zeros((3, D))
+    W = np.zeros((3, LAY["gains"][1]))  # an expert reads the layout up to the gains block
     W[0, LOG_OMEGA] = 1.0  # its omega action is the log-omega entry it reads
     pol = _linear_gains_policy(W, [0.0, 0.25, 0.0], base=ControlParams(), gain_range=[[0.25, 4], [0.5, 2], [0.5, 2]])
     sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert.of_policy("p", pol), threshold=0.1,
@@ -246,4 +246,80 @@ def test_a_spec_with_an_unknown_field_is_refused(tmp_path):
     p.write_text(json.dumps({"format": "asv-envs-switched-gains", "version": 1, "threshold": 0.1,
                              "rough": {"law": {}}, "clean": {"law": {}}, "treshold": 0.2}))
     with pytest.raises(PolicyFileError, match="unknown field.*treshold"):
+        load_switched(p)
+
+
+def _laws(**kw):
+    return SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5,
+                               host_kwargs={"control_params": TUNED, **kw.pop("host", {})}, **kw)
+
+
+def test_a_host_with_other_slots_reads_its_own_columns():
+    """max_obstacles=6 moves the gains block: the force-box mismatch must still be exactly 0."""
+    sw = _laws(gate_time=0.5, host={"max_obstacles": 6})
+    env = sw.make_env(scenario="peng2020-saturated")
+    obs, _ = env.reset(seed=1)
+    sw.reset()
+    n = env.unwrapped.n_vessels
+    for _ in range(8):
+        obs, *_ = env.step(sw.predict(obs.reshape(n, -1)))
+    assert sw.cols.tau[0] == env.unwrapped.obs_layout["gains"][0] == 108  # 100 with the default 4 obstacle slots
+    assert np.array_equal(sw.mismatch, np.zeros(n)) and (sw.sway_ratio > 0.5).all()
+
+
+def test_a_nan_observation_is_refused_and_changes_nothing():
+    sw = _laws()
+    obs = np.zeros((2, D))
+    sw.predict(obs)
+    obs[1, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        sw.predict(obs)
+    assert sw.meter.steps == 1
+
+
+def test_an_expert_trained_on_another_interface_is_refused():
+    W = np.zeros((3, LAY["gains"][1]))
+    pol = _linear_gains_policy(W, [0.0, 0.0, 0.0], base=ControlParams())
+    pol.env_kwargs["dt"] = 0.2
+    with pytest.raises(ValueError, match="dt=0.2"):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert.of_policy("p", pol), threshold=0.1,
+                            host_kwargs={"control_params": TUNED})
+    wide = _linear_gains_policy(np.zeros((3, D)), [0.0, 0.0, 0.0], base=ControlParams())
+    with pytest.raises(ValueError, match="reads 108 entries"):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert.of_policy("p", wide), threshold=0.1,
+                            host_kwargs={"control_params": TUNED})
+
+
+def test_a_gate_under_two_agent_steps_and_interface_overrides_are_refused():
+    with pytest.raises(ValueError, match="two agent steps"):
+        _laws(gate_time=0.1)
+    with pytest.raises(ValueError, match="interface"):
+        _laws().make_env(scenario="peng2020", dt=0.2)
+
+
+def test_a_spec_reads_only_regular_files_in_its_own_folder(tmp_path):
+    import os
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "a.zip").write_bytes(b"x")
+    d = tmp_path / "specs"
+    d.mkdir()
+    (d / "a.zip").symlink_to(outside / "a.zip")
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "threshold": 0.1,
+            "rough": {"policy": "a.zip"}, "clean": {"law": {}}}
+    (d / "s.switch.json").write_text(json.dumps(spec))
+    with pytest.raises(PolicyFileError, match="regular file in the spec's folder"):
+        load_switched(d / "s.switch.json")
+    os.mkfifo(d / "fifo.switch.json")
+    with pytest.raises(PolicyFileError, match="not a regular file"):
+        load_switched(d / "fifo.switch.json")
+
+
+def test_a_specs_gain_filter_is_validated_and_only_for_a_law_host(tmp_path):
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "threshold": 0.1, "gain_filter": -3.0,
+            "rough": {"law": {}}, "clean": {"law": {}}}
+    p = tmp_path / "g.switch.json"
+    p.write_text(json.dumps(spec))
+    with pytest.raises(PolicyFileError, match="gain_filter"):
         load_switched(p)

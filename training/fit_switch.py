@@ -11,7 +11,7 @@ unswayed side after the first held-out run, see baselines/models/README.md):
 2. Each episode j has the fleet's means at the gate of the roughness r_j, the receiver period p_j and
    the actuation mismatch m_j, and, for each side e, a cost
    c_ej = RMS_ej / min over the sides of RMS_j + 1 if side e failed the episode and another did not
-   (formation RMS after 20 s; an episode without one costs 10).
+   (formation RMS after 20 s; a side without one costs 10 in place of the ratio, plus the 1).
 3. A vessel of an episode takes the unswayed side where the fleet's mean sway ratio is below
    `SWAY_RATIO` (fixed, not fitted; only with an unswayed side), else the clean side where
    r_j <= threshold, p_j <= period threshold and m_j <= mismatch threshold, else the rough one. The
@@ -19,6 +19,10 @@ unswayed side after the first held-out run, see baselines/models/README.md):
    below them all and one above; for the period and the mismatch every midpoint between consecutive
    distinct values and none) whose choices have the least total cost; among equal costs the widest
    roughness gap, then no period test, then no mismatch test, then the widest mismatch gap.
+
+The costs are those of whole fleets on one side. The policy latches each vessel on its own
+statistics, so a fleet whose vessels straddle a threshold splits (baselines/models/README.md counts
+how often).
 
     python training/fit_switch.py --rough gains_suite_v9.zip --clean gains_currents.zip \\
         --unswayed-law paper --out baselines/models/switched_suite.switch.json
@@ -32,6 +36,7 @@ import argparse
 import json
 import math
 import pathlib
+import shutil
 import sys
 import tempfile
 import time
@@ -63,6 +68,8 @@ def _side(policy, law, models: pathlib.Path, what: str, optional=False) -> dict 
     if (policy is None) == (law is None):
         raise SystemExit(f"give exactly one of --{what} and --{what}-law")
     if policy is not None:
+        if pathlib.PurePath(policy).name != policy:
+            raise SystemExit(f"--{what} {policy}: give a file name in --models ({models}), not a path")
         if not (models / policy).is_file():
             raise SystemExit(f"--{what} {policy}: no such file in {models}")
         return {"policy": policy}
@@ -95,6 +102,9 @@ def costs(rows_by_side: dict) -> list:
         for e in sides:
             c = rms[e] / best if ok[e] and best else MISSING_COST
             cost[e] = c + (1.0 if not won[e] and any(won.values()) else 0.0)
+        if any("switch_roughness" not in ms[e] for e in sides):
+            raise SystemExit(f"{key[0]} seed {key[1]} ended before the gate ({ms[sides[0]].get('failure')}): no statistics "
+                             "to fit on; use a shorter --gate-time or leave the case out")
         out.append({"r": float(a["switch_roughness"]), "p": float(a["switch_fix_period"]),
                     "m": float(a["switch_mismatch"]), "s": float(a["switch_sway_ratio"]), "cost": cost,
                     "case": key[0], "seed": key[1]})
@@ -168,9 +178,9 @@ def main(argv=None):
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
-        for side in sides.values():
+        for side in sides.values():  # copies: a spec loads only regular files from its own folder
             if side is not None and "policy" in side and not (tmp / side["policy"]).exists():
-                (tmp / side["policy"]).symlink_to((args.models / side["policy"]).resolve())
+                shutil.copyfile(args.models / side["policy"], tmp / side["policy"])
         ctrls = []
         for name in run_sides:  # every vessel to one side after the gate
             p = tmp / f"fit_{name}{bench.SWITCH_SUFFIX}"
@@ -192,6 +202,8 @@ def main(argv=None):
            **{f"cost_all_{s}": round(sum(e["cost"][s] for e in eps), 4) for s in run_sides}, "wall_s": round(wall, 1)}
     spec = spec_of(sides, args.gate_time, thresholds, fit)
     args.out.write_text(json.dumps(spec, indent=1) + "\n")
+    if args.out.resolve().parent != args.models.resolve():
+        print(f"note: {args.out} loads only from a folder that holds its experts ({args.models})")
     thr, pthr, mthr = thresholds
     alls = ", ".join(f"all {s} {fit['cost_all_' + s]:.3f}" for s in run_sides)
     print(f"thresholds: roughness {thr:.4g} m/s, period {pthr} s, mismatch {mthr}: cost {cost:.3f} over {len(eps)} "

@@ -54,11 +54,16 @@ import json
 import math
 import os
 import pathlib
+import stat
 
 import numpy as np
 
 from ..control import ControlParams
 from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
+from typing import NamedTuple
+
+from .. import _validate as V
+from ..config import EnvConfig
 from ..task.observation import GAIN_LOG_SCALE, RATE_SCALE, SENSOR_FEATURES, observation_layout, observation_size
 from .policy_file import PolicyFileError, _env_objects, load_policy
 
@@ -70,15 +75,33 @@ SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", 
              "unswayed", "gain_filter", "force", "fit")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
 
-_LAYOUT = observation_layout(residual=True, gains=True)
-_RATE = [_LAYOUT["self"][0] + _LAYOUT["self"][2].index(f) for f in ("pose_rate_x", "pose_rate_y")]
-_LOG_GAINS = [_LAYOUT["gains"][0] + _LAYOUT["gains"][2].index(f)
-              for f in ("log_gain_omega", "log_gain_K1", "log_gain_K2")]
-_TAU = [_LAYOUT["gains"][0] + _LAYOUT["gains"][2].index(f) for f in ("tau_x", "tau_y", "tau_n")]
-_TAU_REF = [_LAYOUT["reference"][0] + _LAYOUT["reference"][2].index(f) for f in ("tau_ref_u", "tau_ref_v", "tau_ref_r")]
+
+
+class Columns(NamedTuple):
+    """Where the switch reads, in the host's per-vessel observation (`columns`)."""
+
+    rate: list  # pose_rate_x, pose_rate_y
+    log_gains: list  # log_gain_omega, log_gain_K1, log_gain_K2
+    tau: list  # the applied force
+    tau_ref: list  # the law's demand
+    gains_end: int  # an expert's input size: everything up to the gains block's end
+
+
+def columns(max_vessels: int = 8, max_obstacles: int = 4) -> Columns:
+    """The `Columns` of a host env with these slots (`observation_layout`, residual and gains blocks)."""
+    lay = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)
+
+    def at(block, names):
+        return [lay[block][0] + lay[block][2].index(f) for f in names]
+
+    return Columns(at("self", ("pose_rate_x", "pose_rate_y")), at("gains", ("log_gain_omega", "log_gain_K1", "log_gain_K2")),
+                   at("gains", ("tau_x", "tau_y", "tau_n")), at("reference", ("tau_ref_u", "tau_ref_v", "tau_ref_r")),
+                   lay["gains"][1])
+
+
+_DEFAULT_COLS = columns()
 SWAY_RATIO = 0.01  # fixed, not fitted: applied sway below 1 % of the demanded is a vessel without a sway actuator
 SIDES = ("rough", "clean", "unswayed")  # the choice codes 0, 1, 2
-_MIN_OBS = _LAYOUT["gains"][1]  # every expert reads at least the gains block
 
 
 def base_log_ratio(expert: ControlParams, host: ControlParams, what: str = "expert") -> np.ndarray:
@@ -111,7 +134,8 @@ class RoughnessMeter:
     The actuation statistics count every observation after the reset one.
     """
 
-    def __init__(self):
+    def __init__(self, cols: Columns = _DEFAULT_COLS):
+        self.cols = cols
         self.reset()
 
     def reset(self):
@@ -124,7 +148,7 @@ class RoughnessMeter:
 
     def update(self, obs: np.ndarray) -> None:
         x = np.asarray(obs, dtype=np.float64)
-        rate = x[:, _RATE] * RATE_SCALE
+        rate = x[:, self.cols.rate] * RATE_SCALE
         if self.steps >= 2:
             d = rate - self._prev
             self._sum = self._sum + (d * d).sum(axis=1)
@@ -132,7 +156,7 @@ class RoughnessMeter:
         elif self.steps == 1:
             self._sum = np.zeros(rate.shape[0])
         if self.steps >= 1:
-            tau, ref = x[:, _TAU], x[:, _TAU_REF]
+            tau, ref = x[:, self.cols.tau], x[:, self.cols.tau_ref]
             clipped = np.clip(ref, -1.0, 1.0)
             mis = np.minimum(np.abs(tau - ref), np.abs(tau - clipped))[:, [0, 2]]
             add = np.stack([(mis * mis).sum(axis=1), tau[:, 1] ** 2, clipped[:, 1] ** 2])
@@ -178,20 +202,19 @@ class Expert:
         if policy.env_id != GAINS_ENV_ID:
             raise ValueError(f"expert {name!r} acts in {policy.env_id}, not {GAINS_ENV_ID}: only gain-scheduling "
                              "policies can be switched")
-        if policy.obs_dim < _MIN_OBS or policy.act_dim != 3:
-            raise ValueError(f"expert {name!r} reads {policy.obs_dim} entries and writes {policy.act_dim}: a per-vessel "
-                             f"gains policy reads at least {_MIN_OBS} and writes 3")
+        if policy.act_dim != 3:
+            raise ValueError(f"expert {name!r} writes {policy.act_dim} actions per vessel: a gains policy writes 3")
         kw = policy.env_kwargs
         base = kw.get("control_params") or ControlParams()
         return cls(name, base, policy, check_gain_range(kw.get("gain_range")), source)  # gain_range None: the default
 
-    def factors(self, obs: np.ndarray, log_ratio: np.ndarray) -> np.ndarray:
+    def factors(self, obs: np.ndarray, log_ratio: np.ndarray, cols: Columns = _DEFAULT_COLS) -> np.ndarray:
         """(N, 3) factors on the host's base gains of this expert's choice on host observations (N, D)."""
         n = obs.shape[0]
         if self.policy is None:
             return np.broadcast_to(np.exp(log_ratio), (n, 3)).copy()
         x = obs[:, :self.policy.obs_dim].copy()
-        x[:, _LOG_GAINS] -= log_ratio / GAIN_LOG_SCALE  # the gains block relative to this expert's base
+        x[:, cols.log_gains] -= log_ratio / GAIN_LOG_SCALE  # the gains block relative to this expert's base
         a = np.asarray(self.policy.predict(x, deterministic=True), dtype=np.float64).reshape(n, 3)
         return gain_factors(np.clip(a, -1.0, 1.0), self.gain_range) * np.exp(log_ratio)
 
@@ -201,6 +224,40 @@ class Expert:
             f = np.exp(log_ratio)
             return np.stack([f, f], axis=1)
         return self.gain_range * np.exp(log_ratio)[:, None]
+
+
+# the interface keywords a switch fixes, and those an expert must share with the host env (EnvConfig defaults
+# where absent)
+INTERFACE = ("dt", "control_dt", "residual", "residual_scale", "residual_mode", "gain_range", "gain_filter", "still_gains",
+             "sensor_obs", "control_params", "reference", "max_vessels", "max_obstacles", "actuator_limits",
+             "action_scale", "action_level")
+_SHARED = ("dt", "control_dt", "residual_scale", "gain_filter", "still_gains", "reference", "max_vessels", "max_obstacles",
+           "action_scale", "action_level")
+
+
+def _effective(kw: dict, key: str):
+    return kw[key] if kw.get(key) is not None else getattr(EnvConfig(), key)
+
+
+def _same(a, b) -> bool:
+    if a is None or b is None:
+        return a is b
+    try:
+        x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        return bool(np.allclose(x, y, rtol=1e-12, atol=0.0))  # a scalar residual_scale equals three equal ones
+    except (TypeError, ValueError):
+        return a == b
+
+
+def _check_compatible(e: Expert, host: dict) -> None:
+    kw = e.policy.env_kwargs
+    for k in _SHARED:
+        mine, theirs = _effective(kw, k), _effective(host, k)
+        if not _same(mine, theirs):
+            raise ValueError(f"expert {e.name!r} was trained with {k}={mine!r}, the host env has {theirs!r}: "
+                             "a switched expert must share the host's interface")
+    if kw.get("sensor_obs"):
+        raise ValueError(f"expert {e.name!r} was trained with sensor_obs=True: switched experts read the layout without it")
 
 
 def _number(name, v, lo, unit, inf_ok=False):
@@ -246,12 +303,15 @@ class SwitchedGainsPolicy:
         if len({e.name for e in experts}) != len(experts):
             raise ValueError(f"the experts need different names, got {[e.name for e in experts]}")
         host = dict(host_kwargs if host_kwargs is not None else getattr(rough.policy, "env_kwargs", {}) or {})
-        for k in ("dt", "control_dt", "residual_scale", "gain_filter"):
-            for e in experts:
-                if e.policy is not None and k in e.policy.env_kwargs and k in host and e.policy.env_kwargs[k] != host[k]:
-                    raise ValueError(f"expert {e.name!r} was trained with {k}={e.policy.env_kwargs[k]!r}, the host env "
-                                     f"has {host[k]!r}: the experts must share the agent step and the gain filter")
-        host.setdefault("gain_filter", gain_filter)
+        host.setdefault("gain_filter", V.real("gain_filter", gain_filter, nonneg=True))
+        for e in experts:
+            if e.policy is not None:
+                _check_compatible(e, host)
+        self.cols = columns(_effective(host, "max_vessels"), _effective(host, "max_obstacles"))
+        for e in experts:
+            if e.policy is not None and e.policy.obs_dim != self.cols.gains_end:
+                raise ValueError(f"expert {e.name!r} reads {e.policy.obs_dim} entries per vessel: a switched expert reads "
+                                 f"the layout up to the gains block, {self.cols.gains_end} here (no links or sensor block)")
         host_cp = host.get("control_params") or ControlParams()
         host["control_params"] = dataclasses.replace(host_cp, omega=rough.base.omega, K1=rough.base.K1, K2=rough.base.K2)
         self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in experts}
@@ -261,16 +321,19 @@ class SwitchedGainsPolicy:
         host["gain_range"] = self.gain_range.tolist()
         host["residual_mode"] = "gains"
         host["sensor_obs"] = True  # the receiver's period, last in every observation
-        mv, mo = host.get("max_vessels", 8), host.get("max_obstacles", 4)
+        mv, mo = _effective(host, "max_vessels"), _effective(host, "max_obstacles")
         self._widths = {observation_size(mv, mo, True, links, True, True) for links in (False, True)}
         self.env_id = GAINS_ENV_ID
         self.env_kwargs = host
         self.obs_dim = None
         self.act_dim = 3
         self.source = source
-        self.dt = float(host.get("dt", 0.1))
-        self.gate_steps = max(2, int(round(self.gate_time / self.dt)))
-        self.meter = RoughnessMeter()
+        self.dt = float(_effective(host, "dt"))
+        self.gate_steps = int(round(self.gate_time / self.dt))
+        if self.gate_steps < 2:
+            raise ValueError(f"gate_time {gate_time!r} s is under two agent steps of {self.dt:g} s: the roughness needs "
+                             "two pose-rate changes")
+        self.meter = RoughnessMeter(self.cols)
         self.reset()
 
     def __repr__(self):
@@ -303,6 +366,8 @@ class SwitchedGainsPolicy:
         if x.ndim != 2 or x.shape[1] not in self._widths:
             raise ValueError(f"observation must be (N, D) per-vessel observations of the host env (make_env(): "
                              f"sensor_obs=True, D in {sorted(self._widths)}), got {x.shape}")
+        if not np.isfinite(x).all():
+            raise ValueError("observation contains NaN or infinite values")
         if self.choice is not None and self.choice.shape[0] != x.shape[0]:
             raise ValueError(f"{x.shape[0]} vessels, {self.choice.shape[0]} at the episode start: call reset() between episodes")
         if self.choice is None or (self.choice < 0).all():  # the statistics are of the gate only
@@ -311,20 +376,24 @@ class SwitchedGainsPolicy:
             self.choice = np.full(x.shape[0], -1)
         if self.meter.steps > self.gate_steps and (self.choice < 0).all():
             self.choice = self._latch(x)
-        f = self.rough.factors(x, self._ratio[self.rough.name])
+        f = self.rough.factors(x, self._ratio[self.rough.name], self.cols)
         for code, e in ((1, self.clean), (2, self.unswayed)):
             c = self.choice == code
             if c.any():
-                f[c] = e.factors(x[c], self._ratio[e.name])
+                f[c] = e.factors(x[c], self._ratio[e.name], self.cols)
         lo, hi = self.gain_range[:, 0], self.gain_range[:, 1]
         return gain_action(np.clip(f, lo, hi), self.gain_range)
 
     __call__ = predict
 
     def make_env(self, **overrides):
-        """``gym.make(env_id, **env_kwargs, **overrides)``, the host env."""
+        """``gym.make(env_id, **env_kwargs, **overrides)``, the host env; the overrides are task keywords
+        (scenario, sensor_noise, ...): the interface ones the switch was built for are refused."""
         import gymnasium as gym
 
+        fixed = sorted(set(overrides) & set(INTERFACE))
+        if fixed:
+            raise ValueError(f"{fixed} are the host env's interface, which the switch and its experts were built for")
         return gym.make(self.env_id, **{**self.env_kwargs, **overrides})
 
 
@@ -335,7 +404,10 @@ def _expert(spec, side: str, folder: pathlib.Path) -> Expert:
         name = spec["policy"]
         if not isinstance(name, str) or not name or pathlib.PurePath(name).name != name or name.startswith("."):
             raise PolicyFileError(f"{side!r} policy must be a file name in the spec's folder (no path), got {name!r}")
-        return Expert.of_policy(pathlib.PurePath(name).stem, load_policy(folder / name), str(folder / name))
+        path = folder / name
+        if path.is_symlink() or path.resolve().parent != folder.resolve() or not path.is_file():
+            raise PolicyFileError(f"{side!r} policy {name!r} must be a regular file in the spec's folder (no symlink)")
+        return Expert.of_policy(pathlib.PurePath(name).stem, load_policy(path), str(path))
     try:
         cp = _env_objects({"control_params": spec["law"]})["control_params"]
     except (TypeError, ValueError) as err:
@@ -347,9 +419,13 @@ def load_switched(path) -> SwitchedGainsPolicy:
     """Load a ``*.switch.json`` spec (see the module docstring); PolicyFileError on any defect."""
     p = pathlib.Path(os.fspath(path))
     try:
-        if p.stat().st_size > MAX_SPEC_BYTES:
+        if not stat.S_ISREG(p.stat().st_mode):
+            raise PolicyFileError("not a regular file")
+        with open(p, "rb") as f:
+            raw = f.read(MAX_SPEC_BYTES + 1)
+        if len(raw) > MAX_SPEC_BYTES:
             raise PolicyFileError(f"larger than {MAX_SPEC_BYTES} bytes")
-        spec = json.loads(p.read_text(encoding="utf-8"))
+        spec = json.loads(raw.decode("utf-8"))
         if not isinstance(spec, dict) or spec.get("format") != SPEC_FORMAT or spec.get("version") != SPEC_VERSION:
             raise PolicyFileError(f"not a {SPEC_FORMAT} spec of version {SPEC_VERSION}")
         unknown = sorted(set(spec) - set(SPEC_KEYS))
@@ -359,7 +435,10 @@ def load_switched(path) -> SwitchedGainsPolicy:
         third = None if spec.get("unswayed") is None else _expert(spec["unswayed"], "unswayed", p.parent)
         host = None
         if rough.policy is None:
-            host = {"control_params": rough.base, "gain_filter": float(spec.get("gain_filter", 1.0))}
+            host = {"control_params": rough.base, "gain_filter": V.real("gain_filter", spec.get("gain_filter", 1.0),
+                                                                         nonneg=True)}
+        elif "gain_filter" in spec:
+            raise PolicyFileError("gain_filter is the rough policy's own; a spec sets it only for a law as the rough side")
 
         def limit(k):
             return math.inf if spec.get(k) is None else spec[k]
