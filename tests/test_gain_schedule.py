@@ -143,3 +143,14 @@ def test_gains_block_of_the_observation():
     np.testing.assert_allclose(obs[0, :, c:c + 3], sim.state.tau[0] / np.array([2.0, 2.0, 1.5]), rtol=1e-12)
     np.testing.assert_allclose(obs[0, :, c + 3:c + 6] * GAIN_LOG_SCALE, np.log(gain_factors(a[0], sim.gain_range)),
                                rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("kw", [dict(gain_range=((0.5, 2.0), (0.5, 2.0), (0.5, 2.0))), dict(gain_filter=1.0),
+                                dict(still_gains=(0.7, 3.0, 1.0))])
+def test_a_fleet_sim_built_directly_refuses_gains_settings_outside_the_gains_mode(kw):
+    from asv_envs.sim.fleet_sim import FleetSim, SimSettings
+    from asv_envs.task.presets import make_scenario
+
+    with pytest.raises(ValueError, match=f"{next(iter(kw))} applies only to residual_mode='gains'"):
+        FleetSim([make_scenario("peng2020")], SimSettings(residual=True, **kw))
+    FleetSim([make_scenario("peng2020")], SimSettings(residual=True, residual_mode="gains", **kw))  # fine in it

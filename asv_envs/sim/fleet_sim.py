@@ -303,8 +303,11 @@ class FleetSim:
         self.gain_range = check_gain_range(gain_range)
         self.gain_filter = va.real("gain_filter", gain_filter, nonneg=True)
         self.still_gains = None if ss.still_gains is None else check_still_gains(ss.still_gains)
-        if self.still_gains is not None and self.residual_mode != "gains":
-            raise ValueError("still_gains applies only to residual_mode='gains'")
+        if self.residual_mode != "gains":  # the same three checks as EnvConfig's, for a FleetSim built directly
+            for name, given in (("gain_range", gain_range is not None), ("gain_filter", self.gain_filter != 0.0),
+                                ("still_gains", self.still_gains is not None)):
+                if given:
+                    raise ValueError(f"{name} applies only to residual_mode='gains'")
         self.residual_scale = np.array(rs, dtype=np.float64)
         self.max_vessels, self.max_obstacles = max_vessels, max_obstacles
         self.parallel = self.B >= 16 and not forked_after_openmp() if parallel is None else bool(parallel)
