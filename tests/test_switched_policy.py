@@ -323,3 +323,18 @@ def test_a_specs_gain_filter_is_validated_and_only_for_a_law_host(tmp_path):
     p.write_text(json.dumps(spec))
     with pytest.raises(PolicyFileError, match="gain_filter"):
         load_switched(p)
+
+
+def test_a_rough_policy_without_a_recorded_gain_filter_keeps_its_own():
+    """train.py records gain_filter only when it is not 0: the host then runs the policy's 0, not 1 s."""
+    pol = _linear_gains_policy(np.zeros((3, LAY["gains"][1])), [0.0, 0.0, 0.0], base=ControlParams())
+    pol.env_kwargs.pop("gain_filter")
+    sw = SwitchedGainsPolicy(Expert.of_policy("p", pol), Expert("tuned", TUNED), threshold=0.1)
+    assert sw.env_kwargs["gain_filter"] == 0.0
+
+
+def test_task_keywords_pass_make_env_and_a_host_with_still_gains_is_refused():
+    env = _laws().make_env(scenario="peng2020", actuator_limits="none", sensor_period=0.1)
+    assert env.unwrapped.sim.task.meas_every[0] == 20
+    with pytest.raises(ValueError, match="still_gains"):
+        _laws(host={"still_gains": (0.7, 3.0, 1.0)})

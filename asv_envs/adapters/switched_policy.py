@@ -64,6 +64,7 @@ from typing import NamedTuple
 
 from .. import _validate as V
 from ..config import EnvConfig
+from ..core.dynamics import CYBERSHIP2_LIMITS
 from ..task.observation import GAIN_LOG_SCALE, RATE_SCALE, SENSOR_FEATURES, observation_layout, observation_size
 from .policy_file import PolicyFileError, _env_objects, load_policy
 
@@ -229,13 +230,14 @@ class Expert:
 # the interface keywords a switch fixes, and those an expert must share with the host env (EnvConfig defaults
 # where absent)
 INTERFACE = ("dt", "control_dt", "residual", "residual_scale", "residual_mode", "gain_range", "gain_filter", "still_gains",
-             "sensor_obs", "control_params", "reference", "max_vessels", "max_obstacles", "actuator_limits",
-             "action_scale", "action_level")
+             "sensor_obs", "control_params", "reference", "max_vessels", "max_obstacles", "action_scale", "action_level")
 _SHARED = ("dt", "control_dt", "residual_scale", "gain_filter", "still_gains", "reference", "max_vessels", "max_obstacles",
            "action_scale", "action_level")
 
 
 def _effective(kw: dict, key: str):
+    if key == "action_scale" and kw.get(key) is None:
+        return CYBERSHIP2_LIMITS  # what EnvConfig's None means
     return kw[key] if kw.get(key) is not None else getattr(EnvConfig(), key)
 
 
@@ -244,7 +246,7 @@ def _same(a, b) -> bool:
         return a is b
     try:
         x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        return bool(np.allclose(x, y, rtol=1e-12, atol=0.0))  # a scalar residual_scale equals three equal ones
+        return bool(np.allclose(x, y, rtol=1e-9, atol=0.0))  # a scalar residual_scale equals three equal ones
     except (TypeError, ValueError):
         return a == b
 
@@ -303,7 +305,11 @@ class SwitchedGainsPolicy:
         if len({e.name for e in experts}) != len(experts):
             raise ValueError(f"the experts need different names, got {[e.name for e in experts]}")
         host = dict(host_kwargs if host_kwargs is not None else getattr(rough.policy, "env_kwargs", {}) or {})
+        if host_kwargs is None and rough.policy is not None:  # the rough policy's own filter (EnvConfig's default if unset)
+            host["gain_filter"] = _effective(host, "gain_filter")
         host.setdefault("gain_filter", V.real("gain_filter", gain_filter, nonneg=True))
+        if _effective(host, "still_gains") is not None:
+            raise ValueError("a switch's host env takes no still_gains: it would multiply every expert's gains")
         for e in experts:
             if e.policy is not None:
                 _check_compatible(e, host)
@@ -405,6 +411,8 @@ def _expert(spec, side: str, folder: pathlib.Path) -> Expert:
         if not isinstance(name, str) or not name or pathlib.PurePath(name).name != name or name.startswith("."):
             raise PolicyFileError(f"{side!r} policy must be a file name in the spec's folder (no path), got {name!r}")
         path = folder / name
+        if not path.exists() and not path.is_symlink():
+            raise PolicyFileError(f"{side!r} policy {name!r} not found in the spec's folder {folder}")
         if path.is_symlink() or path.resolve().parent != folder.resolve() or not path.is_file():
             raise PolicyFileError(f"{side!r} policy {name!r} must be a regular file in the spec's folder (no symlink)")
         return Expert.of_policy(pathlib.PurePath(name).stem, load_policy(path), str(path))
