@@ -338,3 +338,23 @@ def test_task_keywords_pass_make_env_and_a_host_with_still_gains_is_refused():
     assert env.unwrapped.sim.task.meas_every[0] == 20
     with pytest.raises(ValueError, match="still_gains"):
         _laws(host={"still_gains": (0.7, 3.0, 1.0)})
+
+
+def test_fit_thresholds_finds_the_cut_a_direct_search_finds():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "training" / "fit_switch.py"
+    spec = importlib.util.spec_from_file_location("fit_switch", path)
+    fit = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fit)
+    rng = np.random.default_rng(3)
+    r = np.array([0.1, 0.2, 0.5, 0.6])
+    eps = [{"r": float(x), "p": 0.005, "m": 0.0, "s": 1.0, "cost": {"rough": 1.0 + (x < 0.3) * rng.uniform(0.5, 1),
+                                                                   "clean": 1.0 + (x > 0.3) * rng.uniform(0.5, 1)}}
+           for x in r]
+    (thr, pthr, mthr), cost = fit.fit_thresholds(eps)
+    assert thr == pytest.approx(0.35) and pthr is None and mthr is None and cost == pytest.approx(4.0)
+    direct = min(sum(e["cost"]["clean" if e["r"] <= t else "rough"] for e in eps) for t in (0.0, 0.15, 0.35, 0.55, 2.2))
+    assert cost == pytest.approx(direct)
+    assert [fit.choose(e, thr, pthr, mthr) for e in eps] == ["clean", "clean", "rough", "rough"]

@@ -49,7 +49,7 @@ sys.path.insert(0, str(HERE.parent / "baselines"))
 import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
 
-from asv_envs.adapters.switched_policy import SIDES, SPEC_FORMAT, SPEC_VERSION, SWAY_RATIO  # noqa: E402
+from asv_envs.adapters.switched_policy import SIDES, SPEC_FORMAT, SPEC_VERSION, latch  # noqa: E402
 
 MISSING_COST = 10.0
 
@@ -119,32 +119,28 @@ def _cands(values, with_bounds: bool):
     return [(None, math.inf)] + mids
 
 
+def _limit(t):
+    return math.inf if t is None else t
+
+
 def choose(ep: dict, thr: float, pthr, mthr) -> str:
-    """The side of one episode under the thresholds (step 3 of the rule)."""
-    if "unswayed" in ep["cost"] and ep["s"] < SWAY_RATIO:
-        return "unswayed"
-    clean = ep["r"] <= thr and (pthr is None or ep["p"] <= pthr) and (mthr is None or ep["m"] <= mthr)
-    return "clean" if clean else "rough"
+    """The side of one episode under the thresholds (step 3 of the rule: the policy's `latch` on fleet means)."""
+    code = latch(ep["r"], ep["p"], ep["m"], ep["s"], thr, _limit(pthr), _limit(mthr), "unswayed" in ep["cost"])
+    return SIDES[int(code)]
 
 
 def fit_thresholds(eps: list) -> tuple[tuple, float]:
     """((roughness, period or None, mismatch or None) thresholds, total cost) by step 3 of the rule."""
-    r = np.array([e["r"] for e in eps])
-    p = np.array([e["p"] for e in eps])
-    m = np.array([e["m"] for e in eps])
-    unsw = np.array(["unswayed" in e["cost"] and e["s"] < SWAY_RATIO for e in eps])
-    c = {k: np.array([e["cost"].get(k, np.nan) for e in eps]) for k in SIDES}
-    fixed = np.where(unsw, c["unswayed"], 0.0).sum() if unsw.any() else 0.0
-    r_c, p_c, m_c = _cands(r, True), _cands(p, False), _cands(m, False)
-    rt = np.array([t for t, _ in r_c])
+    stats = [np.array([e[k] for e in eps]) for k in ("r", "p", "m", "s")]
+    has_unswayed = "unswayed" in eps[0]["cost"]
+    c = np.array([[e["cost"].get(k, np.nan) for e in eps] for k in SIDES])  # (side code, episode)
+    r_c, p_c, m_c = _cands(stats[0], True), _cands(stats[1], False), _cands(stats[2], False)
+    rt = np.array([t for t, _ in r_c])[:, None]
     best = None
     for pthr, _ in p_c:
         for mthr, mgap in m_c:
-            ok = np.ones(len(eps), bool) if pthr is None else p <= pthr
-            if mthr is not None:
-                ok &= m <= mthr
-            clean = (r[None, :] <= rt[:, None]) & ok[None, :] & ~unsw[None, :]
-            tot = fixed + np.where(clean, c["clean"][None, :], np.where(unsw[None, :], 0.0, c["rough"][None, :])).sum(axis=1)
+            codes = latch(stats[0][None, :], *stats[1:], rt, _limit(pthr), _limit(mthr), has_unswayed)  # (cand, ep)
+            tot = np.take_along_axis(c, codes, axis=0).sum(axis=1)
             for k, (thr, gap) in enumerate(r_c):
                 key = (round(float(tot[k]), 9), -gap, pthr is not None, mthr is not None, -mgap)
                 if best is None or key < best[0]:

@@ -55,13 +55,12 @@ import math
 import os
 import pathlib
 import stat
+from typing import NamedTuple
 
 import numpy as np
 
 from ..control import ControlParams
 from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
-from typing import NamedTuple
-
 from .. import _validate as V
 from ..config import EnvConfig
 from ..core.dynamics import CYBERSHIP2_LIMITS
@@ -75,7 +74,6 @@ MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
              "unswayed", "gain_filter", "force", "fit")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
-
 
 
 class Columns(NamedTuple):
@@ -103,6 +101,16 @@ def columns(max_vessels: int = 8, max_obstacles: int = 4) -> Columns:
 _DEFAULT_COLS = columns()
 SWAY_RATIO = 0.01  # fixed, not fitted: applied sway below 1 % of the demanded is a vessel without a sway actuator
 SIDES = ("rough", "clean", "unswayed")  # the choice codes 0, 1, 2
+
+
+def latch(roughness, fix_period, mismatch, sway_ratio, threshold, period_threshold=math.inf,
+          mismatch_threshold=math.inf, unswayed: bool = False) -> np.ndarray:
+    """The side codes of `SIDES` the switch's rule gives, elementwise (numpy broadcasting): unswayed (2)
+    where `unswayed` and the sway ratio is below `SWAY_RATIO`, else rough (0) above any threshold,
+    else clean (1). `SwitchedGainsPolicy` applies it per vessel; `training/fit_switch.py` to fleet means."""
+    rough = (roughness > threshold) | (fix_period > period_threshold) | (mismatch > mismatch_threshold)
+    choice = np.where(rough, 0, 1)
+    return np.where(np.asarray(sway_ratio) < SWAY_RATIO, 2, choice) if unswayed else choice
 
 
 def base_log_ratio(expert: ControlParams, host: ControlParams, what: str = "expert") -> np.ndarray:
@@ -360,12 +368,8 @@ class SwitchedGainsPolicy:
         self.fix_period = x[:, -len(SENSOR_FEATURES)].copy()  # the "sensor" block is last
         if self.force is not None:
             return np.full(x.shape[0], SIDES.index(self.force))
-        rough = ((self.roughness > self.threshold) | (self.fix_period > self.period_threshold)
-                 | (self.mismatch > self.mismatch_threshold))
-        choice = np.where(rough, 0, 1)
-        if self.unswayed is not None:
-            choice = np.where(self.sway_ratio < SWAY_RATIO, 2, choice)
-        return choice
+        return latch(self.roughness, self.fix_period, self.mismatch, self.sway_ratio, self.threshold,
+                     self.period_threshold, self.mismatch_threshold, self.unswayed is not None)
 
     def predict(self, obs, deterministic: bool = True) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float64)
