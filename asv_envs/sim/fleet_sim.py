@@ -543,28 +543,28 @@ class FleetSim:
         """Recompute the observations of the given fleets (all by default) from the state."""
         fleets = np.arange(self.B) if fleets is None else fleets
         observe_fleets(fleets, self.state, self.task, self.net, self.dt, self._lay, self.obs)
-        self._observe_gains()
-        self._observe_sensor()
+        self._observe_own_blocks()
 
-    def _observe_gains(self):
-        """The "gains" block (gain-scheduling mode): applied tau / action scale, log factors / log 16."""
-        if self._gain_cols < 0:
-            return
-        c, st = self._gain_cols, self.state
-        self.obs[:, :, c:c + 3] = np.clip(st.tau / self.task.action_scale[:, None, :], -OBS_CLIP, OBS_CLIP)
-        self.obs[:, :, c + 3:c + 6] = np.clip(np.log(st.gain_scale) / GAIN_LOG_SCALE, -OBS_CLIP, OBS_CLIP)
-        if self.net is not None:  # a lost vessel's observation stays all zeros
-            self.obs[self.net.faults.lost, c:c + 6] = 0.0
+    def _observe_own_blocks(self):
+        """The blocks FleetSim writes after the kernel; a lost vessel's observation stays all zeros.
 
-    def _observe_sensor(self):
-        """The "sensor" block (sensor_obs): the receiver's period between fixes [s], 1 while without a fix."""
-        if self._sensor_cols < 0:
-            return
-        c = self._sensor_cols
-        self.obs[:, :, c] = (self.task.meas_every * self.control_dt)[:, None]
-        self.obs[:, :, c + 1] = 0.0 if self.net is None else self.net.faults.sensor_dropout
-        if self.net is not None:  # a lost vessel's observation stays all zeros
-            self.obs[self.net.faults.lost, c:c + 2] = 0.0
+        "gains" (gain-scheduling mode): applied tau / action scale, log factors / log 16.
+        "sensor" (sensor_obs): the receiver's period between fixes [s], 1 while without a fix.
+        """
+        st, cols = self.state, []
+        if self._gain_cols >= 0:
+            c = self._gain_cols
+            self.obs[:, :, c:c + 3] = np.clip(st.tau / self.task.action_scale[:, None, :], -OBS_CLIP, OBS_CLIP)
+            self.obs[:, :, c + 3:c + 6] = np.clip(np.log(st.gain_scale) / GAIN_LOG_SCALE, -OBS_CLIP, OBS_CLIP)
+            cols.append(slice(c, c + 6))
+        if self._sensor_cols >= 0:
+            c = self._sensor_cols
+            self.obs[:, :, c] = (self.task.meas_every * self.control_dt)[:, None]
+            self.obs[:, :, c + 1] = 0.0 if self.net is None else self.net.faults.sensor_dropout
+            cols.append(slice(c, c + 2))
+        if self.net is not None:
+            for sl in cols:
+                self.obs[self.net.faults.lost, sl] = 0.0
 
     # -- stepping -------------------------------------------------------------------
     def check_action(self, action) -> np.ndarray:
@@ -659,8 +659,7 @@ class FleetSim:
             st.stats[div] = np.nan_to_num(st.stats[div], nan=0.0, posinf=1e3, neginf=-1e3)
             refresh_errors(np.flatnonzero(div), st, self.task, self.law, self.net)
             finish(st, self.task, self.net, post)
-        self._observe_gains()
-        self._observe_sensor()
+        self._observe_own_blocks()
         return self.obs, *self._reward_results()
 
     def _call(self, kernel, args):
