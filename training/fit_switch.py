@@ -164,6 +164,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if not args.out.name.endswith(bench.SWITCH_SUFFIX):
         raise SystemExit(f"--out must end in {bench.SWITCH_SUFFIX}")
+    if args.seed < 0 or args.episodes < 1:
+        raise SystemExit(f"--seed must be >= 0 and --episodes >= 1, got {args.seed} and {args.episodes}")
+    if not (math.isfinite(args.gate_time) and args.gate_time > 0):
+        raise SystemExit(f"--gate-time must be a finite number of seconds > 0, got {args.gate_time}")
     if args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
         raise SystemExit(f"fit on training seeds only: --seed + --episodes must be <= {suite_mod.TRAINING_SEED_LIMIT}")
     sides = {s: _side(getattr(args, s), getattr(args, f"{s}_law"), args.models, s, optional=s == "unswayed")
