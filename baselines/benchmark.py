@@ -201,9 +201,11 @@ def _switch_text(pol, fname: str, sha: str) -> str:
         return f"`{path.name}` (sha256 {hashlib.sha256(path.read_bytes()).hexdigest()[:12]})"
     third = "" if pol.unswayed is None else (f"; {side(pol.unswayed)} where its applied sway stays below "
                                              f"{SWAY_RATIO:g} of its law's demand")
+    over = f"{pol.threshold:.4g} m/s" if pol.mid is None else f"{pol.rough_threshold:.4g} m/s"
+    mid = "" if pol.mid is None else f", else {side(pol.mid)} where it exceeds {pol.threshold:.4g} m/s"
     return (f"SwitchedGainsPolicy `{fname}` (sha256 {sha}): {side(pol.rough)} where a vessel's pose-rate roughness "
-            f"over the first {pol.gate_time:g} s exceeds {pol.threshold:.4g} m/s, its receiver's period "
-            f"{pol.period_threshold:g} s or its actuation mismatch {pol.mismatch_threshold:.4g}, else "
+            f"over the first {pol.gate_time:g} s exceeds {over}, its receiver's period "
+            f"{pol.period_threshold:g} s or its actuation mismatch {pol.mismatch_threshold:.4g}{mid}, else "
             f"{side(pol.clean)}{third}")
 
 
@@ -357,7 +359,10 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
     if getattr(policy, "roughness", None) is not None:  # what a switch measured, and how many vessels it moved
         m.update({"switch_roughness": float(np.mean(policy.roughness)), "switch_fix_period": float(np.mean(policy.fix_period)),
                   "switch_mismatch": float(np.mean(policy.mismatch)), "switch_sway_ratio": float(np.mean(policy.sway_ratio)),
-                  "switch_clean": int((policy.choice == 1).sum()), "switch_unswayed": int((policy.choice == 2).sum())})
+                  "switch_clean": int((policy.choice == 1).sum()), "switch_unswayed": int((policy.choice == 2).sum()),
+                  "switch_mid": int((policy.choice == 3).sum()),
+                  "switch_vessels": {k: np.asarray(getattr(policy, a), dtype=float).tolist() for k, a in  # per vessel
+                                     (("r", "roughness"), ("p", "fix_period"), ("m", "mismatch"), ("s", "sway_ratio"))}})
     out = {"metrics": m}
     if record:
         st = stack(steps)

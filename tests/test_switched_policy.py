@@ -350,11 +350,119 @@ def test_fit_thresholds_finds_the_cut_a_direct_search_finds():
     spec.loader.exec_module(fit)
     rng = np.random.default_rng(3)
     r = np.array([0.1, 0.2, 0.5, 0.6])
-    eps = [{"r": float(x), "p": 0.005, "m": 0.0, "s": 1.0, "cost": {"rough": 1.0 + (x < 0.3) * rng.uniform(0.5, 1),
-                                                                   "clean": 1.0 + (x > 0.3) * rng.uniform(0.5, 1)}}
+    eps = [_ep([x], {"rough": 1.0 + (x < 0.3) * rng.uniform(0.5, 1), "clean": 1.0 + (x > 0.3) * rng.uniform(0.5, 1)})
            for x in r]
-    (thr, pthr, mthr), cost = fit.fit_thresholds(eps)
-    assert thr == pytest.approx(0.35) and pthr is None and mthr is None and cost == pytest.approx(4.0)
+    (thr, pthr, mthr, rthr), cost = fit.fit_thresholds(eps)
+    assert thr == pytest.approx(0.35) and pthr is None and mthr is None and rthr is None and cost == pytest.approx(4.0)
     direct = min(sum(e["cost"]["clean" if e["r"] <= t else "rough"] for e in eps) for t in (0.0, 0.15, 0.35, 0.55, 2.2))
     assert cost == pytest.approx(direct)
     assert [fit.choose(e, thr, pthr, mthr) for e in eps] == ["clean", "clean", "rough", "rough"]
+
+
+def _ep(r, cost, p=0.005, m=0.0, s=1.0):
+    """A fit episode whose vessels have roughness r (list), the other statistics alike."""
+    n = len(r)
+    return {"r": float(np.mean(r)), "p": p, "m": m, "s": s, "cost": cost,
+            "vessels": {"r": [float(x) for x in r], "p": [p] * n, "m": [m] * n, "s": [s] * n}}
+
+
+def _fit_module():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "training" / "fit_switch.py"
+    spec = importlib.util.spec_from_file_location("fit_switch", path)
+    fit = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fit)
+    return fit
+
+
+def test_fit_with_a_mid_side_finds_the_band_a_brute_force_search_finds():
+    fit = _fit_module()
+    rng = np.random.default_rng(7)
+    r = np.array([0.01, 0.02, 0.05, 0.06, 0.3, 0.4])  # clean, clean, mid, mid, rough, rough: each side cheapest there
+    best = np.array([1, 1, 3, 3, 0, 0])
+    eps = []
+    for x, b in zip(r, best):
+        cost = {s: 1.0 + rng.uniform(0.2, 1.0) for s in ("rough", "clean", "mid")}
+        cost[("rough", "clean", "unswayed", "mid")[b]] = 1.0
+        eps.append(_ep([x], cost))
+    (thr, pthr, mthr, rthr), cost = fit.fit_thresholds(eps)
+    assert (thr, rthr) == (pytest.approx(0.035), pytest.approx(0.18)) and cost == pytest.approx(6.0)
+    cands = [0.0, 0.015, 0.035, 0.055, 0.18, 0.35, 1.8]
+
+    def side(x, t, u):
+        return "rough" if x > u else ("mid" if x > t else "clean")
+    direct = min(sum(e["cost"][side(e["r"], t, u)] for e in eps) for t in cands for u in cands if u >= t)
+    assert cost == pytest.approx(direct)
+    assert [fit.choose(e, thr, pthr, mthr, rthr) for e in eps] == ["clean", "clean", "mid", "mid", "rough", "rough"]
+    spec = fit.spec_of({"rough": {"law": {}}, "clean": {"law": {}}, "mid": {"law": {}}}, 5.0, (thr, pthr, mthr, rthr))
+    assert spec["rough_threshold"] == rthr and spec["mid"] == {"law": {}}
+
+
+def test_latch_with_a_mid_band():
+    from asv_envs.adapters.switched_policy import latch
+
+    r = np.array([0.01, 0.05, 0.2, 0.05, 0.05, 0.05])
+    p = np.array([0.005, 0.005, 0.005, 0.1, 0.005, 0.005])
+    m = np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0])
+    s = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
+    codes = latch(r, p, m, s, 0.03, 0.05, 0.2, True, rough_threshold=0.1)
+    assert codes.tolist() == [1, 3, 0, 0, 0, 2]  # clean, mid, rough by roughness, by period, by mismatch; unswayed
+    assert latch(r, p, m, s, 0.03, 0.05, 0.2, True).tolist() == [1, 0, 0, 0, 0, 2]  # no band: rough above 0.03
+    assert latch(r, p, m, s, 0.03, 0.05, 0.2, True, rough_threshold=0.03).tolist() == [1, 0, 0, 0, 0, 2]  # empty band
+
+
+def test_the_switch_sends_a_vessel_in_the_band_to_the_mid_expert():
+    mid = Expert("paper-x2", dataclasses.replace(ControlParams(), omega=40.0))
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5, gate_time=1.0,
+                             mid=mid, rough_threshold=1.5, host_kwargs={"control_params": TUNED, "dt": 0.1})
+    for k in range(10):  # step changes of 0, 1 and 2 m/s
+        sw.predict(_obs_with_rates([0.0, 2.0 * (k % 2), 4.0 * (k % 2)]))
+    a = sw.predict(_obs_with_rates([0.0, 0.0, 0.0]))
+    assert sw.roughness.tolist() == pytest.approx([0.0, 1.0, 2.0])
+    assert sw.choice.tolist() == [1, 3, 0]
+    f = gain_factors_of(a, sw.gain_range)
+    assert f[0, 0] == pytest.approx(20.0 / 0.7539, rel=1e-9) and f[1, 0] == pytest.approx(40.0 / 0.7539, rel=1e-9)
+    assert np.allclose(f[2], 1.0)
+    assert "mid=paper-x2" in repr(sw)
+
+
+@pytest.mark.parametrize("kw, match", [({"rough_threshold": 1.0}, "together"), ({"mid": "m"}, "together"),
+                                       ({"mid": "m", "rough_threshold": 0.2}, "rough_threshold"),
+                                       ({"mid": "m", "rough_threshold": float("nan")}, "rough_threshold")])
+def test_a_mid_band_needs_its_expert_and_a_top_at_or_above_the_threshold(kw, match):
+    if kw.get("mid") == "m":
+        kw = {**kw, "mid": Expert("paper-x2", dataclasses.replace(ControlParams(), omega=40.0))}
+    with pytest.raises(ValueError, match=match):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.5,
+                            host_kwargs={"control_params": TUNED}, **kw)
+
+
+def test_a_spec_with_a_mid_side_loads_and_one_without_its_top_is_refused(tmp_path):
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "threshold": 0.1, "rough_threshold": 0.3,
+            "rough": {"law": {}}, "clean": {"law": {"omega": 10.0}}, "mid": {"law": {"omega": 5.0}}}
+    p = tmp_path / "m.switch.json"
+    p.write_text(json.dumps(spec))
+    sw = load_switched(p)
+    assert sw.rough_threshold == 0.3 and sw.mid.base.omega == 5.0
+    del spec["rough_threshold"]
+    p.write_text(json.dumps(spec))
+    with pytest.raises(PolicyFileError, match="together"):
+        load_switched(p)
+
+
+def test_a_fleet_the_thresholds_split_costs_its_worst_side():
+    fit = _fit_module()
+    eps = [_ep([0.1, 0.12], {"rough": 1.5, "clean": 1.0}),  # clean
+           _ep([0.5, 0.6], {"rough": 1.0, "clean": 1.5}),  # rough
+           _ep([0.15, 0.4], {"rough": 1.1, "clean": 1.0}),  # mean 0.275: clean, but any cut in (0.15, 0.4) splits it
+           _ep([0.3, 0.32], {"rough": 1.0, "clean": 2.0})]  # rough
+    assert fit.choose(eps[2], 0.3, None, None) == "split" and fit.episode_cost(eps[2], 0.3, None, None) == 1.1
+    (thr, pthr, mthr, rthr), cost = fit.fit_thresholds(eps)
+    # a cut between the means 0.275 and 0.31 would score 4.0 on fleet means; per vessel it splits the third fleet
+    assert cost == pytest.approx(4.1)
+    vals = sorted(x for e in eps for x in e["vessels"]["r"])
+    cands = [0.0] + [(a + b) / 2 for a, b in zip(vals, vals[1:])] + [2.2]
+    assert cost == pytest.approx(min(sum(fit.episode_cost(e, t, None, None) for e in eps) for t in cands))
+    assert thr == pytest.approx(0.225)  # of the two cuts at 4.1 (0.135, 0.225) the one in the wider gap

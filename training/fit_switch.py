@@ -2,30 +2,36 @@
 
 The rule (steps 1-3 fixed before the first fit; the receiver period was added after it, when the
 low-rate case's roughness turned out the same as a fast receiver's, and the actuation mismatch and the
-unswayed side after the first held-out run, see baselines/models/README.md):
+unswayed side after the first held-out run, the mid side after the second, see baselines/models/README.md):
 
 1. Run every case of the benchmark suite on `--episodes` training seeds from `--seed` (default
    600-603: below 1,000, apart from the checkpoint validation's 500-501 and the held-out 10000+)
-   once per side (rough, clean and, if given, unswayed) with every vessel latched to that side
+   once per side (rough, clean and, if given, unswayed and mid) with every vessel latched to that side
    after the gate (all run the rough expert until `--gate-time`, so all measure the same statistics).
-2. Each episode j has the fleet's means at the gate of the roughness r_j, the receiver period p_j and
-   the actuation mismatch m_j, and, for each side e, a cost
+2. Each episode j has each vessel's roughness, receiver period, actuation mismatch and sway ratio at
+   the gate and, for each side e, a cost
    c_ej = RMS_ej / min over the sides of RMS_j + 1 if side e failed the episode and another did not
    (formation RMS after 20 s; a side without one costs 10 in place of the ratio, plus the 1).
-3. A vessel of an episode takes the unswayed side where the fleet's mean sway ratio is below
+3. A vessel of an episode takes the unswayed side where its sway ratio is below
    `SWAY_RATIO` (fixed, not fitted; only with an unswayed side), else the clean side where
-   r_j <= threshold, p_j <= period threshold and m_j <= mismatch threshold, else the rough one. The
-   thresholds are the candidates (for the roughness every midpoint between consecutive sorted r_j, 0
-   below them all and one above; for the period and the mismatch every midpoint between consecutive
-   distinct values and none) whose choices have the least total cost; among equal costs the widest
-   roughness gap, then no period test, then no mismatch test, then the widest mismatch gap.
+   its roughness r <= threshold, period p <= period threshold and mismatch m <= mismatch threshold,
+   else the rough one; with a mid side, a vessel that would take the clean side by the period and
+   mismatch tests takes the mid side where threshold < r <= rough threshold and the rough one above
+   it (the policy's `latch`, on each vessel's own statistics at the gate). An episode costs its side's
+   c_ej where all its vessels take side e; where they split, the worst c_ej of the sides they take
+   (the forced runs measured no mixed fleet, and a mixed one can be worse than either: rule v3, fixed
+   after the second held-out run, before the third). The thresholds are the candidates (for the
+   roughness, and the rough threshold at or above it, every midpoint between consecutive sorted
+   per-vessel r, 0 below them all and one above; for the period and the mismatch every midpoint
+   between consecutive distinct per-vessel values and none) whose choices have the least total cost;
+   among equal costs the widest narrower roughness gap of the two, then the widest roughness gap,
+   then no period test, then no mismatch test, then the widest mismatch gap.
 
-The costs are those of whole fleets on one side. The policy latches each vessel on its own
-statistics, so a fleet whose vessels straddle a threshold splits (baselines/models/README.md counts
-how often).
+The costs are those of whole fleets on one side; a fleet whose vessels straddle a threshold splits,
+which the worst-side cost penalises (baselines/models/README.md counts how often it happens held out).
 
     python training/fit_switch.py --rough gains_suite_v9.zip --clean gains_currents.zip \\
-        --unswayed-law paper --out baselines/models/switched_suite.switch.json
+        --unswayed-law paper --mid gains_suite_v8.zip --out baselines/models/switched_suite.switch.json
     python training/fit_switch.py --rough-law tuned --clean-law paper --unswayed-law paper \\
         --out baselines/models/switched_laws.switch.json      # the same switch between the two laws
 """
@@ -76,10 +82,15 @@ def _side(policy, law, models: pathlib.Path, what: str, optional=False) -> dict 
     return {"law": _law(law)}
 
 
-def spec_of(sides: dict, gate_time: float, thresholds=(0.0, None, None), fit: dict | None = None, force=None) -> dict:
-    thr, pthr, mthr = thresholds
+def spec_of(sides: dict, gate_time: float, thresholds=(0.0, None, None, None), fit: dict | None = None,
+            force=None) -> dict:
+    thr, pthr, mthr, rthr = thresholds
+    if sides.get("mid") is not None and rthr is None:  # a forced run: the band's bounds are never read
+        rthr = thr
     out = {"format": SPEC_FORMAT, "version": SPEC_VERSION, "gate_time": gate_time, "threshold": thr,
            "period_threshold": pthr, "mismatch_threshold": mthr, **{k: v for k, v in sides.items() if v is not None}}
+    if rthr is not None:
+        out["rough_threshold"] = rthr
     if force is not None:
         out["force"] = force
     if fit is not None:
@@ -88,7 +99,8 @@ def spec_of(sides: dict, gate_time: float, thresholds=(0.0, None, None), fit: di
 
 
 def costs(rows_by_side: dict) -> list:
-    """[{r, p, m, s, cost: {side: c}, case, seed}] of the episodes every side ran (step 2 of the rule)."""
+    """[{r, p, m, s, vessels, cost: {side: c}, case, seed}] of the episodes every side ran (step 2 of the rule):
+    r, p, m, s the fleet's means, vessels {"r", "p", "m", "s": per-vessel lists} the statistics each vessel latches on."""
     sides = list(rows_by_side)
     keyed = {e: {(m["case"], m["seed"]): m for m in rows} for e, rows in rows_by_side.items()}
     out = []
@@ -106,8 +118,8 @@ def costs(rows_by_side: dict) -> list:
             raise SystemExit(f"{key[0]} seed {key[1]} ended before the gate ({ms[sides[0]].get('failure')}): no statistics "
                              "to fit on; use a shorter --gate-time or leave the case out")
         out.append({"r": float(a["switch_roughness"]), "p": float(a["switch_fix_period"]),
-                    "m": float(a["switch_mismatch"]), "s": float(a["switch_sway_ratio"]), "cost": cost,
-                    "case": key[0], "seed": key[1]})
+                    "m": float(a["switch_mismatch"]), "s": float(a["switch_sway_ratio"]), "vessels": a["switch_vessels"],
+                    "cost": cost, "case": key[0], "seed": key[1]})
     return out
 
 
@@ -123,28 +135,53 @@ def _limit(t):
     return math.inf if t is None else t
 
 
-def choose(ep: dict, thr: float, pthr, mthr) -> str:
-    """The side of one episode under the thresholds (step 3 of the rule: the policy's `latch` on fleet means)."""
-    code = latch(ep["r"], ep["p"], ep["m"], ep["s"], thr, _limit(pthr), _limit(mthr), "unswayed" in ep["cost"])
-    return SIDES[int(code)]
+def vessel_sides(ep: dict, thr: float, pthr, mthr, rthr=None) -> set:
+    """The side codes the vessels of one episode take under the thresholds (the policy's `latch` on each
+    vessel's statistics)."""
+    v = ep["vessels"]
+    return set(latch(*(np.asarray(v[k], dtype=np.float64) for k in ("r", "p", "m", "s")), thr, _limit(pthr),
+                     _limit(mthr), "unswayed" in ep["cost"], rthr).tolist())
+
+
+def choose(ep: dict, thr: float, pthr, mthr, rthr=None) -> str:
+    """The side of one episode under the thresholds, or "split" where its vessels take different sides."""
+    codes = vessel_sides(ep, thr, pthr, mthr, rthr)
+    return SIDES[codes.pop()] if len(codes) == 1 else "split"
+
+
+def episode_cost(ep: dict, thr: float, pthr, mthr, rthr=None) -> float:
+    """The cost of one episode under the thresholds (step 3): its side's, or a split fleet's worst side's."""
+    return max(ep["cost"][SIDES[k]] for k in vessel_sides(ep, thr, pthr, mthr, rthr))
 
 
 def fit_thresholds(eps: list) -> tuple[tuple, float]:
-    """((roughness, period or None, mismatch or None) thresholds, total cost) by step 3 of the rule."""
-    stats = [np.array([e[k] for e in eps]) for k in ("r", "p", "m", "s")]
-    has_unswayed = "unswayed" in eps[0]["cost"]
+    """((roughness, period or None, mismatch or None, rough or None) thresholds, total cost) by step 3 of
+    the rule; the rough threshold (the mid band's top) only with a mid side, never below the roughness one."""
+    width = max(len(e["vessels"]["r"]) for e in eps)
+
+    def padded(k):  # (episode, vessel), NaN past a fleet's size
+        return np.array([e["vessels"][k] + [np.nan] * (width - len(e["vessels"][k])) for e in eps], dtype=np.float64)
+    stats = [padded(k) for k in ("r", "p", "m", "s")]
+    real = ~np.isnan(stats[0])
+    has_unswayed, has_mid = "unswayed" in eps[0]["cost"], "mid" in eps[0]["cost"]
     c = np.array([[e["cost"].get(k, np.nan) for e in eps] for k in SIDES])  # (side code, episode)
-    r_c, p_c, m_c = _cands(stats[0], True), _cands(stats[1], False), _cands(stats[2], False)
-    rt = np.array([t for t, _ in r_c])[:, None]
+    c = np.where(np.isnan(c), -np.inf, c)[:, None, :]  # (side, 1, episode): an absent side never counts
+    r_c, p_c, m_c = (_cands(x[real], b) for x, b in ((stats[0], True), (stats[1], False), (stats[2], False)))
+    rt = np.array([t for t, _ in r_c])[:, None, None]
     best = None
-    for pthr, _ in p_c:
-        for mthr, mgap in m_c:
-            codes = latch(stats[0][None, :], *stats[1:], rt, _limit(pthr), _limit(mthr), has_unswayed)  # (cand, ep)
-            tot = np.take_along_axis(c, codes, axis=0).sum(axis=1)
-            for k, (thr, gap) in enumerate(r_c):
-                key = (round(float(tot[k]), 9), -gap, pthr is not None, mthr is not None, -mgap)
-                if best is None or key < best[0]:
-                    best = (key, (thr, pthr, mthr), float(tot[k]))
+    for rthr, rgap in (r_c if has_mid else [(None, math.inf)]):
+        for pthr, _ in p_c:
+            for mthr, mgap in m_c:
+                codes = latch(stats[0][None], *(x[None] for x in stats[1:]), rt, _limit(pthr), _limit(mthr),
+                              has_unswayed, rthr)  # (cand, episode, vessel)
+                taken = np.stack([((codes == k) & real).any(axis=2) for k in range(len(SIDES))])  # (side, cand, episode)
+                tot = np.where(taken, c, -np.inf).max(axis=0).sum(axis=1)  # a split fleet: its worst side's cost
+                for k, (thr, gap) in enumerate(r_c):
+                    if rthr is not None and rthr < thr:
+                        continue
+                    key = (round(float(tot[k]), 9), -min(gap, rgap), -gap, pthr is not None, mthr is not None, -mgap)
+                    if best is None or key < best[0]:
+                        best = (key, (thr, pthr, mthr, rthr), float(tot[k]))
     return best[1], best[2]
 
 
@@ -170,7 +207,7 @@ def main(argv=None):
         raise SystemExit(f"--gate-time must be a finite number of seconds > 0, got {args.gate_time}")
     if args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
         raise SystemExit(f"fit on training seeds only: --seed + --episodes must be <= {suite_mod.TRAINING_SEED_LIMIT}")
-    sides = {s: _side(getattr(args, s), getattr(args, f"{s}_law"), args.models, s, optional=s == "unswayed")
+    sides = {s: _side(getattr(args, s), getattr(args, f"{s}_law"), args.models, s, optional=s in ("unswayed", "mid"))
              for s in SIDES}
     run_sides = [s for s in SIDES if sides[s] is not None]
     cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases,
@@ -199,15 +236,17 @@ def main(argv=None):
     thresholds, cost = fit_thresholds(eps)
     fit = {"rule": "training/fit_switch.py (docstring)", "cases": [c.name for c in cases],
            "seeds": [args.seed, args.seed + args.episodes - 1], "episodes": len(eps), "total_cost": round(cost, 4),
+           "split": sum(choose(e, *thresholds) == "split" for e in eps),
            **{f"cost_all_{s}": round(sum(e["cost"][s] for e in eps), 4) for s in run_sides}, "wall_s": round(wall, 1)}
     spec = spec_of(sides, args.gate_time, thresholds, fit)
     args.out.write_text(json.dumps(spec, indent=1) + "\n")
     if args.out.resolve().parent != args.models.resolve():
         print(f"note: {args.out} loads only from a folder that holds its experts ({args.models})")
-    thr, pthr, mthr = thresholds
+    thr, pthr, mthr, rthr = thresholds
     alls = ", ".join(f"all {s} {fit['cost_all_' + s]:.3f}" for s in run_sides)
-    print(f"thresholds: roughness {thr:.4g} m/s, period {pthr} s, mismatch {mthr}: cost {cost:.3f} over {len(eps)} "
-          f"episodes ({alls}); wrote {args.out} ({wall:.0f} s)")
+    band = "" if rthr is None else f", rough above {rthr:.4g} m/s"
+    print(f"thresholds: roughness {thr:.4g} m/s{band}, period {pthr} s, mismatch {mthr}: cost {cost:.3f} over {len(eps)} "
+          f"episodes, {fit['split']} split ({alls}); wrote {args.out} ({wall:.0f} s)")
     for e in sorted(eps, key=lambda e: (e["r"], e["case"], e["seed"])):
         cs = " ".join(f"{s} {e['cost'][s]:.3f}" for s in run_sides)
         print(f"  {e['case']:22s} {e['seed']:4d} roughness {e['r']:.4f} period {e['p']:.3f} mismatch {e['m']:.3f} "

@@ -16,14 +16,17 @@ from the host env's "sensor" block (`sensor_obs=True`: the time between the vess
 vessel whose applied force (the actuators' own feedback in the gains block) is far from its law's demand
 in surge and yaw (`mismatch_threshold`: allocated propellers and rudders, not a force box) keeps the
 rough expert as well. An optional third expert, *unswayed*, takes every vessel whose applied sway force
-stays below 1 % of its law's sway demand (`SWAY_RATIO`, fixed: a vessel without a sway actuator). Each
-expert is a gain-scheduling policy file or a law (its base gains at factor 1).
+stays below 1 % of its law's sway demand (`SWAY_RATIO`, fixed: a vessel without a sway actuator). An
+optional fourth, *mid*, splits the rough side on the roughness: a vessel between `threshold` and
+`rough_threshold` takes it, one above `rough_threshold` the rough expert (wave motion is rougher than
+clean fixes and far smoother than 1 cm of pose noise). Each expert is a gain-scheduling policy file or
+a law (its base gains at factor 1).
 
-The host env is the rough expert's (`env_id`, `env_kwargs`) with a `gain_range` wide enough for both
-experts' factors, each converted to the host's base: factor_host = factor_expert x base_expert /
+The host env is the rough expert's (`env_id`, `env_kwargs`) with a `gain_range` wide enough for every
+expert's factors, each converted to the host's base: factor_host = factor_expert x base_expert /
 base_host per gain, and an expert's observation gets its own base back (the log-gain entries shifted
 by log(base_host / base_expert) / log 16). The host's law settings other than omega, K1, K2 (link
-prediction, ...) are the rough expert's; a clean expert's other settings are not carried over.
+prediction, ...) are the rough expert's; the other experts' own settings are not carried over.
 K1 and K2 are scaled by one factor each, so an expert's base must be the host's times one number per
 gain (within 1e-4).
 
@@ -34,6 +37,7 @@ directory, no paths), so loading one runs nothing from it:
      "period_threshold": 0.05, "mismatch_threshold": 0.1,      (null: no such test)
      "rough": {"policy": "gains_suite_v9.zip"}, "clean": {"policy": "gains_currents.zip"},
      "unswayed": {"law": {}},                                  (optional)
+     "mid": {"policy": "gains_suite_v8.zip"}, "rough_threshold": 0.1,   (optional, both or neither)
      "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
@@ -72,7 +76,7 @@ SPEC_VERSION = 1
 GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
-             "unswayed", "gain_filter", "force", "fit")
+             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "fit")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
 
 
@@ -100,16 +104,21 @@ def columns(max_vessels: int = 8, max_obstacles: int = 4) -> Columns:
 
 _DEFAULT_COLS = columns()
 SWAY_RATIO = 0.01  # fixed, not fitted: applied sway below 1 % of the demanded is a vessel without a sway actuator
-SIDES = ("rough", "clean", "unswayed")  # the choice codes 0, 1, 2
+SIDES = ("rough", "clean", "unswayed", "mid")  # the choice codes 0, 1, 2, 3
 
 
 def latch(roughness, fix_period, mismatch, sway_ratio, threshold, period_threshold=math.inf,
-          mismatch_threshold=math.inf, unswayed: bool = False) -> np.ndarray:
+          mismatch_threshold=math.inf, unswayed: bool = False, rough_threshold=None) -> np.ndarray:
     """The side codes of `SIDES` the switch's rule gives, elementwise (numpy broadcasting): unswayed (2)
-    where `unswayed` and the sway ratio is below `SWAY_RATIO`, else rough (0) above any threshold,
-    else clean (1). `SwitchedGainsPolicy` applies it per vessel; `training/fit_switch.py` to fleet means."""
-    rough = (roughness > threshold) | (fix_period > period_threshold) | (mismatch > mismatch_threshold)
-    choice = np.where(rough, 0, 1)
+    where `unswayed` and the sway ratio is below `SWAY_RATIO`, else rough (0) above the period or the
+    mismatch threshold or, with a mid band (`rough_threshold` not None), above `rough_threshold`, else mid
+    (3) above `threshold`, else clean (1); without a mid band rough above `threshold`, else clean.
+    `SwitchedGainsPolicy` applies it per vessel; `training/fit_switch.py` to fleet means."""
+    other = (fix_period > period_threshold) | (mismatch > mismatch_threshold)
+    if rough_threshold is None:
+        choice = np.where(other | (roughness > threshold), 0, 1)
+    else:
+        choice = np.where(other | (roughness > rough_threshold), 0, np.where(roughness > threshold, 3, 1))
     return np.where(np.asarray(sway_ratio) < SWAY_RATIO, 2, choice) if unswayed else choice
 
 
@@ -286,6 +295,9 @@ class SwitchedGainsPolicy:
             force stays below `SWAY_RATIO` of their law's demand over the gate (no sway actuator).
         threshold [m/s], period_threshold [s], mismatch_threshold [action-scale units]: a vessel
             above any of them at the gate keeps the rough expert (inf: no such test).
+        mid, rough_threshold [m/s]: an optional fourth expert, both or neither: a vessel whose
+            roughness is above `threshold` and at most `rough_threshold` (>= threshold) takes `mid`,
+            one above `rough_threshold` the rough expert (the period and mismatch tests unchanged).
         gate_time [s]: how long every vessel runs the rough expert and measures.
         force: None, or one of `SIDES`: every vessel takes that side at the gate (for fitting).
         host_kwargs: the host env's keywords (default: the rough expert's env_kwargs).
@@ -298,18 +310,26 @@ class SwitchedGainsPolicy:
 
     def __init__(self, rough: Expert, clean: Expert, threshold: float, gate_time: float = 5.0,
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
-                 source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None):
+                 source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None,
+                 mid: Expert | None = None, rough_threshold: float | None = None):
         self.threshold = _number("threshold", threshold, 0, "m/s")
+        if (mid is None) != (rough_threshold is None):
+            raise ValueError(f"give a mid expert and its rough_threshold together, got mid={mid!r} and "
+                             f"rough_threshold={rough_threshold!r}")
+        if rough_threshold is not None:
+            rough_threshold = _number("rough_threshold", rough_threshold, self.threshold, "m/s (the threshold or more)")
+        self.rough_threshold = rough_threshold
         self.period_threshold = _number("period_threshold", period_threshold, 0, "s", inf_ok=True)
         self.mismatch_threshold = _number("mismatch_threshold", mismatch_threshold, 0, "-", inf_ok=True)
         self.gate_time = _number("gate_time", gate_time, 0, "s")
         if self.gate_time == 0 or self.period_threshold == 0:
             raise ValueError(f"gate_time and period_threshold must be > 0, got {gate_time!r} and {period_threshold!r}")
-        if force is not None and (force not in SIDES or (force == "unswayed" and unswayed is None)):
-            raise ValueError(f"force must be None or one of the experts {SIDES[:2 + (unswayed is not None)]}, got {force!r}")
+        given = [s for s, e in zip(SIDES, (rough, clean, unswayed, mid)) if e is not None]
+        if force is not None and force not in given:
+            raise ValueError(f"force must be None or one of the experts {given}, got {force!r}")
         self.force = force
-        self.rough, self.clean, self.unswayed = rough, clean, unswayed
-        experts = [e for e in (rough, clean, unswayed) if e is not None]
+        self.rough, self.clean, self.unswayed, self.mid = rough, clean, unswayed, mid
+        experts = [e for e in (rough, clean, unswayed, mid) if e is not None]
         if len({e.name for e in experts}) != len(experts):
             raise ValueError(f"the experts need different names, got {[e.name for e in experts]}")
         host = dict(host_kwargs if host_kwargs is not None else getattr(rough.policy, "env_kwargs", {}) or {})
@@ -352,6 +372,8 @@ class SwitchedGainsPolicy:
 
     def __repr__(self):
         third = f", unswayed={self.unswayed.name}" if self.unswayed is not None else ""
+        if self.mid is not None:
+            third += f", mid={self.mid.name}, rough_threshold={self.rough_threshold:g} m/s"
         return (f"SwitchedGainsPolicy(rough={self.rough.name}, clean={self.clean.name}{third}, "
                 f"threshold={self.threshold:g} m/s, period_threshold={self.period_threshold:g} s, "
                 f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s)")
@@ -369,7 +391,7 @@ class SwitchedGainsPolicy:
         if self.force is not None:
             return np.full(x.shape[0], SIDES.index(self.force))
         return latch(self.roughness, self.fix_period, self.mismatch, self.sway_ratio, self.threshold,
-                     self.period_threshold, self.mismatch_threshold, self.unswayed is not None)
+                     self.period_threshold, self.mismatch_threshold, self.unswayed is not None, self.rough_threshold)
 
     def predict(self, obs, deterministic: bool = True) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float64)
@@ -387,7 +409,7 @@ class SwitchedGainsPolicy:
         if self.meter.steps > self.gate_steps and (self.choice < 0).all():
             self.choice = self._latch(x)
         f = self.rough.factors(x, self._ratio[self.rough.name], self.cols)
-        for code, e in ((1, self.clean), (2, self.unswayed)):
+        for code, e in ((1, self.clean), (2, self.unswayed), (3, self.mid)):
             c = self.choice == code
             if c.any():
                 f[c] = e.factors(x[c], self._ratio[e.name], self.cols)
@@ -444,7 +466,7 @@ def load_switched(path) -> SwitchedGainsPolicy:
         if unknown:
             raise PolicyFileError(f"unknown field(s) {unknown}; known: {list(SPEC_KEYS)}")
         rough, clean = (_expert(spec.get(k), k, p.parent) for k in ("rough", "clean"))
-        third = None if spec.get("unswayed") is None else _expert(spec["unswayed"], "unswayed", p.parent)
+        third, mid = (None if spec.get(k) is None else _expert(spec[k], k, p.parent) for k in ("unswayed", "mid"))
         host = None
         if rough.policy is None:
             host = {"control_params": rough.base, "gain_filter": V.real("gain_filter", spec.get("gain_filter", 1.0),
@@ -458,7 +480,7 @@ def load_switched(path) -> SwitchedGainsPolicy:
         return SwitchedGainsPolicy(rough, clean, spec.get("threshold"), spec.get("gate_time", 5.0),
                                    limit("period_threshold"), host_kwargs=host, source=str(p),
                                    mismatch_threshold=limit("mismatch_threshold"), unswayed=third,
-                                   force=spec.get("force"))
+                                   force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"))
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
     except (ValueError, TypeError, KeyError, json.JSONDecodeError, UnicodeDecodeError, OSError) as err:
