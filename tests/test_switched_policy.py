@@ -466,3 +466,15 @@ def test_a_fleet_the_thresholds_split_costs_its_worst_side():
     cands = [0.0] + [(a + b) / 2 for a, b in zip(vals, vals[1:])] + [2.2]
     assert cost == pytest.approx(min(sum(fit.episode_cost(e, t, None, None) for e in eps) for t in cands))
     assert thr == pytest.approx(0.225)  # of the two cuts at 4.1 (0.135, 0.225) the one in the wider gap
+
+
+@pytest.mark.parametrize("name", ["suite", "laws"])
+def test_the_shipped_specs_refit_from_their_committed_records(tmp_path, name, capsys):
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    out = tmp_path / f"x_{name}.switch.json"
+    _fit_module().main(["--refit", str(root / "baselines/results/switch_fit" / f"fit_{name}.json"), "--out", str(out)])
+    shipped = json.loads((root / "baselines/models" / f"switched_{name}.switch.json").read_text())
+    assert json.loads(out.read_text()) == shipped
+    assert "| waves-rough |" in capsys.readouterr().out

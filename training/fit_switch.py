@@ -154,6 +154,21 @@ def episode_cost(ep: dict, thr: float, pthr, mthr, rthr=None) -> float:
     return max(ep["cost"][SIDES[k]] for k in vessel_sides(ep, thr, pthr, mthr, rthr))
 
 
+def case_table(eps: list, thresholds) -> str:
+    """A markdown table per case: each side's mean cost, the sides chosen (episodes), the chosen cost."""
+    sides = [s for s in SIDES if s in eps[0]["cost"]]
+    lines = ["| case | " + " | ".join(f"mean cost: {s}" for s in sides) + " | chosen (episodes) | chosen cost |",
+             "|---|" + "---|" * (len(sides) + 2)]
+    for case in dict.fromkeys(e["case"] for e in eps):
+        mine = [e for e in eps if e["case"] == case]
+        chosen = [choose(e, *thresholds) for e in mine]
+        counts = ", ".join(f"{k} {chosen.count(k)}" for k in dict.fromkeys(sorted(chosen)))
+        cost = np.mean([episode_cost(e, *thresholds) for e in mine])
+        lines.append(f"| {case} | " + " | ".join(f"{np.mean([e['cost'][s] for e in mine]):.3f}" for s in sides)
+                     + f" | {counts} | {cost:.3f} |")
+    return "\n".join(lines)
+
+
 def fit_thresholds(eps: list) -> tuple[tuple, float]:
     """((roughness, period or None, mismatch or None, rough or None) thresholds, total cost) by step 3 of
     the rule; the rough threshold (the mid band's top) only with a mid side, never below the roughness one."""
@@ -167,22 +182,53 @@ def fit_thresholds(eps: list) -> tuple[tuple, float]:
     c = np.array([[e["cost"].get(k, np.nan) for e in eps] for k in SIDES])  # (side code, episode)
     c = np.where(np.isnan(c), -np.inf, c)[:, None, :]  # (side, 1, episode): an absent side never counts
     r_c, p_c, m_c = (_cands(x[real], b) for x, b in ((stats[0], True), (stats[1], False), (stats[2], False)))
-    rt = np.array([t for t, _ in r_c])[:, None, None]
+    thr_c, gaps = np.array([t for t, _ in r_c])[:, None], np.array([g for _, g in r_c])
     best = None
     for rthr, rgap in (r_c if has_mid else [(None, math.inf)]):
         for pthr, _ in p_c:
             for mthr, mgap in m_c:
-                codes = latch(stats[0][None], *(x[None] for x in stats[1:]), rt, _limit(pthr), _limit(mthr),
-                              has_unswayed, rthr)  # (cand, episode, vessel)
-                taken = np.stack([((codes == k) & real).any(axis=2) for k in range(len(SIDES))])  # (side, cand, episode)
-                tot = np.where(taken, c, -np.inf).max(axis=0).sum(axis=1)  # a split fleet: its worst side's cost
-                for k, (thr, gap) in enumerate(r_c):
-                    if rthr is not None and rthr < thr:
-                        continue
-                    key = (round(float(tot[k]), 9), -min(gap, rgap), -gap, pthr is not None, mthr is not None, -mgap)
-                    if best is None or key < best[0]:
-                        best = (key, (thr, pthr, mthr, rthr), float(tot[k]))
+                # a vessel's side depends on the roughness threshold only where it is clean below it and the other
+                # side above it: the rule's codes at thresholds above and below every value tell which vessels
+                lo, hi = (latch(*stats, t, _limit(pthr), _limit(mthr), has_unswayed, rthr) for t in (math.inf, -math.inf))
+                free = real & (lo != hi)
+                fixed = [((lo == k) & real & ~free).any(axis=1) for k in range(len(SIDES))]  # (episode,) per side
+                base = np.max([np.where(f, c[k, 0], -np.inf) for k, f in enumerate(fixed)], axis=0)
+                r_free = np.where(free, stats[0], np.nan)
+                with np.errstate(all="ignore"):
+                    least = np.where(free.any(axis=1), np.nanmin(np.where(free, r_free, np.inf), axis=1), np.inf)
+                    most = np.where(free.any(axis=1), np.nanmax(np.where(free, r_free, -np.inf), axis=1), -np.inf)
+                above = hi[np.arange(len(eps)), free.argmax(axis=1)]  # the side of a free vessel above the threshold
+                clean_cost = np.where(least[None] <= thr_c, c[1, 0][None], -np.inf)  # (cand, episode)
+                above_cost = np.where(most[None] > thr_c, c[above, 0, np.arange(len(eps))][None], -np.inf)
+                tot = np.maximum(np.maximum(base[None], clean_cost), above_cost).sum(axis=1)  # split: worst side's
+                ok = np.ones(len(r_c), bool) if rthr is None else thr_c[:, 0] <= rthr
+                if not ok.any():
+                    continue
+                order = np.lexsort((-gaps, -np.minimum(gaps, rgap), np.round(tot, 9)))
+                k = next(i for i in order if ok[i])
+                key = (round(float(tot[k]), 9), -min(gaps[k], rgap), -gaps[k], pthr is not None, mthr is not None, -mgap)
+                if best is None or key < best[0]:
+                    best = (key, (r_c[k][0], pthr, mthr, rthr), float(tot[k]))
     return best[1], best[2]
+
+
+def run_sides_on(cases, sides: dict, run_sides: list, args) -> list:
+    """Step 1 of the rule: every episode once per side, every vessel latched to that side after the gate."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        for side in sides.values():  # copies: a spec loads only regular files from its own folder
+            if side is not None and "policy" in side and not (tmp / side["policy"]).exists():
+                shutil.copyfile(args.models / side["policy"], tmp / side["policy"])
+        ctrls = []
+        for name in run_sides:  # every vessel to one side after the gate
+            p = tmp / f"fit_{name}{bench.SWITCH_SUFFIX}"
+            p.write_text(json.dumps(spec_of(sides, args.gate_time, force=name)))
+            pol = bench._get_policy(str(p))
+            iface = {k: v for k, v in pol.env_kwargs.items() if k in bench.INTERFACE_KEYS} | {"residual": True}
+            ctrls.append(bench.Controller(f"fit-{name}", "policy", iface, path=str(p)))
+        rows, _ = bench.run(cases, ctrls, workers=args.workers)
+        bench._POLICY_CACHE.clear()
+    return rows
 
 
 def main(argv=None):
@@ -198,7 +244,22 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, required=True, help="the spec file to write (*.switch.json)")
     ap.add_argument("--json", type=pathlib.Path, help="also write every episode's metrics here")
+    ap.add_argument("--refit", type=pathlib.Path, metavar="JSON",
+                    help="fit again on the episodes of an earlier run's --json record (its sides, gate and seeds; "
+                         "nothing is run)")
     args = ap.parse_args(argv)
+    if args.refit is not None:
+        rec = json.loads(args.refit.read_text())
+        old = rec["spec"]
+        args.gate_time, (args.seed, last), args.cases = old["gate_time"], old["fit"]["seeds"], old["fit"]["cases"]
+        args.episodes = last - args.seed + 1
+        for s in SIDES:
+            given = old.get(s) or {}
+            setattr(args, s, given.get("policy"))
+            laws = [k for k in ("paper", "tuned") if "law" in given and given["law"] == _law(k)]
+            if "law" in given and not laws:
+                raise SystemExit(f"--refit: the {s} side's law {given['law']} is neither 'paper' nor 'tuned'")
+            setattr(args, f"{s}_law", laws[0] if laws else None)
     if not args.out.name.endswith(bench.SWITCH_SUFFIX):
         raise SystemExit(f"--out must end in {bench.SWITCH_SUFFIX}")
     if args.seed < 0 or args.episodes < 1:
@@ -213,21 +274,11 @@ def main(argv=None):
     cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases,
                                  allow_training_seeds=True)
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = pathlib.Path(tmp)
-        for side in sides.values():  # copies: a spec loads only regular files from its own folder
-            if side is not None and "policy" in side and not (tmp / side["policy"]).exists():
-                shutil.copyfile(args.models / side["policy"], tmp / side["policy"])
-        ctrls = []
-        for name in run_sides:  # every vessel to one side after the gate
-            p = tmp / f"fit_{name}{bench.SWITCH_SUFFIX}"
-            p.write_text(json.dumps(spec_of(sides, args.gate_time, force=name)))
-            pol = bench._get_policy(str(p))
-            iface = {k: v for k, v in pol.env_kwargs.items() if k in bench.INTERFACE_KEYS} | {"residual": True}
-            ctrls.append(bench.Controller(f"fit-{name}", "policy", iface, path=str(p)))
-        rows, _ = bench.run(cases, ctrls, workers=args.workers)
-        bench._POLICY_CACHE.clear()
-    wall = time.perf_counter() - t0
+    if args.refit is not None:
+        rows = rec["episodes"]
+    else:
+        rows = run_sides_on(cases, sides, run_sides, args)
+    wall = time.perf_counter() - t0 if args.refit is None else rec["spec"]["fit"]["wall_s"]
     errors = [m for m in rows if str(m.get("failure", "")).startswith("error")]
     if errors:
         raise SystemExit(f"{len(errors)} episodes failed to run, first: {errors[0]['case']} seed {errors[0]['seed']}: "
@@ -251,6 +302,7 @@ def main(argv=None):
         cs = " ".join(f"{s} {e['cost'][s]:.3f}" for s in run_sides)
         print(f"  {e['case']:22s} {e['seed']:4d} roughness {e['r']:.4f} period {e['p']:.3f} mismatch {e['m']:.3f} "
               f"sway {e['s']:.2f}  cost {cs}  -> {choose(e, *thresholds)}")
+    print("\n" + case_table(eps, thresholds))
     if args.json:
         args.json.write_text(json.dumps({"spec": spec, "episodes": rows}, indent=1, default=float) + "\n")
 
