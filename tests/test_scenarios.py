@@ -415,9 +415,18 @@ def _reference_random_scenario(seed=None, n_vessels=None, rng=None):
     raise ValueError("no feasible draw")
 
 
-def _draw_bytes(sc):
-    """Every drawn number of a scenario, exactly (float64 bytes)."""
-    f = lambda xs: np.asarray(xs, dtype=np.float64).tobytes().hex()  # noqa: E731
+def _q(v: float) -> str:
+    """v to 10 significant digits, or to 1e-9 below 1 (no sign on a zero): the same on every CPU, where numpy's
+    vectorised sin, cos and exp may differ in the last bit (AVX2 and AVX-512 builds do)."""
+    return f"{v:.9e}" if abs(v) >= 1.0 else f"{round(v, 9) + 0.0:.9f}"
+
+
+def _draw_bytes(sc, exact: bool = True):
+    """Every drawn number of a scenario: exactly (float64 bytes), or with `exact` False rounded by `_q`."""
+    if exact:
+        f = lambda xs: np.asarray(xs, dtype=np.float64).tobytes().hex()  # noqa: E731
+    else:
+        f = lambda xs: ",".join(_q(float(v)) for v in np.asarray(xs, dtype=np.float64).ravel())  # noqa: E731
     p, dist, sen = sc.path, sc.disturbance, sc.sensor
     parts = [repr([list(e) for e in sc.edges]), repr(list(sc.leader)), f([*p.origin, *p.direction, p.amplitude, p.omega]),
              sc.formation.scale, f(sc.formation.params), f(sc.formation.offsets), f(sc.initial_eta), f(sc.obstacles),
@@ -445,21 +454,24 @@ def test_random_scenario_bit_identical_to_the_first_release(n):
     assert rng_a.bit_generator.state == rng_b.bit_generator.state
 
 
-# sha256 of seeds 0..59 and ten draws from default_rng(2024), computed from the first release's code
-# before formations.py existed (independent of the reference copy above, which shares path_eval etc.)
-FIRST_RELEASE_HASHES = {None: "cd899c67dc622a4e", 1: "ed9fb96d3ee8fd16", 2: "abeee5cbb2e898e8", 3: "2a9089c3a631f9da",
-                        4: "2d79741736baff24", 5: "b03dd964c0a67243", 6: "fc2510181fd576a1", 7: "738625bf14713782",
-                        8: "86ee9a10b57dcc3c"}
+# sha256 of seeds 0..59 and ten draws from default_rng(2024), every number rounded by `_q`. The exact-byte hashes
+# were computed from the first release's code before formations.py existed (independent of the reference copy
+# above, which shares path_eval etc.), and the code matched them on an AVX-512 machine up to 2de5ca2 (its CI);
+# on an AVX2 machine numpy's sin and cos differ in the last bit, so these rounded hashes were computed from that
+# code on such a machine, once the exact ones had stopped matching there only.
+FIRST_RELEASE_HASHES = {None: "bfbd2847becb83b2", 1: "dcc150c0276396f6", 2: "bd6dc03b11ffbee0", 3: "1497ee3a7513f21a",
+                        4: "0ffca6112e3fcf1e", 5: "da78dbc2ca67d75a", 6: "3b4223e0a144a5b9", 7: "105c6cf5d6136fd1",
+                        8: "0767ef5b31a5d58c"}
 
 
 @pytest.mark.parametrize("n", list(FIRST_RELEASE_HASHES))
 def test_random_scenario_matches_stored_first_release_hashes(n):
     h = hashlib.sha256()
     for seed in range(60):
-        h.update(hashlib.sha256(_draw_bytes(random_scenario(seed=seed, n_vessels=n)).encode()).hexdigest().encode())
+        h.update(hashlib.sha256(_draw_bytes(random_scenario(seed=seed, n_vessels=n), exact=False).encode()).hexdigest().encode())
     rng = np.random.default_rng(2024)
     for _ in range(10):
-        h.update(hashlib.sha256(_draw_bytes(random_scenario(n_vessels=n, rng=rng)).encode()).hexdigest().encode())
+        h.update(hashlib.sha256(_draw_bytes(random_scenario(n_vessels=n, rng=rng), exact=False).encode()).hexdigest().encode())
     h.update(repr(int(rng.integers(2**62))).encode())
     assert h.hexdigest()[:16] == FIRST_RELEASE_HASHES[n]
 
