@@ -54,7 +54,7 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 import suite as suite_mod  # noqa: E402
-from asv_envs.adapters.switched_policy import SWAY_RATIO  # noqa: E402
+from asv_envs.adapters.switched_policy import SIDES, SWAY_RATIO  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.metrics import TRANSIENT, episode_metrics, stack, step_record  # noqa: E402,F401
@@ -202,7 +202,7 @@ def _switch_text(pol, fname: str, sha: str) -> str:
     third = "" if pol.unswayed is None else (f"; {side(pol.unswayed)} where its applied sway stays below "
                                              f"{SWAY_RATIO:g} of its law's demand")
     over = f"{pol.threshold:.4g} m/s" if pol.mid is None else f"{pol.rough_threshold:.4g} m/s"
-    mid = "" if pol.mid is None else f", else {side(pol.mid)} where it exceeds {pol.threshold:.4g} m/s"
+    mid = "" if pol.mid is None else f", else {side(pol.mid)} where its roughness exceeds {pol.threshold:.4g} m/s"
     return (f"SwitchedGainsPolicy `{fname}` (sha256 {sha}): {side(pol.rough)} where a vessel's pose-rate roughness "
             f"over the first {pol.gate_time:g} s exceeds {over}, its receiver's period "
             f"{pol.period_threshold:g} s or its actuation mismatch {pol.mismatch_threshold:.4g}{mid}, else "
@@ -359,8 +359,7 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
     if getattr(policy, "roughness", None) is not None:  # what a switch measured, and how many vessels it moved
         m.update({"switch_roughness": float(np.mean(policy.roughness)), "switch_fix_period": float(np.mean(policy.fix_period)),
                   "switch_mismatch": float(np.mean(policy.mismatch)), "switch_sway_ratio": float(np.mean(policy.sway_ratio)),
-                  "switch_clean": int((policy.choice == 1).sum()), "switch_unswayed": int((policy.choice == 2).sum()),
-                  "switch_mid": int((policy.choice == 3).sum()),
+                  **{f"switch_{s}": int((policy.choice == SIDES.index(s)).sum()) for s in SIDES[1:]},
                   "switch_vessels": {k: np.asarray(getattr(policy, a), dtype=float).tolist() for k, a in  # per vessel
                                      (("r", "roughness"), ("p", "fix_period"), ("m", "mismatch"), ("s", "sway_ratio"))}})
     out = {"metrics": m}

@@ -468,13 +468,74 @@ def test_a_fleet_the_thresholds_split_costs_its_worst_side():
     assert thr == pytest.approx(0.225)  # of the two cuts at 4.1 (0.135, 0.225) the one in the wider gap
 
 
-@pytest.mark.parametrize("name", ["suite", "laws"])
-def test_the_shipped_specs_refit_from_their_committed_records(tmp_path, name, capsys):
+@pytest.mark.parametrize("record, spec", [("fit_suite", "models/switched_suite"), ("fit_laws", "models/switched_laws"),
+                                          ("gate5/fit_suite", "models/switched_suite_gate5")])
+def test_the_shipped_specs_refit_from_their_committed_records(tmp_path, record, spec, capsys):
     import pathlib
 
     root = pathlib.Path(__file__).resolve().parents[1]
-    out = tmp_path / f"x_{name}.switch.json"
-    _fit_module().main(["--refit", str(root / "baselines/results/switch_fit" / f"fit_{name}.json"), "--out", str(out)])
-    shipped = json.loads((root / "baselines/models" / f"switched_{name}.switch.json").read_text())
+    out = tmp_path / "x.switch.json"
+    _fit_module().main(["--refit", str(root / "baselines/results/switch_fit" / f"{record}.json"), "--out", str(out)])
+    shipped = json.loads((root / "baselines" / f"{spec}.switch.json").read_text())
     assert json.loads(out.read_text()) == shipped
     assert "| waves-rough |" in capsys.readouterr().out
+
+
+def test_refit_refuses_a_record_without_per_vessel_statistics_and_options_it_overrides(tmp_path):
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "baselines/results/switch_fit"
+    fit = _fit_module()
+    with pytest.raises(SystemExit, match="per-vessel"):
+        fit.main(["--refit", str(root / "v2/fit_laws.json"), "--out", str(tmp_path / "x.switch.json")])
+    with pytest.raises(SystemExit, match="--gate-time"):
+        fit.main(["--refit", str(root / "fit_laws.json"), "--gate-time", "3", "--out", str(tmp_path / "x.switch.json")])
+    assert not (tmp_path / "x.switch.json").exists()
+
+
+def test_the_vectorised_search_matches_a_direct_one_on_random_fleets():
+    fit = _fit_module()
+    rng = np.random.default_rng(11)
+    sides = ("rough", "clean", "unswayed", "mid")
+    for trial in range(12):
+        eps = []
+        for _ in range(8):
+            n = int(rng.integers(1, 5))
+            r = rng.choice([0.01, 0.02, 0.05, 0.1, 0.3], size=n) * rng.uniform(0.8, 1.2, size=n)
+            ep = _ep(list(r), {k: float(rng.choice([1.0, 1.1, 1.5, 2.0])) for k in sides})
+            ep["vessels"]["p"] = [float(x) for x in rng.choice([0.005, 0.1], size=n, p=[0.8, 0.2])]
+            ep["vessels"]["s"] = [float(x) for x in rng.choice([1.0, 0.0], size=n, p=[0.9, 0.1])]
+            eps.append(ep)
+        (thr, pthr, mthr, rthr), cost = fit.fit_thresholds(eps)
+        assert cost == pytest.approx(sum(fit.episode_cost(e, thr, pthr, mthr, rthr) for e in eps))
+        vals = sorted({x for e in eps for x in e["vessels"]["r"]})
+        cands = [0.0] + [(a + b) / 2 for a, b in zip(vals, vals[1:])] + [vals[-1] * 2 + 1]
+        direct = min(sum(fit.episode_cost(e, t, p_, None, u) for e in eps)
+                     for t in cands for u in cands if u >= t for p_ in (None, 0.0525))
+        assert cost == pytest.approx(direct), trial
+
+
+def test_force_mid_and_a_bad_rough_threshold():
+    mid = Expert("paper-x2", dataclasses.replace(ControlParams(), omega=40.0))
+    base = dict(threshold=0.5, gate_time=0.3, host_kwargs={"control_params": TUNED, "dt": 0.1})
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), mid=mid, rough_threshold=1.0,
+                             force="mid", **base)
+    assert _gate(sw, _obs_with_rates([0.0, 0.0]), 5) == [3, 3]
+    for bad in (True, math.inf, -1.0):
+        with pytest.raises(ValueError, match="rough_threshold"):
+            SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), mid=mid, rough_threshold=bad,
+                                **base)
+
+
+def test_the_benchmark_describes_a_mid_side():
+    import pathlib
+    import sys
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "baselines"))
+    import benchmark as bench
+
+    mid = Expert("paper-x2", dataclasses.replace(ControlParams(), omega=40.0))
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.01, mid=mid,
+                             rough_threshold=0.2, host_kwargs={"control_params": TUNED})
+    text = bench._switch_text(sw, "x.switch.json", "abc")
+    assert "over the first 5 s exceeds 0.2 m/s" in text and "omega=40.0 where its roughness exceeds 0.01 m/s" in text

@@ -24,11 +24,12 @@ unswayed side after the first held-out run, the mid side after the second, see b
    roughness, and the rough threshold at or above it, every midpoint between consecutive sorted
    per-vessel r, 0 below them all and one above; for the period and the mismatch every midpoint
    between consecutive distinct per-vessel values and none) whose choices have the least total cost;
-   among equal costs the widest narrower roughness gap of the two, then the widest roughness gap,
-   then no period test, then no mismatch test, then the widest mismatch gap.
+   among equal costs the widest narrower roughness gap of the two, then the widest wider one (the
+   roughness gap alone without a mid side), then no period test, then no mismatch test, then the
+   widest mismatch gap.
 
 The costs are those of whole fleets on one side; a fleet whose vessels straddle a threshold splits,
-which the worst-side cost penalises (baselines/models/README.md counts how often it happens held out).
+which the worst-side cost penalises (the fit prints how many training episodes split).
 
     python training/fit_switch.py --rough gains_suite_v9.zip --clean gains_currents.zip \\
         --unswayed-law paper --mid gains_suite_v8.zip --out baselines/models/switched_suite.switch.json
@@ -114,6 +115,9 @@ def costs(rows_by_side: dict) -> list:
         for e in sides:
             c = rms[e] / best if ok[e] and best else MISSING_COST
             cost[e] = c + (1.0 if not won[e] and any(won.values()) else 0.0)
+        if any("switch_roughness" in ms[e] and "switch_vessels" not in ms[e] for e in sides):
+            raise SystemExit(f"{key[0]} seed {key[1]}: the record has no per-vessel statistics (switch_vessels), "
+                             "which rule v3 fits on: a record of an earlier version; run the fit again")
         if any("switch_roughness" not in ms[e] for e in sides):
             raise SystemExit(f"{key[0]} seed {key[1]} ended before the gate ({ms[sides[0]].get('failure')}): no statistics "
                              "to fit on; use a shorter --gate-time or leave the case out")
@@ -187,26 +191,29 @@ def fit_thresholds(eps: list) -> tuple[tuple, float]:
     for rthr, rgap in (r_c if has_mid else [(None, math.inf)]):
         for pthr, _ in p_c:
             for mthr, mgap in m_c:
-                # a vessel's side depends on the roughness threshold only where it is clean below it and the other
-                # side above it: the rule's codes at thresholds above and below every value tell which vessels
-                lo, hi = (latch(*stats, t, _limit(pthr), _limit(mthr), has_unswayed, rthr) for t in (math.inf, -math.inf))
-                free = real & (lo != hi)
-                fixed = [((lo == k) & real & ~free).any(axis=1) for k in range(len(SIDES))]  # (episode,) per side
+                # a vessel's side depends on the roughness threshold only where the rule's codes at thresholds
+                # above and below every value differ: it takes the `below` side up to its roughness, `above` past it
+                below, above = (latch(*stats, t, _limit(pthr), _limit(mthr), has_unswayed, rthr)
+                                for t in (math.inf, -math.inf))
+                free = real & (below != above)
+                first = free.argmax(axis=1)  # a free vessel of each episode (any: they all take the same two sides)
+                rows = np.arange(len(eps))
+                side_lo, side_hi = below[rows, first], above[rows, first]
+                assert ((below == side_lo[:, None]) & (above == side_hi[:, None]) | ~free).all(), "free vessels differ"
+                fixed = [((below == k) & real & ~free).any(axis=1) for k in range(len(SIDES))]  # (episode,) per side
                 base = np.max([np.where(f, c[k, 0], -np.inf) for k, f in enumerate(fixed)], axis=0)
-                r_free = np.where(free, stats[0], np.nan)
-                with np.errstate(all="ignore"):
-                    least = np.where(free.any(axis=1), np.nanmin(np.where(free, r_free, np.inf), axis=1), np.inf)
-                    most = np.where(free.any(axis=1), np.nanmax(np.where(free, r_free, -np.inf), axis=1), -np.inf)
-                above = hi[np.arange(len(eps)), free.argmax(axis=1)]  # the side of a free vessel above the threshold
-                clean_cost = np.where(least[None] <= thr_c, c[1, 0][None], -np.inf)  # (cand, episode)
-                above_cost = np.where(most[None] > thr_c, c[above, 0, np.arange(len(eps))][None], -np.inf)
-                tot = np.maximum(np.maximum(base[None], clean_cost), above_cost).sum(axis=1)  # split: worst side's
+                least = np.where(free, stats[0], np.inf).min(axis=1)  # inf where no vessel is free
+                most = np.where(free, stats[0], -np.inf).max(axis=1)
+                below_cost = np.where(least[None] <= thr_c, c[side_lo, 0, rows][None], -np.inf)  # (cand, episode)
+                above_cost = np.where(most[None] > thr_c, c[side_hi, 0, rows][None], -np.inf)
+                tot = np.maximum(np.maximum(base[None], below_cost), above_cost).sum(axis=1)  # split: worst side's
                 ok = np.ones(len(r_c), bool) if rthr is None else thr_c[:, 0] <= rthr
                 if not ok.any():
                     continue
-                order = np.lexsort((-gaps, -np.minimum(gaps, rgap), np.round(tot, 9)))
+                order = np.lexsort((-np.maximum(gaps, rgap), -np.minimum(gaps, rgap), np.round(tot, 9)))
                 k = next(i for i in order if ok[i])
-                key = (round(float(tot[k]), 9), -min(gaps[k], rgap), -gaps[k], pthr is not None, mthr is not None, -mgap)
+                key = (round(float(tot[k]), 9), -min(gaps[k], rgap), -max(gaps[k], rgap), pthr is not None,
+                       mthr is not None, -mgap)
                 if best is None or key < best[0]:
                     best = (key, (r_c[k][0], pthr, mthr, rthr), float(tot[k]))
     return best[1], best[2]
@@ -249,6 +256,12 @@ def main(argv=None):
                          "nothing is run)")
     args = ap.parse_args(argv)
     if args.refit is not None:
+        given = [f"--{k.replace('_', '-')}" for k in (*SIDES, *(f"{s}_law" for s in SIDES), "cases")
+                 if getattr(args, k) is not None]
+        given += [f"--{k.replace('_', '-')}" for k, d in (("gate_time", 5.0), ("seed", 600), ("episodes", 4))
+                  if getattr(args, k) != d]
+        if given:
+            raise SystemExit(f"--refit takes its sides, gate, seeds and cases from the record; drop {given}")
         rec = json.loads(args.refit.read_text())
         old = rec["spec"]
         args.gate_time, (args.seed, last), args.cases = old["gate_time"], old["fit"]["seeds"], old["fit"]["cases"]
@@ -297,7 +310,8 @@ def main(argv=None):
     alls = ", ".join(f"all {s} {fit['cost_all_' + s]:.3f}" for s in run_sides)
     band = "" if rthr is None else f", rough above {rthr:.4g} m/s"
     print(f"thresholds: roughness {thr:.4g} m/s{band}, period {pthr} s, mismatch {mthr}: cost {cost:.3f} over {len(eps)} "
-          f"episodes, {fit['split']} split ({alls}); wrote {args.out} ({wall:.0f} s)")
+          f"episodes, {fit['split']} split ({alls}); wrote {args.out} "
+          f"({wall:.0f} s{', the recorded run' if args.refit is not None else ''})")
     for e in sorted(eps, key=lambda e: (e["r"], e["case"], e["seed"])):
         cs = " ".join(f"{s} {e['cost'][s]:.3f}" for s in run_sides)
         print(f"  {e['case']:22s} {e['seed']:4d} roughness {e['r']:.4f} period {e['p']:.3f} mismatch {e['m']:.3f} "

@@ -113,7 +113,7 @@ def latch(roughness, fix_period, mismatch, sway_ratio, threshold, period_thresho
     where `unswayed` and the sway ratio is below `SWAY_RATIO`, else rough (0) above the period or the
     mismatch threshold or, with a mid band (`rough_threshold` not None), above `rough_threshold`, else mid
     (3) above `threshold`, else clean (1); without a mid band rough above `threshold`, else clean.
-    `SwitchedGainsPolicy` applies it per vessel; `training/fit_switch.py` to fleet means."""
+    `SwitchedGainsPolicy` and `training/fit_switch.py` apply it to each vessel's statistics."""
     other = (fix_period > period_threshold) | (mismatch > mismatch_threshold)
     if rough_threshold is None:
         choice = np.where(other | (roughness > threshold), 0, 1)
@@ -294,7 +294,8 @@ class SwitchedGainsPolicy:
         rough, clean: the two `Expert`s; unswayed: an optional third, for vessels whose applied sway
             force stays below `SWAY_RATIO` of their law's demand over the gate (no sway actuator).
         threshold [m/s], period_threshold [s], mismatch_threshold [action-scale units]: a vessel
-            above any of them at the gate keeps the rough expert (inf: no such test).
+            above any of them at the gate keeps the rough expert (inf: no such test); with a mid band
+            the roughness test is `rough_threshold`'s and `threshold` is the band's bottom.
         mid, rough_threshold [m/s]: an optional fourth expert, both or neither: a vessel whose
             roughness is above `threshold` and at most `rough_threshold` (>= threshold) takes `mid`,
             one above `rough_threshold` the rough expert (the period and mismatch tests unchanged).
@@ -314,8 +315,8 @@ class SwitchedGainsPolicy:
                  mid: Expert | None = None, rough_threshold: float | None = None):
         self.threshold = _number("threshold", threshold, 0, "m/s")
         if (mid is None) != (rough_threshold is None):
-            raise ValueError(f"give a mid expert and its rough_threshold together, got mid={mid!r} and "
-                             f"rough_threshold={rough_threshold!r}")
+            raise ValueError(f"give a mid expert and its rough_threshold together, got mid="
+                             f"{getattr(mid, 'name', mid)!r} and rough_threshold={rough_threshold!r}")
         if rough_threshold is not None:
             rough_threshold = _number("rough_threshold", rough_threshold, self.threshold, "m/s (the threshold or more)")
         self.rough_threshold = rough_threshold
@@ -409,7 +410,7 @@ class SwitchedGainsPolicy:
         if self.meter.steps > self.gate_steps and (self.choice < 0).all():
             self.choice = self._latch(x)
         f = self.rough.factors(x, self._ratio[self.rough.name], self.cols)
-        for code, e in ((1, self.clean), (2, self.unswayed), (3, self.mid)):
+        for code, e in ((SIDES.index(s), getattr(self, s)) for s in SIDES[1:]):
             c = self.choice == code
             if c.any():
                 f[c] = e.factors(x[c], self._ratio[e.name], self.cols)
