@@ -202,7 +202,7 @@ def _switch_text(pol, fname: str, sha: str) -> str:
     third = "" if pol.unswayed is None else (f"; {side(pol.unswayed)} where its applied sway stays below "
                                              f"{SWAY_RATIO:g} of its law's demand")
     over = f"{pol.threshold:.4g} m/s" if pol.mid is None else f"{pol.rough_threshold:.4g} m/s"
-    mid = "" if pol.mid is None else f", else {side(pol.mid)} where its roughness exceeds {pol.threshold:.4g} m/s"
+    mid = "" if pol.mid is None else f", else {side(pol.mid)} where it exceeds {pol.threshold:.4g} m/s"  # the roughness
     return (f"SwitchedGainsPolicy `{fname}` (sha256 {sha}): {side(pol.rough)} where a vessel's pose-rate roughness "
             f"over the first {pol.gate_time:g} s exceeds {over}, its receiver's period "
             f"{pol.period_threshold:g} s or its actuation mismatch {pol.mismatch_threshold:.4g}{mid}, else "

@@ -538,4 +538,4 @@ def test_the_benchmark_describes_a_mid_side():
     sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.01, mid=mid,
                              rough_threshold=0.2, host_kwargs={"control_params": TUNED})
     text = bench._switch_text(sw, "x.switch.json", "abc")
-    assert "over the first 5 s exceeds 0.2 m/s" in text and "omega=40.0 where its roughness exceeds 0.01 m/s" in text
+    assert "over the first 5 s exceeds 0.2 m/s" in text and "omega=40.0 where it exceeds 0.01 m/s" in text
