@@ -416,8 +416,8 @@ def _reference_random_scenario(seed=None, n_vessels=None, rng=None):
 
 
 def _q(v: float) -> str:
-    """v to 10 significant digits, or to 1e-9 below 1 (no sign on a zero): the same on every CPU, where numpy's
-    vectorised sin, cos and exp may differ in the last bit (AVX2 and AVX-512 builds do)."""
+    """v to 10 significant digits, or to 1e-9 below 1 (no sign on a zero): robust to last-bit differences between
+    CPUs, where numpy's vectorised sin, cos and exp may take different code paths."""
     return f"{v:.9e}" if abs(v) >= 1.0 else f"{round(v, 9) + 0.0:.9f}"
 
 
@@ -456,9 +456,9 @@ def test_random_scenario_bit_identical_to_the_first_release(n):
 
 # sha256 of seeds 0..59 and ten draws from default_rng(2024), every number rounded by `_q`. The exact-byte hashes
 # were computed from the first release's code before formations.py existed (independent of the reference copy
-# above, which shares path_eval etc.), and the code matched them on an AVX-512 machine up to 2de5ca2 (its CI);
-# on an AVX2 machine numpy's sin and cos differ in the last bit, so these rounded hashes were computed from that
-# code on such a machine, once the exact ones had stopped matching there only.
+# above, which shares path_eval etc.), and the code matched them on the earlier rounds' machines and CI up to
+# 2de5ca2; on a machine with AVX2 and no AVX-512 six of them failed with that code (numpy's vectorised sin and cos
+# differing in the last bit, our reading), so these rounded hashes were computed from that code on that machine.
 FIRST_RELEASE_HASHES = {None: "bfbd2847becb83b2", 1: "dcc150c0276396f6", 2: "bd6dc03b11ffbee0", 3: "1497ee3a7513f21a",
                         4: "0ffca6112e3fcf1e", 5: "da78dbc2ca67d75a", 6: "3b4223e0a144a5b9", 7: "105c6cf5d6136fd1",
                         8: "0767ef5b31a5d58c"}
