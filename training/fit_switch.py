@@ -258,8 +258,7 @@ def main(argv=None):
     if args.refit is not None:
         given = [f"--{k.replace('_', '-')}" for k in (*SIDES, *(f"{s}_law" for s in SIDES), "cases")
                  if getattr(args, k) is not None]
-        given += [f"--{k.replace('_', '-')}" for k, d in (("gate_time", 5.0), ("seed", 600), ("episodes", 4))
-                  if getattr(args, k) != d]
+        given += [f"--{k.replace('_', '-')}" for k in ("gate_time", "seed", "episodes") if getattr(args, k) != ap.get_default(k)]
         if given:
             raise SystemExit(f"--refit takes its sides, gate, seeds and cases from the record; drop {given}")
         rec = json.loads(args.refit.read_text())
