@@ -490,6 +490,9 @@ def test_refit_refuses_a_record_without_per_vessel_statistics_and_options_it_ove
         fit.main(["--refit", str(root / "v2/fit_laws.json"), "--out", str(tmp_path / "x.switch.json")])
     with pytest.raises(SystemExit, match="--gate-time"):
         fit.main(["--refit", str(root / "fit_laws.json"), "--gate-time", "3", "--out", str(tmp_path / "x.switch.json")])
+    (tmp_path / "other.json").write_text('{"spec": {}}')
+    with pytest.raises(SystemExit, match="not a fit record"):
+        fit.main(["--refit", str(tmp_path / "other.json"), "--out", str(tmp_path / "x.switch.json")])
     assert not (tmp_path / "x.switch.json").exists()
 
 

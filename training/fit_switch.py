@@ -261,8 +261,12 @@ def main(argv=None):
         given += [f"--{k.replace('_', '-')}" for k in ("gate_time", "seed", "episodes") if getattr(args, k) != ap.get_default(k)]
         if given:
             raise SystemExit(f"--refit takes its sides, gate, seeds and cases from the record; drop {given}")
-        rec = json.loads(args.refit.read_text())
-        old = rec["spec"]
+        try:
+            rec = json.loads(args.refit.read_text())
+            old = rec["spec"]
+            old["fit"]["seeds"], old["fit"]["cases"], old["gate_time"], rec["episodes"]  # every field read below
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise SystemExit(f"--refit {args.refit}: not a fit record written by --json ({type(err).__name__}: {err})")
         args.gate_time, (args.seed, last), args.cases = old["gate_time"], old["fit"]["seeds"], old["fit"]["cases"]
         args.episodes = last - args.seed + 1
         for s in SIDES:
