@@ -125,11 +125,15 @@ def test_the_switch_refuses_a_changed_fleet_without_reset():
     assert sw.meter.steps == 1  # the refused call changed nothing
 
 
-@pytest.mark.parametrize("kw, match", [({"threshold": -1.0}, "threshold"), ({"threshold": True}, "threshold"),
-                                       ({"threshold": float("nan")}, "threshold"), ({"gate_time": 0.0}, "gate_time")])
-def test_bad_switch_parameters_are_refused(kw, match):
+@pytest.mark.parametrize("kw, err, match", [({"threshold": -1.0}, ValueError, "threshold"),
+                                            ({"threshold": True}, TypeError, "threshold"),
+                                            ({"threshold": "0.1"}, TypeError, "threshold"),
+                                            ({"threshold": float("nan")}, ValueError, "threshold"),
+                                            ({"period_threshold": -0.1}, ValueError, "period_threshold"),
+                                            ({"gate_time": 0.0}, ValueError, "gate_time")])
+def test_bad_switch_parameters_are_refused(kw, err, match):
     args = {"threshold": 0.1, "gate_time": 5.0} | kw
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(err, match=match):
         SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), host_kwargs={"control_params": TUNED},
                             **args)
 
@@ -524,8 +528,8 @@ def test_force_mid_and_a_bad_rough_threshold():
     sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), mid=mid, rough_threshold=1.0,
                              force="mid", **base)
     assert _gate(sw, _obs_with_rates([0.0, 0.0]), 5) == [3, 3]
-    for bad in (True, math.inf, -1.0):
-        with pytest.raises(ValueError, match="rough_threshold"):
+    for bad, err in ((True, TypeError), (math.inf, ValueError), (-1.0, ValueError), (0.4, ValueError)):
+        with pytest.raises(err, match="rough_threshold"):
             SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), mid=mid, rough_threshold=bad,
                                 **base)
 

@@ -279,14 +279,6 @@ def _check_compatible(e: Expert, host: dict) -> None:
         raise ValueError(f"expert {e.name!r} was trained with sensor_obs=True: switched experts read the layout without it")
 
 
-def _number(name, v, lo, unit, inf_ok=False):
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v >= lo and (inf_ok or math.isfinite(v))
-    if not ok:
-        raise ValueError(f"{name} must be a {'' if inf_ok else 'finite '}number >= {lo} [{unit}]"
-                         f"{' (inf: none)' if inf_ok else ''}, got {v!r}")
-    return float(v)
-
-
 class SwitchedGainsPolicy:
     """See the module docstring. `predict((N, D) observations)` -> (N, 3) host actions in [-1, 1].
 
@@ -313,16 +305,16 @@ class SwitchedGainsPolicy:
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
                  source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None,
                  mid: Expert | None = None, rough_threshold: float | None = None):
-        self.threshold = _number("threshold", threshold, 0, "m/s")
+        self.threshold = V.real("threshold [m/s]", threshold, lo=0.0)
         if (mid is None) != (rough_threshold is None):
             raise ValueError(f"give a mid expert and its rough_threshold together, got mid="
                              f"{getattr(mid, 'name', mid)!r} and rough_threshold={rough_threshold!r}")
         if rough_threshold is not None:
-            rough_threshold = _number("rough_threshold", rough_threshold, self.threshold, "m/s (the threshold or more)")
+            rough_threshold = V.real("rough_threshold [m/s] (the threshold or more)", rough_threshold, lo=self.threshold)
         self.rough_threshold = rough_threshold
-        self.period_threshold = _number("period_threshold", period_threshold, 0, "s", inf_ok=True)
-        self.mismatch_threshold = _number("mismatch_threshold", mismatch_threshold, 0, "-", inf_ok=True)
-        self.gate_time = _number("gate_time", gate_time, 0, "s")
+        self.period_threshold = V.real("period_threshold [s] (inf: no such test)", period_threshold, lo=0.0, finite=False)
+        self.mismatch_threshold = V.real("mismatch_threshold (inf: no such test)", mismatch_threshold, lo=0.0, finite=False)
+        self.gate_time = V.real("gate_time [s]", gate_time, lo=0.0)
         if self.gate_time == 0 or self.period_threshold == 0:
             raise ValueError(f"gate_time and period_threshold must be > 0, got {gate_time!r} and {period_threshold!r}")
         given = [s for s, e in zip(SIDES, (rough, clean, unswayed, mid)) if e is not None]

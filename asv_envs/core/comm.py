@@ -47,6 +47,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import _validate as V
+
 COMM_EPS = 1e-7  # [s] tolerance when comparing a control instant with a scheduled time
 
 # columns of the per-fleet parameter vector LinkState.params[b]
@@ -55,18 +57,6 @@ COMM_LEN = 10
 
 JITTER_DISTS = ("uniform", "exponential")
 EXP_JITTER_QUANTILE = math.log(1e6)  # slots are sized for the 1 - 1e-6 quantile of Exp jitter
-
-
-def _number(name, v, *, allow_none=False):
-    """A finite Python float from int/float/numpy scalar; bool and other types are TypeErrors."""
-    if v is None and allow_none:
-        return None
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number{' or None' if allow_none else ''}, got {v!r} ({type(v).__name__})")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    return x
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,12 +87,12 @@ class Comm:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("period", _number("Comm.period", self.period))
-        set_("delay", _number("Comm.delay", self.delay))
-        set_("jitter", _number("Comm.jitter", self.jitter))
-        set_("loss", _number("Comm.loss", self.loss))
-        set_("burst", _number("Comm.burst", self.burst, allow_none=True))
-        set_("range", _number("Comm.range", self.range, allow_none=True))
+        set_("period", V.real("Comm.period", self.period))
+        set_("delay", V.real("Comm.delay", self.delay))
+        set_("jitter", V.real("Comm.jitter", self.jitter))
+        set_("loss", V.real("Comm.loss", self.loss))
+        set_("burst", V.real("Comm.burst", self.burst, optional=True))
+        set_("range", V.real("Comm.range", self.range, optional=True))
         if not self.period > 0:
             raise ValueError(f"Comm.period must be > 0 s, got {self.period}")
         if self.delay < 0 or self.jitter < 0:
