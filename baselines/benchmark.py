@@ -538,6 +538,7 @@ def main(argv=None):
     args = p.parse_args(argv)
 
     t_start = time.perf_counter()
+    version = code_version()  # the code the episodes run, read before they start
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cases = suite_mod.make_suite(args.suite, episodes=args.episodes, seed=args.seed, cases=args.cases,
@@ -605,7 +606,8 @@ def main(argv=None):
                     figures += [f] if f else []
     wall = time.perf_counter() - t_start
     command = "python baselines/benchmark.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    version = code_version()
+    if code_version() != version:  # a commit or an edit during the run: say so, keep the code it started from
+        version = {**version, "changed_during_run": code_version()}
     run_info = {"command": command, "wall_time_s": wall, "machine": machine_info(), "code": version, "episodes": len(rows),
                 "reused_episodes": len(reused), "reused_from": args.reuse, "verified_reruns": verified,
                 "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],

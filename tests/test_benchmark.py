@@ -344,3 +344,24 @@ def test_a_switch_spec_is_a_benchmark_controller_that_reports_what_it_measured(t
     assert got["saturated"]["switch_clean"] == 5 and got["saturated"]["switch_roughness"] < 0.05
     assert got["noisy"]["switch_clean"] == 0 and got["noisy"]["switch_roughness"] > 0.05  # rough: stays tuned
     assert got["slow"]["switch_clean"] == 0 and got["slow"]["switch_fix_period"] == pytest.approx(0.1)
+
+
+def test_the_run_records_the_code_it_started_from_and_a_change_during_it(tmp_path, monkeypatch):
+    """run.json's code is read before the episodes run; a commit during the run is recorded beside it."""
+    import json
+
+    seen = iter([{"commit": "a" * 40, "asv_envs_modified": False}, {"commit": "b" * 40, "asv_envs_modified": False}])
+    last = {}
+
+    def fake():
+        last.update(next(seen, last))
+        return dict(last)
+
+    monkeypatch.setattr(bench, "code_version", fake)
+    rc = bench.main(["--suite", "smoke", "--episodes", "1", "--seed", str(SEED), "--out", str(tmp_path), "--workers", "1",
+                     "--models", str(tmp_path / "none"), "--duration", "1", "--controllers", "zero-action", "--no-plots",
+                     "--quiet"])
+    assert rc == 0
+    code = json.loads((tmp_path / "run.json").read_text())["code"]
+    assert code["commit"] == "a" * 40 and code["changed_during_run"]["commit"] == "b" * 40
+    assert f"commit {'a' * 12} (at the start; {'b' * 12} at the end)" in (tmp_path / "results.md").read_text()
