@@ -65,6 +65,11 @@ def _cache_dirs() -> list[pathlib.Path]:
     return sorted(dirs)
 
 
+def _stamp_path() -> pathlib.Path:
+    """The file holding the source hash the cache was built from (the package's own __pycache__)."""
+    return _PACKAGE / "__pycache__" / _STAMP
+
+
 def clear_cache() -> int:
     """Delete this package's numba cache files (*.nbi, *.nbc); returns how many were removed."""
     stems = {n.rsplit(".", 1)[1] for n in KERNEL_MODULES}
@@ -88,8 +93,7 @@ def check_cache() -> bool:
     The stamp lives in the package's own __pycache__ (next to the cache it guards);
     a read-only install simply skips the guard, since its sources cannot change.
     """
-    stamp_dir = _PACKAGE / "__pycache__"
-    stamp = stamp_dir / _STAMP
+    stamp = _stamp_path()
     digest = source_hash()
     try:
         old = stamp.read_text().strip() if stamp.exists() else None
@@ -98,9 +102,11 @@ def check_cache() -> bool:
     if old == digest:
         return False
     clear_cache()
-    try:
-        stamp_dir.mkdir(exist_ok=True)
-        stamp.write_text(digest + "\n")
+    try:  # written whole or not at all: test workers importing the package at once read one or the other
+        stamp.parent.mkdir(exist_ok=True)
+        tmp = stamp.with_name(f"{stamp.name}.{os.getpid()}.tmp")
+        tmp.write_text(digest + "\n")
+        os.replace(tmp, stamp)
     except OSError:
         pass
     return True

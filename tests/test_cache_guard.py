@@ -19,24 +19,28 @@ def test_every_module_with_cached_kernels_is_guarded():
 
 
 def test_a_changed_source_hash_clears_the_cache_and_an_unchanged_one_does_not(tmp_path, monkeypatch):
-    cache = pathlib_cache()
-    cache.mkdir(exist_ok=True)
+    """On a stamp and a cache folder of its own: the package's are shared with the other test workers (-n 2),
+    whose subprocesses would see a planted stale stamp and clear the real cache."""
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    monkeypatch.setattr(_kernels, "_cache_dirs", lambda: [cache])
+    stamp = tmp_path / "stamp" / _kernels._STAMP
+    monkeypatch.setattr(_kernels, "_stamp_path", lambda: stamp)
     planted = cache / "dynamics.rk4_vessel-999.py311.nbi"  # a cache index file numba would load
+    other = cache / "unrelated_module.f-1.py311.nbi"  # not one of the package's kernel modules: kept
     planted.write_bytes(b"stale")
-    stamp = _kernels._PACKAGE / "__pycache__" / _kernels._STAMP
-    old = stamp.read_text() if stamp.exists() else None
-    try:
-        stamp.write_text("0" * 64 + "\n")  # the hash of some other source
-        assert _kernels.check_cache() is True
-        assert not planted.exists()
-        assert stamp.read_text().strip() == _kernels.source_hash()
-        planted.write_bytes(b"fresh")
-        assert _kernels.check_cache() is False  # same sources: the cache is kept
-        assert planted.exists()
-    finally:
-        planted.unlink(missing_ok=True)
-        if old is not None:
-            stamp.write_text(old)
+    other.write_bytes(b"kept")
+    assert _kernels.check_cache() is True  # no stamp yet: the cache's sources are unknown
+    assert not planted.exists() and other.exists()
+    assert stamp.read_text() == _kernels.source_hash() + "\n"
+    assert [f.name for f in stamp.parent.iterdir()] == [stamp.name]  # no temporary file left
+    planted.write_bytes(b"fresh")
+    assert _kernels.check_cache() is False  # same sources: the cache is kept
+    assert planted.exists()
+    stamp.write_text("0" * 64 + "\n")  # the hash of some other source
+    assert _kernels.check_cache() is True
+    assert not planted.exists() and other.exists()
+    assert stamp.read_text().strip() == _kernels.source_hash()
 
 
 def test_the_hash_changes_with_any_kernel_module(monkeypatch):
@@ -55,6 +59,3 @@ def test_the_hash_changes_with_any_kernel_module(monkeypatch):
     assert _kernels.source_hash() == h0
     assert real  # unused
 
-
-def pathlib_cache():
-    return _kernels._module_path("asv_envs.core.dynamics").parent / "__pycache__"
