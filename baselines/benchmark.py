@@ -606,8 +606,9 @@ def main(argv=None):
                     figures += [f] if f else []
     wall = time.perf_counter() - t_start
     command = "python baselines/benchmark.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    if code_version() != version:  # a commit or an edit during the run: say so, keep the code it started from
-        version = {**version, "changed_during_run": code_version()}
+    end = code_version()  # a commit or an edit of asv_envs/ during the run: say so, keep the code it started from
+    if end != version:
+        version = {**version, "changed_during_run": end}
     run_info = {"command": command, "wall_time_s": wall, "machine": machine_info(), "code": version, "episodes": len(rows),
                 "reused_episodes": len(reused), "reused_from": args.reuse, "verified_reruns": verified,
                 "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],

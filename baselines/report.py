@@ -329,8 +329,9 @@ def results_header(command, wall, machine, n_episodes, n_errors, version, cases,
             + f". Code: commit {short_commit(version['commit'])}"
             + (f" ({version['commit_source']})" if version.get("commit_source") else "")
             + (" with local changes in asv_envs/" if version["asv_envs_modified"] else "")
-            + (f" (at the start; {short_commit(version['changed_during_run']['commit'])} at the end)"
-               if version.get("changed_during_run") else "")
+            + (f" (at the start; {short_commit(version['changed_during_run']['commit'])}"
+               f"{' with local changes in asv_envs/' if version['changed_during_run'].get('asv_envs_modified') else ''}"
+               " at the end)" if version.get("changed_during_run") else "")
             + f".\n\nCases:\n\n{suite_mod.case_table(cases)}\n\nControllers:\n\n"
             + "\n".join(f"- `{k.name}`: {k.description}" for k in controllers) + "\n\n")
 

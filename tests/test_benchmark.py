@@ -346,11 +346,13 @@ def test_a_switch_spec_is_a_benchmark_controller_that_reports_what_it_measured(t
     assert got["slow"]["switch_clean"] == 0 and got["slow"]["switch_fix_period"] == pytest.approx(0.1)
 
 
-def test_the_run_records_the_code_it_started_from_and_a_change_during_it(tmp_path, monkeypatch):
-    """run.json's code is read before the episodes run; a commit during the run is recorded beside it."""
+@pytest.mark.parametrize("end, said", [(("b" * 40, False), f"(at the start; {'b' * 12} at the end)"),
+                                       (("a" * 40, True), f"(at the start; {'a' * 12} with local changes in asv_envs/ at the end)")])
+def test_the_run_records_the_code_it_started_from_and_a_change_during_it(tmp_path, monkeypatch, end, said):
+    """run.json's code is read before the episodes run; a commit or an edit during the run is recorded beside it."""
     import json
 
-    seen = iter([{"commit": "a" * 40, "asv_envs_modified": False}, {"commit": "b" * 40, "asv_envs_modified": False}])
+    seen = iter([{"commit": "a" * 40, "asv_envs_modified": False}, {"commit": end[0], "asv_envs_modified": end[1]}])
     last = {}
 
     def fake():
@@ -363,5 +365,6 @@ def test_the_run_records_the_code_it_started_from_and_a_change_during_it(tmp_pat
                      "--quiet"])
     assert rc == 0
     code = json.loads((tmp_path / "run.json").read_text())["code"]
-    assert code["commit"] == "a" * 40 and code["changed_during_run"]["commit"] == "b" * 40
-    assert f"commit {'a' * 12} (at the start; {'b' * 12} at the end)" in (tmp_path / "results.md").read_text()
+    assert code["commit"] == "a" * 40 and code["asv_envs_modified"] is False
+    assert code["changed_during_run"] == {"commit": end[0], "asv_envs_modified": end[1]}
+    assert f"commit {'a' * 12} {said}" in (tmp_path / "results.md").read_text()
