@@ -130,6 +130,7 @@ def test_the_switch_refuses_a_changed_fleet_without_reset():
                                             ({"threshold": "0.1"}, TypeError, "threshold"),
                                             ({"threshold": float("nan")}, ValueError, "threshold"),
                                             ({"period_threshold": -0.1}, ValueError, "period_threshold"),
+                                            ({"period_threshold": 0.0}, ValueError, "period_threshold"),
                                             ({"gate_time": 0.0}, ValueError, "gate_time")])
 def test_bad_switch_parameters_are_refused(kw, err, match):
     args = {"threshold": 0.1, "gate_time": 5.0} | kw

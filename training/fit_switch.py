@@ -264,7 +264,7 @@ def main(argv=None):
         try:
             rec = json.loads(args.refit.read_text())
             old = rec["spec"]
-            old["fit"]["seeds"], old["fit"]["cases"], old["gate_time"], rec["episodes"]  # every field read below
+            old["fit"]["seeds"], old["fit"]["cases"], old["fit"]["wall_s"], old["gate_time"], rec["episodes"]  # read below
         except (OSError, ValueError, KeyError, TypeError) as err:
             raise SystemExit(f"--refit {args.refit}: not a fit record written by --json ({type(err).__name__}: {err})")
         args.gate_time, (args.seed, last), args.cases = old["gate_time"], old["fit"]["seeds"], old["fit"]["cases"]
@@ -294,7 +294,7 @@ def main(argv=None):
         rows = rec["episodes"]
     else:
         rows = run_sides_on(cases, sides, run_sides, args)
-    wall = time.perf_counter() - t0 if args.refit is None else rec["spec"]["fit"]["wall_s"]
+    wall = time.perf_counter() - t0 if args.refit is None else old["fit"]["wall_s"]
     errors = [m for m in rows if str(m.get("failure", "")).startswith("error")]
     if errors:
         raise SystemExit(f"{len(errors)} episodes failed to run, first: {errors[0]['case']} seed {errors[0]['seed']}: "

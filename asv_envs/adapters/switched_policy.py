@@ -312,11 +312,10 @@ class SwitchedGainsPolicy:
         if rough_threshold is not None:
             rough_threshold = V.real("rough_threshold [m/s] (the threshold or more)", rough_threshold, lo=self.threshold)
         self.rough_threshold = rough_threshold
-        self.period_threshold = V.real("period_threshold [s] (inf: no such test)", period_threshold, lo=0.0, finite=False)
+        self.period_threshold = V.real("period_threshold [s] (inf: no such test)", period_threshold, positive=True,
+                                       finite=False)
         self.mismatch_threshold = V.real("mismatch_threshold (inf: no such test)", mismatch_threshold, lo=0.0, finite=False)
-        self.gate_time = V.real("gate_time [s]", gate_time, lo=0.0)
-        if self.gate_time == 0 or self.period_threshold == 0:
-            raise ValueError(f"gate_time and period_threshold must be > 0, got {gate_time!r} and {period_threshold!r}")
+        self.gate_time = V.real("gate_time [s]", gate_time, positive=True)
         given = [s for s, e in zip(SIDES, (rough, clean, unswayed, mid)) if e is not None]
         if force is not None and force not in given:
             raise ValueError(f"force must be None or one of the experts {given}, got {force!r}")
