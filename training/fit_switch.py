@@ -231,7 +231,7 @@ def run_sides_on(cases, sides: dict, run_sides: list, args) -> list:
             p = tmp / f"fit_{name}{bench.SWITCH_SUFFIX}"
             p.write_text(json.dumps(spec_of(sides, args.gate_time, force=name)))
             pol = bench._get_policy(str(p))
-            iface = {k: v for k, v in pol.env_kwargs.items() if k in bench.INTERFACE_KEYS} | {"residual": True}
+            iface = bench._policy_interface(pol)
             ctrls.append(bench.Controller(f"fit-{name}", "policy", iface, path=str(p)))
         rows, _ = bench.run(cases, ctrls, workers=args.workers)
         bench._POLICY_CACHE.clear()

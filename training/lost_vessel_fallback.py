@@ -87,7 +87,7 @@ def main(argv=None):
     case = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=["vessel-lost"],
                                 allow_training_seeds=True)[0]
     switched = load_switched(args.spec)
-    iface = {k: v for k, v in switched.env_kwargs.items() if k in bench.INTERFACE_KEYS} | {"residual": True}
+    iface = bench._policy_interface(switched)
     runs = {"switched": (switched, "switched"), "switched + fallback": (LostFallback(switched), "fallback"),
             "paper's law": (None, None)}
     paper = next(c for c in bench.builtin_controllers() if c.name == "reference-paper")
