@@ -29,6 +29,7 @@ import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
 
 from asv_envs.adapters.switched_policy import SIDES, Expert, base_log_ratio, load_switched  # noqa: E402
+from asv_envs.adapters.policy_file import PolicyFileError  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.sim.fleet_sim import gain_action  # noqa: E402
 from asv_envs.task.observation import observation_layout  # noqa: E402
@@ -82,11 +83,16 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=8, help="episodes (seeds seed .. seed + episodes - 1)")
     ap.add_argument("--spec", default=str(bench.MODELS_DIR / "switched_suite.switch.json"), help="the switch's spec file")
     args = ap.parse_args(argv)
+    if args.seed < 0 or args.episodes < 1:
+        raise SystemExit(f"--seed must be >= 0 and --episodes >= 1, got {args.seed} and {args.episodes}")
     if args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
         raise SystemExit(f"training seeds only: --seed + --episodes must be <= {suite_mod.TRAINING_SEED_LIMIT}")
     case = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=["vessel-lost"],
                                 allow_training_seeds=True)[0]
-    switched = load_switched(args.spec)
+    try:
+        switched = load_switched(args.spec)
+    except PolicyFileError as err:
+        raise SystemExit(f"--spec: {err}")
     iface = bench._policy_interface(switched)
     runs = {"switched": (switched, "switched"), "switched + fallback": (LostFallback(switched), "fallback"),
             "paper's law": (None, None)}
