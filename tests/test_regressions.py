@@ -451,3 +451,19 @@ def test_residual_acts_on_the_clipped_reference_force():
         np.testing.assert_allclose(tau, expected, rtol=0, atol=1e-12)
         far += int(np.sum((np.abs(tau_ref) > lim + rs * scale) & (np.sign(a) == -np.sign(tau_ref))))
     assert far > 0  # some residual pushes against a saturated law: the order of clip and sum matters there
+
+
+def test_a_reset_with_a_larger_scenario_and_poses_of_the_current_fleet_is_refused_by_name():
+    """Found by the property test under two workers: a 6-vessel scenario option with 5 poses made
+    check_pose_feasible index an edge past the poses (IndexError) instead of refusing the reset."""
+    env = ASVFormationEnv(scenario="peng2020")
+    env.reset(seed=11)
+    before = env.unwrapped.sim.state.eta.copy()
+    big = make_scenario("random", seed=3, n_vessels=6)
+    eta = env.unwrapped.scenario.initial_eta.copy()
+    with pytest.raises(ValueError, match=r"initial poses must be \(6, 3\).*got shape \(5, 3\)"):
+        env.reset(seed=1, options={"scenario": big, "eta": eta})
+    np.testing.assert_array_equal(env.unwrapped.sim.state.eta, before)
+    with pytest.raises(ValueError, match=r"must be \(6, 3\)"):
+        big.check_pose_feasible(big.initial_eta[:, :2])
+    big.check_pose_feasible(big.initial_eta)  # its own poses are feasible

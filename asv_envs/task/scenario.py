@@ -351,8 +351,11 @@ class Scenario:
 
     def check_pose_feasible(self, eta):
         """Raise ValueError if poses overlap (pair closer than R), break an edge
-        (longer than R_bar_m) or start inside an obstacle."""
+        (longer than R_bar_m) or start inside an obstacle, or if eta is not (n_vessels, 3)."""
         eta = np.asarray(eta, dtype=np.float64)
+        if eta.shape != (self.n_vessels, 3):
+            raise ValueError(f"Scenario {self.name!r}: initial poses must be ({self.n_vessels}, 3), one per vessel, "
+                             f"got shape {eta.shape}")
         p = eta[:, :2]
         d = np.linalg.norm(p[:, None] - p[None], axis=-1)
         n = len(p)
