@@ -1,0 +1,136 @@
+"""training/stretch_check.py: the stretch rule (a diagnosis), its neighbour distance and its table."""
+
+import importlib.util
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+from asv_envs.rl import load_switched
+from asv_envs.task.observation import observation_layout
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+LAY = observation_layout(residual=True, gains=True, sensor=True)
+D = LAY["sensor"][1]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("stretch_check", ROOT / "training" / "stretch_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _slot(k, f):
+    return LAY["others"][0] + LAY["others"][2].index(f"{k}.{f}")
+
+
+def test_farthest_neighbour_against_a_direct_computation():
+    mod = _module()
+    rng = np.random.default_rng(3)
+    obs = np.zeros((4, D))
+    want = np.zeros(4)
+    for i in range(4):
+        for k in range(7):
+            rel, flag = rng.uniform(-0.9, 0.9, 2), float(rng.integers(0, 2)) if i < 3 else 0.0
+            obs[i, [_slot(k, "rel_x"), _slot(k, "rel_y")]] = rel
+            obs[i, _slot(k, "neighbour")], obs[i, _slot(k, "valid")] = flag, 1.0
+            if flag:
+                want[i] = max(want[i], 10.0 * math.sqrt(rel[0] ** 2 + rel[1] ** 2))  # positions are m / 10
+    cols = [[_slot(k, f) for k in range(7)] for f in ("neighbour", "rel_x", "rel_y")]
+    got = mod.farthest_neighbour(obs, *cols)
+    assert np.allclose(got, want, rtol=1e-12) and got[3] == 0.0 and (want[:3] > 0).all()  # 3: sensed vessels only
+
+
+def test_the_rule_follows_the_true_edge_lengths_in_the_host_env(tmp_path):
+    """Without noise or link faults a vessel measures its neighbours exactly: after the gate a clean vessel
+    takes the paper's gains at exactly the steps where its longest true graph edge (info["eta"], the
+    scenario's edges) lies in (lower, upper), and the applied omega is the paper's there."""
+    mod = _module()
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}},  # as in switched_suite: its range holds the paper's
+            "gain_filter": 0.0}  # no filter: the applied gains are the asked ones
+    p = tmp_path / "laws.switch.json"
+    p.write_text(json.dumps(spec))
+    pol = mod.Stretch(load_switched(p), lower=5.0, upper=5.6)
+    env = pol.switched.make_env(scenario="peng2020-saturated")
+    obs, info = env.reset(seed=0)
+    pol.reset()
+    n = env.unwrapped.n_vessels
+    edges = np.array(env.unwrapped.scenario.edges).reshape(-1, 2)
+    seen = set()
+    for k in range(500):  # 50 s: the paper's edges pass R_m = 5 m at about 30 s and hold near 5.8 m
+        longest = np.zeros(n)
+        for a, b in edges:
+            d = math.hypot(*(info["eta"][a, :2] - info["eta"][b, :2]))
+            longest[a], longest[b] = max(longest[a], d), max(longest[b], d)
+        obs, _, term, trunc, info = env.step(pol.predict(obs.reshape(n, -1)))
+        if k > pol.switched.gate_steps:
+            want = (longest > 5.0) & (longest < 5.6)
+            clear = (np.abs(longest - 5.0) > 1e-3) & (np.abs(longest - 5.6) > 1e-3)  # float32 observations
+            assert (pol.switched.choice == 1).all() and np.array_equal(pol.stretched[clear], want[clear])
+            omega = env.unwrapped.sim.state.gain_scale[0, :, 0] * 0.7539
+            assert np.allclose(omega[clear], np.where(want, 20.0, 10.0)[clear], rtol=1e-5)
+            seen.update(pol.stretched.tolist())
+    assert seen == {True, False} and pol.n_steps == 500
+
+
+def test_the_table_against_hand_figures():
+    mod = _module()
+    s = mod.STRETCHED
+    rows = [{"case": c, "controller": k, "formation_rms": v} for c, k, v in (
+        ("a", "reference-paper", 1.0), ("a", "reference-paper", 3.0), ("a", "reference-tuned", 1.0),
+        ("a", "switched_suite", 1.0), ("a", s, 2.1), ("a", s, 2.1),  # better law 1.0: +110 %
+        ("b", "reference-paper", 0.5), ("b", "reference-tuned", 0.8), ("b", "switched_suite", 0.5), ("b", s, 0.45))]
+    rows[4]["stretch_share"], rows[5]["stretch_share"] = 0.2, 0.4
+    text = mod.table(rows, ["a", "b"], [*mod.LAWS, "switched_suite", s])
+    assert "| a | 2.0000 | 1.0000 | 1.0000 | 2.1000 | +0.0 % | +110.0 % |" in text
+    assert "| b | 0.5000 | 0.8000 | 0.5000 | 0.4500 | +0.0 % | -10.0 % |" in text
+    assert f"{s}: mean change over cases +50.0 % (worst +110.0 %, 1 cases more than 5 % worse)" in text
+    assert "paper's law in 30.0 % of the agent steps" in text
+
+
+@pytest.mark.parametrize("argv, match", [(["--seed", "998"], "training seeds only"), (["--episodes", "0"], "--seed must be"),
+                                         (["--lower", "6", "--upper", "5"], "--lower < --upper"),
+                                         (["--cases", "no-such-case"], "--cases")])
+def test_bad_options_are_refused_before_anything_runs(argv, match):
+    with pytest.raises(SystemExit, match=match):
+        _module().main(argv)
+
+
+def test_only_clean_side_vessels_take_the_rule_and_only_after_the_gate(tmp_path):
+    mod = _module()
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 0.3, "threshold": 0.5,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+    p = tmp_path / "laws.switch.json"
+    p.write_text(json.dumps(spec))
+    pol = mod.Stretch(load_switched(p))
+    pol.reset()
+    rate = LAY["self"][0] + LAY["self"][2].index("pose_rate_x")
+    obs = np.zeros((3, D))
+    obs[:, _slot(0, "neighbour")], obs[:, _slot(0, "rel_y")] = 1.0, [0.6, 0.6, 0.4]  # 6, 6 and 4 m
+    obs[:, [LAY["gains"][0] + k for k in range(3)]] = 0.5  # applied = demanded: a force box with sway
+    obs[:, [LAY["reference"][0] + LAY["reference"][2].index("tau_ref_u") + k for k in range(3)]] = 0.5
+    for k in range(3):  # the gate: vessel 1's pose rate alternates, so it keeps the rough law
+        obs[1, rate] = 4.0 * (k % 2)
+        pol.predict(obs)
+        assert not pol.stretched.any()
+    pol.predict(obs)
+    assert pol.switched.choice.tolist() == [1, 0, 1] and pol.stretched.tolist() == [True, False, False]
+
+
+def test_window_rms_against_hand_figures():
+    mod = _module()
+    t = np.arange(1, 2601) * 0.1  # 0.1 .. 260 s
+    err = np.where(t <= 60.0, 1.0, 2.0)[:, None] * np.array([[3.0, 4.0]])  # RMS over vessels 3.54 m, then twice that
+    w = mod.window_rms(t, err)
+    rms = math.sqrt(12.5)
+    assert w == pytest.approx([rms, 2 * rms, 2 * rms, 2 * rms, 2 * rms], rel=1e-12)
+    assert math.isnan(mod.window_rms(t[t <= 90.0], err[t <= 90.0])[3])  # a terminated episode: no step there
+    rows = [{"case": "a", "controller": "x", "windows": [1.0, 2.0, math.nan, math.nan, math.nan]},
+            {"case": "a", "controller": "x", "windows": [3.0, 4.0, 5.0, math.nan, math.nan]}]
+    assert "| a | x | 2.000 | 3.000 | 5.000 | - | - |" in mod.window_table(rows, ["a"], ["x"])

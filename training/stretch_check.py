@@ -1,0 +1,226 @@
+"""A diagnosis, not a shipped feature: would the switch gain from the paper's law during the connectivity manoeuvre?
+
+On training seeds the phases of the paper's scenario split the switch's loss in the lost-vessel case:
+over 30-100 s, where the graph's edges are longer than the law's connectivity radius R_m = 5 m and its
+connectivity term acts, the paper's law is better than `switched_suite`'s clean expert
+(`gains_currents`); after 100 s the clean expert is better. The *stretch* rule tried here keeps
+`switched_suite` (version 3) and, at every step after its gate, gives the paper's law's gains to a vessel
+on the clean side whose farthest graph neighbour, as its own observation has it (the measured or
+received relative position of a slot whose `neighbour` flag is set), is more than `--lower` metres
+away (and, optionally, less than `--upper`: the law's band (R_m, R_bar_m) is (5, 6) m). It runs every
+suite case on training seeds for the paper's and the tuned law, `switched_suite`, and the switch with
+the rule:
+
+    python training/stretch_check.py --seed 600 --episodes 4 --out baselines/results/switch_fit/stretch_check.md
+    python training/stretch_check.py --seed 600 --episodes 4 --upper 6 --cases gnss-outage saturated vessel-lost
+
+The finding (baselines/models/README.md, the switch's section): the rule helps every case of the
+saturated family by 2-3 points and the lost vessel by 7, and loses the GNSS outage by about 30 %;
+it is not built into the switch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "baselines"))
+
+import benchmark as bench  # noqa: E402
+import suite as suite_mod  # noqa: E402
+
+from asv_envs.adapters.switched_policy import SIDES, Expert, base_log_ratio, load_switched  # noqa: E402
+from asv_envs.control import ControlParams  # noqa: E402
+from asv_envs.sim.fleet_sim import gain_action  # noqa: E402
+from asv_envs.task.observation import POS_SCALE, observation_layout  # noqa: E402
+
+LAWS = ("reference-paper", "reference-tuned")
+SPEC = bench.MODELS_DIR / "switched_suite.switch.json"
+STRETCHED = "switched_suite + stretch"
+WINDOWS = ((20.0, 60.0), (60.0, 80.0), (80.0, 100.0), (100.0, 210.0), (210.0, math.inf))  # [s], for --windows
+
+
+def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: list) -> np.ndarray:
+    """(N,) distance [m] to each vessel's farthest graph neighbour in its observation (N, D), 0 without one;
+    the column lists name every other-vessel slot's neighbour flag and relative position."""
+    d = np.hypot(obs[:, rel_x], obs[:, rel_y]) * POS_SCALE
+    return np.where(obs[:, neighbour] > 0.5, d, 0.0).max(axis=1, initial=0.0)
+
+
+class Stretch:
+    """`switched` with the stretch rule of the module docstring (the same host env and interface)."""
+
+    def __init__(self, switched, lower: float = 5.0, upper: float = math.inf):
+        self.switched, self.lower, self.upper = switched, lower, upper
+        kw = switched.env_kwargs
+        lay = observation_layout(kw.get("max_vessels", 8), kw.get("max_obstacles", 4), residual=True, gains=True)
+        start, _, names = lay["others"]
+        self.cols = [[start + i for i, f in enumerate(names) if f.endswith(s)] for s in (".neighbour", ".rel_x", ".rel_y")]
+        self.paper = Expert("law:stretch", ControlParams())
+        self.ratio = base_log_ratio(self.paper.base, kw["control_params"])
+        self.env_id, self.env_kwargs, self.obs_dim, self.act_dim = switched.env_id, kw, None, 3
+
+    def reset(self):
+        self.switched.reset()
+        self.stretched = self.steps = None
+        self.n_steps = 0
+
+    def predict(self, obs, deterministic=True):
+        x = np.asarray(obs, dtype=np.float64)
+        act = self.switched.predict(x)
+        far = farthest_neighbour(x, *self.cols)
+        self.stretched = (self.switched.choice == SIDES.index("clean")) & (far > self.lower) & (far < self.upper)
+        self.steps = self.stretched.astype(np.int64) if self.steps is None else self.steps + self.stretched
+        self.n_steps += 1
+        if self.stretched.any():
+            rng = self.switched.gain_range
+            f = np.clip(self.paper.factors(x[self.stretched], self.ratio, self.switched.cols), rng[:, 0], rng[:, 1])
+            act = act.copy()
+            act[self.stretched] = gain_action(f, rng)
+        return act
+
+
+def _controllers(lower, upper) -> dict:
+    out = {c.name: c for c in bench.builtin_controllers() if c.name in LAWS}
+    sw = load_switched(SPEC)
+    iface = bench._policy_interface(sw)
+    for name, pol in (("switched_suite", sw), (STRETCHED, Stretch(load_switched(SPEC), lower, upper))):
+        out[name] = bench.Controller(name, "policy", iface, path=f"<stretch_check:{name}>")
+        bench._POLICY_CACHE[out[name].path] = pol  # the benchmark's policy cache holds the object the path names
+    return out
+
+
+_CTRLS = {}  # per process: (lower, upper) -> the controllers
+
+
+def window_rms(t, err) -> list:
+    """RMS formation error [m] over each of `WINDOWS` (a < t <= b; NaN where the episode has no step)."""
+    out = []
+    for a, b in WINDOWS:
+        m = (t > a + 1e-9) & (t <= b + 1e-9)
+        out.append(float(np.sqrt(np.nanmean(err[m] ** 2))) if m.any() else math.nan)
+    return out
+
+
+def _task(args):
+    case, seed, name, lower, upper, windows = args
+    if (lower, upper) not in _CTRLS:
+        _CTRLS[(lower, upper)] = _controllers(lower, upper)
+    ctrl = _CTRLS[(lower, upper)][name]
+    res = bench.run_episode(case, seed, ctrl, record=windows)
+    out = res["metrics"]
+    if windows:
+        out["windows"] = window_rms(res["traj"]["t"], res["traj"]["formation_error"])
+    pol = bench._POLICY_CACHE[ctrl.path] if ctrl.kind == "policy" else None
+    if isinstance(pol, Stretch):
+        out["stretch_share"] = float(np.mean(pol.steps)) / pol.n_steps
+    return out
+
+
+def table(rows, cases, names) -> str:
+    """Markdown: per case each controller's mean RMS and the switches' change against the better law."""
+    rms = {}
+    for m in rows:
+        rms.setdefault((m["case"], m["controller"]), []).append(m["formation_rms"])
+    mean = {k: float(np.mean(v)) for k, v in rms.items()}
+    switches = [n for n in names if n not in LAWS]
+    head = ["case", *names, *(f"{s} vs better law" for s in switches)]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    change = {s: [] for s in switches}
+    for c in cases:
+        best = min(mean[(c, k)] for k in LAWS)
+        cells = [c, *(f"{mean[(c, k)]:.4f}" for k in names)]
+        for s in switches:
+            change[s].append(mean[(c, s)] / best - 1.0)
+            cells.append(f"{100 * change[s][-1]:+.1f} %")
+        out.append("| " + " | ".join(cells) + " |")
+    share = [m["stretch_share"] for m in rows if "stretch_share" in m]
+    if share:
+        out.append(f"\nWith the rule a vessel took the paper's law in {100 * np.mean(share):.1f} % of the agent steps "
+                   "(mean over episodes and vessels).")
+    for s in switches:
+        d = np.array(change[s])
+        out.append(f"\n{s}: mean change over cases {100 * d.mean():+.1f} % (worst {100 * d.max():+.1f} %, "
+                   f"{int((d > 0.05).sum())} cases more than 5 % worse)")
+    return "\n".join(out)
+
+
+def window_table(rows, cases, names) -> str:
+    """Markdown: per case and controller the mean over episodes of each window's RMS."""
+    heads = [f"{a:g}-{b:g} s" if math.isfinite(b) else f"> {a:g} s" for a, b in WINDOWS]
+    out = ["Formation RMS by window [m], mean over episodes:\n", "| case | controller | " + " | ".join(heads) + " |",
+           "|---|---|" + "---|" * len(heads)]
+    for c in cases:
+        for k in names:
+            w = np.array([m["windows"] for m in rows if m["case"] == c and m["controller"] == k])
+            means = [np.nanmean(col) if not np.isnan(col).all() else np.nan for col in w.T]  # NaN: after a termination
+            cells = ["-" if np.isnan(v) else f"{v:.3f}" for v in means]
+            out.append(f"| {c} | {k} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=600, help="first training seed (default 600, the switch fit's)")
+    ap.add_argument("--episodes", type=int, default=4, help="episodes per case (seeds seed .. seed + episodes - 1)")
+    ap.add_argument("--lower", type=float, default=5.0, help="stretched beyond this neighbour distance [m] (R_m)")
+    ap.add_argument("--upper", type=float, default=math.inf, help="and below this one [m] (default: no bound)")
+    ap.add_argument("--cases", nargs="*", default=None, help="only these cases (default: every suite case)")
+    ap.add_argument("--windows", action="store_true", help="also each controller's RMS over the windows of the "
+                    "paper's scenario (WINDOWS)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
+    args = ap.parse_args(argv)
+    if args.seed < 0 or args.episodes < 1 or args.workers < 1:
+        raise SystemExit(f"--seed must be >= 0, --episodes and --workers >= 1, got {args.seed}, {args.episodes}, "
+                         f"{args.workers}")
+    if args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
+        raise SystemExit(f"training seeds only: --seed + --episodes must be <= {suite_mod.TRAINING_SEED_LIMIT}")
+    if not (0.0 < args.lower < args.upper):
+        raise SystemExit(f"need 0 < --lower < --upper, got {args.lower} and {args.upper}")
+    try:
+        cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases,
+                                     allow_training_seeds=True)
+    except ValueError as err:
+        raise SystemExit(f"--cases: {err}")
+    names = [*LAWS, "switched_suite", STRETCHED]
+    tasks = [(c, s, k, args.lower, args.upper, args.windows) for c in cases for s in c.seeds for k in names]
+    t0 = time.time()
+    rows = []
+    with tqdm(total=len(tasks), desc="episodes") as bar:
+        if args.workers == 1:
+            for t in tasks:
+                rows.append(_task(t))
+                bar.update()
+        else:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(args.workers) as pool:
+                for r in pool.imap_unordered(_task, tasks, chunksize=1):
+                    rows.append(r)
+                    bar.update()
+    failed = [m for m in rows if str(m.get("failure", "")).startswith("error")]
+    if failed:
+        raise SystemExit(f"{len(failed)} episodes raised, the first: {failed[0]['failure']}")
+    bound = f" and below {args.upper:g} m" if math.isfinite(args.upper) else ""
+    cmd = "python training/stretch_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    doc = (f"# The stretch rule on training seeds\n\nCommand: `{cmd}`; seeds {args.seed}-{args.seed + args.episodes - 1}, "
+           f"{len(rows)} episodes, {time.time() - t0:.0f} s. `{STRETCHED}`: the paper's law for a clean-side vessel "
+           f"whose farthest graph neighbour is beyond {args.lower:g} m{bound}. Formation RMS after 20 s [m], mean over "
+           f"episodes.\n\n{table(rows, [c.name for c in cases], names)}\n")
+    if args.windows:
+        doc += "\n" + window_table(rows, [c.name for c in cases], names) + "\n"
+    print(doc)
+    if args.out:
+        pathlib.Path(args.out).write_text(doc)
+
+
+if __name__ == "__main__":
+    main()
