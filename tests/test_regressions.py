@@ -467,3 +467,73 @@ def test_a_reset_with_a_larger_scenario_and_poses_of_the_current_fleet_is_refuse
     with pytest.raises(ValueError, match=r"must be \(6, 3\)"):
         big.check_pose_feasible(big.initial_eta[:, :2])
     big.check_pose_feasible(big.initial_eta)  # its own poses are feasible
+
+
+def test_a_vector_reset_refused_for_one_fleet_changes_no_fleet_and_no_generator():
+    """A pose feasible for fleet 0's drawn random scenario but not for fleet 1's: the reset used to reset
+    fleet 0 (and reseed the step generator) before fleet 1's check raised."""
+    from asv_envs.adapters.episodes import new_rng
+
+    cfg = EnvConfig.from_kwargs(scenario="random")
+    drawn = [cfg.draw_scenario(new_rng(s)) for s in range(2)]  # what reset(seed=0) draws for sub-envs 0 and 1
+    eta = drawn[0].initial_eta
+    drawn[0].check_pose_feasible(eta)
+    with pytest.raises(ValueError):
+        drawn[1].check_pose_feasible(eta)
+
+    def run(reject):
+        envs = gym.make_vec("ASVFormation-v0", num_envs=2, scenario="random", sensor_noise=(0.01, 0.005))
+        envs.reset(seed=100)
+        envs.step(np.zeros((2, 15)))
+        before = (envs.unwrapped.sim.state.t.copy(), list(envs.unwrapped.sim.scenarios))
+        if reject:
+            with pytest.raises(ValueError, match="edge|apart|obstacle"):
+                envs.reset(seed=0, options={"eta": eta})
+            assert np.array_equal(envs.unwrapped.sim.state.t, before[0])
+            assert all(a is b for a, b in zip(envs.unwrapped.sim.scenarios, before[1]))
+        return [envs.step(np.zeros((2, 15)))[0] for _ in range(3)][-1]  # noisy: the step generator shows
+
+    assert np.array_equal(run(False), run(True))
+
+
+def test_observer_backstepping_refuses_bad_measurements_and_keeps_its_state():
+    """A NaN pose used to poison the observer for good (every later action NaN), and a missing key raised KeyError."""
+    from asv_envs.control import ObserverBackstepping
+
+    env = gym.make("ASVFormation-v0", dt=0.005)
+    obs, info = env.reset(seed=0)
+    pi, ref = ObserverBackstepping(env.unwrapped), ObserverBackstepping(env.unwrapped)
+    a0 = pi(obs, info)
+    assert np.array_equal(a0, ref(obs, info))
+    cs = pi.cs.copy()
+    nan = {**info, "eta_meas": np.where(np.arange(15).reshape(5, 3) == 0, np.nan, info["eta_meas"])}
+    for bad, err, match in ((nan, ValueError, "NaN"), ({k: v for k, v in info.items() if k != "t"}, ValueError, "'t'"),
+                            ({**info, "eta_meas": info["eta_meas"][:4]}, ValueError, r"\(5, 3\)"),
+                            ({**info, "theta": float("inf")}, ValueError, "theta"), ({}, ValueError, "eta_meas"),
+                            ([], TypeError, "info")):
+        with pytest.raises(err, match=match):
+            pi(obs, bad)
+        assert np.array_equal(pi.cs, cs)
+    obs, *_, info = env.step(a0)
+    assert np.array_equal(pi(obs, info), ref(obs, info))  # the refused calls changed nothing
+
+
+def test_observer_backstepping_carries_on_in_pettingzoo_after_a_vessel_is_lost():
+    """The lost agent's info is gone; the law reads the env's measurement of it, so the live agents' actions
+    are the Gymnasium env's (which has every vessel's eta_meas in one info) step for step."""
+    from asv_envs.control import ObserverBackstepping
+
+    faults = [{"kind": "vessel_lost", "vessel": 1, "start": 0.02}]
+    penv = asv_envs.parallel_env(dt=0.005, scenario="peng2020-saturated", faults=faults)
+    genv = gym.make("ASVFormation-v0", dt=0.005, scenario="peng2020-saturated", faults=faults)
+    pobs, pinfos = penv.reset(seed=0)
+    gobs, ginfo = genv.reset(seed=0)
+    pp, gp = ObserverBackstepping(penv), ObserverBackstepping(genv.unwrapped)
+    for _ in range(20):
+        pa, ga = pp(pobs, pinfos), gp(gobs, ginfo).reshape(5, 3)
+        assert set(penv.agents) <= set(pa) == set(pobs)  # an action per observed agent
+        for ag, act in pa.items():
+            assert np.array_equal(act, ga[int(ag.split("_")[1])])
+        pobs, _, _, _, pinfos = penv.step(pa)
+        gobs, _, _, _, ginfo = genv.step(ga.reshape(-1))
+    assert "asv_1" not in penv.agents

@@ -80,6 +80,11 @@ class FleetEpisodes:
 
         A rejected reset raises before any array or the generator's state changed.
         """
+        self.commit_fleet(b, self.prepare_fleet(b, rng, options), rng, options)
+
+    def prepare_fleet(self, b: int, rng, options=None) -> Scenario:
+        """The checked scenario of fleet b's next reset (drawn from `rng`, or options['scenario']); nothing is
+        written. A rejected one raises with `rng` as it was; an accepted one has advanced `rng` past the draw."""
         opts = self.check_options(options)
         state = rng.bit_generator.state
         try:
@@ -90,11 +95,16 @@ class FleetEpisodes:
                     raise TypeError(f"scenario_fn must return a Scenario, got {type(sc).__name__}")
             if "eta" in opts:
                 sc.check_pose_feasible(opts["eta"])
-            if sc is not self.sim.scenarios[b]:
-                self.sim.set_scenario(b, sc)  # validates everything before writing
         except Exception:
             rng.bit_generator.state = state
             raise
+        return sc
+
+    def commit_fleet(self, b: int, sc: Scenario, rng, options=None):
+        """Reset fleet b on `sc` from `prepare_fleet` (`rng` as that call left it)."""
+        opts = self.check_options(options)
+        if sc is not self.sim.scenarios[b]:
+            self.sim.set_scenario(b, sc)  # validates everything before writing
         self.sim.reset(rng, fleets=[b], eta=opts.get("eta"), nu=opts.get("nu"))
         self.steps[b] = 0
 

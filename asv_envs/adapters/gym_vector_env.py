@@ -169,15 +169,25 @@ class ASVFormationVectorEnv(VectorEnv):
             options = {k: v for k, v in options.items() if k in RESET_OPTIONS}
         self.task.check_options(options)  # bad poses raise before any sub-env is reset
         fleets = np.arange(K) if mask is None else np.flatnonzero(mask)
+        rngs = {int(k): new_rng(seeds[k]) if seeds[k] is not None or self._fleet_rngs[k] is None else self._fleet_rngs[k]
+                for k in fleets}
+        states = {k: r.bit_generator.state for k, r in rngs.items()}
+        scenarios = {}
+        try:  # every fleet's scenario drawn and checked (a pose against each one) before any fleet is written
+            for k, r in rngs.items():
+                scenarios[k] = self.task.prepare_fleet(k, r, options)
+        except Exception:
+            for k, r in rngs.items():
+                r.bit_generator.state = states[k]
+            raise
         given = [s for s in seeds if s is not None]
         if given or self._step_rng is None:  # the shared step generator (sensor noise, Gauss-Markov forces)
             self._step_rng = np.random.default_rng([*given, 0x5EED]) if given else np.random.default_rng()
         if isinstance(seed, int) and not isinstance(seed, bool):
             self._np_random_seed = seed
-        for k in fleets:
-            rng = new_rng(seeds[k]) if seeds[k] is not None or self._fleet_rngs[k] is None else self._fleet_rngs[k]
-            self.task.reset_fleet(int(k), rng, options)  # a rejected reset leaves fleet k (and rng) as it was
-            self._fleet_rngs[k] = rng
+        for k, r in rngs.items():
+            self.task.commit_fleet(k, scenarios[k], r, options)
+            self._fleet_rngs[k] = r
         self._autoreset[fleets] = False
         self._was_reset = True
         for v in self._terms.values():

@@ -8,6 +8,7 @@ from ..core.actuation import actuate_force
 from ..core.state import ETA_HAT, NU_HAT, ZETA_HAT, LawParams, zero_state
 from .law import control_law, control_update, law_poses, predict_packets
 from .params import ControlParams
+from .. import _validate as V
 
 
 class ObserverBackstepping:
@@ -87,14 +88,45 @@ class ObserverBackstepping:
         return self.cs[:, ZETA_HAT:ZETA_HAT + 3].copy()
 
     def _fleet_measurements(self, info):
+        """(eta_meas (N, 3), t, theta) of a Gymnasium info or PettingZoo infos, checked before any state changes.
+
+        PettingZoo: every live agent's info is needed; for an agent that has ended (a lost vessel, which drifts
+        on and stays an obstacle) the law reads the pose the env measures of it, as the Gymnasium info has it."""
+        if not isinstance(info, dict):
+            raise TypeError(f"info must be the env's info dict (Gymnasium) or infos {{agent: info}} (PettingZoo), "
+                            f"got {type(info).__name__}")
+        n = self.env.sim.N
         if "eta_meas" in info:  # Gymnasium info
-            return np.asarray(info["eta_meas"], dtype=np.float64), float(info["t"]), float(info["theta"])
-        agents = self.env.possible_agents  # PettingZoo infos {agent: info}
-        if not all(a in info for a in agents):
-            raise ValueError("ObserverBackstepping needs the infos of every agent (eta_meas, t, theta)")
-        eta = np.array([info[a]["eta_meas"] for a in agents], dtype=np.float64)
-        first = info[agents[0]]
-        return eta, float(first["t"]), float(first["theta"])
+            missing = [k for k in ("t", "theta") if k not in info]
+            if missing:
+                raise ValueError(f"ObserverBackstepping needs info['eta_meas'], info['t'] and info['theta']; missing {missing}")
+            eta, first = np.array(info["eta_meas"], dtype=np.float64), info
+        else:
+            agents = getattr(self.env, "possible_agents", None)
+            if agents is None:
+                raise ValueError("ObserverBackstepping needs the env's info with 'eta_meas', 't' and 'theta'")
+            live = getattr(self.env, "agents", agents) or agents
+            missing = [a for a in live if a not in info]
+            if missing:
+                raise ValueError(f"ObserverBackstepping needs the infos of every live agent (eta_meas, t, theta); "
+                                 f"missing {missing}")
+            bad = [a for a in agents if a in info and not all(k in info[a] for k in ("eta_meas", "t", "theta"))]
+            if bad:
+                raise ValueError(f"the infos of {bad} lack 'eta_meas', 't' or 'theta'")
+            eta = np.array(self.env.sim.state.eta_m[0], dtype=np.float64)  # what the env measures (eta_meas)
+            for i, a in enumerate(agents):
+                if a in info:
+                    row = np.asarray(info[a]["eta_meas"], dtype=np.float64)
+                    if row.shape != (3,):
+                        raise ValueError(f"info[{a!r}]['eta_meas'] must be a pose (3,), got shape {row.shape}")
+                    eta[i] = row
+            first = info[next(a for a in agents if a in info)]
+        if eta.shape != (n, 3):
+            raise ValueError(f"eta_meas must be ({n}, 3) measured poses, got shape {eta.shape}")
+        if not np.isfinite(eta).all():
+            raise ValueError("eta_meas contains NaN or infinite values")
+        t, theta = V.real("info['t']", first["t"]), V.real("info['theta']", first["theta"])
+        return eta, t, theta
 
     def tau(self, info) -> np.ndarray:
         """Applied forces (N, 3) [N, N, N m] for this instant; advances the internal states."""
