@@ -537,3 +537,63 @@ def test_observer_backstepping_carries_on_in_pettingzoo_after_a_vessel_is_lost()
         pobs, _, _, _, pinfos = penv.step(pa)
         gobs, _, _, _, ginfo = genv.step(ga.reshape(-1))
     assert "asv_1" not in penv.agents
+
+
+def _hand_policy(env_kwargs, env_id="ASVFormationGainScheduled-v0"):
+    from asv_envs.adapters.policy_file import Policy
+
+    meta = {"format_version": 2, "env_id": env_id, "env_kwargs": env_kwargs, "algo": None,
+            "actor": {"activations": ["identity"], "squash": False}, "obs_norm": None}
+    return Policy(meta, {"W0": np.zeros((3, 106)), "b0": np.zeros(3)})
+
+
+@pytest.mark.parametrize("kw, match", [({"control_params": "x"}, "control_params must be an object"),
+                                       ({"control_params": 0}, "control_params must be an object"),
+                                       ({"control_params": [0.5]}, "control_params must be an object"),
+                                       ({"dt": "x"}, "dt"), ({"no_such_keyword": 1}, "no_such_keyword"),
+                                       ({"residual_mode": "nope"}, "residual_mode")])
+def test_a_policy_files_env_keywords_are_checked_at_load(kw, match):
+    """They used to load and fail only at make_env (or, for control_params 0, load as the paper's gains)."""
+    from asv_envs.adapters.policy_file import PolicyFileError
+
+    with pytest.raises(PolicyFileError, match=match):
+        _hand_policy({"residual_mode": "gains", **kw})
+    assert _hand_policy({"residual_mode": "gains", "dt": 0.1}).env_kwargs["dt"] == 0.1
+
+
+def test_policy_predict_refuses_nan_and_non_numeric_observations():
+    p = _hand_policy({"residual_mode": "gains"})
+    assert np.array_equal(p.predict(np.zeros(106)), np.zeros(3, dtype=np.float32))
+    with pytest.raises(ValueError, match="NaN"):
+        p.predict(np.full(106, np.nan))
+    with pytest.raises(TypeError, match="numeric"):
+        p.predict(["1"] * 106)
+
+
+@pytest.mark.parametrize("change, match", [({"clean": {"law": "garbage"}}, "law must be an object"),
+                                           ({"clean": {"law": None}}, "law must be an object"),
+                                           ({"version": True}, "version 1"),
+                                           ({"gate_time": 1e308}, "gate_time")])
+def test_a_switch_spec_with_a_bad_law_version_or_gate_is_refused(tmp_path, change, match):
+    """A non-object law loaded as the paper's gains, version true as version 1, a huge gate as OverflowError."""
+    import json
+
+    from asv_envs.adapters.policy_file import PolicyFileError
+    from asv_envs.rl import load_switched
+
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "threshold": 0.1, "rough": {"law": {"omega": 0.75}},
+            "clean": {"law": {}}, **change}
+    p = tmp_path / "x.switch.json"
+    p.write_text(json.dumps(spec))
+    with pytest.raises(PolicyFileError, match=match):
+        load_switched(p)
+
+
+@pytest.mark.parametrize("kw", [{"delay": 1e9}, {"jitter": 1e9}, {"period": 1e-9, "delay": 0.1}])
+def test_a_comm_model_with_too_many_packets_in_flight_is_refused_by_name(kw):
+    """The link buffer holds max_delay / period packets per link: 1e9 s of delay asked for 279 GiB."""
+    from asv_envs.core.comm import MAX_IN_FLIGHT, Comm
+
+    with pytest.raises(ValueError, match="packets in flight"):
+        Comm(**kw)
+    assert Comm(period=0.1, delay=0.1 * (MAX_IN_FLIGHT - 3)).capacity <= MAX_IN_FLIGHT

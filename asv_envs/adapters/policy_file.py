@@ -118,6 +118,22 @@ def _env_objects(env_kwargs: dict) -> dict:
     return kw
 
 
+def _check_env_kwargs(env_id: str, kw: dict) -> None:
+    """The env keywords a policy file records, checked as its env would (EnvConfig) at load, not at make_env."""
+    from gymnasium.envs.registration import registry
+
+    from ..config import EnvConfig
+    from ..control.params import ControlParams
+
+    cp = kw.get("control_params")
+    if cp is not None and not isinstance(cp, ControlParams):
+        raise PolicyFileError(f"metadata env_kwargs.control_params must be an object of ControlParams fields, got {cp!r}")
+    try:
+        EnvConfig.from_kwargs(**{**(registry[env_id].kwargs or {}), **kw})
+    except (TypeError, ValueError) as err:
+        raise PolicyFileError(f"metadata env_kwargs: {err}"[:500]) from err
+
+
 def _real(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
@@ -236,6 +252,7 @@ class Policy:
             env_kwargs = _env_objects(metadata.get("env_kwargs", {}))
         except (TypeError, ValueError) as err:
             raise PolicyFileError(f"metadata env_kwargs.control_params: {err}") from err
+        _check_env_kwargs(metadata["env_id"], env_kwargs)
         self.metadata = metadata
         self.format_version = int(metadata.get("format_version", 0))
         self.env_id = metadata["env_id"]
@@ -290,7 +307,12 @@ class Policy:
         Returns:
             actions in [-1, 1], float32.
         """
-        x = np.asarray(obs, dtype=np.float64)
+        x = np.asarray(obs)
+        if x.dtype.kind not in "iuf":
+            raise TypeError(f"observation must be numeric (int or float), got dtype {x.dtype}")
+        x = x.astype(np.float64, copy=False)
+        if not np.isfinite(x).all():
+            raise ValueError("observation contains NaN or infinite values")
         D = self.obs_dim
         if x.ndim == 0 or x.ndim > 2 or x.shape[-1] % D != 0 or x.shape[-1] == 0:
             raise ValueError(f"observation must have shape ({D},), (M, {D}) or a multiple of {D} in its last "

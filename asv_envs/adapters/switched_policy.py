@@ -355,6 +355,8 @@ class SwitchedGainsPolicy:
         self.act_dim = 3
         self.source = source
         self.dt = float(_effective(host, "dt"))
+        if not self.gate_time / self.dt < 1e9:
+            raise ValueError(f"gate_time {gate_time!r} s is more than 1e9 agent steps of {self.dt:g} s")
         self.gate_steps = int(round(self.gate_time / self.dt))
         if self.gate_steps < 2:
             raise ValueError(f"gate_time {gate_time!r} s is under two agent steps of {self.dt:g} s: the roughness needs "
@@ -434,11 +436,14 @@ def _expert(spec, side: str, folder: pathlib.Path) -> Expert:
         if path.is_symlink() or path.resolve().parent != folder.resolve() or not path.is_file():
             raise PolicyFileError(f"{side!r} policy {name!r} must be a regular file in the spec's folder (no symlink)")
         return Expert.of_policy(pathlib.PurePath(name).stem, load_policy(path), str(path))
+    if not isinstance(spec["law"], dict):
+        raise PolicyFileError(f"{side!r} law must be an object of control_params fields ({{}}: the paper's gains), "
+                              f"got {spec['law']!r}")
     try:
         cp = _env_objects({"control_params": spec["law"]})["control_params"]
     except (TypeError, ValueError) as err:
         raise PolicyFileError(f"{side!r} law: {err}") from err
-    return Expert(f"law:{side}", cp if isinstance(cp, ControlParams) else ControlParams())
+    return Expert(f"law:{side}", cp)
 
 
 def load_switched(path) -> SwitchedGainsPolicy:
@@ -452,7 +457,9 @@ def load_switched(path) -> SwitchedGainsPolicy:
         if len(raw) > MAX_SPEC_BYTES:
             raise PolicyFileError(f"larger than {MAX_SPEC_BYTES} bytes")
         spec = json.loads(raw.decode("utf-8"))
-        if not isinstance(spec, dict) or spec.get("format") != SPEC_FORMAT or spec.get("version") != SPEC_VERSION:
+        version = spec.get("version") if isinstance(spec, dict) else None
+        if (not isinstance(spec, dict) or spec.get("format") != SPEC_FORMAT or isinstance(version, bool)
+                or version != SPEC_VERSION):
             raise PolicyFileError(f"not a {SPEC_FORMAT} spec of version {SPEC_VERSION}")
         unknown = sorted(set(spec) - set(SPEC_KEYS))
         if unknown:
@@ -475,5 +482,5 @@ def load_switched(path) -> SwitchedGainsPolicy:
                                    force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"))
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
-    except (ValueError, TypeError, KeyError, json.JSONDecodeError, UnicodeDecodeError, OSError) as err:
+    except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError) as err:
         raise PolicyFileError(f"{p}: {type(err).__name__}: {err}"[:500]) from err

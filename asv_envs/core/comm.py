@@ -57,6 +57,7 @@ COMM_LEN = 10
 
 JITTER_DISTS = ("uniform", "exponential")
 EXP_JITTER_QUANTILE = math.log(1e6)  # slots are sized for the 1 - 1e-6 quantile of Exp jitter
+MAX_IN_FLIGHT = 1024  # in-flight slots per directed link at most (`Comm.capacity`): B x N x N x 1024 packets
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +114,10 @@ class Comm:
         if not isinstance(self.leader, (bool, np.bool_)):
             raise TypeError(f"Comm.leader must be a bool, got {self.leader!r}")
         set_("leader", bool(self.leader))
+        if not self.max_delay / self.period < MAX_IN_FLIGHT - 1:
+            raise ValueError(f"Comm: a delay of up to {self.max_delay:g} s at a period of {self.period:g} s keeps "
+                             f"{self.max_delay / self.period:.3g} packets in flight per link; at most {MAX_IN_FLIGHT - 2} "
+                             "fit (a longer period or a shorter delay)")
 
     @property
     def transitions(self) -> tuple:
