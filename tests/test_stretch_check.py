@@ -134,3 +134,23 @@ def test_window_rms_against_hand_figures():
     rows = [{"case": "a", "controller": "x", "windows": [1.0, 2.0, math.nan, math.nan, math.nan]},
             {"case": "a", "controller": "x", "windows": [3.0, 4.0, 5.0, math.nan, math.nan]}]
     assert "| a | x | 2.000 | 3.000 | 5.000 | - | - |" in mod.window_table(rows, ["a"], ["x"])
+
+
+def test_a_task_runs_the_wrapper_and_reports_its_share_and_windows():
+    import dataclasses
+
+    mod = _module()
+    case = dataclasses.replace(mod.suite_mod.make_suite("default", episodes=1, seed=600, cases=["saturated"],
+                                                        allow_training_seeds=True)[0], duration=40.0)
+    try:
+        plain = mod._task((case, 600, "switched_suite", 5.0, math.inf, True))
+        rule = mod._task((case, 600, mod.STRETCHED, 5.0, math.inf, True))
+        pol = mod.bench._POLICY_CACHE[mod._CTRLS[(5.0, math.inf)][mod.STRETCHED].path]
+        assert isinstance(pol, mod.Stretch) and pol.n_steps == 400
+        assert rule["stretch_share"] == pytest.approx(pol.steps.mean() / 400, rel=1e-12) and 0 < rule["stretch_share"] < 0.5
+        assert "stretch_share" not in plain and rule["formation_rms"] != plain["formation_rms"]
+        assert plain["windows"][0] == pytest.approx(plain["formation_rms"], rel=1e-9)  # 20-40 s: the benchmark's window
+        assert all(math.isnan(w) for w in rule["windows"][1:])  # the episode ends at 40 s
+    finally:
+        for k in [k for k in mod.bench._POLICY_CACHE if str(k).startswith("<stretch_check")]:
+            del mod.bench._POLICY_CACHE[k]

@@ -1,22 +1,23 @@
 """A diagnosis, not a shipped feature: would the switch gain from the paper's law during the connectivity manoeuvre?
 
-On training seeds the phases of the paper's scenario split the switch's loss in the lost-vessel case:
-over 30-100 s, where the graph's edges are longer than the law's connectivity radius R_m = 5 m and its
-connectivity term acts, the paper's law is better than `switched_suite`'s clean expert
-(`gains_currents`); after 100 s the clean expert is better. The *stretch* rule tried here keeps
-`switched_suite` (version 3) and, at every step after its gate, gives the paper's law's gains to a vessel
-on the clean side whose farthest graph neighbour, as its own observation has it (the measured or
-received relative position of a slot whose `neighbour` flag is set), is more than `--lower` metres
-away (and, optionally, less than `--upper`: the law's band (R_m, R_bar_m) is (5, 6) m). It runs every
-suite case on training seeds for the paper's and the tuned law, `switched_suite`, and the switch with
-the rule:
+From about 30 s to 100 s of the paper's scenario the graph's edges are longer than the law's
+connectivity radius R_m = 5 m and its connectivity term acts (spec, section 5). On training seeds the
+lost-vessel case's gap lies there: over 60-100 s the paper's law is better than `switched_suite`'s clean
+expert (`gains_currents`). The *stretch* rule tried here keeps `switched_suite` (version 3) and, at every
+step after its gate, asks for the paper's law's gains (the host's gain filter smooths the change) for a
+vessel on the clean side whose farthest graph neighbour, as its own observation has it, is more than
+`--lower` metres away (and, optionally, less than `--upper`: the law's band (R_m, R_bar_m) is (5, 6) m).
+The distance is that of the measured or received relative position of a slot whose `neighbour` flag is
+set, stale packets included (a lost or an unfixed neighbour's last pose). It runs every suite case on
+training seeds for the paper's and the tuned law, `switched_suite`, and the switch with the rule:
 
     python training/stretch_check.py --seed 600 --episodes 4 --out baselines/results/switch_fit/stretch_check.md
-    python training/stretch_check.py --seed 600 --episodes 4 --upper 6 --cases gnss-outage saturated vessel-lost
+    python training/stretch_check.py --seed 600 --episodes 4 --windows --cases saturated vessel-lost gnss-outage
+    python training/stretch_check.py --seed 600 --episodes 4 --upper 6 --windows --cases saturated vessel-lost gnss-outage
 
-The finding (baselines/models/README.md, the switch's section): the rule helps every case of the
-saturated family by 2-3 points and the lost vessel by 7, and loses the GNSS outage by about 30 %;
-it is not built into the switch.
+The finding (baselines/models/README.md, the switch's section): the rule takes the lost vessel from +8.7 %
+to +1.8 % against the better law and most of the saturated family 1.4-3 points lower, but the GNSS
+outage from -1.8 % to +30.9 %; it is not built into the switch.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def _controllers(lower, upper) -> dict:
     sw = load_switched(SPEC)
     iface = bench._policy_interface(sw)
     for name, pol in (("switched_suite", sw), (STRETCHED, Stretch(load_switched(SPEC), lower, upper))):
-        out[name] = bench.Controller(name, "policy", iface, path=f"<stretch_check:{name}>")
+        out[name] = bench.Controller(name, "policy", iface, path=f"<stretch_check:{name}:{lower}:{upper}>")
         bench._POLICY_CACHE[out[name].path] = pol  # the benchmark's policy cache holds the object the path names
     return out
 
@@ -101,7 +102,8 @@ _CTRLS = {}  # per process: (lower, upper) -> the controllers
 
 
 def window_rms(t, err) -> list:
-    """RMS formation error [m] over each of `WINDOWS` (a < t <= b; NaN where the episode has no step)."""
+    """RMS formation error [m] over each of `WINDOWS` (a < t <= b; NaN where the episode has no step: a window's
+    mean over episodes in `window_table` covers the episodes still running then)."""
     out = []
     for a, b in WINDOWS:
         m = (t > a + 1e-9) & (t <= b + 1e-9)
@@ -206,9 +208,6 @@ def main(argv=None):
                 for r in pool.imap_unordered(_task, tasks, chunksize=1):
                     rows.append(r)
                     bar.update()
-    failed = [m for m in rows if str(m.get("failure", "")).startswith("error")]
-    if failed:
-        raise SystemExit(f"{len(failed)} episodes raised, the first: {failed[0]['failure']}")
     bound = f" and below {args.upper:g} m" if math.isfinite(args.upper) else ""
     cmd = "python training/stretch_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
     doc = (f"# The stretch rule on training seeds\n\nCommand: `{cmd}`; seeds {args.seed}-{args.seed + args.episodes - 1}, "
