@@ -597,3 +597,20 @@ def test_a_comm_model_with_too_many_packets_in_flight_is_refused_by_name(kw):
     with pytest.raises(ValueError, match="packets in flight"):
         Comm(**kw)
     assert Comm(period=0.1, delay=0.1 * (MAX_IN_FLIGHT - 3)).capacity <= MAX_IN_FLIGHT
+
+
+def test_reset_options_that_are_not_a_dict_and_a_fault_kind_that_is_not_a_string_are_named():
+    """They raised "dictionary update sequence element #0 ..." and "unhashable type: 'list'"."""
+    from asv_envs.task.faults import validate_faults
+
+    env = gym.make("ASVFormation-v0")
+    env.reset(seed=0)
+    t = env.unwrapped.sim.state.t.copy()
+    with pytest.raises(TypeError, match="reset options must be a dict"):
+        env.reset(options=["eta"])
+    assert np.array_equal(env.unwrapped.sim.state.t, t)
+    venv = gym.make_vec("ASVFormation-v0", num_envs=2)
+    with pytest.raises(TypeError, match="reset options must be a dict"):
+        venv.reset(seed=0, options=[("eta", None)])
+    with pytest.raises(ValueError, match="unknown kind"):
+        validate_faults([{"kind": ["actuator"], "vessel": 0, "start": 1.0}], 5, [(0, 1)])

@@ -153,6 +153,8 @@ class ASVFormationVectorEnv(VectorEnv):
         """
         K = self.num_envs
         seeds = self._seeds(seed)
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is not None:

@@ -80,7 +80,7 @@ def validate_faults(faults, n_vessels: int, edges) -> list:
             raise TypeError(f"faults[{k}] must be a dict, got {type(ev).__name__}")
         kind = ev.get("kind")
         where = f"faults[{k}] ({kind!r})"
-        if kind not in _KEYS:
+        if not isinstance(kind, str) or kind not in _KEYS:
             raise ValueError(f"faults[{k}]: unknown kind {kind!r}; known: {list(KINDS)}")
         req, opt = _KEYS[kind]
         allowed = req | opt | {"kind", "start", "end"}

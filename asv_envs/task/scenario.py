@@ -272,7 +272,7 @@ class Scenario:
         n = eta0.shape[0]
         _set(self, "initial_eta", eta0)
         nu0 = np.zeros((n, 3)) if self.initial_nu is None else self.initial_nu
-        _set(self, "initial_nu", V.array("Scenario.initial_nu", nu0, (n, 3)))
+        _set(self, "initial_nu", V.array(f"Scenario.initial_nu (a row per vessel of initial_eta: {n})", nu0, (n, 3)))
         obst = self.obstacles
         if obst is None or (isinstance(obst, (list, tuple, np.ndarray)) and len(obst) == 0):
             obst = np.zeros((0, 3))
