@@ -614,3 +614,10 @@ def test_reset_options_that_are_not_a_dict_and_a_fault_kind_that_is_not_a_string
         venv.reset(seed=0, options=[("eta", None)])
     with pytest.raises(ValueError, match="unknown kind"):
         validate_faults([{"kind": ["actuator"], "vessel": 0, "start": 1.0}], 5, [(0, 1)])
+
+
+def test_a_0d_array_residual_scale_is_a_number():
+    """np.array(0.5) has __len__ as an attribute but no length: it was refused as a bad vector."""
+    assert EnvConfig(residual_scale=np.array(0.5)).residual_scale == 0.5
+    with pytest.raises(TypeError, match="residual_scale"):
+        EnvConfig(residual_scale="0.5")
