@@ -521,7 +521,8 @@ def main(argv=None):
     p.add_argument("--controllers", nargs="*", default=None, help="only these controllers (names)")
     p.add_argument("--models", default=str(MODELS_DIR), help="directory of policy files")
     p.add_argument("--duration", type=float, default=None, help="override every case's duration [s]")
-    p.add_argument("--trajectory-case", default="noise", help="case whose first seed is recorded and plotted")
+    p.add_argument("--trajectory-case", default=None,
+                   help="case whose first seed is recorded and plotted (default: noise, or the first case run)")
     p.add_argument("--record-all", action="store_true", help="record and plot the first seed of every case (implies --save-trajectories)")
     p.add_argument("--save-trajectories", action="store_true", help="write the recorded episodes to trajectories.npz")
     p.add_argument("--no-plots", action="store_true")
@@ -540,15 +541,28 @@ def main(argv=None):
     t_start = time.perf_counter()
     version = code_version()  # the code the episodes run, read before they start
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cases = suite_mod.make_suite(args.suite, episodes=args.episodes, seed=args.seed, cases=args.cases,
-                                 duration=args.duration)
+    if out.exists() and not out.is_dir():
+        p.error(f"--out {out} is a file, not a directory")
+    if args.workers < 1 or args.verify < 0:
+        p.error(f"--workers must be >= 1 and --verify >= 0, got {args.workers} and {args.verify}")
+    if args.duration is not None and not (0.0 < args.duration < math.inf):
+        p.error(f"--duration must be a positive number of seconds, got {args.duration}")
+    try:
+        cases = suite_mod.make_suite(args.suite, episodes=args.episodes, seed=args.seed, cases=args.cases,
+                                     duration=args.duration)
+    except ValueError as err:
+        p.error(str(err))
+    if not pathlib.Path(args.models).is_dir():
+        p.error(f"--models {args.models} is not a directory")
+    for src in args.reuse or ():
+        if not all((pathlib.Path(src) / f).is_file() for f in ("run.json", "episodes.csv")):
+            p.error(f"--reuse {src}: needs an earlier run's run.json and episodes.csv")
     controllers = builtin_controllers() + discover_policies(args.models)
     if args.controllers:
         known = {k.name for k in controllers}
         missing = sorted(set(args.controllers) - known)
         if missing:
-            print(f"[controllers] not available, skipped: {missing}; available: {sorted(known)}")
+            p.error(f"--controllers: unknown or unavailable {missing}; available: {sorted(known)}")
         controllers = [k for k in controllers if k.name in args.controllers]
     if not controllers:
         p.error("no controllers to run")
@@ -563,7 +577,9 @@ def main(argv=None):
         skip.setdefault(name, set()).update(names.split(","))
     controllers = [dataclasses.replace(k, cases=tuple(c.name for c in cases if k.runs(c) and c.name not in skip[k.name]))
                    if k.name in skip else k for k in controllers]
-    traj_case = args.trajectory_case if any(c.name == args.trajectory_case for c in cases) else cases[0].name
+    if args.trajectory_case is not None and not any(c.name == args.trajectory_case for c in cases):
+        p.error(f"--trajectory-case {args.trajectory_case!r} is not a case of this run ({[c.name for c in cases]})")
+    traj_case = args.trajectory_case or ("noise" if any(c.name == "noise" for c in cases) else cases[0].name)
     record = {(c.name, c.seeds[0]) for c in cases} if args.record_all else {(traj_case, next(c for c in cases if c.name == traj_case).seeds[0])}
     n_ep = sum(len(c.seeds) for c in cases for k in controllers if k.runs(c))
     print(f"{len(cases)} cases x {len(controllers)} controllers: {n_ep} episodes on {args.workers} worker(s); "
@@ -571,8 +587,11 @@ def main(argv=None):
     reused, verified = [], []
     for i, src in enumerate(args.reuse or ()):
         have = {(r["case"], r["controller"]) for r in reused}
-        r, v = reuse_rows(pathlib.Path(src), cases, controllers, record, args.verify if i == 0 else min(args.verify, 1),
-                          args.workers)
+        try:
+            r, v = reuse_rows(pathlib.Path(src), cases, controllers, record, args.verify if i == 0 else min(args.verify, 1),
+                              args.workers)
+        except (OSError, ValueError, KeyError, TypeError) as err:  # json.JSONDecodeError is a ValueError
+            p.error(f"--reuse {src}: not a readable benchmark run ({type(err).__name__}: {err})")
         reused += [x for x in r if (x["case"], x["controller"]) not in have]
         verified += v
     done = {(r["case"], r["controller"]) for r in reused}
@@ -588,6 +607,7 @@ def main(argv=None):
     errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
     for r in errors:
         print(f"[error] {r['case']} / {r['controller']} / seed {r['seed']}: {r['failure']}\n{r.get('traceback', '')}")
+    out.mkdir(parents=True, exist_ok=True)  # only now: a refused run writes nothing
     write_episodes_csv(rows, out / "episodes.csv")
     summary = summarise(rows, cases, controllers)
     write_summary_csv(summary, out / "summary.csv")

@@ -60,9 +60,19 @@ def main(argv=None):
     ap.add_argument("--models", nargs="*", default=[str(bm.MODELS_DIR)], help="directories of policy files")
     ap.add_argument("--out", default=None, help="write the Markdown table here")
     args = ap.parse_args(argv)
-    cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases)
+    try:
+        cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases)
+    except ValueError as err:
+        ap.error(str(err))
+    if args.workers < 1:
+        ap.error(f"--workers must be >= 1, got {args.workers}")
+    if args.out and not pathlib.Path(args.out).absolute().parent.is_dir():
+        ap.error(f"--out {args.out}: its directory does not exist")
     ctrls = bm.builtin_controllers() + [k for d in args.models for k in bm.discover_policies(d, log=lambda *a: None)]
     if args.controllers:
+        missing = sorted(set(args.controllers) - {k.name for k in ctrls})
+        if missing:
+            ap.error(f"--controllers: unknown or unavailable {missing}")
         ctrls = [k for k in ctrls if k.name in args.controllers]
     t0 = time.time()
     rows, _ = bm.run(cases, ctrls, workers=args.workers)

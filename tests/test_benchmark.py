@@ -360,6 +360,7 @@ def test_the_run_records_the_code_it_started_from_and_a_change_during_it(tmp_pat
         return dict(last)
 
     monkeypatch.setattr(bench, "code_version", fake)
+    (tmp_path / "none").mkdir()  # an empty models folder: no policies
     rc = bench.main(["--suite", "smoke", "--episodes", "1", "--seed", str(SEED), "--out", str(tmp_path), "--workers", "1",
                      "--models", str(tmp_path / "none"), "--duration", "1", "--controllers", "zero-action", "--no-plots",
                      "--quiet"])

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import pathlib
 import shlex
 import sys
 import time
@@ -35,14 +36,24 @@ import numpy as np
 
 
 
-def _seeds(text):
+def seed_list(text):
+    """Seeds from "1000-1019" or "5,7,9" (argparse type): non-negative, ascending ranges, no repeats."""
     out = []
-    for part in text.split(","):
-        if "-" in part:
-            a, b = part.split("-")
-            out.extend(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-"))
+                if b < a:
+                    raise ValueError(f"range {part!r} runs backwards")
+                out.extend(range(a, b + 1))
+            elif part.strip():
+                out.append(int(part))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"seeds must look like 1000-1019 or 5,7,9 (non-negative integers): {err}") from None
+    if not out:
+        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
+    if min(out) < 0 or len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"seeds must be non-negative and each given once, got {text!r}")
     return out
 
 
@@ -190,12 +201,21 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("policy", help="policy file (.zip) written by training/train.py")
-    ap.add_argument("--seeds", type=_seeds, default=_seeds("1000-1019"),
+    ap.add_argument("--seeds", type=seed_list, default=seed_list("1000-1019"),
                     help="held-out seeds, e.g. 1000-1019 or 5,7,9 (default 1000-1019; training uses 0..n_fleets-1)")
     ap.add_argument("--json", default=None, help="also write the full results here")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    res = evaluate(args.policy, args.seeds, progress=not args.quiet)
+    if not pathlib.Path(args.policy).is_file():
+        ap.error(f"policy file {args.policy} not found")
+    if args.json and not pathlib.Path(args.json).absolute().parent.is_dir():
+        ap.error(f"--json {args.json}: its directory does not exist")
+    from asv_envs.adapters.policy_file import PolicyFileError
+
+    try:
+        res = evaluate(args.policy, args.seeds, progress=not args.quiet)
+    except PolicyFileError as err:
+        ap.error(f"policy file {args.policy}: {err}")
     cmd = "python " + " ".join(shlex.quote(x) for x in ["training/evaluate.py", *argv])
     res["command"] = cmd
     print(f"policy {args.policy}: {res['policy_metadata']['algo']} on {res['env_id']} {json.dumps(res['env_kwargs'])}")

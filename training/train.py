@@ -134,21 +134,21 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
     a("--residual-scale", type=float, default=S, help=f"residual authority / limits (default {d['residual_scale']})")
     a("--residual-mode", choices=["force", "gains"], default=S,
       help=f"residual action: force correction or gain scheduling of the law (default {d['residual_mode']})")
-    a("--gain-range", type=json.loads, default=S, metavar="JSON",
+    a("--gain-range", type=_json_arg, default=S, metavar="JSON",
       help="gain-scheduling factors, [[lo, hi] of omega, [lo, hi] of K1, [lo, hi] of K2] (default: the env's)")
     a("--gain-filter", type=float, default=S, help="time constant [s] of the gain-factor filter (default 0: none)")
-    a("--still-gains", type=json.loads, default=S, metavar="JSON",
+    a("--still-gains", type=_json_arg, default=S, metavar="JSON",
       help="the env's rule-based schedule, [omega, K1, K2] factors where a vessel's formation offset is still "
            "(a zero action is then that rule; default: none)")
     a("--distribution", choices=["suite"], default=S,
       help="train on a mixture of the benchmark suite's kinds of case (training/distribution.py) instead of "
            "one scenario; the saved env stays --scenario")
-    a("--kind-weights", type=json.loads, default=S, metavar="JSON",
+    a("--kind-weights", type=_json_arg, default=S, metavar="JSON",
       help='with --distribution suite: whole-number weights of the kinds, e.g. \'{"nominal": 3}\' (default: all 1; '
            '0 leaves a kind out)')
-    a("--control-params", type=json.loads, default=S, metavar="JSON",
+    a("--control-params", type=_json_arg, default=S, metavar="JSON",
       help='gains of the internal reference law as JSON, e.g. \'{"omega": 5, "K2": [20, 20, 2]}\' (default: the paper\'s)')
-    a("--reward-weights", type=json.loads, default=S, metavar="JSON",
+    a("--reward-weights", type=_json_arg, default=S, metavar="JSON",
       help="training-env reward weights as JSON, e.g. '{\"collision\": 500, \"obstacle\": 500}' (default: the env's)")
     a("--dt", type=float, default=S, help=f"agent step [s] (default {d['dt']})")
     a("--control-dt", type=float, default=S, help=f"inner control step [s] (default {d['control_dt']})")
@@ -156,7 +156,7 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
       help="training episode length [s] (default: the scenario's); the saved env keeps the scenario's")
     a("--total-timesteps", type=int, default=S, help=f"vessel steps (default {d['total_timesteps']})")
     a("--n-fleets", type=int, default=S, help=f"fleets simulated in parallel (default {d['n_fleets']})")
-    a("--actuator-mix", type=json.loads, default=S, metavar="JSON",
+    a("--actuator-mix", type=_json_arg, default=S, metavar="JSON",
       help="train on several actuator layers at once, e.g. '{\"underactuated\": 4}': that many of the --n-fleets "
            "fleets with that actuator layer (one simulator each), the rest with the env's (default: none)")
     a("--seed", type=int, default=S, help=f"seed (default {d['seed']}); fleet b uses seed + b")
@@ -186,13 +186,63 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
     return p
 
 
+def _json_arg(text: str):
+    """An argparse type: a JSON value, or an error that says the text is not JSON."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({err.msg} at character {err.pos}): {text!r}") from None
+
+
+def _check_settings(cfg: dict) -> None:
+    """Everything checkable before a run, as SystemExit naming the setting (nothing is written before)."""
+    from asv_envs.config import EnvConfig
+
+    for key, lo in (("total_timesteps", 1), ("n_fleets", 1), ("n_steps", 1), ("batch_size", 1), ("n_epochs", 1),
+                    ("log_interval", 1), ("buffer_size", 1), ("learning_starts", 0)):
+        v = cfg[key]
+        if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+            raise SystemExit(f"--{key.replace('_', '-')} must be an integer >= {lo}, got {v!r}")
+    for key in ("learning_rate", "gamma", "gae_lambda", "clip_range"):
+        v = cfg[key]
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not (v > 0 and v < float("inf")):
+            raise SystemExit(f"--{key.replace('_', '-')} must be a positive number, got {v!r}")
+    for key in ("control_params", "reward_weights", "kind_weights", "actuator_mix"):
+        if cfg[key] is not None and not isinstance(cfg[key], dict):
+            raise SystemExit(f"--{key.replace('_', '-')} must be a JSON object, got {cfg[key]!r}")
+    arch = cfg["net_arch"]
+    if not isinstance(arch, (list, tuple)) or not arch or not all(isinstance(w, int) and w > 0 for w in arch):
+        raise SystemExit(f"--net-arch must be positive layer widths, got {arch!r}")
+    if cfg["n_vessels"] is not None and cfg["scenario"] != "random":
+        raise SystemExit("--n-vessels applies only to --scenario random")
+    out = pathlib.Path(cfg["out"])
+    if out.is_dir():
+        raise SystemExit(f"--out {out} is a directory; give the policy file to write (.zip)")
+    parent = next((q for q in out.absolute().parents if q.exists()), None)
+    if parent is None or not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise SystemExit(f"--out {out}: cannot write under {parent}")
+    for training in (True, False):
+        kw = env_kwargs_for(cfg, training)
+        if cfg["residual"]:
+            kw["residual"] = True
+        try:
+            EnvConfig.from_kwargs(**kw)
+        except (TypeError, ValueError) as err:
+            raise SystemExit(f"bad env settings: {err}") from None
+
+
 def resolve(argv=None, preset=None, description=None) -> dict:
     """Merged settings: DEFAULTS < preset < --config < flags."""
     args = vars(build_parser(description, preset).parse_args(argv))
     cfg = {**DEFAULTS, **(preset or {})}
     path = args.pop("config", None)
     if path is not None:
-        loaded = json.loads(pathlib.Path(path).read_text())
+        try:
+            loaded = json.loads(pathlib.Path(path).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise SystemExit(f"--config {path}: {err}") from None
+        if not isinstance(loaded, dict):
+            raise SystemExit(f"--config {path} must hold a JSON object of settings, got {type(loaded).__name__}")
         unknown = sorted(set(loaded) - set(DEFAULTS))
         if unknown:
             raise SystemExit(f"unknown key(s) in {path}: {unknown}; known: {sorted(DEFAULTS)}")
@@ -202,6 +252,7 @@ def resolve(argv=None, preset=None, description=None) -> dict:
         raise SystemExit("--out is required (the policy file to write)")
     if cfg["checkpoint_every"] is not None and cfg["checkpoint_every"] <= 0:
         raise SystemExit("--checkpoint-every must be positive")
+    _check_settings(cfg)
     if cfg["algo"] == "sac" and not cfg["centralised"] and cfg["n_fleets"] > 16:
         print(f"note: SAC with {cfg['n_fleets']} fleets is slow; consider --n-fleets 4", file=sys.stderr)
     return cfg

@@ -501,14 +501,23 @@ def _package_root():
     return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
+def _resolve_commit(rev) -> str:
+    """The full hash of commit `rev` of the package's repository; ValueError naming it if there is none."""
+    root = _package_root()
+    try:
+        res = subprocess.run(["git", "-C", root, "rev-parse", "--verify", f"{rev}^{{commit}}"], capture_output=True,
+                             text=True, check=False)
+    except OSError as err:
+        raise ValueError(f"--compare needs git: {err}") from None
+    if res.returncode != 0:
+        raise ValueError(f"--compare: {rev!r} is not a commit of the repository at {root}: {res.stderr.strip()}")
+    return res.stdout.strip()
+
+
 def _run_other_commit(rev, quick):
     """Run commit rev's own `bench --json` in a temporary copy of its tree; returns its JSON (or {"error"})."""
     root = _package_root()
-    res = subprocess.run(["git", "-C", root, "rev-parse", "--verify", f"{rev}^{{commit}}"], capture_output=True, text=True,
-                         check=False)
-    if res.returncode != 0:
-        raise ValueError(f"--compare: {rev!r} is not a commit of the repository at {root}: {res.stderr.strip()}")
-    sha = res.stdout.strip()
+    sha = _resolve_commit(rev)
     with tempfile.TemporaryDirectory(prefix="asv_bench_compare_") as tree:
         archive = subprocess.run(["git", "-C", root, "archive", "--format=tar", sha], capture_output=True, check=False)
         if archive.returncode != 0:
@@ -644,6 +653,7 @@ def main(args=None) -> int:
     Returns:
         0 if every figure meets its target, 1 otherwise.
     """
+    parser = getattr(args, "parser", None)  # the CLI's subparser, for errors in its format
     if args is None or isinstance(args, (list, tuple)):
         import argparse
 
@@ -653,6 +663,15 @@ def main(args=None) -> int:
         p.add_argument("--quick", action="store_true")
         p.add_argument("--compare", metavar="REV", default=None)
         args = p.parse_args(args)
+        parser = p
+    rev = getattr(args, "compare", None)
+    if rev:  # a bad commit is refused before the benchmark runs
+        try:
+            _resolve_commit(rev)
+        except ValueError as err:
+            if parser is not None:
+                parser.error(str(err))
+            raise
     from ..sim import fleet_sim  # noqa: F401  (the package's numba threading-layer default, as every env user gets it)
 
     quick = bool(getattr(args, "quick", False))
@@ -691,7 +710,6 @@ def main(args=None) -> int:
     log("bench: one-time compilation (fresh interpreters) ...")
     compile_cost = _compile_cost(q)
     machine["load_avg_end"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    rev = getattr(args, "compare", None)
     other = None
     if rev:
         log(f"bench: commit {rev}'s own benchmark in a subprocess (this takes a while: it compiles its kernels) ...")
