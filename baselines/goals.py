@@ -97,8 +97,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.comm_goal and args.all_laws:
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
-    with open(args.run / "summary.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
+    try:
+        with open(args.run / "summary.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise SystemExit(f"{args.run}: not a benchmark run with a readable summary.csv ({err})") from None
+    need = {"case", "controller", "formation_rms_mean", "successes"}
+    if not rows or not need <= set(rows[0]):
+        raise SystemExit(f"{args.run}/summary.csv lacks the columns {sorted(need - set(rows[0] if rows else ()))}")
     if not any(r["controller"] == args.controller for r in rows):
         raise SystemExit(f"{args.controller!r} is not in {args.run}/summary.csv; controllers: "
                          f"{sorted({r['controller'] for r in rows})}")

@@ -119,3 +119,24 @@ def test_phases_refuses_unknown_controllers_and_an_out_in_a_missing_directory(tm
         with pytest.raises(SystemExit) as e:
             ph.main(argv)
         assert e.value.code == 2 and match in capsys.readouterr().err
+
+
+def test_goals_fit_switch_select_checkpoint_and_reproduce_name_a_bad_input(tmp_path):
+    goals = _load("baselines/goals.py")
+    with pytest.raises(SystemExit, match="not a benchmark run"):
+        goals.main([str(tmp_path / "none"), "x"])
+    (tmp_path / "summary.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(SystemExit, match="lacks the columns"):
+        goals.main([str(tmp_path), "x"])
+    fit = _load("training/fit_switch.py")
+    with pytest.raises(SystemExit, match="--cases: unknown case"):
+        fit.main(["--cases", "nope", "--out", str(tmp_path / "x.switch.json"), "--rough", "gains_suite_v9.zip",
+                  "--clean", "gains_currents.zip"])
+    sel = _load("training/select_checkpoint.py")
+    with pytest.raises(SystemExit, match="not found"):
+        sel.main([str(tmp_path / "none.zip")])
+    from asv_envs.tools.reproduce import check_output_dir
+
+    with pytest.raises(ValueError, match="empty string"):
+        check_output_dir("")
+    assert not (tmp_path / "x.switch.json").exists()

@@ -287,8 +287,11 @@ def main(argv=None):
     sides = {s: _side(getattr(args, s), getattr(args, f"{s}_law"), args.models, s, optional=s in ("unswayed", "mid"))
              for s in SIDES}
     run_sides = [s for s in SIDES if sides[s] is not None]
-    cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases,
-                                 allow_training_seeds=True)
+    try:
+        cases = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=args.cases,
+                                     allow_training_seeds=True)
+    except ValueError as err:
+        raise SystemExit(f"--cases: {err}") from None
     t0 = time.perf_counter()
     if args.refit is not None:
         rows = rec["episodes"]

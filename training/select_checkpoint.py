@@ -145,6 +145,11 @@ def main(argv=None):
                     help="rms: the mean RMS ratio to the better law; static: the static-line RMS on noise, with the "
                          "20-210 s RMS no worse than the noise-free paper law's (see the rule)")
     args = ap.parse_args(argv)
+    missing = [str(p) for p in args.policies if not p.is_file()]
+    if missing:
+        raise SystemExit(f"select_checkpoint: policy file(s) not found: {missing}")
+    if args.json is not None and not args.json.absolute().parent.is_dir():
+        raise SystemExit(f"select_checkpoint: --json {args.json}: its directory does not exist")
     try:
         out = select(args.policies, args.workers, args.cases, episodes=args.episodes, objective=args.objective)
     except ValueError as err:

@@ -262,6 +262,8 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     Raises:
         ValueError naming out_dir; OSError if the path cannot even be inspected.
     """
+    if str(out_dir).strip() == "":
+        raise ValueError("the output directory is an empty string: give a path")
     out = pathlib.Path(out_dir)
     if out.exists():
         if not out.is_dir():
@@ -286,6 +288,10 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
             anc = anc.parent
         if not anc.is_dir():
             raise ValueError(f"cannot create output directory {str(out)!r}: {str(anc)!r} is not a directory")
+        if not os.access(anc, os.W_OK | os.X_OK):
+            raise ValueError(f"cannot create output directory {str(out)!r}: {str(anc)!r} is not writable")
+    if out.exists() and not os.access(out, os.W_OK | os.X_OK):
+        raise ValueError(f"output directory {str(out)!r} is not writable")
     return out
 
 
