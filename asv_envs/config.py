@@ -222,7 +222,11 @@ class EnvConfig:
         s("residual", V.flag("residual", self.residual))
         s("sensor_obs", V.flag("sensor_obs", self.sensor_obs))
         rs = self.residual_scale
-        s("residual_scale", V.real("residual_scale", rs, nonneg=True) if np.ndim(rs) == 0
+        try:
+            scalar = np.ndim(rs) == 0
+        except ValueError:  # a ragged sequence
+            raise ValueError(f"residual_scale must be one or three non-negative finite numbers, got {rs!r}") from None
+        s("residual_scale", V.real("residual_scale", rs, nonneg=True) if scalar
           else V.vector("residual_scale", rs, 3, nonneg=True))
         from .sim.fleet_sim import RESIDUAL_MODES, check_gain_range, check_still_gains
 

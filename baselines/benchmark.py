@@ -543,6 +543,9 @@ def main(argv=None):
     out = pathlib.Path(args.out)
     if out.exists() and not out.is_dir():
         p.error(f"--out {out} is a file, not a directory")
+    anc = next(q for q in (out.absolute(), *out.absolute().parents) if q.exists())
+    if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
+        p.error(f"--out {out}: cannot write under {anc}")
     if args.workers < 1 or args.verify < 0:
         p.error(f"--workers must be >= 1 and --verify >= 0, got {args.workers} and {args.verify}")
     if args.duration is not None and not (0.0 < args.duration < math.inf):
@@ -552,8 +555,6 @@ def main(argv=None):
                                      duration=args.duration)
     except ValueError as err:
         p.error(str(err))
-    if not pathlib.Path(args.models).is_dir():
-        p.error(f"--models {args.models} is not a directory")
     for src in args.reuse or ():
         if not all((pathlib.Path(src) / f).is_file() for f in ("run.json", "episodes.csv")):
             p.error(f"--reuse {src}: needs an earlier run's run.json and episodes.csv")

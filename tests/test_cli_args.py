@@ -51,7 +51,7 @@ def test_train_refuses_an_out_that_is_a_directory_and_malformed_json(tmp_path, c
 
 @pytest.mark.parametrize("argv, match", [
     (["--episodes", "0"], "episodes must be >= 1"), (["--seed", "500"], "evaluation seeds"),
-    (["--cases", "nope"], "unknown case"), (["--duration", "nan"], "--duration"),
+    (["--cases", "nope"], "unknown case"), (["--duration", "nan"], "--duration"), (["--out", "/proc/1/x/y"], "--out"),
     (["--controllers", "zero-action", "nope"], "unknown or unavailable"), (["--verify", "-1"], "--verify"),
     (["--workers", "0"], "--workers"), (["--trajectory-case", "nope"], "--trajectory-case"),
     (["--reuse", "MISSING"], "needs an earlier run"),
@@ -60,8 +60,10 @@ def test_the_benchmark_refuses_bad_options_and_creates_nothing(tmp_path, capsys,
     bench = _load("baselines/benchmark.py")
     out = tmp_path / "out"
     argv = [str(tmp_path / "missing") if a == "MISSING" else a for a in argv]
+    fast = ["--suite", "smoke", "--episodes", "1", "--duration", "21", "--workers", "1", "--quiet", "--no-plots",
+            "--controllers", "zero-action"]  # if a check broke, the run stays short (the case's own options come last)
     with pytest.raises(SystemExit) as e:
-        bench.main(["--out", str(out), *argv])
+        bench.main(["--out", str(out), *fast, *argv])
     assert e.value.code == 2
     assert match.split(".*")[0] in capsys.readouterr().err
     assert not out.exists()
@@ -96,7 +98,8 @@ def test_evaluate_seed_lists():
 def test_evaluate_refuses_a_missing_policy_and_a_json_in_a_missing_directory(tmp_path, capsys):
     ev = _load("training/evaluate.py")
     for argv, match in (([str(tmp_path / "none.zip")], "not found"),
-                        ([str(ROOT / "baselines/models/ppo_random.zip"), "--json", str(tmp_path / "no" / "x.json")],
+                        ([str(ROOT / "baselines/models/ppo_random.zip"), "--seeds", "1000", "--quiet", "--json",
+                          str(tmp_path / "no" / "x.json")],
                          "does not exist"),
                         ([str(ROOT / "README.md")], "not a zip")):
         with pytest.raises(SystemExit) as e:
@@ -114,8 +117,10 @@ def test_bench_refuses_a_commit_that_does_not_exist_before_running(capsys):
 
 def test_phases_refuses_unknown_controllers_and_an_out_in_a_missing_directory(tmp_path, capsys):
     ph = _load("baselines/phases.py")
+    fast = ["--episodes", "1", "--cases", "saturated", "--controllers", "zero-action", "--workers", "1"]
     for argv, match in ((["--controllers", "nope"], "unknown or unavailable"),
                         (["--out", str(tmp_path / "no" / "x.md")], "does not exist")):
+        argv = [*fast, *argv]
         with pytest.raises(SystemExit) as e:
             ph.main(argv)
         assert e.value.code == 2 and match in capsys.readouterr().err

@@ -621,3 +621,30 @@ def test_a_0d_array_residual_scale_is_a_number():
     assert EnvConfig(residual_scale=np.array(0.5)).residual_scale == 0.5
     with pytest.raises(TypeError, match="residual_scale"):
         EnvConfig(residual_scale="0.5")
+
+
+def test_random_fault_draws_beyond_the_first_tables_rows_reset_every_fleet():
+    """The fault table had the first draws' rows; a later fleet's larger draw was refused after earlier fleets
+    were reset. It now grows (empty rows for the others), and each fleet keeps its own events."""
+    envs = gym.make_vec("ASVFormation-v0", num_envs=3, scenario="random", fault_rate=0.05)
+    envs.reset(seed=0)
+    sim = envs.unwrapped.sim
+    counts = [len(s.faults) for s in sim.scenarios]
+    assert len(set(counts)) > 1 and sim._fault_rows >= max(counts)
+    for b, n in enumerate(counts):
+        assert (sim.net.table.kind[b] >= 0).sum() == n and (sim.net.table.kind[b, n:] == -1).all()
+    envs.step(np.zeros((3, 15)))
+
+
+def test_a_reset_refused_by_the_simulator_leaves_the_generator_as_it_was():
+    """A scenario option the simulator refuses (6 vessels for a 5-vessel env) raised after the draw advanced
+    np_random; prepare_fleet now asks the simulator first, inside its restore-on-error block."""
+    env = gym.make("ASVFormation-v0", scenario="random")
+    env.reset(seed=0)
+    state = env.unwrapped.np_random.bit_generator.state
+    from asv_envs.adapters.episodes import new_rng
+
+    six = EnvConfig.from_kwargs(scenario="random", n_vessels=6).draw_scenario(new_rng(1))
+    with pytest.raises(ValueError, match="6 vessels"):
+        env.reset(options={"scenario": six})
+    assert env.unwrapped.np_random.bit_generator.state == state

@@ -198,22 +198,27 @@ def _check_settings(cfg: dict) -> None:
     """Everything checkable before a run, as SystemExit naming the setting (nothing is written before)."""
     from asv_envs.config import EnvConfig
 
+    for key in ("total_timesteps", "buffer_size", "learning_starts"):  # a JSON config may write 2e6
+        if isinstance(cfg[key], float) and cfg[key].is_integer():
+            cfg[key] = int(cfg[key])
     for key, lo in (("total_timesteps", 1), ("n_fleets", 1), ("n_steps", 1), ("batch_size", 1), ("n_epochs", 1),
                     ("log_interval", 1), ("buffer_size", 1), ("learning_starts", 0)):
         v = cfg[key]
         if not isinstance(v, int) or isinstance(v, bool) or v < lo:
             raise SystemExit(f"--{key.replace('_', '-')} must be an integer >= {lo}, got {v!r}")
-    for key in ("learning_rate", "gamma", "gae_lambda", "clip_range"):
+    for key, hi in (("learning_rate", math.inf), ("gamma", 1.0), ("gae_lambda", 1.0), ("clip_range", math.inf)):
         v = cfg[key]
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not (v > 0 and v < float("inf")):
-            raise SystemExit(f"--{key.replace('_', '-')} must be a positive number, got {v!r}")
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and (v >= 0.0 if key == "gae_lambda" else v > 0.0)
+        if not (ok and v <= hi and v < math.inf):
+            lo = "[0" if key == "gae_lambda" else "(0"
+            raise SystemExit(f"--{key.replace('_', '-')} must be a number in {lo}, {hi:g}], got {v!r}")
     for key in ("control_params", "reward_weights", "kind_weights", "actuator_mix"):
         if cfg[key] is not None and not isinstance(cfg[key], dict):
             raise SystemExit(f"--{key.replace('_', '-')} must be a JSON object, got {cfg[key]!r}")
     arch = cfg["net_arch"]
     if not isinstance(arch, (list, tuple)) or not arch or not all(isinstance(w, int) and w > 0 for w in arch):
         raise SystemExit(f"--net-arch must be positive layer widths, got {arch!r}")
-    if cfg["n_vessels"] is not None and cfg["scenario"] != "random":
+    if cfg["n_vessels"] is not None and cfg["scenario"] != "random" and cfg["distribution"] is None:
         raise SystemExit("--n-vessels applies only to --scenario random")
     out = pathlib.Path(cfg["out"])
     if out.is_dir():

@@ -101,6 +101,8 @@ class FleetEpisodes:
                     raise TypeError(f"scenario_fn must return a Scenario, got {type(sc).__name__}")
             if "eta" in opts:
                 sc.check_pose_feasible(opts["eta"])
+            if sc is not self.sim.scenarios[b]:
+                self.sim.check_scenario(sc)  # what set_scenario would refuse, before anything is written
         except Exception:
             rng.bit_generator.state = state
             raise

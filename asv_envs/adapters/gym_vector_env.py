@@ -183,13 +183,13 @@ class ASVFormationVectorEnv(VectorEnv):
                 r.bit_generator.state = states[k]
             raise
         given = [s for s in seeds if s is not None]
+        for k, r in rngs.items():
+            self.task.commit_fleet(k, scenarios[k], r, options)
+            self._fleet_rngs[k] = r
         if given or self._step_rng is None:  # the shared step generator (sensor noise, Gauss-Markov forces)
             self._step_rng = np.random.default_rng([*given, 0x5EED]) if given else np.random.default_rng()
         if isinstance(seed, int) and not isinstance(seed, bool):
             self._np_random_seed = seed
-        for k, r in rngs.items():
-            self.task.commit_fleet(k, scenarios[k], r, options)
-            self._fleet_rngs[k] = r
         self._autoreset[fleets] = False
         self._was_reset = True
         for v in self._terms.values():

@@ -128,9 +128,10 @@ def _check_env_kwargs(env_id: str, kw: dict) -> None:
     cp = kw.get("control_params")
     if cp is not None and not isinstance(cp, ControlParams):
         raise PolicyFileError(f"metadata env_kwargs.control_params must be an object of ControlParams fields, got {cp!r}")
+    env_only = ("max_cycles",)  # keywords of the env classes that are not EnvConfig's
     try:
-        EnvConfig.from_kwargs(**{**(registry[env_id].kwargs or {}), **kw})
-    except (TypeError, ValueError) as err:
+        EnvConfig.from_kwargs(**{k: v for k, v in {**(registry[env_id].kwargs or {}), **kw}.items() if k not in env_only})
+    except Exception as err:  # noqa: BLE001  (any defect of a file is a PolicyFileError)
         raise PolicyFileError(f"metadata env_kwargs: {err}"[:500]) from err
 
 

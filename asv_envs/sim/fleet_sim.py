@@ -45,6 +45,7 @@ from ..core.actuation import ACT_DIRECT, actuator_setup
 from .step import Post, finish, forked_after_openmp, los_law_stage, observe_fleets, refresh_errors, start_state, step_parallel, step_serial
 
 MAX_RESET_COORDINATE = 1e5  # [m] reset poses beyond this are refused (far below the divergence bound)
+MAX_FAULT_ROWS = 4096  # fault events of one fleet's scenario at most (the table grows to the largest loaded)
 
 
 def resolve_limits(actuator_limits, scenario: Scenario) -> np.ndarray:
@@ -391,12 +392,58 @@ class FleetSim:
         self._pairs = pair_search(B, N) if N > PAIR_SEARCH_MIN else None  # large fleets: the sweep's pair search
 
     # -- scenario and reset ---------------------------------------------------------
+    def check_scenario(self, sc: Scenario) -> None:
+        """Raise as `set_scenario` would for `sc`; writes nothing."""
+        self._checked_scenario(sc)
+
     def set_scenario(self, b: int, sc: Scenario):
         """Load scenario `sc` into fleet slot b (takes effect at its next reset).
 
         Everything is validated before anything is written: a rejected scenario
         leaves every array as it was.
         """
+        every, lim, pnom, plant, table, rows, waves, obst = self._checked_scenario(sc)
+        # -- everything validated: write
+        if self.links_on and rows > self._fault_rows:  # more fault events than any scenario before (random draws)
+            old = self.net.table
+            pad = {"kind": -1, "vessel": -1, "edge": -1, "start": 0.0, "end": np.inf, "value": 0.0}
+            grown = {}
+            for name in old._fields:
+                a = getattr(old, name)
+                extra = np.full((a.shape[0], rows - a.shape[1]) + a.shape[2:], pad[name], a.dtype)
+                grown[name] = np.concatenate([a, extra], axis=1)
+            self.net = self.net._replace(table=type(old)(**grown))
+            self._fault_rows = rows
+        d = sc.disturbance
+        if self.law is None:
+            self.law = LawParams(self.control_params.vector(), pnom)
+        tk = self.task
+        self.scenarios[b] = sc
+        tk.adj[b], tk.a0[b] = sc.adjacency, sc.leader_weights
+        tk.path[b], tk.offsets[b], tk.scale_fn[b] = sc.path.vector(), sc.formation.offsets, sc.formation.vector()
+        tk.obstacles[b], tk.radii[b] = obst, sc.radii.vector()
+        tk.u_s[b], tk.path_gains[b], tk.limits[b] = sc.u_s, sc.path_gains, lim
+        tk.dist_kind[b], tk.dist_scale[b] = DIST_KINDS[d.kind], d.scale
+        tk.plant[b], tk.meas_every[b], tk.duration[b] = plant, every, sc.duration
+        if self.los_on:  # the LOS law's scale cap (a reference governor) and the forces it may ask for
+            frac = self.los_params.cap_frac
+            tk.scale_cap[b] = (connectivity_scale_cap(sc.formation.offsets, sc.adjacency, sc.radii.vector(), frac)
+                               if frac < 1.0 else math.inf)
+            tk.los_limits[b] = np.minimum(lim, self.action_scale)  # what LOSFormation's normalised action can apply
+        self._gm_on[b] = d.gauss_markov
+        self._waves[b] = waves
+        tk.waves[b] = 0.0  # filled at reset
+        self._gm_sigma[b], self._gm_tau[b], self._gm_mean[b] = d.sigma, d.tau_c, d.bias
+        self._noise_std[b] = (sc.sensor.position_noise, sc.sensor.position_noise, sc.sensor.heading_noise)
+        if table is not None:
+            for name, arr in table._asdict().items():
+                getattr(self.net.table, name)[b] = arr[0]
+        self._draw_uniforms = self.links_on and any(
+            s is not None and s.comm is not None and (s.comm.loss > 0 or s.comm.jitter > 0) for s in self.scenarios)
+
+
+    def _checked_scenario(self, sc: Scenario) -> tuple:
+        """Every check of `set_scenario` and what it computes from `sc` (nothing written)."""
         if not isinstance(sc, Scenario):
             raise TypeError(f"scenario must be a Scenario, got {type(sc).__name__}")
         if sc.n_vessels != self.N:
@@ -424,13 +471,15 @@ class FleetSim:
         if (sc.comm is not None or len(sc.faults) > 0) and not self.links_on:
             raise ValueError(f"scenario {sc.name!r} has a comm model or faults, but this simulator was built without "
                              "links (give the first scenario a comm model or faults)")
+        rows = self._fault_rows if self.links_on else 0
         if self.links_on:
-            if len(sc.faults) > self._fault_rows:
-                raise ValueError(f"scenario {sc.name!r} has {len(sc.faults)} fault events; at most {self._fault_rows} fit")
+            if len(sc.faults) > MAX_FAULT_ROWS:
+                raise ValueError(f"scenario {sc.name!r} has {len(sc.faults)} fault events; at most {MAX_FAULT_ROWS} fit")
+            rows = max(rows, len(sc.faults))  # the table grows (all fleets, empty rows) to hold more events
             if (sc.comm or self._perfect).capacity > self.net.links.slot_on.shape[3]:
                 raise ValueError(f"scenario {sc.name!r}: its comm model needs {sc.comm.capacity} in-flight packets per "
                                  f"link, more than the {self.net.links.slot_on.shape[3]} this simulator holds")
-            table = compile_faults(list(sc.faults), self.N, sc.edges, seed=0, rows=self._fault_rows)
+            table = compile_faults(list(sc.faults), self.N, sc.edges, seed=0, rows=rows)
         d = sc.disturbance
         waves = d.waves()
         if waves is not None and WAVE_HEADER + 4 * waves.n_components > self.task.waves.shape[1]:
@@ -438,32 +487,7 @@ class FleetSim:
                              f"{(self.task.waves.shape[1] - WAVE_HEADER) // 4} fit (give the first scenarios as many)")
         obst = np.zeros((self.K, 3))
         obst[: len(sc.obstacles)] = sc.obstacles
-        # -- everything validated: write
-        if self.law is None:
-            self.law = LawParams(self.control_params.vector(), pnom)
-        tk = self.task
-        self.scenarios[b] = sc
-        tk.adj[b], tk.a0[b] = sc.adjacency, sc.leader_weights
-        tk.path[b], tk.offsets[b], tk.scale_fn[b] = sc.path.vector(), sc.formation.offsets, sc.formation.vector()
-        tk.obstacles[b], tk.radii[b] = obst, sc.radii.vector()
-        tk.u_s[b], tk.path_gains[b], tk.limits[b] = sc.u_s, sc.path_gains, lim
-        tk.dist_kind[b], tk.dist_scale[b] = DIST_KINDS[d.kind], d.scale
-        tk.plant[b], tk.meas_every[b], tk.duration[b] = plant, every, sc.duration
-        if self.los_on:  # the LOS law's scale cap (a reference governor) and the forces it may ask for
-            frac = self.los_params.cap_frac
-            tk.scale_cap[b] = (connectivity_scale_cap(sc.formation.offsets, sc.adjacency, sc.radii.vector(), frac)
-                               if frac < 1.0 else math.inf)
-            tk.los_limits[b] = np.minimum(lim, self.action_scale)  # what LOSFormation's normalised action can apply
-        self._gm_on[b] = d.gauss_markov
-        self._waves[b] = waves
-        tk.waves[b] = 0.0  # filled at reset
-        self._gm_sigma[b], self._gm_tau[b], self._gm_mean[b] = d.sigma, d.tau_c, d.bias
-        self._noise_std[b] = (sc.sensor.position_noise, sc.sensor.position_noise, sc.sensor.heading_noise)
-        if table is not None:
-            for name, arr in table._asdict().items():
-                getattr(self.net.table, name)[b] = arr[0]
-        self._draw_uniforms = self.links_on and any(
-            s is not None and s.comm is not None and (s.comm.loss > 0 or s.comm.jitter > 0) for s in self.scenarios)
+        return every, lim, pnom, plant, table, rows, waves, obst
 
     def check_reset_pose(self, name, value):
         """A validated (N, 3) float64 copy of a reset pose or velocity option."""
