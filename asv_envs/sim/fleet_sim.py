@@ -441,7 +441,6 @@ class FleetSim:
         self._draw_uniforms = self.links_on and any(
             s is not None and s.comm is not None and (s.comm.loss > 0 or s.comm.jitter > 0) for s in self.scenarios)
 
-
     def _checked_scenario(self, sc: Scenario) -> tuple:
         """Every check of `set_scenario` and what it computes from `sc` (nothing written)."""
         if not isinstance(sc, Scenario):
