@@ -40,7 +40,7 @@ from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
 from ..core.state import PACKET_LEN, PK_POSE, PK_THETA, PK_THETA_RATE, Net
 from ..task.faults import KINDS as FAULT_KINDS
-from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, stack_fault_tables
+from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, pad_fault_table, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
 from .step import Post, finish, forked_after_openmp, los_law_stage, observe_fleets, refresh_errors, start_state, step_parallel, step_serial
 
@@ -405,14 +405,7 @@ class FleetSim:
         every, lim, pnom, plant, table, rows, waves, obst = self._checked_scenario(sc)
         # -- everything validated: write
         if self.links_on and rows > self._fault_rows:  # more fault events than any scenario before (random draws)
-            old = self.net.table
-            pad = {"kind": -1, "vessel": -1, "edge": -1, "start": 0.0, "end": np.inf, "value": 0.0}
-            grown = {}
-            for name in old._fields:
-                a = getattr(old, name)
-                extra = np.full((a.shape[0], rows - a.shape[1]) + a.shape[2:], pad[name], a.dtype)
-                grown[name] = np.concatenate([a, extra], axis=1)
-            self.net = self.net._replace(table=type(old)(**grown))
+            self.net = self.net._replace(table=pad_fault_table(self.net.table, rows))
             self._fault_rows = rows
         d = sc.disturbance
         if self.law is None:

@@ -214,22 +214,27 @@ def compile_faults(faults, n_vessels: int, edges, seed: int = 0, rows: int | Non
     return FaultTable(kind, vessel, edge, start, end, value)
 
 
+_EMPTY_ROW = {"kind": -1, "vessel": -1, "edge": -1, "start": 0.0, "end": np.inf, "value": 0.0}  # a row without an event
+
+
+def pad_fault_table(table: FaultTable, rows: int) -> FaultTable:
+    """`table` (any B) with empty rows appended up to `rows` events per fleet."""
+    out = {}
+    for name in FaultTable._fields:
+        a = getattr(table, name)
+        pad = np.full((a.shape[0], rows - a.shape[1]) + a.shape[2:], _EMPTY_ROW[name], a.dtype)
+        out[name] = np.concatenate([a, pad], axis=1)
+    return FaultTable(**out)
+
+
 def stack_fault_tables(tables) -> FaultTable:
     """One FaultTable for B fleets from B single-fleet tables (rows padded to the largest E)."""
     tables = list(tables)
     if not tables:
         raise ValueError("stack_fault_tables needs at least one table")
     E = max(t.kind.shape[1] for t in tables)
-    fill = {"kind": -1, "vessel": -1, "edge": -1, "start": 0.0, "end": np.inf, "value": 0.0}
-    out = {}
-    for name in FaultTable._fields:
-        parts = []
-        for t in tables:
-            a = getattr(t, name)
-            pad = np.full((1, E - a.shape[1]) + a.shape[2:], fill[name], a.dtype)
-            parts.append(np.concatenate([a, pad], axis=1))
-        out[name] = np.concatenate(parts, axis=0)
-    return FaultTable(**out)
+    padded = [pad_fault_table(t, E) for t in tables]
+    return FaultTable(**{name: np.concatenate([getattr(t, name) for t in padded], axis=0) for name in FaultTable._fields})
 
 
 def alloc_fault_state(n_fleets: int, n_vessels: int) -> FaultState:
