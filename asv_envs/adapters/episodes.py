@@ -20,6 +20,13 @@ from ..task.scenario import Scenario
 RESET_OPTIONS = ("eta", "nu", "scenario")
 
 
+def check_options_type(options) -> None:
+    """TypeError unless reset options are a dict or None (every adapter's reset checks this first)."""
+    if options is not None and not isinstance(options, dict):
+        raise TypeError(f"reset options must be a dict (keys {', '.join(RESET_OPTIONS)}) or None, "
+                        f"got {type(options).__name__}")
+
+
 class EpisodeEndedError(ValueError):
     """step() was called after the episode ended; call reset() first."""
 
@@ -58,18 +65,14 @@ class FleetEpisodes:
     @staticmethod
     def warn_unknown_options(options):
         """A warning, not an error, for reset options other than RESET_OPTIONS (checkers pass odd ones)."""
-        if options is not None and not isinstance(options, dict):
-            raise TypeError(f"reset options must be a dict (keys {', '.join(RESET_OPTIONS)}) or None, "
-                            f"got {type(options).__name__}")
+        check_options_type(options)
         unknown = set(options or {}) - set(RESET_OPTIONS)
         if unknown:
             gym.logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
 
     def check_options(self, options) -> dict:
         """Validated reset options {"eta", "nu", "scenario"} (unknown keys are ignored with a warning by callers)."""
-        if options is not None and not isinstance(options, dict):
-            raise TypeError(f"reset options must be a dict (keys {', '.join(RESET_OPTIONS)}) or None, "
-                            f"got {type(options).__name__}")
+        check_options_type(options)
         options = dict(options or {})
         out = {}
         for k in ("eta", "nu"):

@@ -27,7 +27,7 @@ from ..core.state import N_STATS, ST_MAX_EDGE, ST_MIN_CLEARANCE, ST_MIN_PAIR, ST
 from ..task.observation import OBS_CLIP
 from ..task.reward import REWARD_TERMS, formation_error
 from ..task.safety import accumulate_safety, reset_safety
-from .episodes import RESET_OPTIONS, FleetEpisodes, new_rng
+from .episodes import RESET_OPTIONS, FleetEpisodes, check_options_type, new_rng
 from .gymnasium_env import check_action_array
 
 INFO_TERMS = (*REWARD_TERMS, "formation_error")  # the keys of info["reward_terms"], as the single env
@@ -153,8 +153,7 @@ class ASVFormationVectorEnv(VectorEnv):
         """
         K = self.num_envs
         seeds = self._seeds(seed)
-        if options is not None and not isinstance(options, dict):
-            raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}")
+        check_options_type(options)
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is not None:
