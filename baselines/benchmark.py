@@ -58,6 +58,7 @@ from asv_envs.adapters.switched_policy import SIDES, SWAY_RATIO  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.metrics import TRANSIENT, episode_metrics, stack, step_record  # noqa: E402,F401
+from asv_envs.tools.reproduce import nearest_existing, writable_dir  # noqa: E402
 from report import (  # noqa: E402,F401  (re-exported: the tests, tune_gains.py and select_checkpoint.py use bench.*)
     EPISODE_COLUMNS, METRICS, _f, _fmt_csv, _jsonable, _parse_csv_value, code_version, machine_info, markdown_tables,
     plot_bars, plot_trajectories, read_episodes_csv, results_header, results_markdown, save_trajectories, summarise,
@@ -543,8 +544,8 @@ def main(argv=None):
     out = pathlib.Path(args.out)
     if out.exists() and not out.is_dir():
         p.error(f"--out {out} is a file, not a directory")
-    anc = next(q for q in (out.absolute(), *out.absolute().parents) if q.exists())
-    if not anc.is_dir() or not os.access(anc, os.W_OK | os.X_OK):
+    anc = nearest_existing(out)
+    if not writable_dir(anc):
         p.error(f"--out {out}: cannot write under {anc}")
     if args.workers < 1 or args.verify < 0:
         p.error(f"--workers must be >= 1 and --verify >= 0, got {args.workers} and {args.verify}")

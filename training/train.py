@@ -197,6 +197,7 @@ def _json_arg(text: str):
 def _check_settings(cfg: dict) -> None:
     """Everything checkable before a run, as SystemExit naming the setting (nothing is written before)."""
     from asv_envs.config import EnvConfig
+    from asv_envs.tools.reproduce import nearest_existing, writable_dir
 
     for key in ("total_timesteps", "buffer_size", "learning_starts"):  # a JSON config may write 2e6
         if isinstance(cfg[key], float) and cfg[key].is_integer():
@@ -223,8 +224,8 @@ def _check_settings(cfg: dict) -> None:
     out = pathlib.Path(cfg["out"])
     if out.is_dir():
         raise SystemExit(f"--out {out} is a directory; give the policy file to write (.zip)")
-    parent = next((q for q in out.absolute().parents if q.exists()), None)
-    if parent is None or not parent.is_dir() or not os.access(parent, os.W_OK):
+    parent = nearest_existing(out.absolute().parent)
+    if not writable_dir(parent):
         raise SystemExit(f"--out {out}: cannot write under {parent}")
     for training in (True, False):
         kw = env_kwargs_for(cfg, training)

@@ -248,6 +248,18 @@ def _is_result_file(path: pathlib.Path) -> bool:
                                or (path.name.startswith("fig") and path.suffix == ".png"))
 
 
+def nearest_existing(path) -> pathlib.Path:
+    """`path` itself if it exists, else its nearest existing ancestor (absolute)."""
+    p = pathlib.Path(path).absolute()
+    return next(q for q in (p, *p.parents) if q.exists())
+
+
+def writable_dir(path) -> bool:
+    """Whether `path` is a directory this process can create entries in."""
+    p = pathlib.Path(path)
+    return p.is_dir() and os.access(p, os.W_OK | os.X_OK)
+
+
 def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     """Check that out_dir can become the result directory, without touching the disk.
 
@@ -283,14 +295,12 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
                 raise ValueError(f"output directory {str(out)!r} is or contains the current directory; "
                                  f"refusing to replace it")
     else:
-        anc = out.absolute().parent
-        while not anc.exists():
-            anc = anc.parent
+        anc = nearest_existing(out)
         if not anc.is_dir():
             raise ValueError(f"cannot create output directory {str(out)!r}: {str(anc)!r} is not a directory")
-        if not os.access(anc, os.W_OK | os.X_OK):
+        if not writable_dir(anc):
             raise ValueError(f"cannot create output directory {str(out)!r}: {str(anc)!r} is not writable")
-    if out.exists() and not os.access(out, os.W_OK | os.X_OK):
+    if out.exists() and not writable_dir(out):
         raise ValueError(f"output directory {str(out)!r} is not writable")
     return out
 
