@@ -62,7 +62,8 @@ def _parse_csv_value(v: str):
 
 
 EPISODE_COLUMNS = ["case", "controller", "seed", "n_vessels", "success", "failure", "duration", "terminated",
-                   *[k for k in METRICS if k != "success"], "wall_s"]
+                   *[k for k in METRICS if k != "success"], "wall_s",
+                   "switch_sides"]  # a switch's per-vessel sides, space-separated (empty for other controllers)
 
 
 def write_episodes_csv(rows, path):

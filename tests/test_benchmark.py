@@ -21,6 +21,7 @@ BASELINES = pathlib.Path(__file__).resolve().parents[1] / "baselines"
 sys.path.insert(0, str(BASELINES))
 
 import benchmark as bench  # noqa: E402
+import report  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 
@@ -344,6 +345,12 @@ def test_a_switch_spec_is_a_benchmark_controller_that_reports_what_it_measured(t
     assert got["saturated"]["switch_clean"] == 5 and got["saturated"]["switch_roughness"] < 0.05
     assert got["noisy"]["switch_clean"] == 0 and got["noisy"]["switch_roughness"] > 0.05  # rough: stays tuned
     assert got["slow"]["switch_clean"] == 0 and got["slow"]["switch_fix_period"] == pytest.approx(0.1)
+    # each vessel's side, in vessel order, survives episodes.csv (the counts alone hide which vessel split)
+    assert got["saturated"]["switch_sides"] == "clean clean clean clean clean"
+    assert got["noisy"]["switch_sides"] == "rough rough rough rough rough"
+    report.write_episodes_csv(list(got.values()), tmp_path / "episodes.csv")
+    back = {r["case"]: r for r in report.read_episodes_csv(tmp_path / "episodes.csv")}
+    assert {c: back[c]["switch_sides"] for c in back} == {c: got[c]["switch_sides"] for c in got}
 
 
 @pytest.mark.parametrize("end, said", [(("b" * 40, False), f"(at the start; {'b' * 12} at the end)"),
