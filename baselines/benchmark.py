@@ -361,10 +361,10 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
         m.update({"switch_roughness": float(np.mean(policy.roughness)), "switch_fix_period": float(np.mean(policy.fix_period)),
                   "switch_mismatch": float(np.mean(policy.mismatch)), "switch_sway_ratio": float(np.mean(policy.sway_ratio)),
                   **{f"switch_{s}": int((policy.choice == SIDES.index(s)).sum()) for s in SIDES[1:]},
-                  # each vessel's side in vessel order ("gate": the episode ended before the latch)
-                  "switch_sides": " ".join(SIDES[c] if c >= 0 else "gate" for c in np.atleast_1d(policy.choice)),
                   "switch_vessels": {k: np.asarray(getattr(policy, a), dtype=float).tolist() for k, a in  # per vessel
                                      (("r", "roughness"), ("p", "fix_period"), ("m", "mismatch"), ("s", "sway_ratio"))}})
+    if getattr(policy, "choice", None) is not None:  # a switch: each vessel's side in vessel order, "gate" before its latch
+        m["switch_sides"] = " ".join(SIDES[c] if c >= 0 else "gate" for c in np.atleast_1d(policy.choice))
     out = {"metrics": m}
     if record:
         st = stack(steps)

@@ -345,12 +345,28 @@ def test_a_switch_spec_is_a_benchmark_controller_that_reports_what_it_measured(t
     assert got["saturated"]["switch_clean"] == 5 and got["saturated"]["switch_roughness"] < 0.05
     assert got["noisy"]["switch_clean"] == 0 and got["noisy"]["switch_roughness"] > 0.05  # rough: stays tuned
     assert got["slow"]["switch_clean"] == 0 and got["slow"]["switch_fix_period"] == pytest.approx(0.1)
-    # each vessel's side, in vessel order, survives episodes.csv (the counts alone hide which vessel split)
     assert got["saturated"]["switch_sides"] == "clean clean clean clean clean"
     assert got["noisy"]["switch_sides"] == "rough rough rough rough rough"
+    # a threshold between the vessels' own roughness splits the fleet: each vessel's side, in vessel order,
+    # is the one its statistic asks for (the counts alone hide which vessel split)
+    r = np.asarray(got["saturated"]["switch_vessels"]["r"])
+    assert np.ptp(r) > 0
+    cut = float(np.sort(r)[2:4].mean())
+
+    def variant(name, **change):  # a spec file of its own (the benchmark caches loaded policies by path)
+        (tmp_path / name).mkdir()
+        (tmp_path / name / f"{name}.switch.json").write_text(json.dumps({**spec, **change}))
+        (ctrl,) = [c for c in bench.discover_policies(tmp_path / name, log=lambda *_: None) if c.kind == "policy"]
+        return bench.run_episode(smooth, smooth.seeds[0], ctrl)["metrics"]
+
+    got["split"] = variant("split", threshold=cut)
+    assert got["split"]["switch_sides"] == " ".join("clean" if x <= cut else "rough" for x in r)
+    # an episode that ends before the gate: every vessel is still on it, and the column says so
+    got["late"] = variant("late", gate_time=2 * smooth.duration)
+    assert got["late"]["switch_sides"] == "gate gate gate gate gate" and "switch_roughness" not in got["late"]
     report.write_episodes_csv(list(got.values()), tmp_path / "episodes.csv")
-    back = {r["case"]: r for r in report.read_episodes_csv(tmp_path / "episodes.csv")}
-    assert {c: back[c]["switch_sides"] for c in back} == {c: got[c]["switch_sides"] for c in got}
+    back = [r["switch_sides"] for r in report.read_episodes_csv(tmp_path / "episodes.csv")]
+    assert back == [m["switch_sides"] for m in got.values()]
 
 
 @pytest.mark.parametrize("end, said", [(("b" * 40, False), f"(at the start; {'b' * 12} at the end)"),

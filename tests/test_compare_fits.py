@@ -26,14 +26,14 @@ def _write(path, episodes):
 
 
 def test_the_table_against_hand_figures(tmp_path, capsys):
-    a = _write(tmp_path / "a.json", [_ep("lost", "clean", 0.4, 1), _ep("lost", "clean", 0.6, 0),
+    a = _write(tmp_path / "a.json", [_ep("lost", "clean", 0.4, 1), _ep("lost", "clean", 0.2, 0), _ep("lost", "clean", 0.9, 1),
                                      _ep("lost", "rough", 9.0, 1), _ep("gnss", "clean", 0.7, 1)])
     b = _write(tmp_path / "b.json", [_ep("lost", "clean", 0.3, 1), _ep("lost", "clean", 0.5, 1)])
     assert _module().main([str(a), str(b), "--names", "old", "new"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "| case | old clean: RMS [m], successes | new clean: RMS [m], successes |"
     # the mean of the side's own episodes only (the rough one's 9.0 m is left out), successes counted
-    assert lines[2] == "| lost | 0.500, 1/2 | 0.400, 2/2 |"
+    assert lines[2] == "| lost | 0.500, 2/3 | 0.400, 2/2 |"  # the mean, not the median (0.4) or a pooled RMS
     assert lines[3] == "| gnss | 0.700, 1/1 | - |"  # a case one record lacks
     assert len(lines) == 4
 
@@ -54,3 +54,14 @@ def test_bad_options_are_refused_by_name(tmp_path, capsys, argv, match):
     with pytest.raises(SystemExit) as e:
         _module().main([str(bad), *argv])
     assert e.value.code == 2 and match in capsys.readouterr().err
+
+
+def test_repeated_names_and_episodes_without_fields_are_refused(tmp_path, capsys):
+    good = _write(tmp_path / "good.json", [_ep("lost", "clean", 0.4, 1)])
+    bare = _write(tmp_path / "bare.json", [{"case": "lost", "formation_rms": 0.4}])
+    for argv, match in (([str(good), str(good), "--names", "x", "x"], "one distinct name"),
+                        ([str(bare)], "without its case, controller or success"),
+                        ([str(good), "--sides", "mid"], "no episode of the sides")):
+        with pytest.raises(SystemExit) as e:
+            _module().main(argv)
+        assert e.value.code == 2 and match in capsys.readouterr().err

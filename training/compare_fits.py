@@ -12,34 +12,34 @@ lower the other sides' costs; this prints the RMS itself, to compare one side's 
 from __future__ import annotations
 
 import argparse
+import collections
 import json
-import math
 import pathlib
 import sys
 
-import numpy as np
-
 HERE = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "baselines"))
+sys.path.insert(0, str(HERE))
+
+import select_checkpoint  # noqa: E402
 
 from asv_envs.adapters.switched_policy import SIDES  # noqa: E402
 
 
 def side_figures(records: dict, side: str) -> dict:
     """{case: (mean formation RMS after 20 s [m], successes, episodes)} of one side's forced episodes."""
-    out: dict = {}
-    for e in records["episodes"]:
-        if e["controller"] == f"fit-{side}":
-            out.setdefault(e["case"], []).append((float(e.get("formation_rms", math.nan)), int(e["success"])))
-    return {c: (float(np.mean([r for r, _ in v])), sum(s for _, s in v), len(v)) for c, v in out.items()}
+    name = f"fit-{side}"
+    per = select_checkpoint._per_case(records["episodes"], name)  # the validation's per-case figures
+    n = collections.Counter(e["case"] for e in records["episodes"] if e["controller"] == name)
+    return {c: (v["rms"], v["success"], n[c]) for c, v in per.items()}
 
 
 def table(fits: dict, sides) -> str:
-    """Markdown: a row per case (in the first fit's order), a column per (fit, side)."""
+    """Markdown: a row per case (in the order the records first name them), a column per (fit, side) that has
+    episodes (a ValueError if none has)."""
     figs = {(n, s): side_figures(rec, s) for n, rec in fits.items() for s in sides}
     cols = [k for k in figs if figs[k]]
     if not cols:
-        raise SystemExit(f"no episode of the sides {list(sides)} in any record")
+        raise ValueError(f"no episode of the sides {list(sides)} in any record")
     cases = list(dict.fromkeys(c for k in cols for c in figs[k]))
     lines = ["| case | " + " | ".join(f"{n} {s}: RMS [m], successes" for n, s in cols) + " |",
              "|---|" + "---|" * len(cols)]
@@ -52,10 +52,10 @@ def table(fits: dict, sides) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("records", nargs="+", type=pathlib.Path, help="fit_switch.py --json files")
-    ap.add_argument("--names", nargs="+", default=None, help="a column name per record (default: the file names)")
+    ap.add_argument("--names", nargs="+", default=None, help="a column name per record (default: the paths)")
     ap.add_argument("--sides", nargs="+", choices=SIDES, default=["clean"])
     args = ap.parse_args(argv)
-    names = args.names or [p.stem for p in args.records]
+    names = args.names or [str(p) for p in args.records]
     if len(names) != len(args.records) or len(set(names)) != len(names):
         ap.error(f"--names: one distinct name per record ({len(args.records)}), got {names}")
     fits = {}
@@ -64,10 +64,15 @@ def main(argv=None) -> int:
             rec = json.loads(p.read_text())
             if not isinstance(rec, dict) or not isinstance(rec.get("episodes"), list):
                 raise ValueError("no 'episodes' list")
+            if not all(isinstance(e, dict) and {"case", "controller", "success"} <= e.keys() for e in rec["episodes"]):
+                raise ValueError("an episode without its case, controller or success")
         except (OSError, ValueError) as e:
             ap.error(f"{p}: not a fit_switch.py --json record ({e})")
         fits[n] = rec
-    print(table(fits, args.sides))
+    try:
+        print(table(fits, args.sides))
+    except ValueError as e:
+        ap.error(str(e))
     return 0
 
 
