@@ -24,31 +24,24 @@ from tqdm import tqdm
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "baselines"))
+sys.path.insert(0, str(HERE))
 
 import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
+from paper_override import PaperOverride  # noqa: E402
 
-from asv_envs.adapters.switched_policy import SIDES, Expert, base_log_ratio, load_switched  # noqa: E402
+from asv_envs.adapters.switched_policy import SIDES, load_switched  # noqa: E402
 from asv_envs.adapters.policy_file import PolicyFileError  # noqa: E402
-from asv_envs.control import ControlParams  # noqa: E402
-from asv_envs.sim.fleet_sim import gain_action  # noqa: E402
-from asv_envs.task.observation import observation_layout  # noqa: E402
 
 LOSS_TIME = suite_mod.VESSEL_LOST[0]["start"]
 
 
-class LostFallback:
+class LostFallback(PaperOverride):
     """`switched` with the fallback of the module docstring (the same host env and interface)."""
 
     def __init__(self, switched):
-        self.switched = switched
-        kw = switched.env_kwargs
-        lay = observation_layout(kw.get("max_vessels", 8), kw.get("max_obstacles", 4), residual=True, gains=True)
-        start, _, names = lay["others"]
-        self.flags = [start + i for i, f in enumerate(names) if f.endswith(".neighbour")]
-        self.paper = Expert("law:after-loss", ControlParams())
-        self.ratio = base_log_ratio(self.paper.base, kw["control_params"])
-        self.env_id, self.env_kwargs, self.obs_dim, self.act_dim = switched.env_id, kw, None, 3
+        super().__init__(switched, "law:after-loss")
+        self.flags = self.slot_columns("neighbour")
 
     def reset(self):
         self.switched.reset()
@@ -61,13 +54,7 @@ class LostFallback:
         self.most = w if self.most is None else np.maximum(self.most, w)
         dropped = w < self.most - 1e-9
         self.moved = dropped if self.moved is None else self.moved | dropped
-        sel = self.moved & (self.switched.choice == SIDES.index("clean"))
-        if sel.any():
-            rng = self.switched.gain_range
-            f = np.clip(self.paper.factors(x[sel], self.ratio, self.switched.cols), rng[:, 0], rng[:, 1])
-            act = act.copy()
-            act[sel] = gain_action(f, rng)
-        return act
+        return self.with_paper(x, act, self.moved & (self.switched.choice == SIDES.index("clean")))
 
 
 def phase_rms(traj) -> tuple[float, float]:

@@ -33,14 +33,14 @@ from tqdm import tqdm
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "baselines"))
+sys.path.insert(0, str(HERE))
 
 import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
+from paper_override import PaperOverride  # noqa: E402
 
-from asv_envs.adapters.switched_policy import SIDES, Expert, base_log_ratio, load_switched  # noqa: E402
-from asv_envs.control import ControlParams  # noqa: E402
-from asv_envs.sim.fleet_sim import gain_action  # noqa: E402
-from asv_envs.task.observation import POS_SCALE, observation_layout  # noqa: E402
+from asv_envs.adapters.switched_policy import SIDES, load_switched  # noqa: E402
+from asv_envs.task.observation import POS_SCALE  # noqa: E402
 
 LAWS = ("reference-paper", "reference-tuned")
 SPEC = bench.MODELS_DIR / "switched_suite.switch.json"
@@ -55,18 +55,13 @@ def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: lis
     return np.where(obs[:, neighbour] > 0.5, d, 0.0).max(axis=1, initial=0.0)
 
 
-class Stretch:
+class Stretch(PaperOverride):
     """`switched` with the stretch rule of the module docstring (the same host env and interface)."""
 
     def __init__(self, switched, lower: float = 5.0, upper: float = math.inf):
-        self.switched, self.lower, self.upper = switched, lower, upper
-        kw = switched.env_kwargs
-        lay = observation_layout(kw.get("max_vessels", 8), kw.get("max_obstacles", 4), residual=True, gains=True)
-        start, _, names = lay["others"]
-        self.cols = [[start + i for i, f in enumerate(names) if f.endswith(s)] for s in (".neighbour", ".rel_x", ".rel_y")]
-        self.paper = Expert("law:stretch", ControlParams())
-        self.ratio = base_log_ratio(self.paper.base, kw["control_params"])
-        self.env_id, self.env_kwargs, self.obs_dim, self.act_dim = switched.env_id, kw, None, 3
+        super().__init__(switched, "law:stretch")
+        self.lower, self.upper = lower, upper
+        self.cols = [self.slot_columns(f) for f in ("neighbour", "rel_x", "rel_y")]
 
     def reset(self):
         self.switched.reset()
@@ -80,12 +75,7 @@ class Stretch:
         self.stretched = (self.switched.choice == SIDES.index("clean")) & (far > self.lower) & (far < self.upper)
         self.steps = self.stretched.astype(np.int64) if self.steps is None else self.steps + self.stretched
         self.n_steps += 1
-        if self.stretched.any():
-            rng = self.switched.gain_range
-            f = np.clip(self.paper.factors(x[self.stretched], self.ratio, self.switched.cols), rng[:, 0], rng[:, 1])
-            act = act.copy()
-            act[self.stretched] = gain_action(f, rng)
-        return act
+        return self.with_paper(x, act, self.stretched)
 
 
 def _controllers(lower, upper) -> dict:
