@@ -143,9 +143,10 @@ def test_a_task_runs_the_wrapper_and_reports_its_share_and_windows():
     case = dataclasses.replace(mod.suite_mod.make_suite("default", episodes=1, seed=600, cases=["saturated"],
                                                         allow_training_seeds=True)[0], duration=40.0)
     try:
-        plain = mod._task((case, 600, "switched_suite", 5.0, math.inf, True))
-        rule = mod._task((case, 600, mod.STRETCHED, 5.0, math.inf, True))
-        pol = mod.bench._POLICY_CACHE[mod._CTRLS[(5.0, math.inf)][mod.STRETCHED].path]
+        rule_args = mod.Rule(5.0, math.inf)
+        plain = mod._task((case, 600, "switched_suite", rule_args, True))
+        rule = mod._task((case, 600, mod.STRETCHED, rule_args, True))
+        pol = mod.bench._POLICY_CACHE[mod._CTRLS[rule_args][mod.STRETCHED].path]
         assert isinstance(pol, mod.Stretch) and pol.n_steps == 400
         assert rule["stretch_share"] == pytest.approx(pol.steps.mean() / 400, rel=1e-12) and 0 < rule["stretch_share"] < 0.5
         assert "stretch_share" not in plain and rule["formation_rms"] != plain["formation_rms"]
@@ -154,3 +155,42 @@ def test_a_task_runs_the_wrapper_and_reports_its_share_and_windows():
     finally:
         for k in [k for k in mod.bench._POLICY_CACHE if str(k).startswith("<stretch_check")]:
             del mod.bench._POLICY_CACHE[k]
+
+
+@pytest.mark.parametrize("hold, fleet", [(0.0, False), (0.25, False), (math.inf, False), (0.25, True)])
+def test_the_fix_gate_holds_the_rule_off_after_a_lost_fix(tmp_path, hold, fleet):
+    """Every vessel has a graph neighbour 5.5 m away; vessel 0 reports no fix itself at steps 3-4, vessel 1
+    hears a neighbour's lost fix at step 8. The rule is off for a vessel from a flag until `hold` seconds after
+    its last one (fleet: every vessel goes by the fleet's latest flag)."""
+    mod = _module()
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+    p = tmp_path / "laws.switch.json"
+    p.write_text(json.dumps(spec))
+    pol = mod.Stretch(load_switched(p), fix_hold=hold, fleet=fleet)
+    pol.reset()
+    n, dt = 3, pol.switched.dt
+    pol.switched.choice = np.ones(n, dtype=int)  # every vessel latched to the clean side
+    c = LAY["sensor"][0]
+    flags = {(3, 0, 1), (4, 0, 1), (8, 1, 2)}  # (step, vessel, sensor column: 1 own no-fix, 2 a neighbour's)
+    last = np.full(n, -np.inf)  # time of each vessel's latest flag
+    for k in range(14):
+        obs = np.zeros((n, D))
+        obs[:, _slot(0, "valid")] = obs[:, _slot(0, "neighbour")] = 1.0
+        obs[:, _slot(0, "rel_x")] = 0.55  # 5.5 m
+        obs[:, c] = 0.005
+        for s, i, col in flags:
+            if s == k:
+                obs[i, c + col] = 1.0
+                last[i] = k * dt
+        pol.predict(obs)
+        seen = np.full(n, last.max()) if fleet else last
+        want = ~(np.isfinite(seen) & (k * dt - seen <= hold + 1e-9))
+        assert np.array_equal(pol.stretched, want), (k, pol.stretched, want)
+    assert np.array_equal(pol.stretched, [False, False, True]) if math.isinf(hold) else pol.stretched.all()
+    pol.reset()  # a new episode forgets the flags
+    pol.switched.choice = np.ones(n, dtype=int)
+    obs[:, c + 1:] = 0.0
+    pol.predict(obs)
+    assert pol.stretched.all()

@@ -290,7 +290,7 @@ def test_an_expert_trained_on_another_interface_is_refused():
         SwitchedGainsPolicy(Expert("tuned", TUNED), Expert.of_policy("p", pol), threshold=0.1,
                             host_kwargs={"control_params": TUNED})
     wide = _linear_gains_policy(np.zeros((3, D)), [0.0, 0.0, 0.0], base=ControlParams())
-    with pytest.raises(ValueError, match="reads 108 entries"):
+    with pytest.raises(ValueError, match=f"reads {D} entries"):
         SwitchedGainsPolicy(Expert("tuned", TUNED), Expert.of_policy("p", wide), threshold=0.1,
                             host_kwargs={"control_params": TUNED})
 

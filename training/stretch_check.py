@@ -15,9 +15,17 @@ training seeds for the paper's and the tuned law, `switched_suite`, and the swit
     python training/stretch_check.py --seed 600 --episodes 4 --windows --cases saturated vessel-lost gnss-outage
     python training/stretch_check.py --seed 600 --episodes 4 --upper 6 --windows --cases saturated vessel-lost gnss-outage
 
+`--fix-hold S` switches the rule off for a vessel once its own receiver or a graph neighbour's (as that
+neighbour's packets report, the sensor block's `neighbour_no_fix`) has no fix, until S seconds after
+(inf: for the episode); `--fleet-flag` makes that an oracle for every vessel at once:
+
+    python training/stretch_check.py --seed 600 --episodes 4 --windows --cases saturated vessel-lost gnss-outage --fix-hold inf
+    python training/stretch_check.py --seed 600 --episodes 4 --windows --cases saturated vessel-lost gnss-outage --fix-hold inf --fleet-flag
+
 The finding (baselines/models/README.md, the switch's section): the rule takes the lost vessel from +8.7 %
 to +1.8 % against the better law and most of the saturated family 1.4-3 points lower, but the GNSS
-outage from -1.8 % to +30.9 %; it is not built into the switch.
+outage from -1.8 % to +30.9 %; gated by a lost fix +34.4 %, by the oracle +17.8 %. It is not built
+into the switch.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ import math
 import pathlib
 import sys
 import time
+from typing import NamedTuple
 
 import numpy as np
 from tqdm import tqdm
@@ -40,7 +49,7 @@ import suite as suite_mod  # noqa: E402
 from paper_override import PaperOverride  # noqa: E402
 
 from asv_envs.adapters.switched_policy import SIDES, load_switched  # noqa: E402
-from asv_envs.task.observation import POS_SCALE  # noqa: E402
+from asv_envs.task.observation import POS_SCALE, SENSOR_FEATURES  # noqa: E402
 
 LAWS = ("reference-paper", "reference-tuned")
 SPEC = bench.MODELS_DIR / "switched_suite.switch.json"
@@ -55,17 +64,34 @@ def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: lis
     return np.where(obs[:, neighbour] > 0.5, d, 0.0).max(axis=1, initial=0.0)
 
 
-class Stretch(PaperOverride):
-    """`switched` with the stretch rule of the module docstring (the same host env and interface)."""
+class Rule(NamedTuple):
+    """The stretch rule's settings: `Stretch`'s keyword arguments."""
 
-    def __init__(self, switched, lower: float = 5.0, upper: float = math.inf):
+    lower: float = 5.0
+    upper: float = math.inf
+    fix_hold: float | None = None
+    fleet: bool = False
+
+
+class Stretch(PaperOverride):
+    """`switched` with the stretch rule of the module docstring (the same host env and interface).
+
+    fix_hold: None, or the rule is off for a vessel from the first step at which its own receiver has no
+    fix or a graph neighbour's latest packet reports none (the "sensor" block's `no_fix`,
+    `neighbour_no_fix`) until `fix_hold` seconds after the last such step (math.inf: for the episode).
+    fleet: the same, but every vessel knows at once of any vessel's lost fix (an oracle, not an observation:
+    what a relay of the flag that reached every vessel without delay would give)."""
+
+    def __init__(self, switched, lower: float = 5.0, upper: float = math.inf, fix_hold: float | None = None,
+                 fleet: bool = False):
         super().__init__(switched, "law:stretch")
-        self.lower, self.upper = lower, upper
+        self.lower, self.upper, self.fix_hold, self.fleet = lower, upper, fix_hold, fleet
         self.cols = [self.slot_columns(f) for f in ("neighbour", "rel_x", "rel_y")]
+        self.fix_cols = [SENSOR_FEATURES.index(f) - len(SENSOR_FEATURES) for f in ("no_fix", "neighbour_no_fix")]
 
     def reset(self):
         self.switched.reset()
-        self.stretched = self.steps = None
+        self.stretched = self.steps = self.since_flag = None
         self.n_steps = 0
 
     def predict(self, obs, deterministic=True):
@@ -73,22 +99,31 @@ class Stretch(PaperOverride):
         act = self.switched.predict(x)
         far = farthest_neighbour(x, *self.cols)
         self.stretched = (self.switched.choice == SIDES.index("clean")) & (far > self.lower) & (far < self.upper)
+        if self.fix_hold is not None:  # seconds since a vessel last saw a lost fix, its own or a neighbour's
+            flag = (x[:, self.fix_cols] > 0.5).any(axis=1)
+            if self.since_flag is None:
+                self.since_flag = np.full(x.shape[0], math.inf)
+            self.since_flag = np.where(flag, 0.0, self.since_flag + self.switched.dt)
+            if self.fleet:
+                self.since_flag[:] = self.since_flag.min()
+            self.stretched &= ~(np.isfinite(self.since_flag) & (self.since_flag <= self.fix_hold))  # inf: never flagged
         self.steps = self.stretched.astype(np.int64) if self.steps is None else self.steps + self.stretched
         self.n_steps += 1
         return self.with_paper(x, act, self.stretched)
 
 
-def _controllers(lower, upper) -> dict:
+def _controllers(rule) -> dict:
+    """The two laws, `switched_suite` and the switch with the stretch rule `rule` (a `Rule`)."""
     out = {c.name: c for c in bench.builtin_controllers() if c.name in LAWS}
     sw = load_switched(SPEC)
     iface = bench._policy_interface(sw)
-    for name, pol in (("switched_suite", sw), (STRETCHED, Stretch(load_switched(SPEC), lower, upper))):
-        out[name] = bench.Controller(name, "policy", iface, path=f"<stretch_check:{name}:{lower}:{upper}>")
+    for name, pol in (("switched_suite", sw), (STRETCHED, Stretch(load_switched(SPEC), **rule._asdict()))):
+        out[name] = bench.Controller(name, "policy", iface, path=f"<stretch_check:{name}:{rule}>")
         bench._POLICY_CACHE[out[name].path] = pol  # the benchmark's policy cache holds the object the path names
     return out
 
 
-_CTRLS = {}  # per process: (lower, upper) -> the controllers
+_CTRLS = {}  # per process: the `Rule` -> the controllers
 
 
 def window_rms(t, err) -> list:
@@ -102,10 +137,10 @@ def window_rms(t, err) -> list:
 
 
 def _task(args):
-    case, seed, name, lower, upper, windows = args
-    if (lower, upper) not in _CTRLS:
-        _CTRLS[(lower, upper)] = _controllers(lower, upper)
-    ctrl = _CTRLS[(lower, upper)][name]
+    case, seed, name, rule, windows = args
+    if rule not in _CTRLS:
+        _CTRLS[rule] = _controllers(rule)
+    ctrl = _CTRLS[rule][name]
     res = bench.run_episode(case, seed, ctrl, record=windows)
     out = res["metrics"]
     if windows:
@@ -164,6 +199,11 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=4, help="episodes per case (seeds seed .. seed + episodes - 1)")
     ap.add_argument("--lower", type=float, default=5.0, help="stretched beyond this neighbour distance [m] (R_m)")
     ap.add_argument("--upper", type=float, default=math.inf, help="and below this one [m] (default: no bound)")
+    ap.add_argument("--fix-hold", type=float, default=None, help="the rule is off for a vessel while its own or a "
+                    "graph neighbour's receiver (as its packets say) has no fix, and this many seconds after (inf: for "
+                    "the rest of the episode; default: no such gate)")
+    ap.add_argument("--fleet-flag", action="store_true", help="with --fix-hold: every vessel knows at once of any "
+                    "vessel's lost fix (an oracle, not an observation: a relay that reaches every vessel at once)")
     ap.add_argument("--cases", nargs="*", default=None, help="only these cases (default: every suite case)")
     ap.add_argument("--windows", action="store_true", help="also each controller's RMS over the windows of the "
                     "paper's scenario (WINDOWS)")
@@ -175,6 +215,10 @@ def main(argv=None):
                          f"{args.workers}")
     if args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
         raise SystemExit(f"training seeds only: --seed + --episodes must be <= {suite_mod.TRAINING_SEED_LIMIT}")
+    if args.fix_hold is not None and not args.fix_hold >= 0.0:
+        raise SystemExit(f"--fix-hold must be >= 0 seconds, got {args.fix_hold}")
+    if args.fleet_flag and args.fix_hold is None:
+        raise SystemExit("--fleet-flag needs --fix-hold")
     if not (0.0 < args.lower < args.upper):
         raise SystemExit(f"need 0 < --lower < --upper, got {args.lower} and {args.upper}")
     try:
@@ -183,7 +227,8 @@ def main(argv=None):
     except ValueError as err:
         raise SystemExit(f"--cases: {err}")
     names = [*LAWS, "switched_suite", STRETCHED]
-    tasks = [(c, s, k, args.lower, args.upper, args.windows) for c in cases for s in c.seeds for k in names]
+    rule = Rule(args.lower, args.upper, args.fix_hold, args.fleet_flag)
+    tasks = [(c, s, k, rule, args.windows) for c in cases for s in c.seeds for k in names]
     t0 = time.time()
     rows = []
     with tqdm(total=len(tasks), desc="episodes") as bar:
@@ -199,6 +244,10 @@ def main(argv=None):
                     rows.append(r)
                     bar.update()
     bound = f" and below {args.upper:g} m" if math.isfinite(args.upper) else ""
+    if args.fix_hold is not None:
+        bound += (", off from a lost fix (own, or a graph neighbour's as its packets say) until "
+                  + ("the episode ends" if math.isinf(args.fix_hold) else f"{args.fix_hold:g} s after it")
+                  + (" (an oracle: every vessel at once)" if args.fleet_flag else ""))
     cmd = "python training/stretch_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
     doc = (f"# The stretch rule on training seeds\n\nCommand: `{cmd}`; seeds {args.seed}-{args.seed + args.episodes - 1}, "
            f"{len(rows)} episodes, {time.time() - t0:.0f} s. `{STRETCHED}`: the paper's law for a clean-side vessel "

@@ -4,10 +4,11 @@ A vessel *senses* its own pose (the sensor model, with noise); everything else i
 knows arrives as packets over directed links j -> i:
 
 * vessel j -> vessel i for every graph edge (i, j), both directions; the payload is
-  the pose sender j measures, (x, y, psi) [m, m, rad];
+  P numbers the caller chooses (the simulator's, `asv_envs.core.state`: the pose sender j's
+  law reads (x, y, psi) [m, m, rad], its observer's nu_hat and its receiver's fix status);
 * the virtual leader -> vessel i for every leader-informed vessel (a_i0 = 1); the
-  leader is sender index N (an extra sender) and its payload is (theta, ., .)
-  (the lead chooses the 3 numbers; theta in component 0).
+  leader is sender index N (an extra sender) and its payload is (theta, theta_dot, ...)
+  (theta in component 0).
 
 Model of one directed link, evaluated at the control instants t_k (every control_dt):
 
@@ -187,7 +188,7 @@ stamp (B, N, S) float: send time of the held packet [s].
 age (B, N, S) float: t - stamp at the last comm_step [s].
 next_send (B, S) float: next scheduled send time of each sender [s].
 ge_bad (B, N, S) bool: Gilbert-Elliott state of each directed link (True = bad).
-slot_on (B, N, S, C) bool; slot_arrive, slot_stamp (B, N, S, C) float [s]; slot_payload (B, N, S, C, 3):
+slot_on (B, N, S, C) bool; slot_arrive, slot_stamp (B, N, S, C) float [s]; slot_payload (B, N, S, C, P):
     packets in flight.
 sent, delivered (B, N, S) int64: packets sent on / delivered over each directed link (delivered
     includes stale packets that were discarded on arrival).
@@ -199,7 +200,8 @@ def alloc_links(n_fleets: int, n_vessels: int, capacity: int, width: int = 3) ->
 
     Args:
         n_fleets: B. n_vessels: N. capacity: C, at least max(c.capacity for each fleet's Comm).
-        width: P, numbers per packet (3: a pose; the simulator sends 6: pose and the observer's nu_hat).
+        width: P, numbers per packet (3: a pose; the simulator sends `PACKET_LEN` = 7: pose, the observer's
+            nu_hat and the fix status, `asv_envs.core.state`).
     Returns:
         LinkState (fields as documented there; S = N + 1).
     """
@@ -225,7 +227,7 @@ def reset_links(links: LinkState, b: int, comm: Comm, adj, a0, payload0, rng: np
         links: LinkState from alloc_links (capacity >= comm.capacity).
         b: fleet index. comm: the fleet's Comm (not None).
         adj: (N, N) adjacency a_ij (non-zero = edge). a0: (N,) leader weights a_i0.
-        payload0: (S, 3) initial payload of each sender (measured poses; row N the leader's).
+        payload0: (S, P) initial payload of each sender (measured poses, ...; row N the leader's).
         rng: draws the stationary initial Gilbert-Elliott state of each link.
         t0: start time [s]; the first send is at t0.
     """

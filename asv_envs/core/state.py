@@ -151,10 +151,11 @@ class StepInputs(NamedTuple):
     active: np.ndarray  # (B,) bool: fleets to advance
 
 
-# packet payload of a vessel over a link: its measured pose, then its observer's nu_hat; the virtual
-# leader (sender N) sends its path variable theta in column PK_THETA and its rate theta_dot (eq. 27) in
-# PK_THETA_RATE
-PK_POSE, PK_NU_HAT, PK_THETA, PK_THETA_RATE, PACKET_LEN = 0, 3, 0, 1, 6
+# packet payload of a vessel over a link: its measured pose, then its observer's nu_hat, then its receiver's
+# fix status (PK_NO_FIX: 1 while it has no pose fix, the sensor_dropout fault; what a GNSS receiver reports as
+# its fix quality and a vessel can broadcast); the virtual leader (sender N) sends its path variable theta in
+# column PK_THETA and its rate theta_dot (eq. 27) in PK_THETA_RATE
+PK_POSE, PK_NU_HAT, PK_NO_FIX, PK_THETA, PK_THETA_RATE, PACKET_LEN = 0, 3, 6, 0, 1, 7
 
 N_ACT = 5  # actuator state per vessel (n1, n2, n3, delta1, delta2), as `asv_envs.core.actuators.N_ACT`
 

@@ -38,7 +38,7 @@ from ..task.reward import REWARD_TERMS, RewardWeights, reward_out, weight_vector
 from ..task.safety import accumulate_safety, reset_safety
 from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
-from ..core.state import PACKET_LEN, PK_POSE, PK_THETA, PK_THETA_RATE, Net
+from ..core.state import PACKET_LEN, PK_NO_FIX, PK_POSE, PK_THETA, PK_THETA_RATE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, pad_fault_table, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
@@ -209,7 +209,8 @@ class SimSettings:
             every vessel from t = 0). A zero action is then this rule-based schedule. `gain_range`
             bounds the action's factors only, not the product.
         sensor_obs: append the "sensor" block to the observation: each vessel's pose receiver period
-            (the time between its fixes) and a no-fix flag (sensor dropout); see `observation_layout`.
+            (the time between its fixes), a no-fix flag (sensor dropout) and whether a graph neighbour's
+            latest packet reports it without a fix; see `observation_layout`.
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         actuators: "force" (the force box), "underactuated" (the force box, sway force 0),
@@ -537,12 +538,13 @@ class FleetSim:
         if self.links_on:  # every receiver starts holding its neighbours' first measurements (a handshake)
             for b in fleets:
                 sc = self.scenarios[b]
+                fault_state_at(b, self.net.table, 0.0, self.net.faults)
                 payload0 = np.zeros((self.N + 1, PACKET_LEN))
                 payload0[: self.N, PK_POSE:PK_POSE + 3] = st.eta_m[b]
+                payload0[: self.N, PK_NO_FIX] = self.net.faults.sensor_dropout[b]
                 payload0[self.N, PK_THETA] = st.theta[b]  # the leader's theta and theta_dot (eq. 27)
                 payload0[self.N, PK_THETA_RATE] = self.task.u_s[b] - st.vartheta[b]
                 reset_links(self.net.links, b, sc.comm or self._perfect, sc.adjacency, sc.leader_weights, payload0, rng)
-                fault_state_at(b, self.net.table, 0.0, self.net.faults)
         refresh_errors(fleets, st, self.task, self.law, self.net)
         if self.residual:  # the reference law's first output, for the observation
             for b in fleets:
@@ -565,7 +567,9 @@ class FleetSim:
         """The blocks FleetSim writes after the kernel; a lost vessel's observation stays all zeros.
 
         "gains" (gain-scheduling mode): applied tau / action scale, log factors / log 16.
-        "sensor" (sensor_obs): the receiver's period between fixes [s], 1 while without a fix.
+        "sensor" (sensor_obs): the receiver's period between fixes [s], 1 while without a fix, 1 while the
+        latest packet held from a graph neighbour reports that neighbour without a fix (received, so it
+        arrives with the link's delay and not over a lost link).
         """
         st, cols = self.state, []
         if self._gain_cols >= 0:
@@ -576,8 +580,13 @@ class FleetSim:
         if self._sensor_cols >= 0:
             c = self._sensor_cols
             self.obs[:, :, c] = (self.task.meas_every * self.control_dt)[:, None]
-            self.obs[:, :, c + 1] = 0.0 if self.net is None else self.net.faults.sensor_dropout
-            cols.append(slice(c, c + 2))
+            if self.net is None:
+                self.obs[:, :, c + 1:c + 3] = 0.0
+            else:
+                self.obs[:, :, c + 1] = self.net.faults.sensor_dropout
+                heard = self.net.links.held[:, :, :self.N, PK_NO_FIX] > 0.5  # (B, N receivers, N senders)
+                self.obs[:, :, c + 2] = (heard & (self.task.adj != 0.0)).any(axis=2)
+            cols.append(slice(c, c + 3))
         if self.net is not None:
             for sl in cols:
                 self.obs[self.net.faults.lost, sl] = 0.0

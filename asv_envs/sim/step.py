@@ -39,7 +39,7 @@ from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
 from ..core.comm import comm_step
-from ..core.state import (DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE,
+from ..core.state import (DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NO_FIX, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE,
                           R_BAR_M, ST_EFFORT, ST_SATURATION)
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
@@ -123,10 +123,11 @@ def links_and_faults(b, k, t, st, task, net, horizon, poses):
             for j in range(n):
                 task.adj[b, i, j] = 0.0
                 task.adj[b, j, i] = 0.0
-    for j in range(n):  # each vessel sends the pose its law reads (measured, or its estimate) and its velocity estimate
-        for d in range(3):
+    for j in range(n):  # each vessel sends the pose its law reads (measured, or its estimate), its velocity estimate
+        for d in range(3):  # and its receiver's fix status
             pay[j, PK_POSE + d] = poses[j, d]
             pay[j, PK_NU_HAT + d] = st.ctrl[b, j, NU_HAT + d]
+        pay[j, PK_NO_FIX] = 1.0 if net.faults.sensor_dropout[b, j] else 0.0
     pay[n, PK_THETA] = st.theta[b]  # the virtual leader sends theta and its rate, eq. (27)
     pay[n, PK_THETA_RATE] = task.u_s[b] - st.vartheta[b]
     comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])
