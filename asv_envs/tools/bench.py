@@ -196,6 +196,37 @@ def _fleet_sim(residual, target, q, parallel=None):
                 "vessel-steps/s", VEC_FLEETS * N_VESSELS, target, ">=", f"default: {kernel} kernel")
 
 
+def _fleet_sim_links(q):
+    """`FleetSim.step` through the link model and the fault table: the comm-loss case's links (10 Hz, 0.2 s
+    delay, 30 % loss), a pose-fix dropout and a lost link all along, with the sensor block (what the
+    default rows, on the paper's perfect exchange, never run)."""
+    from ..core.comm import Comm
+    from ..sim.fleet_sim import FleetSim, SimSettings
+    from ..task.presets import make_scenario
+
+    faults = ({"kind": "sensor_dropout", "vessel": 1, "start": 0.0, "end": 1e6},
+              {"kind": "link_down", "edge": [0, 1], "start": 0.0, "end": 1e6})
+    sc = make_scenario("peng2020", comm=Comm(period=0.1, delay=0.2, loss=0.3), faults=faults)
+    sim = FleetSim([sc] * VEC_FLEETS, SimSettings(residual=True, sensor_obs=True))
+    rng = np.random.default_rng(4)
+    sim.reset(rng)
+    act = _cycle([rng.uniform(-1.0, 1.0, (VEC_FLEETS, N_VESSELS, 3)) for _ in range(8)])
+
+    def block(n):
+        t0 = time.perf_counter()
+        for k in range(n):
+            sim.step(act(k), rng)
+            if sim.done.any():
+                sim.reset(rng, fleets=np.flatnonzero(sim.done))
+        return time.perf_counter() - t0
+
+    block(3)
+    per = _repeat(block, max(5, int(60 * q["scale"])), q["reps"])
+    return _row("fleet_sim_links", f"`FleetSim.step`, {VEC_FLEETS} fleets × 5 vessels, residual, comm-loss links, "
+                "a fix dropout and a link down, sensor block", per, "vessel-steps/s", VEC_FLEETS * N_VESSELS, None, ">=",
+                "no target; the link model's and the fault table's cost against the residual row above")
+
+
 def _vec_env(residual, target, q):
     try:
         from ..adapters.sb3_vec_env import FleetVecEnv
@@ -690,6 +721,7 @@ def main(args=None) -> int:
         rows.append(_vec_env(residual, target, q))
         rows.append(_fleet_sim(residual, target, q))
         rows.append(_fleet_sim(residual, None, q, parallel=False))
+    rows.append(_fleet_sim_links(q))
     log("bench: Gymnasium vector env and SyncVectorEnv ...")
     for residual in (False, True):
         native = _gym_vector_env(residual, q)
