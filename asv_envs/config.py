@@ -76,8 +76,8 @@ KWARG_DOCS = {
                     "after 210 s and the centre vessel throughout; in a formation of constant size every vessel from t = 0): "
                     "a rule-based schedule, which a zero action then is; gain_range bounds only the action's part; None: none"),
     "sensor_obs": ("False", 'append the "sensor" block to each observation: the own pose receiver\'s period between '
-                   "fixes [s], a no-fix flag (1 in sensor dropout) and a flag received over the links (1 while a "
-                   "graph neighbour's latest packet reports it without a fix)"),
+                   "fixes [s], a no-fix flag (1 in sensor dropout) and the age [s] of the latest lost fix in the "
+                   "fleet relayed to it over the links (10: none known in the last 10 s)"),
     "control_params": ("paper's", "`ControlParams` (or a dict of its fields) of the internal reference law"),
     "reference": ('"backstepping"', 'internal reference law of the residual env: "backstepping" (the paper\'s, eq. 29) or '
                   '"los" (the underactuated LOS law of `asv_envs.control.los`, sway force 0; needs residual=True, '

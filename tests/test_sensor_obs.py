@@ -30,6 +30,7 @@ def test_the_block_holds_the_receivers_period(kw, period):
     assert list(lay)[-1] == "sensor" and lay["sensor"][1] == obs.shape[2]
     assert np.allclose(obs[:, :, lay["sensor"][0]], period, rtol=1e-6)  # float32 observations
     assert (obs[:, :, lay["sensor"][0] + 1] == 0.0).all()
+    assert (obs[:, :, lay["sensor"][0] + 2] == 10.0).all()  # no lost fix known
 
 
 def test_no_fix_is_1_exactly_while_the_vessel_is_in_dropout():
@@ -56,7 +57,7 @@ def test_a_lost_vessels_block_is_zero():
     assert (obs[-1, 2, c:c + 3] == 0.0).all() and (obs[-1, 0, c] > 0)
 
 
-def _heard(obs, env):
+def _age(obs, env):
     return obs[:, :, env.unwrapped.obs_layout["sensor"][0] + 2]
 
 
@@ -64,43 +65,64 @@ def _adjacency():
     return np.asarray(gym.make("ASVFormation-v0", scenario="peng2020-saturated").unwrapped.sim.scenarios[0].adjacency)
 
 
-@pytest.mark.parametrize("start, delay", [(1.0, 0.0), (1.0, 0.3), (0.0, 0.3)])
-def test_neighbours_hear_the_no_fix_flag_after_the_links_delay(start, delay):
-    """A dropout of the vessel with the most graph neighbours: exactly they hear it, a link delay later (from the
-    reset's handshake when it starts at t = 0); non-neighbours never, whatever their links last held."""
+def _hops(adj, v, cut=()):
+    """Graph distance of every vessel from v (BFS; cut: edges left out), -1 where unreachable."""
+    n = adj.shape[0]
+    d = [-1] * n
+    d[v], todo = 0, [v]
+    while todo:
+        i = todo.pop(0)
+        for j in range(n):
+            if adj[i, j] != 0 and d[j] < 0 and frozenset((i, j)) not in cut:
+                d[j] = d[i] + 1
+                todo.append(j)
+    return np.array(d)
+
+
+@pytest.mark.parametrize("start", [1.0, 0.0])
+def test_the_latest_lost_fix_spreads_hop_by_hop_with_the_links_delay(start):
+    """Vessel v loses its fix over [start, start + 1) s. Its own age is 0 while it lasts and then counts the
+    seconds since; a vessel h hops away learns of it within h hops of 0.3 s delay plus a 0.1 s period (and the
+    0.005 s control step), and what it knows after the outage is no older than the outage's end minus that."""
     adj = _adjacency()
-    v = int(np.argmax((adj != 0).sum(axis=0)))
+    v = 1
     faults = [{"kind": "sensor_dropout", "vessel": v, "start": start, "end": start + 1.0}]
-    env, obs = _run(30, sensor_obs=True, faults=faults, comm=Comm(period=0.1, delay=delay))
-    heard = _heard(obs, env)
-    t = np.arange(31) * 0.1
-    on = start + (delay if start > 0 else 0.0)  # the handshake holds each vessel's status at t = 0
-    inside = (t >= on + 0.05) & (t < start + 1.0 + delay - 0.05)
-    outside = (t < on - 0.05) | (t > start + 1.0 + delay + 0.05)
-    nbrs = [i for i in range(5) if i != v and adj[i, v] != 0]
-    others = [i for i in range(5) if i not in nbrs]  # v itself among them: none of its neighbours lost a fix
-    assert len(nbrs) >= 2 and (heard[np.ix_(inside, nbrs)] == 1.0).all() and (heard[np.ix_(outside, nbrs)] == 0.0).all()
-    assert (heard[:, others] == 0.0).all()
-    if start == 0.0:
-        assert (heard[0, nbrs] == 1.0).all()
+    env, obs = _run(40, sensor_obs=True, faults=faults, comm=Comm(period=0.1, delay=0.3))
+    age = _age(obs, env)
+    t = np.arange(41) * 0.1
+    hops = _hops(adj, v)
+    assert hops.max() >= 3 and (hops < 0).any()  # the paper's graph: a chain 1-0-2-4, vessel 3 without an edge
+    end = start + 1.0
+    assert np.allclose(age[:, hops < 0], 10.0)  # no link reaches it: it never hears
+    for i in np.flatnonzero(hops >= 0):
+        lag = hops[i] * (0.3 + 0.1 + 0.005) + 0.005 + 1e-6  # the longest a hop can take; the last instant without a fix
+        first = hops[i] - 1 if start == 0.0 and hops[i] > 0 else hops[i]  # at t = 0 the reset's handshake is a hop
+        before = t < start + first * 0.3 - 1e-6  # no news can have arrived yet
+        assert np.allclose(age[before, i], 10.0), i
+        late = t > end + lag + 0.05  # the outage's last news has arrived
+        # it knows of a lost fix no later than the outage's end and no earlier than its end minus the lag
+        assert np.all(age[late, i] >= t[late] - end - 1e-4) and np.all(age[late, i] <= t[late] - end + lag + 1e-4), i
+    inside = (t > start + 0.05) & (t < end - 0.05)
+    assert (age[inside, v] == 0.0).all()
 
 
-def test_the_flag_does_not_cross_a_link_that_is_down():
+def test_the_news_does_not_cross_a_link_that_is_down():
+    """With the edge 0-2 down, vessels 2 and 4 (behind it) never hear of vessel 1's lost fix; 1 and 0 do."""
     adj = _adjacency()
-    v = int(np.argmax((adj != 0).sum(axis=0)))
-    k, *rest = [i for i in range(5) if i != v and adj[i, v] != 0]
-    faults = [{"kind": "sensor_dropout", "vessel": v, "start": 1.0, "end": 2.0},
-              {"kind": "link_down", "edge": [v, k], "start": 0.5, "end": 3.0}]
+    faults = [{"kind": "sensor_dropout", "vessel": 1, "start": 1.0, "end": 2.0},
+              {"kind": "link_down", "edge": [0, 2], "start": 0.0, "end": 5.0}]
     env, obs = _run(30, sensor_obs=True, faults=faults)
-    heard = _heard(obs, env)
-    assert (heard[:, k] == 0.0).all()
-    assert rest and (heard[15, rest] == 1.0).all()
+    age = _age(obs, env)
+    hops = _hops(adj, 1, cut={frozenset((0, 2))})
+    assert list(np.flatnonzero(hops >= 0)) == [0, 1]
+    assert np.allclose(age[:, hops < 0], 10.0)
+    assert np.allclose(age[25, hops >= 0], 0.5, atol=0.01)  # t = 2.5 s; without a comm model the links are instant
 
 
 def test_the_layout_puts_the_block_last_after_links():
     lay = observation_layout(residual=True, links=True, gains=True, sensor=True)
     assert list(lay) == ["self", "leader", "others", "obstacles", "reference", "gains", "links", "sensor"]
-    assert lay["sensor"][0] == lay["links"][1] and lay["sensor"][2] == ("fix_period", "no_fix", "neighbour_no_fix")
+    assert lay["sensor"][0] == lay["links"][1] and lay["sensor"][2] == ("fix_period", "no_fix", "fix_loss_age")
 
 
 def test_sensor_obs_must_be_a_flag():

@@ -159,9 +159,9 @@ def test_a_task_runs_the_wrapper_and_reports_its_share_and_windows():
 
 @pytest.mark.parametrize("hold, fleet", [(0.0, False), (0.25, False), (math.inf, False), (0.25, True)])
 def test_the_fix_gate_holds_the_rule_off_after_a_lost_fix(tmp_path, hold, fleet):
-    """Every vessel has a graph neighbour 5.5 m away; vessel 0 reports no fix itself at steps 3-4, vessel 1
-    hears a neighbour's lost fix at step 8. The rule is off for a vessel from a flag until `hold` seconds after
-    its last one (fleet: every vessel goes by the fleet's latest flag)."""
+    """Every vessel has a graph neighbour 5.5 m away. Vessel 0 has no fix at steps 3-4 (its age of the latest
+    lost fix 0, then counting); vessel 1 hears at step 8 of a fix lost 0.3 s before; vessel 2 never. The rule is
+    off for a vessel from then until `hold` seconds after the fix was lost (fleet: by the fleet's latest)."""
     mod = _module()
     spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
             "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
@@ -173,24 +173,45 @@ def test_the_fix_gate_holds_the_rule_off_after_a_lost_fix(tmp_path, hold, fleet)
     n, dt = 3, pol.switched.dt
     pol.switched.choice = np.ones(n, dtype=int)  # every vessel latched to the clean side
     c = LAY["sensor"][0]
-    flags = {(3, 0, 1), (4, 0, 1), (8, 1, 2)}  # (step, vessel, sensor column: 1 own no-fix, 2 a neighbour's)
-    last = np.full(n, -np.inf)  # time of each vessel's latest flag
     for k in range(14):
+        t = k * dt
+        lost = [min(k, 4) * dt if k >= 3 else None, 0.5 if k >= 8 else None, None]  # when each knows a fix was lost
         obs = np.zeros((n, D))
         obs[:, _slot(0, "valid")] = obs[:, _slot(0, "neighbour")] = 1.0
         obs[:, _slot(0, "rel_x")] = 0.55  # 5.5 m
         obs[:, c] = 0.005
-        for s, i, col in flags:
-            if s == k:
-                obs[i, c + col] = 1.0
-                last[i] = k * dt
+        obs[0, c + 1] = 1.0 if k in (3, 4) else 0.0
+        obs[:, c + 2] = [10.0 if v is None else min(t - v, 10.0) for v in lost]
         pol.predict(obs)
-        seen = np.full(n, last.max()) if fleet else last
-        want = ~(np.isfinite(seen) & (k * dt - seen <= hold + 1e-9))
+        known = [v for v in lost if v is not None]
+        latest = [max(known) if known else None] * n if fleet else lost
+        want = np.array([v is None or t - v > hold + 1e-9 for v in latest])
         assert np.array_equal(pol.stretched, want), (k, pol.stretched, want)
     assert np.array_equal(pol.stretched, [False, False, True]) if math.isinf(hold) else pol.stretched.all()
-    pol.reset()  # a new episode forgets the flags
+    pol.reset()  # a new episode forgets the lost fixes
     pol.switched.choice = np.ones(n, dtype=int)
-    obs[:, c + 1:] = 0.0
+    obs[:, c + 1], obs[:, c + 2] = 0.0, 10.0
     pol.predict(obs)
     assert pol.stretched.all()
+
+
+def test_not_expanding_holds_the_rule_off_while_the_desired_offsets_grow(tmp_path):
+    mod = _module()
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+    p = tmp_path / "laws.switch.json"
+    p.write_text(json.dumps(spec))
+    pol = mod.Stretch(load_switched(p), not_expanding=True)
+    pol.reset()
+    pol.switched.choice = np.ones(2, dtype=int)
+    desired = [0.40, 0.42, 0.44, 0.44, 0.43, 0.45]  # the longest desired offset [m / 10] of each step
+    want = [True, False, False, True, True, False]  # off where it grew since the step before (the first: no before)
+    for d, w in zip(desired, want):
+        obs = np.zeros((2, D))
+        obs[:, _slot(0, "valid")] = obs[:, _slot(0, "neighbour")] = 1.0
+        obs[:, _slot(0, "rel_x")] = 0.55
+        obs[:, _slot(0, "desired_rel_y")] = [d, 0.0]  # vessel 1's pattern does not move
+        obs[:, LAY["sensor"][0] + 2] = 10.0
+        pol.predict(obs)
+        assert list(pol.stretched) == [w, True]

@@ -547,3 +547,56 @@ def test_the_benchmark_describes_a_mid_side():
                              rough_threshold=0.2, host_kwargs={"control_params": TUNED})
     text = bench._switch_text(sw, "x.switch.json", "abc")
     assert "over the first 5 s exceeds 0.2 m/s" in text and "omega=40.0 where it exceeds 0.01 m/s" in text
+
+
+def _stretch_spec(tmp_path, stretch):
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {"omega": 10.0}}, "gain_filter": 0.0}
+    if stretch is not None:
+        spec["stretch"] = stretch
+    p = tmp_path / f"s{len(list(tmp_path.iterdir()))}.switch.json"
+    p.write_text(json.dumps(spec))
+    return p
+
+
+def test_a_spec_stretch_rule_puts_clean_vessels_on_the_papers_gains_while_a_neighbour_is_far(tmp_path):
+    """A spec with the stretch rule: after the gate a clean-side vessel applies the paper's omega (20) at exactly
+    the steps where its rule says so and the clean expert's (10) elsewhere, the rule's mask coming from the
+    vessel's own farthest neighbour in its observation (no filter: the applied gains are the asked ones)."""
+    from asv_envs.adapters.switched_policy import farthest_neighbour
+
+    pol = load_switched(_stretch_spec(tmp_path, {"lower": 5.0, "upper": 5.6}))
+    env = pol.make_env(scenario="peng2020-saturated")
+    obs, _ = env.reset(seed=0)
+    pol.reset()
+    n = env.unwrapped.n_vessels
+    rule = pol.stretch
+    seen = set()
+    for k in range(450):
+        x = obs.reshape(n, -1).astype(np.float64)
+        far = farthest_neighbour(x, *rule.rel)
+        obs, *_ = env.step(pol.predict(x))
+        if k > pol.gate_steps:
+            want = (far > 5.0) & (far < 5.6)
+            assert np.array_equal(pol.stretched, want)
+            omega = env.unwrapped.sim.state.gain_scale[0, :, 0] * 0.7539
+            assert np.allclose(omega, np.where(want, 20.0, 10.0), rtol=1e-5)
+            seen.update(want.tolist())
+    assert seen == {True, False}
+
+
+@pytest.mark.parametrize("stretch, match", [({"upper": 6.0}, "lower"), ({"lower": 5.0, "fleet": True}, "stretch must be"),
+                                            ({"lower": -1.0}, "lower"), ({"lower": 5.0, "upper": 4.0}, "upper"),
+                                            ({"lower": 5.0, "fix_hold": "forever"}, "fix_hold"),
+                                            ({"lower": 5.0, "not_expanding": "yes"}, "not_expanding"), ("5", "stretch must")])
+def test_a_bad_stretch_rule_in_a_spec_is_refused_by_name(tmp_path, stretch, match):
+    with pytest.raises(PolicyFileError, match=match):
+        load_switched(_stretch_spec(tmp_path, stretch))
+
+
+def test_a_spec_stretch_rule_round_trips_and_episode_means_for_good(tmp_path):
+    pol = load_switched(_stretch_spec(tmp_path, {"lower": 5.0, "fix_hold": "episode", "not_expanding": True}))
+    assert pol.stretch.spec() == {"lower": 5.0, "upper": None, "fix_hold": "episode", "not_expanding": True}
+    assert math.isinf(pol.stretch.fix_hold) and "stretch=" in repr(pol)
+    assert load_switched(_stretch_spec(tmp_path, None)).stretch is None

@@ -15,17 +15,19 @@ training seeds for the paper's and the tuned law, `switched_suite`, and the swit
     python training/stretch_check.py --seed 600 --episodes 4 --windows --cases saturated vessel-lost gnss-outage
     python training/stretch_check.py --seed 600 --episodes 4 --upper 6 --windows --cases saturated vessel-lost gnss-outage
 
-`--fix-hold S` switches the rule off for a vessel once its own receiver or a graph neighbour's (as that
-neighbour's packets report, the sensor block's `neighbour_no_fix`) has no fix, until S seconds after
-(inf: for the episode); `--fleet-flag` makes that an oracle for every vessel at once:
+`--fix-hold S` switches the rule off for a vessel once it knows of a lost pose fix in its fleet (its own, or
+relayed over the links: the sensor block's `fix_loss_age`), until S seconds after (inf: for the episode);
+`--fleet-flag` makes every vessel know at once (an oracle); `--not-expanding` also switches it off while the
+formation pattern grows. The rule is `asv_envs.adapters.switched_policy.StretchRule`, the one a spec's
+"stretch" object builds:
 
     python training/stretch_check.py --seed 600 --episodes 4 --windows --cases saturated vessel-lost gnss-outage --fix-hold inf
-    python training/stretch_check.py --seed 600 --episodes 4 --windows --cases saturated vessel-lost gnss-outage --fix-hold inf --fleet-flag
+    python training/stretch_check.py --seed 600 --episodes 4 --windows --fix-hold inf --not-expanding
 
 The finding (baselines/models/README.md, the switch's section): the rule takes the lost vessel from +8.7 %
 to +1.8 % against the better law and most of the saturated family 1.4-3 points lower, but the GNSS
-outage from -1.8 % to +30.9 %; gated by a lost fix +34.4 %, by the oracle +17.8 %. It is not built
-into the switch.
+outage from -1.8 % to +30.9 %; gated by a relayed lost fix +17.8 %; gated and off while the pattern grows,
+no case is worse than version 3 (`switched_suite_v5`).
 """
 
 from __future__ import annotations
@@ -48,20 +50,12 @@ import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from paper_override import PaperOverride  # noqa: E402
 
-from asv_envs.adapters.switched_policy import SIDES, load_switched  # noqa: E402
-from asv_envs.task.observation import POS_SCALE, SENSOR_FEATURES  # noqa: E402
+from asv_envs.adapters.switched_policy import SIDES, StretchRule, farthest_neighbour, load_switched  # noqa: E402,F401
 
 LAWS = ("reference-paper", "reference-tuned")
 SPEC = bench.MODELS_DIR / "switched_suite.switch.json"
 STRETCHED = "switched_suite + stretch"
 WINDOWS = ((20.0, 60.0), (60.0, 80.0), (80.0, 100.0), (100.0, 210.0), (210.0, math.inf))  # [s], for --windows
-
-
-def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: list) -> np.ndarray:
-    """(N,) distance [m] to each vessel's farthest graph neighbour in its observation (N, D), 0 without one;
-    the column lists name every other-vessel slot's neighbour flag and relative position."""
-    d = np.hypot(obs[:, rel_x], obs[:, rel_y]) * POS_SCALE
-    return np.where(obs[:, neighbour] > 0.5, d, 0.0).max(axis=1, initial=0.0)
 
 
 class Rule(NamedTuple):
@@ -71,42 +65,31 @@ class Rule(NamedTuple):
     upper: float = math.inf
     fix_hold: float | None = None
     fleet: bool = False
+    not_expanding: bool = False
 
 
 class Stretch(PaperOverride):
-    """`switched` with the stretch rule of the module docstring (the same host env and interface).
-
-    fix_hold: None, or the rule is off for a vessel from the first step at which its own receiver has no
-    fix or a graph neighbour's latest packet reports none (the "sensor" block's `no_fix`,
-    `neighbour_no_fix`) until `fix_hold` seconds after the last such step (math.inf: for the episode).
-    fleet: the same, but every vessel knows at once of any vessel's lost fix (an oracle, not an observation:
-    what a relay of the flag that reached every vessel without delay would give)."""
+    """`switched` (without a rule of its own) with the stretch rule `StretchRule(lower, upper, fix_hold,
+    not_expanding, fleet)` on top, in the same host env and interface (`fleet`: the rule's oracle)."""
 
     def __init__(self, switched, lower: float = 5.0, upper: float = math.inf, fix_hold: float | None = None,
-                 fleet: bool = False):
+                 fleet: bool = False, not_expanding: bool = False):
         super().__init__(switched, "law:stretch")
-        self.lower, self.upper, self.fix_hold, self.fleet = lower, upper, fix_hold, fleet
-        self.cols = [self.slot_columns(f) for f in ("neighbour", "rel_x", "rel_y")]
-        self.fix_cols = [SENSOR_FEATURES.index(f) - len(SENSOR_FEATURES) for f in ("no_fix", "neighbour_no_fix")]
+        if switched.stretch is not None:
+            raise ValueError("the switch has a stretch rule of its own")
+        self.rule = StretchRule(lower, upper, fix_hold, not_expanding, fleet)
+        self.rule.bind(self.env_kwargs.get("max_vessels", 8), self.env_kwargs.get("max_obstacles", 4))
 
     def reset(self):
         self.switched.reset()
-        self.stretched = self.steps = self.since_flag = None
+        self.rule.reset()
+        self.stretched = self.steps = None
         self.n_steps = 0
 
     def predict(self, obs, deterministic=True):
         x = np.asarray(obs, dtype=np.float64)
         act = self.switched.predict(x)
-        far = farthest_neighbour(x, *self.cols)
-        self.stretched = (self.switched.choice == SIDES.index("clean")) & (far > self.lower) & (far < self.upper)
-        if self.fix_hold is not None:  # seconds since a vessel last saw a lost fix, its own or a neighbour's
-            flag = (x[:, self.fix_cols] > 0.5).any(axis=1)
-            if self.since_flag is None:
-                self.since_flag = np.full(x.shape[0], math.inf)
-            self.since_flag = np.where(flag, 0.0, self.since_flag + self.switched.dt)
-            if self.fleet:
-                self.since_flag[:] = self.since_flag.min()
-            self.stretched &= ~(np.isfinite(self.since_flag) & (self.since_flag <= self.fix_hold))  # inf: never flagged
+        self.stretched = self.rule.step(x, self.switched.choice == SIDES.index("clean"), self.switched.dt)
         self.steps = self.stretched.astype(np.int64) if self.steps is None else self.steps + self.stretched
         self.n_steps += 1
         return self.with_paper(x, act, self.stretched)
@@ -204,6 +187,8 @@ def main(argv=None):
                     "the rest of the episode; default: no such gate)")
     ap.add_argument("--fleet-flag", action="store_true", help="with --fix-hold: every vessel knows at once of any "
                     "vessel's lost fix (an oracle, not an observation: a relay that reaches every vessel at once)")
+    ap.add_argument("--not-expanding", action="store_true", help="the rule is off while the formation pattern "
+                    "grows (the longest desired offset to a graph neighbour lengthens)")
     ap.add_argument("--cases", nargs="*", default=None, help="only these cases (default: every suite case)")
     ap.add_argument("--windows", action="store_true", help="also each controller's RMS over the windows of the "
                     "paper's scenario (WINDOWS)")
@@ -227,7 +212,7 @@ def main(argv=None):
     except ValueError as err:
         raise SystemExit(f"--cases: {err}")
     names = [*LAWS, "switched_suite", STRETCHED]
-    rule = Rule(args.lower, args.upper, args.fix_hold, args.fleet_flag)
+    rule = Rule(args.lower, args.upper, args.fix_hold, args.fleet_flag, args.not_expanding)
     tasks = [(c, s, k, rule, args.windows) for c in cases for s in c.seeds for k in names]
     t0 = time.time()
     rows = []
@@ -248,6 +233,8 @@ def main(argv=None):
         bound += (", off from a lost fix (own, or a graph neighbour's as its packets say) until "
                   + ("the episode ends" if math.isinf(args.fix_hold) else f"{args.fix_hold:g} s after it")
                   + (" (an oracle: every vessel at once)" if args.fleet_flag else ""))
+    if args.not_expanding:
+        bound += ", and not while the formation pattern grows"
     cmd = "python training/stretch_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
     doc = (f"# The stretch rule on training seeds\n\nCommand: `{cmd}`; seeds {args.seed}-{args.seed + args.episodes - 1}, "
            f"{len(rows)} episodes, {time.time() - t0:.0f} s. `{STRETCHED}`: the paper's law for a clean-side vessel "

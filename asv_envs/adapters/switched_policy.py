@@ -38,6 +38,7 @@ directory, no paths), so loading one runs nothing from it:
      "rough": {"policy": "gains_suite_v9.zip"}, "clean": {"policy": "gains_currents.zip"},
      "unswayed": {"law": {}},                                  (optional)
      "mid": {"policy": "gains_suite_v8.zip"}, "rough_threshold": 0.1,   (optional, both or neither)
+     "stretch": {"lower": 5.0, "fix_hold": "episode", "not_expanding": true},   (optional: `StretchRule`)
      "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
@@ -68,7 +69,8 @@ from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
 from .. import _validate as V
 from ..config import EnvConfig
 from ..core.dynamics import CYBERSHIP2_LIMITS
-from ..task.observation import GAIN_LOG_SCALE, RATE_SCALE, SENSOR_FEATURES, observation_layout, observation_size
+from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
+                                observation_layout, observation_size)
 from .policy_file import PolicyFileError, _env_objects, load_policy
 
 SPEC_FORMAT = "asv-envs-switched-gains"
@@ -76,7 +78,8 @@ SPEC_VERSION = 1
 GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
-             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "fit")
+             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "fit")
+STRETCH_KEYS = ("lower", "upper", "fix_hold", "not_expanding")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
 
 
@@ -120,6 +123,91 @@ def latch(roughness, fix_period, mismatch, sway_ratio, threshold, period_thresho
     else:
         choice = np.where(other | (roughness > rough_threshold), 0, np.where(roughness > threshold, 3, 1))
     return np.where(np.asarray(sway_ratio) < SWAY_RATIO, 2, choice) if unswayed else choice
+
+
+def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: list) -> np.ndarray:
+    """(N,) length [m] of the longest of a pair of other-vessel slot columns (relative or desired position) among
+    each vessel's graph neighbours in its observation (N, D), 0 without one; the column lists name every slot's
+    neighbour flag and the pair."""
+    d = np.hypot(obs[:, rel_x], obs[:, rel_y]) * POS_SCALE
+    return np.where(obs[:, neighbour] > 0.5, d, 0.0).max(axis=1, initial=0.0)
+
+
+class StretchRule:
+    """The *stretch* rule: the paper's gains for a clean-side vessel while its farthest graph neighbour, as its
+    own observation has it (measured or received, stale packets included), is more than `lower` metres away
+    (and less than `upper`), the connectivity manoeuvre where the paper's law beats the clean expert
+    (baselines/models/README.md, the switch's section).
+
+    fix_hold [s]: None, or the rule is off for a vessel from the first step at which it knows of a lost pose
+        fix in its fleet (the "sensor" block's `fix_loss_age` below 10 s: its own, or relayed hop by hop over
+        the links) until `fix_hold` seconds after that fix was lost (math.inf: for the rest of the episode).
+    not_expanding: the rule is also off at a step where the formation pattern grows: the longest desired
+        offset to a graph neighbour in the observation (`desired_rel_x`, `desired_rel_y`) is longer than at the
+        step before (the paper's pattern grows until about 64 s).
+    fleet: an oracle for diagnoses, not an observation (refused in a spec file): every vessel goes by the
+        fleet's latest known lost fix at once.
+    `bind(max_vessels, max_obstacles)` sets the host layout's columns (`SwitchedGainsPolicy` binds its rule);
+    `step(obs, clean, dt)` takes one agent step's (N, D) host observations and the (N,) clean-side mask and
+    returns the (N,) mask of the vessels that take the paper's gains now; `reset()` at every episode start.
+    """
+
+    def __init__(self, lower: float = 5.0, upper: float = math.inf, fix_hold: float | None = None,
+                 not_expanding: bool = False, fleet: bool = False):
+        self.lower = V.real("stretch lower [m]", lower, positive=True)
+        self.upper = V.real("stretch upper [m] (inf: none)", upper, lo=self.lower, finite=False)
+        if not self.upper > self.lower:
+            raise ValueError(f"stretch upper must be above lower ({self.lower:g} m), got {upper!r}")
+        self.fix_hold = None if fix_hold is None else V.real("stretch fix_hold [s] (inf: the episode)", fix_hold,
+                                                             lo=0.0, finite=False)
+        for name, v in (("not_expanding", not_expanding), ("fleet", fleet)):
+            if not isinstance(v, (bool, np.bool_)):
+                raise TypeError(f"stretch {name} must be true or false, got {v!r}")
+        self.not_expanding, self.fleet = bool(not_expanding), bool(fleet)
+        if self.fleet and self.fix_hold is None:
+            raise ValueError("the stretch rule's fleet oracle needs a fix_hold")
+        self.bind()
+        self.reset()
+
+    def bind(self, max_vessels: int = 8, max_obstacles: int = 4) -> None:
+        """Read the columns of a host layout with these slots."""
+        lay = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)
+        start, _, names = lay["others"]
+
+        def slots(field):
+            return [start + i for i, f in enumerate(names) if f.endswith(f".{field}")]
+
+        self.rel = [slots(f) for f in ("neighbour", "rel_x", "rel_y")]
+        self.desired_cols = [slots(f) for f in ("neighbour", "desired_rel_x", "desired_rel_y")]
+        self.age_col = SENSOR_FEATURES.index("fix_loss_age") - len(SENSOR_FEATURES)  # the "sensor" block is last
+
+    def spec(self) -> dict:
+        """The spec file's "stretch" object of this rule (JSON: "episode" for an infinite fix_hold)."""
+        hold = "episode" if self.fix_hold is not None and math.isinf(self.fix_hold) else self.fix_hold
+        return {"lower": self.lower, "upper": None if math.isinf(self.upper) else self.upper, "fix_hold": hold,
+                "not_expanding": self.not_expanding}
+
+    def reset(self) -> None:
+        self.since = self.desired = None
+
+    def step(self, x: np.ndarray, clean: np.ndarray, dt: float) -> np.ndarray:
+        """The (N,) mask of the vessels on the paper's gains at this step (x (N, D), clean (N,) bool, dt [s])."""
+        far = farthest_neighbour(x, *self.rel)
+        out = clean & (far > self.lower) & (far < self.upper)
+        if self.not_expanding:
+            desired = farthest_neighbour(x, *self.desired_cols)
+            if self.desired is not None:
+                out &= ~(desired > self.desired + 1e-9)
+            self.desired = desired
+        if self.fix_hold is not None:  # seconds since the latest lost fix a vessel knows of
+            age = x[:, self.age_col] * AGE_SCALE
+            if self.since is None:
+                self.since = np.full(x.shape[0], math.inf)
+            self.since = np.where(age < OBS_CLIP * AGE_SCALE, age, self.since + dt)
+            if self.fleet:
+                self.since[:] = self.since.min()
+            out &= ~(np.isfinite(self.since) & (self.since <= self.fix_hold))  # inf: none known
+        return out
 
 
 def base_log_ratio(expert: ControlParams, host: ControlParams, what: str = "expert") -> np.ndarray:
@@ -304,8 +392,10 @@ class SwitchedGainsPolicy:
     def __init__(self, rough: Expert, clean: Expert, threshold: float, gate_time: float = 5.0,
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
                  source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None,
-                 mid: Expert | None = None, rough_threshold: float | None = None):
+                 mid: Expert | None = None, rough_threshold: float | None = None, stretch: StretchRule | None = None):
         self.threshold = V.real("threshold [m/s]", threshold, lo=0.0)
+        if stretch is not None and not isinstance(stretch, StretchRule):
+            raise TypeError(f"stretch must be None or a StretchRule, got {type(stretch).__name__}")
         if (mid is None) != (rough_threshold is None):
             raise ValueError(f"give a mid expert and its rough_threshold together, got mid="
                              f"{getattr(mid, 'name', mid)!r} and rough_threshold={rough_threshold!r}")
@@ -340,8 +430,11 @@ class SwitchedGainsPolicy:
                                  f"the layout up to the gains block, {self.cols.gains_end} here (no links or sensor block)")
         host_cp = host.get("control_params") or ControlParams()
         host["control_params"] = dataclasses.replace(host_cp, omega=rough.base.omega, K1=rough.base.K1, K2=rough.base.K2)
-        self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in experts}
-        b = np.stack([e.factor_bounds(self._ratio[e.name]) for e in experts])
+        self.stretch = stretch
+        self.paper = None if stretch is None else Expert("law:stretch", ControlParams())  # the stretch rule's gains
+        bounded = experts + ([self.paper] if self.paper is not None else [])
+        self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in bounded}
+        b = np.stack([e.factor_bounds(self._ratio[e.name]) for e in bounded])
         lo, hi = np.minimum(b[..., 0].min(axis=0), 1.0), np.maximum(b[..., 1].max(axis=0), 1.0)
         self.gain_range = np.stack([lo, hi], axis=1)
         host["gain_range"] = self.gain_range.tolist()
@@ -362,6 +455,8 @@ class SwitchedGainsPolicy:
             raise ValueError(f"gate_time {gate_time!r} s is under two agent steps of {self.dt:g} s: the roughness needs "
                              "two pose-rate changes")
         self.meter = RoughnessMeter(self.cols)
+        if stretch is not None:
+            stretch.bind(mv, mo)
         self.reset()
 
     def __repr__(self):
@@ -370,13 +465,17 @@ class SwitchedGainsPolicy:
             third += f", mid={self.mid.name}, rough_threshold={self.rough_threshold:g} m/s"
         return (f"SwitchedGainsPolicy(rough={self.rough.name}, clean={self.clean.name}{third}, "
                 f"threshold={self.threshold:g} m/s, period_threshold={self.period_threshold:g} s, "
-                f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s)")
+                f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s"
+                + ("" if self.stretch is None else f", stretch={self.stretch.spec()}") + ")")
 
     def reset(self) -> None:
         """Forget the episode: the next `predict` is its first step."""
         self.meter.reset()
         self.choice = None
         self.roughness = self.fix_period = self.mismatch = self.sway_ratio = None
+        self.stretched = None  # (N,) the vessels the stretch rule put on the paper's gains at the last step
+        if self.stretch is not None:
+            self.stretch.reset()
 
     def _latch(self, x):
         m = self.meter
@@ -407,6 +506,10 @@ class SwitchedGainsPolicy:
             c = self.choice == code
             if c.any():
                 f[c] = e.factors(x[c], self._ratio[e.name], self.cols)
+        if self.stretch is not None:
+            self.stretched = self.stretch.step(x, self.choice == SIDES.index("clean"), self.dt)
+            if self.stretched.any():
+                f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
         lo, hi = self.gain_range[:, 0], self.gain_range[:, 1]
         return gain_action(np.clip(f, lo, hi), self.gain_range)
 
@@ -476,10 +579,22 @@ def load_switched(path) -> SwitchedGainsPolicy:
         def limit(k):
             return math.inf if spec.get(k) is None else spec[k]
 
+        stretch = None
+        if spec.get("stretch") is not None:
+            st = spec["stretch"]
+            if not isinstance(st, dict) or sorted(set(st) - set(STRETCH_KEYS)) or "lower" not in st:
+                raise PolicyFileError(f"stretch must be an object with lower and optionally {list(STRETCH_KEYS[1:])}, "
+                                      f"got {st!r}")
+            hold = st.get("fix_hold")
+            if isinstance(hold, str) and hold != "episode":
+                raise PolicyFileError(f"stretch fix_hold must be seconds, \"episode\" or null, got {hold!r}")
+            stretch = StretchRule(st["lower"], math.inf if st.get("upper") is None else st["upper"],
+                                  math.inf if hold == "episode" else hold, st.get("not_expanding", False))
         return SwitchedGainsPolicy(rough, clean, spec.get("threshold"), spec.get("gate_time", 5.0),
                                    limit("period_threshold"), host_kwargs=host, source=str(p),
                                    mismatch_threshold=limit("mismatch_threshold"), unswayed=third,
-                                   force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"))
+                                   force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"),
+                                   stretch=stretch)
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
     except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError) as err:

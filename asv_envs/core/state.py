@@ -151,11 +151,15 @@ class StepInputs(NamedTuple):
     active: np.ndarray  # (B,) bool: fleets to advance
 
 
-# packet payload of a vessel over a link: its measured pose, then its observer's nu_hat, then its receiver's
-# fix status (PK_NO_FIX: 1 while it has no pose fix, the sensor_dropout fault; what a GNSS receiver reports as
-# its fix quality and a vessel can broadcast); the virtual leader (sender N) sends its path variable theta in
-# column PK_THETA and its rate theta_dot (eq. 27) in PK_THETA_RATE
-PK_POSE, PK_NU_HAT, PK_NO_FIX, PK_THETA, PK_THETA_RATE, PACKET_LEN = 0, 3, 6, 0, 1, 7
+# packet payload of a vessel over a link: its measured pose, then its observer's nu_hat, then PK_FIX_LOSS: the
+# latest time [s] at which it knows a vessel of its fleet to have had no pose fix (the sensor_dropout fault; what
+# a GNSS receiver reports as its fix quality): now while its own receiver has none, else the latest of what it
+# sent before and of the times in the packets it holds from its neighbours, so the news spreads hop by hop over
+# the links (NO_FIX_LOSS: none known; `Net.payload` keeps each vessel's value between control steps);
+# the virtual leader (sender N) sends its path variable theta in column PK_THETA and its rate theta_dot (eq. 27)
+# in PK_THETA_RATE
+PK_POSE, PK_NU_HAT, PK_FIX_LOSS, PK_THETA, PK_THETA_RATE, PACKET_LEN = 0, 3, 6, 0, 1, 7
+NO_FIX_LOSS = -1e9  # [s] PK_FIX_LOSS when no lost fix is known
 
 N_ACT = 5  # actuator state per vessel (n1, n2, n3, delta1, delta2), as `asv_envs.core.actuators.N_ACT`
 
@@ -172,7 +176,7 @@ class Net(NamedTuple):
     table: tuple  # FaultTable
     faults: tuple  # FaultState at the current control instant
     uniforms: np.ndarray  # (n_inner, B, N, N + 1, 2) pre-drawn uniforms of the link model
-    payload: np.ndarray  # (B, N + 1, PACKET_LEN) scratch: what each sender sends now
+    payload: np.ndarray  # (B, N + 1, PACKET_LEN) what each sender sends now; column PK_FIX_LOSS carries over steps
 
 
 class PairSearch(NamedTuple):

@@ -32,13 +32,13 @@ from ..core.state import (PAIR_SEARCH_MIN, DIST_KINDS, ETA_HAT, N_STATS, ST_MAX_
                           ST_SATURATION, FleetTask, LawParams, StepConfig, StepInputs, pair_search, zero_state)
 from ..core.waves import N_HEADER as WAVE_HEADER
 from ..task.guidance import PATH_LEN, SCALE_LEN
-from ..task.observation import GAIN_LOG_SCALE, OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
+from ..task.observation import AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, kernel_layout, observation_layout, observation_size, observe_fleet  # noqa: F401
 from ..task import reward as task_reward
 from ..task.reward import REWARD_TERMS, RewardWeights, reward_out, weight_vector
 from ..task.safety import accumulate_safety, reset_safety
 from ..task.scenario import MAX_HEADING, Scenario
 from ..core.comm import Comm, alloc_links, delivered_ratio, reset_links
-from ..core.state import PACKET_LEN, PK_NO_FIX, PK_POSE, PK_THETA, PK_THETA_RATE, Net
+from ..core.state import NO_FIX_LOSS, PACKET_LEN, PK_FIX_LOSS, PK_POSE, PK_THETA, PK_THETA_RATE, Net
 from ..task.faults import KINDS as FAULT_KINDS
 from ..task.faults import alloc_fault_state, compile_faults, fault_state_at, pad_fault_table, stack_fault_tables
 from ..core.actuation import ACT_DIRECT, actuator_setup
@@ -209,8 +209,8 @@ class SimSettings:
             every vessel from t = 0). A zero action is then this rule-based schedule. `gain_range`
             bounds the action's factors only, not the product.
         sensor_obs: append the "sensor" block to the observation: each vessel's pose receiver period
-            (the time between its fixes), a no-fix flag (sensor dropout) and whether a graph neighbour's
-            latest packet reports it without a fix; see `observation_layout`.
+            (the time between its fixes), a no-fix flag (sensor dropout) and the age of the latest lost
+            fix in the fleet that has reached it over the links; see `observation_layout`.
         max_vessels, max_obstacles: observation slots (nearest first; any fleet size fits).
         reward_weights: RewardWeights.
         actuators: "force" (the force box), "underactuated" (the force box, sway force 0),
@@ -541,10 +541,11 @@ class FleetSim:
                 fault_state_at(b, self.net.table, 0.0, self.net.faults)
                 payload0 = np.zeros((self.N + 1, PACKET_LEN))
                 payload0[: self.N, PK_POSE:PK_POSE + 3] = st.eta_m[b]
-                payload0[: self.N, PK_NO_FIX] = self.net.faults.sensor_dropout[b]
+                payload0[: self.N, PK_FIX_LOSS] = np.where(self.net.faults.sensor_dropout[b], 0.0, NO_FIX_LOSS)
                 payload0[self.N, PK_THETA] = st.theta[b]  # the leader's theta and theta_dot (eq. 27)
                 payload0[self.N, PK_THETA_RATE] = self.task.u_s[b] - st.vartheta[b]
                 reset_links(self.net.links, b, sc.comm or self._perfect, sc.adjacency, sc.leader_weights, payload0, rng)
+                self.net.payload[b] = payload0  # each vessel's latest known lost fix starts from here
         refresh_errors(fleets, st, self.task, self.law, self.net)
         if self.residual:  # the reference law's first output, for the observation
             for b in fleets:
@@ -567,9 +568,9 @@ class FleetSim:
         """The blocks FleetSim writes after the kernel; a lost vessel's observation stays all zeros.
 
         "gains" (gain-scheduling mode): applied tau / action scale, log factors / log 16.
-        "sensor" (sensor_obs): the receiver's period between fixes [s], 1 while without a fix, 1 while the
-        latest packet held from a graph neighbour reports that neighbour without a fix (received, so it
-        arrives with the link's delay and not over a lost link).
+        "sensor" (sensor_obs): the receiver's period between fixes [s], 1 while without a fix, and the
+        seconds since the latest lost fix of any vessel that it knows of (its own, 0 while it lasts, or
+        relayed over the links, `PK_FIX_LOSS`), OBS_CLIP when none is known.
         """
         st, cols = self.state, []
         if self._gain_cols >= 0:
@@ -581,11 +582,13 @@ class FleetSim:
             c = self._sensor_cols
             self.obs[:, :, c] = (self.task.meas_every * self.control_dt)[:, None]
             if self.net is None:
-                self.obs[:, :, c + 1:c + 3] = 0.0
+                self.obs[:, :, c + 1] = 0.0
+                self.obs[:, :, c + 2] = OBS_CLIP
             else:
-                self.obs[:, :, c + 1] = self.net.faults.sensor_dropout
-                heard = self.net.links.held[:, :, :self.N, PK_NO_FIX] > 0.5  # (B, N receivers, N senders)
-                self.obs[:, :, c + 2] = (heard & (self.task.adj != 0.0)).any(axis=2)
+                dropout, t = self.net.faults.sensor_dropout, st.t[:, None]
+                self.obs[:, :, c + 1] = dropout
+                known = np.where(dropout, t, self.net.payload[:, :self.N, PK_FIX_LOSS])  # (B, N), as the vessels last sent
+                self.obs[:, :, c + 2] = np.clip((t - known) / AGE_SCALE, 0.0, OBS_CLIP)
             cols.append(slice(c, c + 3))
         if self.net is not None:
             for sl in cols:

@@ -39,7 +39,7 @@ from ..control.los import LG_OMEGA, eso_update, formation_target_rates, los_law
 from ..core.actuation import actuate_force, actuate_layer, effort_figures
 from ..core.plant import measure_fleet, plant_force, rk4_fleet, rk4_fleet_waves
 from ..core.comm import comm_step
-from ..core.state import (DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_NO_FIX, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE,
+from ..core.state import (DIST_WAVES, FleetGraph, Guidance, LawOut, Net, NU_HAT, PK_FIX_LOSS, PK_NU_HAT, PK_POSE, PK_THETA, PK_THETA_RATE,
                           R_BAR_M, ST_EFFORT, ST_SATURATION)
 from ..task.faults import actuated, fault_state_at
 from ..task.guidance import formation_targets
@@ -109,6 +109,23 @@ def forked_after_openmp() -> bool:
     return _FORKED_AFTER_OPENMP
 
 
+@njit(cache=True)
+def relay_fix_loss(t, dropout, held, topo, pay):
+    """Each vessel's latest known lost fix into its payload's PK_FIX_LOSS column (one fleet's arrays): t [s] now if
+    its receiver has none (dropout (N,)), else the latest of its value there (its last send) and of the held packets
+    (N, N + 1, PACKET_LEN) of its links (topo (N, N + 1)); pay (N + 1, PACKET_LEN).
+
+    Not inlined into the step: the comm cases' trajectories are chaotic, and a change to the inlined step's
+    compiled code can move their last bits (and, 250 s later, their formation RMS by a few per cent)."""
+    n = dropout.shape[0]
+    for j in range(n):
+        known = t if dropout[j] else pay[j, PK_FIX_LOSS]
+        for k in range(n):
+            if topo[j, k] and held[j, k, PK_FIX_LOSS] > known:
+                known = held[j, k, PK_FIX_LOSS]
+        pay[j, PK_FIX_LOSS] = known
+
+
 @njit(cache=True, inline="always")
 def links_and_faults(b, k, t, st, task, net, horizon, poses):
     """Stage 0: the fault state at t, the link model's sends and deliveries of fleet b, and what its
@@ -124,10 +141,10 @@ def links_and_faults(b, k, t, st, task, net, horizon, poses):
                 task.adj[b, i, j] = 0.0
                 task.adj[b, j, i] = 0.0
     for j in range(n):  # each vessel sends the pose its law reads (measured, or its estimate), its velocity estimate
-        for d in range(3):  # and its receiver's fix status
+        for d in range(3):  # and the latest lost fix it knows of (`relay_fix_loss`)
             pay[j, PK_POSE + d] = poses[j, d]
             pay[j, PK_NU_HAT + d] = st.ctrl[b, j, NU_HAT + d]
-        pay[j, PK_NO_FIX] = 1.0 if net.faults.sensor_dropout[b, j] else 0.0
+    relay_fix_loss(t, net.faults.sensor_dropout[b], net.links.held[b], net.links.topo[b], pay)
     pay[n, PK_THETA] = st.theta[b]  # the virtual leader sends theta and its rate, eq. (27)
     pay[n, PK_THETA_RATE] = task.u_s[b] - st.vartheta[b]
     comm_step(b, net.links, t, pay, st.eta[b], net.faults.link_up[b], net.faults.leader_up[b], net.uniforms[k, b])

@@ -35,8 +35,8 @@ OBSTACLE_FEATURES = ("valid", "rel_x", "rel_y", "clearance")
 RESIDUAL_FEATURES = ("nu_hat_u", "nu_hat_v", "nu_hat_r", "zeta_hat_u", "zeta_hat_v", "zeta_hat_r",
                      "tau_ref_u", "tau_ref_v", "tau_ref_r", "q_x", "q_y", "q_psi")
 LINK_FEATURES = ("age",)  # per other-vessel slot, then one for the leader's theta
-# own pose receiver: seconds between its fixes, 1 without a fix; 1 while a graph neighbour's latest packet says it has none
-SENSOR_FEATURES = ("fix_period", "no_fix", "neighbour_no_fix")
+# own pose receiver: seconds between its fixes, 1 without a fix; seconds since the latest lost fix in the fleet it knows of
+SENSOR_FEATURES = ("fix_period", "no_fix", "fix_loss_age")
 AGE_SCALE = 1.0  # [s] packet ages are divided by this
 
 GAIN_FEATURES = ("tau_x", "tau_y", "tau_n", "log_gain_omega", "log_gain_K1", "log_gain_K2")
@@ -63,8 +63,9 @@ BLOCK_DOCS = {
     "links": [(LINK_FEATURES, "with a comm model or faults only: age of the held packet of each other-vessel slot "
                "(0 for vessels only sensed), then of the leader's theta (0 unless a_i0 = 1)", "s")],
     "sensor": [(SENSOR_FEATURES, "sensor_obs=True only: own pose receiver's period between fixes, 1 while it has "
-                "no fix (sensor dropout), else 0, and 1 while the latest packet received from a graph neighbour "
-                "reports that neighbour without a fix, else 0", "s, -, -")],
+                "no fix (sensor dropout), else 0, and the seconds since the latest lost fix of any vessel of the fleet "
+                "that the vessel knows of: its own (0 while it lasts) or relayed hop by hop over the links; 10 when "
+                "none is known or it is 10 s old", "s, -, s")],
 }
 
 
@@ -85,8 +86,8 @@ def observation_layout(max_vessels: int = 8, max_obstacles: int = 4, residual: b
     mode "reference" (the reference law's own estimates and outputs), in the gain-scheduling
     mode "gains" (applied force and current gain factors; written by `FleetSim`, not by the
     kernel), with a comm model or faults, "links" (ages of the received values), and with
-    `sensor` "sensor" (the own pose receiver's period and fix status, and the fix status its graph
-    neighbours' packets report; written by `FleetSim`), last.
+    `sensor` "sensor" (the own pose receiver's period and fix status, and the age of the latest lost
+    fix in the fleet relayed to it over the links; written by `FleetSim`), last.
     A policy trained without the later blocks reads its prefix of a layout with them.
     """
     _check_slots(max_vessels, max_obstacles)
