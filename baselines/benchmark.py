@@ -207,7 +207,8 @@ def _switch_text(pol, fname: str, sha: str) -> str:
     return (f"SwitchedGainsPolicy `{fname}` (sha256 {sha}): {side(pol.rough)} where a vessel's pose-rate roughness "
             f"over the first {pol.gate_time:g} s exceeds {over}, its receiver's period "
             f"{pol.period_threshold:g} s or its actuation mismatch {pol.mismatch_threshold:.4g}{mid}, else "
-            f"{side(pol.clean)}{third}")
+            f"{side(pol.clean)}{third}"
+            + ("" if pol.stretch is None else f"; the stretch rule {pol.stretch.spec()} on the clean side"))
 
 
 def _policy_interface(policy) -> dict:

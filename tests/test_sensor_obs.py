@@ -1,5 +1,5 @@
-"""The "sensor" observation block (sensor_obs=True): the own receiver's period and fix status, and the fix
-status its graph neighbours send over the links."""
+"""The "sensor" observation block (sensor_obs=True): the own receiver's period and fix status, and the age of
+the latest lost fix in the fleet relayed to the vessel over the links."""
 
 import gymnasium as gym
 import numpy as np
@@ -96,14 +96,22 @@ def test_the_latest_lost_fix_spreads_hop_by_hop_with_the_links_delay(start):
     assert np.allclose(age[:, hops < 0], 10.0)  # no link reaches it: it never hears
     for i in np.flatnonzero(hops >= 0):
         lag = hops[i] * (0.3 + 0.1 + 0.005) + 0.005 + 1e-6  # the longest a hop can take; the last instant without a fix
-        first = hops[i] - 1 if start == 0.0 and hops[i] > 0 else hops[i]  # at t = 0 the reset's handshake is a hop
-        before = t < start + first * 0.3 - 1e-6  # no news can have arrived yet
+        before = t < start + hops[i] * 0.3 - 1e-6  # no news can have arrived yet (the reset's handshake carries none)
         assert np.allclose(age[before, i], 10.0), i
         late = t > end + lag + 0.05  # the outage's last news has arrived
         # it knows of a lost fix no later than the outage's end and no earlier than its end minus the lag
         assert np.all(age[late, i] >= t[late] - end - 1e-4) and np.all(age[late, i] <= t[late] - end + lag + 1e-4), i
     inside = (t > start + 0.05) & (t < end - 0.05)
     assert (age[inside, v] == 0.0).all()
+
+
+def test_the_resets_handshake_carries_no_news_over_a_link_that_is_down():
+    """A dropout from t = 0 with the only edge of its vessel down all along: no other vessel ever hears of it."""
+    faults = [{"kind": "sensor_dropout", "vessel": 1, "start": 0.0, "end": 2.0},
+              {"kind": "link_down", "edge": [0, 1], "start": 0.0, "end": 5.0}]
+    env, obs = _run(30, sensor_obs=True, faults=faults)
+    age = _age(obs, env)
+    assert np.allclose(age[:, [0, 2, 3, 4]], 10.0) and (age[:20, 1] == 0.0).all()
 
 
 def test_the_news_does_not_cross_a_link_that_is_down():

@@ -108,6 +108,9 @@ def columns(max_vessels: int = 8, max_obstacles: int = 4) -> Columns:
 _DEFAULT_COLS = columns()
 SWAY_RATIO = 0.01  # fixed, not fitted: applied sway below 1 % of the demanded is a vessel without a sway actuator
 SIDES = ("rough", "clean", "unswayed", "mid")  # the choice codes 0, 1, 2, 3
+# [m] a desired offset that lengthens by more than this over an agent step grows (`StretchRule`): float32
+# observations of a rotated constant offset jitter by about 3e-7 m; the paper's pattern grows by 1e-3 m or more
+GROW_TOL = 1e-4
 
 
 def latch(roughness, fix_period, mismatch, sway_ratio, threshold, period_threshold=math.inf,
@@ -144,7 +147,8 @@ class StretchRule:
         the links) until `fix_hold` seconds after that fix was lost (math.inf: for the rest of the episode).
     not_expanding: the rule is also off at a step where the formation pattern grows: the longest desired
         offset to a graph neighbour in the observation (`desired_rel_x`, `desired_rel_y`) is longer than at the
-        step before (the paper's pattern grows until about 64 s).
+        step before by more than `GROW_TOL` (the paper's pattern a(t) grows until about 64 s and again over
+        about 158-210 s; a pattern of constant size never grows).
     fleet: an oracle for diagnoses, not an observation (refused in a spec file): every vessel goes by the
         fleet's latest known lost fix at once.
     `bind(max_vessels, max_obstacles)` sets the host layout's columns (`SwitchedGainsPolicy` binds its rule);
@@ -197,7 +201,7 @@ class StretchRule:
         if self.not_expanding:
             desired = farthest_neighbour(x, *self.desired_cols)
             if self.desired is not None:
-                out &= ~(desired > self.desired + 1e-9)
+                out &= ~(desired > self.desired + GROW_TOL)
             self.desired = desired
         if self.fix_hold is not None:  # seconds since the latest lost fix a vessel knows of
             age = x[:, self.age_col] * AGE_SCALE

@@ -5,7 +5,7 @@ knows arrives as packets over directed links j -> i:
 
 * vessel j -> vessel i for every graph edge (i, j), both directions; the payload is
   P numbers the caller chooses (the simulator's, `asv_envs.core.state`: the pose sender j's
-  law reads (x, y, psi) [m, m, rad], its observer's nu_hat and its receiver's fix status);
+  law reads (x, y, psi) [m, m, rad], its observer's nu_hat and the latest lost pose fix it knows of);
 * the virtual leader -> vessel i for every leader-informed vessel (a_i0 = 1); the
   leader is sender index N (an extra sender) and its payload is (theta, theta_dot, ...)
   (theta in component 0).
@@ -201,7 +201,7 @@ def alloc_links(n_fleets: int, n_vessels: int, capacity: int, width: int = 3) ->
     Args:
         n_fleets: B. n_vessels: N. capacity: C, at least max(c.capacity for each fleet's Comm).
         width: P, numbers per packet (3: a pose; the simulator sends `PACKET_LEN` = 7: pose, the observer's
-            nu_hat and the fix status, `asv_envs.core.state`).
+            nu_hat and the latest lost fix it knows of, `asv_envs.core.state`).
     Returns:
         LinkState (fields as documented there; S = N + 1).
     """

@@ -541,11 +541,12 @@ class FleetSim:
                 fault_state_at(b, self.net.table, 0.0, self.net.faults)
                 payload0 = np.zeros((self.N + 1, PACKET_LEN))
                 payload0[: self.N, PK_POSE:PK_POSE + 3] = st.eta_m[b]
-                payload0[: self.N, PK_FIX_LOSS] = np.where(self.net.faults.sensor_dropout[b], 0.0, NO_FIX_LOSS)
+                payload0[:, PK_FIX_LOSS] = NO_FIX_LOSS  # the handshake carries no news: it crosses links that are down
                 payload0[self.N, PK_THETA] = st.theta[b]  # the leader's theta and theta_dot (eq. 27)
                 payload0[self.N, PK_THETA_RATE] = self.task.u_s[b] - st.vartheta[b]
                 reset_links(self.net.links, b, sc.comm or self._perfect, sc.adjacency, sc.leader_weights, payload0, rng)
-                self.net.payload[b] = payload0  # each vessel's latest known lost fix starts from here
+                payload0[: self.N, PK_FIX_LOSS] = np.where(self.net.faults.sensor_dropout[b], 0.0, NO_FIX_LOSS)
+                self.net.payload[b] = payload0  # each vessel's own latest known lost fix starts from here
         refresh_errors(fleets, st, self.task, self.law, self.net)
         if self.residual:  # the reference law's first output, for the observation
             for b in fleets:

@@ -112,7 +112,7 @@ def forked_after_openmp() -> bool:
 @njit(cache=True)
 def relay_fix_loss(t, dropout, held, topo, pay):
     """Each vessel's latest known lost fix into its payload's PK_FIX_LOSS column (one fleet's arrays): t [s] now if
-    its receiver has none (dropout (N,)), else the latest of its value there (its last send) and of the held packets
+    its receiver has none (dropout (N,)), else the latest of its value there (from the control step before) and of the held packets
     (N, N + 1, PACKET_LEN) of its links (topo (N, N + 1)); pay (N + 1, PACKET_LEN).
 
     Not inlined into the step: the comm cases' trajectories are chaotic, and a change to the inlined step's
