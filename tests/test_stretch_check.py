@@ -8,6 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
+from asv_envs.adapters.switched_policy import farthest_neighbour
 from asv_envs.rl import load_switched
 from asv_envs.task.observation import observation_layout
 
@@ -28,7 +29,6 @@ def _slot(k, f):
 
 
 def test_farthest_neighbour_against_a_direct_computation():
-    mod = _module()
     rng = np.random.default_rng(3)
     obs = np.zeros((4, D))
     want = np.zeros(4)
@@ -40,7 +40,7 @@ def test_farthest_neighbour_against_a_direct_computation():
             if flag:
                 want[i] = max(want[i], 10.0 * math.sqrt(rel[0] ** 2 + rel[1] ** 2))  # positions are m / 10
     cols = [[_slot(k, f) for k in range(7)] for f in ("neighbour", "rel_x", "rel_y")]
-    got = mod.farthest_neighbour(obs, *cols)
+    got = farthest_neighbour(obs, *cols)
     assert np.allclose(got, want, rtol=1e-12) and got[3] == 0.0 and (want[:3] > 0).all()  # 3: sensed vessels only
 
 
@@ -215,3 +215,33 @@ def test_not_expanding_holds_the_rule_off_while_the_desired_offsets_grow(tmp_pat
         obs[:, LAY["sensor"][0] + 2] = 10.0
         pol.predict(obs)
         assert list(pol.stretched) == [w, True]
+
+
+def test_a_switch_with_the_rule_in_its_spec_acts_as_the_wrapper_around_one_without(tmp_path):
+    """The rule inside `SwitchedGainsPolicy` (a spec's "stretch") and `Stretch` around the same spec without it give
+    the same actions at every step, before the gate, while the pattern grows and shrinks, and after a lost fix."""
+    mod = _module()
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+    (tmp_path / "a.switch.json").write_text(json.dumps(spec))
+    rule = {"lower": 5.0, "fix_hold": "episode", "not_expanding": True}
+    (tmp_path / "b.switch.json").write_text(json.dumps({**spec, "stretch": rule}))
+    inner = load_switched(tmp_path / "b.switch.json")
+    outer = mod.Stretch(load_switched(tmp_path / "a.switch.json"), fix_hold=math.inf, not_expanding=True)
+    faults = [{"kind": "sensor_dropout", "vessel": 1, "start": 70.0, "end": 72.0}]
+    env = inner.make_env(scenario="peng2020-saturated", faults=faults)
+    obs, _ = env.reset(seed=2)
+    inner.reset()
+    outer.reset()
+    n = env.unwrapped.n_vessels
+    on = []
+    for k in range(760):  # 76 s: the gate, the growing pattern (to about 64 s), the stretch, the lost fix at 70 s
+        x = obs.reshape(n, -1)
+        a, b = inner.predict(x), outer.predict(x)
+        assert np.array_equal(a, b) and np.array_equal(inner.stretched, outer.stretched), k
+        on.append(inner.stretched.any())
+        obs, *_ = env.step(a)
+    t = np.arange(760) * 0.1
+    assert not any(np.array(on)[t < 60.0]) and any(np.array(on)[(t > 64.5) & (t < 70.0)])
+    assert not any(np.array(on)[t > 70.5])  # every vessel with a graph edge has heard of the lost fix

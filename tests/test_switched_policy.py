@@ -586,10 +586,13 @@ def test_a_spec_stretch_rule_puts_clean_vessels_on_the_papers_gains_while_a_neig
     assert seen == {True, False}
 
 
-@pytest.mark.parametrize("stretch, match", [({"upper": 6.0}, "lower"), ({"lower": 5.0, "fleet": True}, "stretch must be"),
-                                            ({"lower": -1.0}, "lower"), ({"lower": 5.0, "upper": 4.0}, "upper"),
-                                            ({"lower": 5.0, "fix_hold": "forever"}, "fix_hold"),
-                                            ({"lower": 5.0, "not_expanding": "yes"}, "not_expanding"), ("5", "stretch must")])
+@pytest.mark.parametrize("stretch, match", [({"upper": 6.0}, "an object with lower"),
+                                            ({"lower": 5.0, "fleet": True}, r"unknown field\(s\) \['fleet'\]"),
+                                            ({"lower": -1.0}, "stretch lower"), ({"lower": 5.0, "upper": 4.0}, "stretch upper"),
+                                            ({"lower": 5.0, "fix_hold": "forever"}, "fix_hold must be seconds"),
+                                            ({"lower": 5.0, "fix_hold": True}, "stretch fix_hold"),
+                                            ({"lower": 5.0, "not_expanding": "yes"}, "not_expanding must be true or false"),
+                                            ("5", "an object with lower")])
 def test_a_bad_stretch_rule_in_a_spec_is_refused_by_name(tmp_path, stretch, match):
     with pytest.raises(PolicyFileError, match=match):
         load_switched(_stretch_spec(tmp_path, stretch))
@@ -599,4 +602,9 @@ def test_a_spec_stretch_rule_round_trips_and_episode_means_for_good(tmp_path):
     pol = load_switched(_stretch_spec(tmp_path, {"lower": 5.0, "fix_hold": "episode", "not_expanding": True}))
     assert pol.stretch.spec() == {"lower": 5.0, "upper": None, "fix_hold": "episode", "not_expanding": True}
     assert math.isinf(pol.stretch.fix_hold) and "stretch=" in repr(pol)
+    from asv_envs.adapters.switched_policy import StretchRule, SwitchedGainsPolicy
+
+    rule = StretchRule()
+    a = SwitchedGainsPolicy(pol.rough, pol.clean, 0.1, host_kwargs={"control_params": pol.rough.base}, stretch=rule)
+    assert a.stretch is not rule and a.stretch.spec() == rule.spec()  # a copy: its episode state is its own
     assert load_switched(_stretch_spec(tmp_path, None)).stretch is None

@@ -50,7 +50,7 @@ import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from paper_override import PaperOverride  # noqa: E402
 
-from asv_envs.adapters.switched_policy import SIDES, StretchRule, farthest_neighbour, load_switched  # noqa: E402,F401
+from asv_envs.adapters.switched_policy import SIDES, StretchRule, load_switched  # noqa: E402
 
 LAWS = ("reference-paper", "reference-tuned")
 SPEC = bench.MODELS_DIR / "switched_suite.switch.json"
@@ -182,9 +182,9 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=4, help="episodes per case (seeds seed .. seed + episodes - 1)")
     ap.add_argument("--lower", type=float, default=5.0, help="stretched beyond this neighbour distance [m] (R_m)")
     ap.add_argument("--upper", type=float, default=math.inf, help="and below this one [m] (default: no bound)")
-    ap.add_argument("--fix-hold", type=float, default=None, help="the rule is off for a vessel while its own or a "
-                    "graph neighbour's receiver (as its packets say) has no fix, and this many seconds after (inf: for "
-                    "the rest of the episode; default: no such gate)")
+    ap.add_argument("--fix-hold", type=float, default=None, help="the rule is off for a vessel once it knows of a "
+                    "lost pose fix in its fleet (its own, or relayed over the links: the sensor block's fix_loss_age) "
+                    "until this many seconds after that fix was lost (inf: for the rest of the episode; default: no such gate)")
     ap.add_argument("--fleet-flag", action="store_true", help="with --fix-hold: every vessel knows at once of any "
                     "vessel's lost fix (an oracle, not an observation: a relay that reaches every vessel at once)")
     ap.add_argument("--not-expanding", action="store_true", help="the rule is off while the formation pattern "
@@ -230,7 +230,7 @@ def main(argv=None):
                     bar.update()
     bound = f" and below {args.upper:g} m" if math.isfinite(args.upper) else ""
     if args.fix_hold is not None:
-        bound += (", off from a lost fix (own, or a graph neighbour's as its packets say) until "
+        bound += (", off from a lost fix it knows of (its own, or relayed over the links) until "
                   + ("the episode ends" if math.isinf(args.fix_hold) else f"{args.fix_hold:g} s after it")
                   + (" (an oracle: every vessel at once)" if args.fleet_flag else ""))
     if args.not_expanding:

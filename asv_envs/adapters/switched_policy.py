@@ -54,6 +54,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -208,8 +209,9 @@ class StretchRule:
             if self.since is None:
                 self.since = np.full(x.shape[0], math.inf)
             self.since = np.where(age < OBS_CLIP * AGE_SCALE, age, self.since + dt)
-            if self.fleet:
-                self.since[:] = self.since.min()
+            if self.fleet:  # a lost vessel's observation is all zeros: its age 0 is no news
+                alive = np.abs(x).sum(axis=1) > 0.0
+                self.since[:] = self.since[alive].min(initial=math.inf)
             out &= ~(np.isfinite(self.since) & (self.since <= self.fix_hold))  # inf: none known
         return out
 
@@ -459,7 +461,8 @@ class SwitchedGainsPolicy:
             raise ValueError(f"gate_time {gate_time!r} s is under two agent steps of {self.dt:g} s: the roughness needs "
                              "two pose-rate changes")
         self.meter = RoughnessMeter(self.cols)
-        if stretch is not None:
+        if stretch is not None:  # a copy: the rule holds per-episode state and the host's columns
+            self.stretch = stretch = copy.copy(stretch)
             stretch.bind(mv, mo)
         self.reset()
 
@@ -470,7 +473,8 @@ class SwitchedGainsPolicy:
         return (f"SwitchedGainsPolicy(rough={self.rough.name}, clean={self.clean.name}{third}, "
                 f"threshold={self.threshold:g} m/s, period_threshold={self.period_threshold:g} s, "
                 f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s"
-                + ("" if self.stretch is None else f", stretch={self.stretch.spec()}") + ")")
+                + ("" if self.stretch is None else f", stretch={self.stretch.spec()}"
+                   + (" (fleet oracle)" if self.stretch.fleet else "")) + ")")
 
     def reset(self) -> None:
         """Forget the episode: the next `predict` is its first step."""
@@ -586,9 +590,12 @@ def load_switched(path) -> SwitchedGainsPolicy:
         stretch = None
         if spec.get("stretch") is not None:
             st = spec["stretch"]
-            if not isinstance(st, dict) or sorted(set(st) - set(STRETCH_KEYS)) or "lower" not in st:
+            if not isinstance(st, dict) or "lower" not in st:
                 raise PolicyFileError(f"stretch must be an object with lower and optionally {list(STRETCH_KEYS[1:])}, "
                                       f"got {st!r}")
+            if sorted(set(st) - set(STRETCH_KEYS)):
+                raise PolicyFileError(f"stretch: unknown field(s) {sorted(set(st) - set(STRETCH_KEYS))}; known: "
+                                      f"{list(STRETCH_KEYS)}")
             hold = st.get("fix_hold")
             if isinstance(hold, str) and hold != "episode":
                 raise PolicyFileError(f"stretch fix_hold must be seconds, \"episode\" or null, got {hold!r}")
