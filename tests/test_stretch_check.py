@@ -17,6 +17,12 @@ LAY = observation_layout(residual=True, gains=True, sensor=True)
 D = LAY["sensor"][1]
 
 
+# a switch of two laws after a 2 s gate, every vessel clean (threshold 1e9), the paper's law as the unswayed side
+LAWS_SPEC = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+             "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+             "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+
+
 def _module():
     spec = importlib.util.spec_from_file_location("stretch_check", ROOT / "training" / "stretch_check.py")
     mod = importlib.util.module_from_spec(spec)
@@ -163,9 +169,7 @@ def test_the_fix_gate_holds_the_rule_off_after_a_lost_fix(tmp_path, hold, fleet)
     lost fix 0, then counting); vessel 1 hears at step 8 of a fix lost 0.3 s before; vessel 2 never. The rule is
     off for a vessel from then until `hold` seconds after the fix was lost (fleet: by the fleet's latest)."""
     mod = _module()
-    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
-            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
-            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+    spec = dict(LAWS_SPEC)
     p = tmp_path / "laws.switch.json"
     p.write_text(json.dumps(spec))
     pol = mod.Stretch(load_switched(p), fix_hold=hold, fleet=fleet)
@@ -197,9 +201,7 @@ def test_the_fix_gate_holds_the_rule_off_after_a_lost_fix(tmp_path, hold, fleet)
 
 def test_not_expanding_holds_the_rule_off_while_the_desired_offsets_grow(tmp_path):
     mod = _module()
-    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
-            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
-            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+    spec = dict(LAWS_SPEC)
     p = tmp_path / "laws.switch.json"
     p.write_text(json.dumps(spec))
     pol = mod.Stretch(load_switched(p), not_expanding=True)
@@ -221,9 +223,7 @@ def test_a_switch_with_the_rule_in_its_spec_acts_as_the_wrapper_around_one_witho
     """The rule inside `SwitchedGainsPolicy` (a spec's "stretch") and `Stretch` around the same spec without it give
     the same actions at every step, before the gate, while the pattern grows and shrinks, and after a lost fix."""
     mod = _module()
-    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
-            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
-            "clean": {"law": {"omega": 10.0}}, "unswayed": {"law": {}}}
+    spec = dict(LAWS_SPEC)
     (tmp_path / "a.switch.json").write_text(json.dumps(spec))
     rule = {"lower": 5.0, "fix_hold": "episode", "not_expanding": True}
     (tmp_path / "b.switch.json").write_text(json.dumps({**spec, "stretch": rule}))

@@ -166,12 +166,9 @@ def _parallel_env(q):
                 "env steps/s", 1.0, None, ">=", "no target; the reference for the MPE2 ratio")
 
 
-def _fleet_sim(residual, target, q, parallel=None):
-    from ..sim.fleet_sim import FleetSim, SimSettings
-    from ..task.presets import make_scenario
-
-    sim = FleetSim([make_scenario("peng2020")] * VEC_FLEETS, SimSettings(residual=residual), parallel=parallel)
-    rng = np.random.default_rng(3)
+def _time_fleet_sim(sim, seed, steps, q):
+    """Per-step seconds of `sim.step` on random actions, resets of finished fleets inside the timed loop."""
+    rng = np.random.default_rng(seed)
     sim.reset(rng)
     act = _cycle([rng.uniform(-1.0, 1.0, (VEC_FLEETS, N_VESSELS, 3)) for _ in range(8)])
 
@@ -184,7 +181,15 @@ def _fleet_sim(residual, target, q, parallel=None):
         return time.perf_counter() - t0
 
     block(3)
-    per = _repeat(block, max(5, int((60 if residual else 120) * q["scale"])), q["reps"])
+    return _repeat(block, max(5, int(steps * q["scale"])), q["reps"])
+
+
+def _fleet_sim(residual, target, q, parallel=None):
+    from ..sim.fleet_sim import FleetSim, SimSettings
+    from ..task.presets import make_scenario
+
+    sim = FleetSim([make_scenario("peng2020")] * VEC_FLEETS, SimSettings(residual=residual), parallel=parallel)
+    per = _time_fleet_sim(sim, 3, 60 if residual else 120, q)
     mode = "residual" if residual else "pure RL"
     if parallel is False:
         return _row(f"fleet_sim_{'residual' if residual else 'pure'}_serial",
@@ -207,21 +212,7 @@ def _fleet_sim_links(q):
     faults = ({"kind": "sensor_dropout", "vessel": 1, "start": 0.0, "end": 1e6},
               {"kind": "link_down", "edge": [0, 1], "start": 0.0, "end": 1e6})
     sc = make_scenario("peng2020", comm=Comm(period=0.1, delay=0.2, loss=0.3), faults=faults)
-    sim = FleetSim([sc] * VEC_FLEETS, SimSettings(residual=True, sensor_obs=True))
-    rng = np.random.default_rng(4)
-    sim.reset(rng)
-    act = _cycle([rng.uniform(-1.0, 1.0, (VEC_FLEETS, N_VESSELS, 3)) for _ in range(8)])
-
-    def block(n):
-        t0 = time.perf_counter()
-        for k in range(n):
-            sim.step(act(k), rng)
-            if sim.done.any():
-                sim.reset(rng, fleets=np.flatnonzero(sim.done))
-        return time.perf_counter() - t0
-
-    block(3)
-    per = _repeat(block, max(5, int(60 * q["scale"])), q["reps"])
+    per = _time_fleet_sim(FleetSim([sc] * VEC_FLEETS, SimSettings(residual=True, sensor_obs=True)), 4, 60, q)
     return _row("fleet_sim_links", f"`FleetSim.step`, {VEC_FLEETS} fleets × 5 vessels, residual, comm-loss links, "
                 "a fix dropout and a link down, sensor block", per, "vessel-steps/s", VEC_FLEETS * N_VESSELS, None, ">=",
                 "no target; the link model's and the fault table's cost against the residual row above")
