@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from asv_envs.adapters.switched_policy import Expert, base_log_ratio
+from asv_envs.adapters.switched_policy import Expert, base_log_ratio, slot_columns
 from asv_envs.control import ControlParams
 from asv_envs.sim.fleet_sim import gain_action
-from asv_envs.task.observation import observation_layout
 
 
 class PaperOverride:
@@ -18,16 +17,14 @@ class PaperOverride:
     def __init__(self, switched, name: str):
         self.switched = switched
         kw = switched.env_kwargs
-        lay = observation_layout(kw.get("max_vessels", 8), kw.get("max_obstacles", 4), residual=True, gains=True)
-        self._others = lay["others"]
+        self._slots = kw.get("max_vessels", 8), kw.get("max_obstacles", 4)
         self.paper = Expert(name, ControlParams())
         self.ratio = base_log_ratio(self.paper.base, kw["control_params"])
         self.env_id, self.env_kwargs, self.obs_dim, self.act_dim = switched.env_id, kw, None, 3
 
     def slot_columns(self, field: str) -> list:
-        """The observation columns of every other-vessel slot's `field` (e.g. "neighbour", "rel_x")."""
-        start, _, names = self._others
-        return [start + i for i, f in enumerate(names) if f.endswith(f".{field}")]
+        """The host observation's columns of every other-vessel slot's `field` (`switched_policy.slot_columns`)."""
+        return slot_columns(field, *self._slots)
 
     def with_paper(self, x: np.ndarray, act: np.ndarray, sel: np.ndarray) -> np.ndarray:
         """`act` (the switch's actions on observations x) with the vessels of mask `sel` on the paper's gains,

@@ -78,7 +78,7 @@ class Stretch(PaperOverride):
         if switched.stretch is not None:
             raise ValueError("the switch has a stretch rule of its own")
         self.rule = StretchRule(lower, upper, fix_hold, not_expanding, fleet)
-        self.rule.bind(self.env_kwargs.get("max_vessels", 8), self.env_kwargs.get("max_obstacles", 4))
+        self.rule.bind(*self._slots)
 
     def reset(self):
         self.switched.reset()

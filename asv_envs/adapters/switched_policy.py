@@ -129,6 +129,13 @@ def latch(roughness, fix_period, mismatch, sway_ratio, threshold, period_thresho
     return np.where(np.asarray(sway_ratio) < SWAY_RATIO, 2, choice) if unswayed else choice
 
 
+def slot_columns(field: str, max_vessels: int = 8, max_obstacles: int = 4) -> list:
+    """The host observation's columns of every other-vessel slot's `field` (e.g. "neighbour", "rel_x"), in slot
+    order, for a host with these slots (`observation_layout`, residual and gains blocks)."""
+    start, _, names = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)["others"]
+    return [start + i for i, f in enumerate(names) if f.endswith(f".{field}")]
+
+
 def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: list) -> np.ndarray:
     """(N,) length [m] of the longest of a pair of other-vessel slot columns (relative or desired position) among
     each vessel's graph neighbours in its observation (N, D), 0 without one; the column lists name every slot's
@@ -176,14 +183,9 @@ class StretchRule:
 
     def bind(self, max_vessels: int = 8, max_obstacles: int = 4) -> None:
         """Read the columns of a host layout with these slots."""
-        lay = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)
-        start, _, names = lay["others"]
-
-        def slots(field):
-            return [start + i for i, f in enumerate(names) if f.endswith(f".{field}")]
-
-        self.rel = [slots(f) for f in ("neighbour", "rel_x", "rel_y")]
-        self.desired_cols = [slots(f) for f in ("neighbour", "desired_rel_x", "desired_rel_y")]
+        self.rel = [slot_columns(f, max_vessels, max_obstacles) for f in ("neighbour", "rel_x", "rel_y")]
+        self.desired_cols = [slot_columns(f, max_vessels, max_obstacles) for f in ("neighbour", "desired_rel_x",
+                                                                                    "desired_rel_y")]
         self.age_col = SENSOR_FEATURES.index("fix_loss_age") - len(SENSOR_FEATURES)  # the "sensor" block is last
 
     def spec(self) -> dict:
@@ -436,7 +438,8 @@ class SwitchedGainsPolicy:
                                  f"the layout up to the gains block, {self.cols.gains_end} here (no links or sensor block)")
         host_cp = host.get("control_params") or ControlParams()
         host["control_params"] = dataclasses.replace(host_cp, omega=rough.base.omega, K1=rough.base.K1, K2=rough.base.K2)
-        self.stretch = stretch
+        # a copy of the rule: it holds per-episode state and (bound below) the host's columns
+        self.stretch = None if stretch is None else copy.copy(stretch)
         self.paper = None if stretch is None else Expert("law:stretch", ControlParams())  # the stretch rule's gains
         bounded = experts + ([self.paper] if self.paper is not None else [])
         self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in bounded}
@@ -461,9 +464,8 @@ class SwitchedGainsPolicy:
             raise ValueError(f"gate_time {gate_time!r} s is under two agent steps of {self.dt:g} s: the roughness needs "
                              "two pose-rate changes")
         self.meter = RoughnessMeter(self.cols)
-        if stretch is not None:  # a copy: the rule holds per-episode state and the host's columns
-            self.stretch = stretch = copy.copy(stretch)
-            stretch.bind(mv, mo)
+        if self.stretch is not None:
+            self.stretch.bind(mv, mo)
         self.reset()
 
     def __repr__(self):
