@@ -13,6 +13,13 @@ communication and fault cases (COMM_CASES), every case at least 25 % below the *
 (`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction and with dead reckoning,
 the filter-controller, its rule-based schedule and `switched_laws`, the switch between the tuned and the
 paper's law on measurement quality), with no fewer successes than any of them.
+
+`--ci` also reads the run's episodes.csv and gives each case's change a 95 % interval: a percentile
+bootstrap over the seeds, resampled in pairs (the controller's and the law's episode of one seed stay
+together, as the benchmark runs every controller on the same seeds), of the ratio of the two mean RMS,
+with the better law as chosen on the whole sample. The suite mean's interval resamples the seeds jointly
+across cases. A 10-seed block gives wide intervals: a case whose interval straddles +5 % is not shown to
+be more than 5 % worse, nor shown not to be.
 """
 
 from __future__ import annotations
@@ -23,11 +30,63 @@ import math
 import pathlib
 import sys
 
+import numpy as np
+
 LAWS = ("reference-paper", "reference-tuned")
 ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive",
                  "reference-dead-reckoning", "reference-tuned-dead-reckoning", "reference-filtered",
                  "reference-filtered-still", "switched_laws")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
+CI_LEVEL, CI_RESAMPLES, CI_SEED = 0.95, 10_000, 0  # --ci: a 95 % interval from 10,000 resamples, a fixed RNG seed
+
+
+def paired_interval(mine, law, level: float = CI_LEVEL, resamples: int = CI_RESAMPLES, seed: int = CI_SEED):
+    """Percentile bootstrap interval of mean(mine) / mean(law) - 1 over the seeds, resampled in pairs.
+
+    mine, law: (S,) per-seed values, or (C, S) for C cases on the same S seeds (the ratio is then of the
+    means over cases and seeds, the suite mean's, and a resample takes whole seeds across every case).
+    """
+    a, b = np.asarray(mine, dtype=np.float64), np.asarray(law, dtype=np.float64)
+    if a.shape != b.shape or a.ndim not in (1, 2) or a.shape[-1] < 2:
+        raise ValueError(f"need paired (S,) or (C, S) values with S >= 2 seeds, got shapes {a.shape} and {b.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all() and (b > 0).all()):
+        raise ValueError("the paired values must be finite and the law's positive")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    idx = np.random.default_rng(seed).integers(0, a.shape[-1], size=(resamples, a.shape[-1]))
+    a2, b2 = a.reshape(-1, a.shape[-1]), b.reshape(-1, b.shape[-1])
+    ratio = a2[:, idx].mean(axis=(0, 2)) / b2[:, idx].mean(axis=(0, 2)) - 1.0
+    lo, hi = np.quantile(ratio, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+    return float(lo), float(hi)
+
+
+def per_seed(episode_rows) -> dict:
+    """{(case, controller): {seed: formation_rms}} of an episodes.csv's rows (an empty cell: NaN)."""
+    out = {}
+    for r in episode_rows:
+        v = r.get("formation_rms", "")
+        out.setdefault((r["case"], r["controller"]), {})[int(r["seed"])] = math.nan if v == "" else float(v)
+    return out
+
+
+def add_intervals(res: dict, controller: str, episode_rows) -> dict:
+    """`res` (from `compare`) with each run case's paired-bootstrap interval of its change ("ci", or None where
+    the two lack a common finite seed pair or have fewer than two) and the suite mean's ("mean_ci")."""
+    eps = per_seed(episode_rows)
+    mats = []
+    for r in res["rows"]:
+        if not r["ran"]:
+            continue
+        me, law = eps.get((r["case"], controller), {}), eps.get((r["case"], r["law"]), {})
+        seeds = sorted(s for s in set(me) & set(law) if math.isfinite(me[s]) and math.isfinite(law[s]))
+        r["ci_seeds"] = len(seeds)
+        r["ci"] = paired_interval([me[s] for s in seeds], [law[s] for s in seeds]) if len(seeds) >= 2 else None
+        mats.append((seeds, [me[s] for s in seeds], [law[s] for s in seeds]))
+    common = [m for m in mats if m[0] == mats[0][0]] if mats else []
+    res["mean_ci"] = None
+    if mats and len(common) == len(mats) and len(mats[0][0]) >= 2:  # every case on the same finite seeds
+        res["mean_ci"] = paired_interval([m[1] for m in mats], [m[2] for m in mats])
+    return res
 
 
 def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
@@ -61,16 +120,22 @@ def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
             "unfinished": [r["case"] for r in ran if not math.isfinite(r["rms"])]}
 
 
+def _interval(ci) -> str:
+    return "-" if ci is None else f"{100 * ci[0]:+.1f} % to {100 * ci[1]:+.1f} %"
+
+
 def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
-    lines = [f"| case | better law | its RMS [m], successes | {controller} RMS [m], successes | change |",
-             "|---|---|---|---|---|"]
+    ci = "mean_ci" in res  # add_intervals ran
+    lines = [f"| case | better law | its RMS [m], successes | {controller} RMS [m], successes | change |"
+             + (f" {100 * CI_LEVEL:g} % interval |" if ci else ""), "|---|---|---|---|---|" + ("---|" if ci else "")]
     for r in res["rows"]:
         if not r["ran"]:
-            lines.append(f"| {r['case']} | - | - | not run | - |")
+            lines.append(f"| {r['case']} | - | - | not run | - |" + (" - |" if ci else ""))
             continue
         most = (f" ({r['most_ok_law']}: {r['most_ok']}/{r['episodes']})" if r["most_ok"] > r["law_ok"] else "")
         lines.append(f"| {r['case']} | {r['law']} | {r['law_rms']:.3f}, {r['law_ok']}/{r['episodes']}{most} | "
-                     f"{r['rms']:.3f}, {r['ok']}/{r['episodes']} | {100 * r['change']:+.1f} % |")
+                     f"{r['rms']:.3f}, {r['ok']}/{r['episodes']} | {100 * r['change']:+.1f} % |"
+                     + (f" {_interval(r['ci'])} |" if ci else ""))
     goals = [("mean over cases at least 10 % lower", res["mean_change"] <= -0.10),
              ("no case more than 5 % worse", res["worst_change"] <= 0.05),
              ("no case with fewer successes", not res["fewer_successes"])]
@@ -82,6 +147,15 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
                  f"worst case {100 * res['worst_change']:+.1f} %; fewer successes in: "
                  f"{', '.join(res['fewer_successes']) or 'none'}.")
     lines += [f"- {'met' if ok else 'NOT met'}: {g}" for g, ok in goals]
+    if ci:
+        ran = [r for r in res["rows"] if r["ran"] and r["ci"] is not None]
+        bound = -0.25 if comm_goal else 0.05
+        lines += ["", f"Paired bootstrap over the seeds ({CI_RESAMPLES} resamples): the mean over cases "
+                      f"{_interval(res['mean_ci'])}" + ("" if res["mean_ci"] is not None else
+                                                         " (the cases differ in their finite seeds)") + ".",
+                  f"- interval wholly above {100 * bound:+g} %: {', '.join(r['case'] for r in ran if r['ci'][0] > bound) or 'none'}",
+                  f"- interval straddling {100 * bound:+g} %: "
+                  f"{', '.join(r['case'] for r in ran if r['ci'][0] <= bound <= r['ci'][1]) or 'none'}"]
     return "\n".join(lines)
 
 
@@ -94,6 +168,9 @@ def main(argv=None):
     ap.add_argument("--all-laws", action="store_true",
                     help="every case against the best of every analytic law (ANALYTIC_LAWS), not only the paper's "
                          "and the tuned law")
+    ap.add_argument("--ci", action="store_true",
+                    help=f"also a {100 * CI_LEVEL:g} %% paired-bootstrap interval of each case's change and of the mean "
+                         "over cases, from the run's episodes.csv")
     args = ap.parse_args(argv)
     if args.comm_goal and args.all_laws:
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
@@ -112,6 +189,13 @@ def main(argv=None):
         res = compare(rows, args.controller, laws=ANALYTIC_LAWS, cases=COMM_CASES)
     else:
         res = compare(rows, args.controller, laws=ANALYTIC_LAWS if args.all_laws else LAWS)
+    if args.ci:
+        try:
+            with open(args.run / "episodes.csv", newline="") as f:
+                eps = list(csv.DictReader(f))
+            res = add_intervals(res, args.controller, eps)
+        except (OSError, UnicodeDecodeError, csv.Error, KeyError, ValueError) as err:
+            raise SystemExit(f"--ci: {args.run}/episodes.csv is not a readable benchmark episodes file ({err!r})") from None
     print(markdown(res, args.controller, comm_goal=args.comm_goal))
     return 0
 

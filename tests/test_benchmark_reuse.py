@@ -151,3 +151,80 @@ def test_goals_all_laws_takes_the_best_analytic_law_in_every_case(tmp_path, caps
     assert "| noise | reference-tuned | 0.700, 20/20 | 0.600, 20/20 | -14.3 % |" in out
     with pytest.raises(SystemExit, match="one of the two"):
         goals.main([str(tmp_path), "x", "--all-laws", "--comm-goal"])
+
+
+def test_goals_interval_is_paired_over_seeds():
+    import numpy as np
+
+    import goals
+
+    law = np.array([0.4, 0.7, 1.0, 1.9, 3.0])  # seeds far apart: only a paired resample keeps the ratio fixed
+    lo, hi = goals.paired_interval(1.1 * law, law)
+    assert lo == pytest.approx(0.1, abs=1e-12) and hi == pytest.approx(0.1, abs=1e-12)
+    assert goals.paired_interval(law, law) == pytest.approx((0.0, 0.0), abs=1e-12)
+    for bad in ((law, law[:4]), (law[:1], law[:1]), (law, -law), (np.append(law, np.nan), np.append(law, 1.0))):
+        with pytest.raises(ValueError):
+            goals.paired_interval(*bad)
+    with pytest.raises(ValueError, match="level"):
+        goals.paired_interval(law, law, level=95)
+
+
+def test_goals_interval_matches_the_enumerated_bootstrap():
+    import itertools
+
+    import numpy as np
+
+    import goals
+
+    mine, law = np.array([0.62, 0.95, 0.58, 0.71]), np.array([0.66, 0.64, 0.69, 0.70])
+    # every resample of 4 seeds is equally likely: the exact bootstrap distribution of the ratio
+    exact = np.array([mine[list(i)].mean() / law[list(i)].mean() - 1 for i in itertools.product(range(4), repeat=4)])
+    lo, hi = goals.paired_interval(mine, law, resamples=200_000)
+    # each end leaves 2.5 % of the exact distribution outside it (the 256 values are discrete: within 1 %)
+    assert (exact < lo).mean() == pytest.approx(0.025, abs=0.01) and (exact > hi).mean() == pytest.approx(0.025, abs=0.01)
+    assert lo < (mine.mean() / law.mean() - 1) < hi
+
+
+def test_goals_suite_interval_resamples_whole_seeds_across_cases():
+    import numpy as np
+
+    import goals
+
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(0.5, 1.5, (3, 6)), rng.uniform(0.5, 1.5, (3, 6))
+    # a seed's cases go together: the same as resampling the per-seed sums over cases, draw for draw
+    joint = goals.paired_interval(a, b)
+    assert joint == pytest.approx(goals.paired_interval(a.sum(axis=0), b.sum(axis=0)), rel=1e-12)
+    assert goals.paired_interval(a.ravel(), b.ravel()) != pytest.approx(joint, rel=1e-3)  # not 18 separate samples
+
+
+def test_goals_ci_reads_the_better_laws_episodes(tmp_path, capsys):
+    import goals
+
+    summary = [{"case": c, "controller": k, "formation_rms_mean": str(v), "successes": "3", "episodes": "3"}
+               for c, k, v in [("a", "reference-paper", 2.0), ("a", "reference-tuned", 1.0), ("a", "x", 1.2),
+                               ("b", "reference-paper", 1.0), ("b", "reference-tuned", 3.0), ("b", "x", 0.9)]]
+    per = {("a", "reference-tuned"): [1.0, 0.5, 1.5], ("a", "x"): [1.2, 0.6, 1.8], ("a", "reference-paper"): [2.0] * 3,
+           ("b", "reference-paper"): [1.0, 1.0, 1.0], ("b", "x"): [0.9, 0.9, 0.9], ("b", "reference-tuned"): [3.0] * 3}
+    episodes = [{"case": c, "controller": k, "seed": str(10 + i), "formation_rms": str(v)}
+                for (c, k), vals in per.items() for i, v in enumerate(vals)]
+    for name, rows in (("summary.csv", summary), ("episodes.csv", episodes)):
+        with open(tmp_path / name, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    goals.main([str(tmp_path), "x", "--ci"])
+    out = capsys.readouterr().out
+    # case a against the tuned law (x is 1.2 times it at every seed), b against the paper's (0.9 times)
+    assert "| a | reference-tuned | 1.000, 3/3 | 1.200, 3/3 | +20.0 % | +20.0 % to +20.0 % |" in out
+    assert "| b | reference-paper | 1.000, 3/3 | 0.900, 3/3 | -10.0 % | -10.0 % to -10.0 % |" in out
+    assert "- interval wholly above +5 %: a" in out
+    res = goals.add_intervals(goals.compare(summary, "x"), "x", episodes)
+    lo, hi = res["mean_ci"]  # seed 11 alone: (0.6 + 0.9) / (0.5 + 1.0) - 1 = 0; seed 12: (1.8 + 0.9) / 2.5 - 1 = 8 %
+    assert lo >= 0.0 - 1e-12 and hi <= 0.08 + 1e-12 and lo < hi
+    episodes[1]["formation_rms"] = ""  # a crashed episode of the law: that seed leaves case a, and the suite interval
+    res = goals.add_intervals(goals.compare(summary, "x"), "x", episodes)
+    assert res["rows"][0]["ci_seeds"] == 2 and res["mean_ci"] is None
+    (tmp_path / "episodes.csv").unlink()
+    with pytest.raises(SystemExit, match="--ci"):
+        goals.main([str(tmp_path), "x", "--ci"])
