@@ -2,6 +2,7 @@
 
     python baselines/goals.py baselines/results gains_suite
     python baselines/goals.py baselines/results gains_suite_v4 --comm-goal     # the communication and fault cases
+    python baselines/goals.py baselines/results baselines/results/heldout_30000 switched_suite_v5 --ci --plot ci.png
 
 Reads the run's summary.csv. Per case the *better law* is whichever of reference-paper and
 reference-tuned has the lower mean formation RMS (t > 20 s). The goals (the training issue's):
@@ -73,6 +74,8 @@ def add_intervals(res: dict, controller: str, episode_rows) -> dict:
     """`res` (from `compare`) with each run case's paired-bootstrap interval of its change ("ci", or None where
     the two lack a common finite seed pair or have fewer than two) and the suite mean's ("mean_ci")."""
     eps = per_seed(episode_rows)
+    mine = [s for (c, k), v in eps.items() if k == controller for s in v]
+    res["seeds"] = (min(mine), max(mine)) if mine else None
     mats = []
     for r in res["rows"]:
         if not r["ran"]:
@@ -159,9 +162,77 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
     return "\n".join(lines)
 
 
+def _read(path: pathlib.Path) -> list:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False, ci=False) -> dict:
+    """`compare` (and, with ci, `add_intervals`) of one benchmark run directory; SystemExit naming the problem."""
+    try:
+        rows = _read(run / "summary.csv")
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise SystemExit(f"{run}: not a benchmark run with a readable summary.csv ({err})") from None
+    need = {"case", "controller", "formation_rms_mean", "successes"}
+    if not rows or not need <= set(rows[0]):
+        raise SystemExit(f"{run}/summary.csv lacks the columns {sorted(need - set(rows[0] if rows else ()))}")
+    if not any(r["controller"] == controller for r in rows):
+        raise SystemExit(f"{controller!r} is not in {run}/summary.csv; controllers: "
+                         f"{sorted({r['controller'] for r in rows})}")
+    if comm_goal:
+        res = compare(rows, controller, laws=ANALYTIC_LAWS, cases=COMM_CASES)
+    else:
+        res = compare(rows, controller, laws=ANALYTIC_LAWS if all_laws else LAWS)
+    if ci:
+        try:
+            res = add_intervals(res, controller, _read(run / "episodes.csv"))
+        except (OSError, UnicodeDecodeError, csv.Error, KeyError, ValueError) as err:
+            raise SystemExit(f"--ci: {run}/episodes.csv is not a readable benchmark episodes file ({err!r})") from None
+    return res
+
+
+def plot(results: dict, controller: str, path: pathlib.Path, comm_goal: bool = False) -> None:
+    """Each case's change with its interval, one marker per run ({run label: res with intervals})."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = list(dict.fromkeys(r["case"] for res in results.values() for r in res["rows"] if r["ran"]))
+    k = len(results)
+    fig, ax = plt.subplots(figsize=(8.0, 0.28 * len(cases) * max(1, k) ** 0.5 + 1.3))
+    for j, (label, res) in enumerate(results.items()):
+        by = {r["case"]: r for r in res["rows"] if r["ran"]}
+        ys, xs, lo, hi = [], [], [], []
+        for i, c in enumerate(cases):
+            r = by.get(c)
+            if r is None or not math.isfinite(r["change"]):
+                continue
+            ys.append(i + (j - (k - 1) / 2) * 0.22)
+            xs.append(100 * r["change"])
+            ci = r.get("ci") or (r["change"], r["change"])
+            lo.append(100 * (r["change"] - ci[0]))
+            hi.append(100 * (ci[1] - r["change"]))
+        ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", ms=4, capsize=2, lw=1, label=label)
+    for x, style, name in ((0.0, "-", None), (-25.0 if comm_goal else 5.0, "--", "goal bound"),
+                           (None if comm_goal else -10.0, ":", "mean goal")):
+        if x is not None:
+            ax.axvline(x, color="k" if name is None else "tab:red", ls=style, lw=0.8, label=name)
+    ax.set_yticks(range(len(cases)), cases)
+    ax.invert_yaxis()
+    ax.set_xlabel(f"change of formation RMS against the {'best analytic' if comm_goal else 'better'} law [%]")
+    ax.set_title(f"{controller}, {100 * CI_LEVEL:g} % paired-bootstrap intervals over the seeds", fontsize=9)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, frameon=False)
+    ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("run", type=pathlib.Path, help="benchmark output directory (its summary.csv)")
+    ap.add_argument("runs", type=pathlib.Path, nargs="+", metavar="RUN",
+                    help="benchmark output directories (their summary.csv); each gets its own table")
     ap.add_argument("controller")
     ap.add_argument("--comm-goal", action="store_true",
                     help="the communication and fault cases against the best analytic law (predictive included)")
@@ -171,32 +242,30 @@ def main(argv=None):
     ap.add_argument("--ci", action="store_true",
                     help=f"also a {100 * CI_LEVEL:g} %% paired-bootstrap interval of each case's change and of the mean "
                          "over cases, from the run's episodes.csv")
+    ap.add_argument("--plot", type=pathlib.Path, default=None, metavar="PNG",
+                    help="also draw each case's change and interval, one marker per run, to this file (needs --ci)")
     args = ap.parse_args(argv)
     if args.comm_goal and args.all_laws:
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
-    try:
-        with open(args.run / "summary.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as err:
-        raise SystemExit(f"{args.run}: not a benchmark run with a readable summary.csv ({err})") from None
-    need = {"case", "controller", "formation_rms_mean", "successes"}
-    if not rows or not need <= set(rows[0]):
-        raise SystemExit(f"{args.run}/summary.csv lacks the columns {sorted(need - set(rows[0] if rows else ()))}")
-    if not any(r["controller"] == args.controller for r in rows):
-        raise SystemExit(f"{args.controller!r} is not in {args.run}/summary.csv; controllers: "
-                         f"{sorted({r['controller'] for r in rows})}")
-    if args.comm_goal:
-        res = compare(rows, args.controller, laws=ANALYTIC_LAWS, cases=COMM_CASES)
-    else:
-        res = compare(rows, args.controller, laws=ANALYTIC_LAWS if args.all_laws else LAWS)
-    if args.ci:
-        try:
-            with open(args.run / "episodes.csv", newline="") as f:
-                eps = list(csv.DictReader(f))
-            res = add_intervals(res, args.controller, eps)
-        except (OSError, UnicodeDecodeError, csv.Error, KeyError, ValueError) as err:
-            raise SystemExit(f"--ci: {args.run}/episodes.csv is not a readable benchmark episodes file ({err!r})") from None
-    print(markdown(res, args.controller, comm_goal=args.comm_goal))
+    if args.plot is not None and not args.ci:
+        raise SystemExit("--plot draws the intervals: give --ci as well")
+    if args.plot is not None and not args.plot.parent.is_dir():
+        raise SystemExit(f"--plot: the directory {args.plot.parent} does not exist")
+    # every run is read and checked before anything is printed or drawn
+    results = {}
+    for run in args.runs:
+        res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci)
+        seeds = res.get("seeds")
+        results[f"{run}" + (f" (seeds {seeds[0]}-{seeds[1]})" if seeds else "")] = res
+    for label, res in results.items():
+        if len(results) > 1:
+            print(f"## {label}\n")
+        print(markdown(res, args.controller, comm_goal=args.comm_goal))
+        if len(results) > 1:
+            print()
+    if args.plot is not None:
+        plot(results, args.controller, args.plot, comm_goal=args.comm_goal)
+        print(f"wrote {args.plot}")
     return 0
 
 

@@ -228,3 +228,36 @@ def test_goals_ci_reads_the_better_laws_episodes(tmp_path, capsys):
     (tmp_path / "episodes.csv").unlink()
     with pytest.raises(SystemExit, match="--ci"):
         goals.main([str(tmp_path), "x", "--ci"])
+
+
+def test_goals_several_runs_and_the_interval_plot(tmp_path, capsys):
+    import goals
+
+    runs = []
+    for j, ratio in enumerate((1.2, 0.9)):
+        d = tmp_path / f"run{j}"
+        d.mkdir()
+        summary = [{"case": "a", "controller": k, "formation_rms_mean": str(v), "successes": "2", "episodes": "2"}
+                   for k, v in (("reference-paper", 1.0), ("x", ratio))]
+        episodes = [{"case": "a", "controller": k, "seed": str(100 * j + s), "formation_rms": str(v * (1 + s))}
+                    for k, v in (("reference-paper", 1.0), ("x", ratio)) for s in range(2)]
+        for name, rows in (("summary.csv", summary), ("episodes.csv", episodes)):
+            with open(d / name, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+        runs.append(str(d))
+    with pytest.raises(SystemExit, match="--ci"):
+        goals.main([*runs, "x", "--plot", str(tmp_path / "p.png")])
+    with pytest.raises(SystemExit, match="does not exist"):
+        goals.main([*runs, "x", "--ci", "--plot", str(tmp_path / "no" / "p.png")])
+    with pytest.raises(SystemExit, match="not a benchmark run"):  # every run is read before anything is written
+        goals.main([*runs, str(tmp_path / "missing"), "x", "--ci", "--plot", str(tmp_path / "p.png")])
+    assert not (tmp_path / "p.png").exists()
+    capsys.readouterr()
+    goals.main([*runs, "x", "--ci", "--plot", str(tmp_path / "p.png")])
+    out = capsys.readouterr().out
+    # one table per run, each with its own seeds and change
+    assert f"## {runs[0]} (seeds 0-1)" in out and f"## {runs[1]} (seeds 100-101)" in out
+    assert "| +20.0 % | +20.0 % to +20.0 % |" in out and "| -10.0 % | -10.0 % to -10.0 % |" in out
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
