@@ -52,6 +52,36 @@ def test_reuse_refuses_results_the_code_no_longer_gives(tmp_path):
         bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "1"])
 
 
+def test_reuse_rtol_accepts_a_last_bit_difference_and_records_it(tmp_path):
+    first, second, third = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert bench.main([*ARGS, "--out", str(first)]) == 0
+    rows = _rows(first)
+    for r in rows:  # as if another machine had run these: every reused row 1e-6 relative off
+        if r["case"] == "saturated":
+            r["path_speed_error"] = repr(float(r["path_speed_error"]) * (1 + 1e-6))
+    with open(first / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    with pytest.raises(SystemExit, match=r"relative difference 1e-06, above --verify-rtol 1e-08"):
+        bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "1", "--verify-rtol", "1e-8"])
+    assert bench.main([*ARGS, "--out", str(third), "--reuse", str(first), "--verify", "1", "--verify-rtol", "1e-5"]) == 0
+    (rerun,) = json.loads((third / "run.json").read_text())["verified_reruns"]
+    assert rerun["max_rel_difference"] == pytest.approx(1e-6, rel=1e-3)
+    for bad in ("-1e-3", "1", "nan"):
+        with pytest.raises(SystemExit):
+            bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify-rtol", bad])
+
+
+def test_rel_difference():
+    nan, inf = float("nan"), float("inf")
+    assert bench._rel_difference(1.0, "1.0") == 0.0 and bench._rel_difference(nan, nan) == 0.0
+    assert bench._rel_difference(inf, inf) == 0.0 and bench._rel_difference("", "") == 0.0
+    assert bench._rel_difference(2.0, 1.0) == 0.5 and bench._rel_difference(-1.0, -2.0) == 0.5
+    assert bench._rel_difference(1.0, inf) == inf and bench._rel_difference(nan, 1.0) == inf
+    assert bench._rel_difference("", 1.0) == inf
+
+
 def test_reuse_skips_a_changed_case_definition(tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     assert bench.main([*ARGS, "--out", str(first)]) == 0
