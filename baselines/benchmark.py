@@ -460,9 +460,11 @@ def _without_defaults(ctrl: dict) -> dict:
     return {**ctrl, "interface": iface}
 
 
-def _rel_difference(a, b) -> float:
+def _difference(a, b) -> float:
     """How far a re-run metric `a` is from the recorded `b`: 0 if the same (NaN as NaN, inf as inf), else
-    |a - b| / max(|a|, |b|) (inf when only one is finite, or a cell is empty or not a number)."""
+    |a - b| / max(|a|, |b|, 1): relative above 1, absolute below, so that a metric near 0 (an obstacle
+    clearance, a saturation fraction) is not judged by its own tiny size (inf when only one is finite, or a
+    cell is empty or not a number)."""
     try:
         a, b = float(a), float(b)
     except (TypeError, ValueError):
@@ -471,18 +473,18 @@ def _rel_difference(a, b) -> float:
         return 0.0
     if not (math.isfinite(a) and math.isfinite(b)):
         return math.inf
-    return abs(a - b) / max(abs(a), abs(b))
+    return abs(a - b) / max(abs(a), abs(b), 1.0)
 
 
-def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, workers: int, rtol: float = 0.0):
+def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, tol: float = 0.0):
     """Episodes of an earlier run to keep: (rows, verification records).
 
     A (case, controller) pair is reused only if the earlier run.json defines the case (env
     keywords, duration, jitter) and the controller (kind, path, interface) exactly as now and
     its episodes.csv has every seed of the case; recorded episodes are always run again.
-    `verify` reused episodes are re-run here and must give identical metrics, or with `rtol` > 0 metrics
-    within that relative difference (a machine whose arithmetic differs in a last bit; each re-run records
-    its largest difference).
+    `verify` reused episodes are re-run here (in this process) and must give identical metrics, or with
+    `tol` > 0 metrics within that `_difference` (a machine whose arithmetic differs in a last bit; each
+    re-run records its largest difference).
     """
     info = json.loads((src / "run.json").read_text())
     old_cases = {c["name"]: c for c in info["cases"]}
@@ -518,22 +520,22 @@ def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, worke
         for r in probe:
             c = dataclasses.replace(cs[r["case"]], seeds=(int(r["seed"]),))
             new, _ = run([c], [ks[r["controller"]]], workers=1, progress=False)
-            diffs = {m: _rel_difference(new[0].get(m, ""), r.get(m, "")) for m in METRICS}
+            diffs = {m: _difference(new[0].get(m, ""), r.get(m, "")) for m in METRICS}
             worst = max(diffs, key=diffs.get)
-            if diffs[worst] > rtol:
+            if diffs[worst] > tol:
                 made = info.get("code", {}).get("commit", "unknown")
                 raise SystemExit(
                     f"--reuse: re-run of {r['case']} / {r['controller']} / seed {r['seed']} gives {worst} = "
-                    f"{new[0].get(worst, '')!r}, the reused run {r.get(worst, '')!r} (relative difference "
-                    f"{diffs[worst]:.3g}{'' if rtol == 0 else f', above --verify-rtol {rtol:g}'}): the code or this "
-                    f"machine's arithmetic moved these results. Run without --reuse, or run the episode at the reused "
-                    f"run's commit ({made}) here: if it gives the new number, the machine differs and --verify-rtol "
-                    f"can accept the difference")
+                    f"{new[0].get(worst, '')!r}, the reused run {r.get(worst, '')!r} (difference {diffs[worst]:.3g}"
+                    f"{'' if tol == 0 else f', above --verify-tol {tol:g}'}): the code or this machine's arithmetic "
+                    f"moved these results. Run without --reuse, or run the episode here at the commit that computed "
+                    f"it ({made}, or that of a run it was itself reused from): if that gives the new number, the "
+                    f"machine differs and --verify-tol can accept the difference")
             verified.append({"case": r["case"], "controller": r["controller"], "seed": int(r["seed"]),
-                             "max_rel_difference": diffs[worst]})
-    within = "identical metrics" if rtol == 0 else f"metrics within {rtol:g} relative"
+                             "max_difference": diffs[worst]})
+    within = "identical metrics" if tol == 0 else f"metrics within {tol:g}"
     print(f"[reuse] {len(keep)} episodes from {src}; {len(verified)} re-run with {within}"
-          + (f" (largest {max(v['max_rel_difference'] for v in verified):.3g})" if verified and rtol > 0 else ""))
+          + (f" (largest difference {max(v['max_difference'] for v in verified):.3g})" if verified and tol > 0 else ""))
     return keep, verified
 
 
@@ -563,10 +565,10 @@ def main(argv=None):
     p.add_argument("--verify", type=int, default=4, metavar="K",
                    help="with --reuse: re-run K reused episodes (spread over cases and controllers) and stop unless their "
                         "metrics are identical (default 4)")
-    p.add_argument("--verify-rtol", type=float, default=0.0, metavar="R",
-                   help="with --verify: accept re-run metrics within this relative difference of the reused ones (default "
-                        "0: identical); for a machine whose arithmetic differs in a last bit, which a chaotic episode "
-                        "grows. run.json records each re-run's largest difference")
+    p.add_argument("--verify-tol", type=float, default=0.0, metavar="T",
+                   help="with --reuse and --verify: accept re-run metrics within T of the reused ones, relative above 1 "
+                        "and absolute below (default 0: identical); for a machine whose arithmetic differs in a last "
+                        "bit, which a chaotic episode grows. run.json records each re-run's largest difference")
     args = p.parse_args(argv)
 
     t_start = time.perf_counter()
@@ -579,8 +581,10 @@ def main(argv=None):
         p.error(f"--out {out}: cannot write under {anc}")
     if args.workers < 1 or args.verify < 0:
         p.error(f"--workers must be >= 1 and --verify >= 0, got {args.workers} and {args.verify}")
-    if not 0.0 <= args.verify_rtol < 1.0:  # (NaN fails too)
-        p.error(f"--verify-rtol must be in [0, 1), got {args.verify_rtol}")
+    if not 0.0 <= args.verify_tol < 1.0:  # (NaN fails too)
+        p.error(f"--verify-tol must be in [0, 1), got {args.verify_tol}")
+    if args.verify_tol > 0 and (not args.reuse or args.verify == 0):
+        p.error("--verify-tol applies to the re-runs of --reuse: give --reuse DIR and --verify K > 0 as well")
     if args.duration is not None and not (0.0 < args.duration < math.inf):
         p.error(f"--duration must be a positive number of seconds, got {args.duration}")
     try:
@@ -623,7 +627,7 @@ def main(argv=None):
         have = {(r["case"], r["controller"]) for r in reused}
         try:
             r, v = reuse_rows(pathlib.Path(src), cases, controllers, record, args.verify if i == 0 else min(args.verify, 1),
-                              args.workers, args.verify_rtol)
+                              args.verify_tol)
         except (OSError, ValueError, KeyError, TypeError) as err:  # json.JSONDecodeError is a ValueError
             p.error(f"--reuse {src}: not a readable benchmark run ({type(err).__name__}: {err})")
         reused += [x for x in r if (x["case"], x["controller"]) not in have]
@@ -665,12 +669,14 @@ def main(argv=None):
         version = {**version, "changed_during_run": end}
     run_info = {"command": command, "wall_time_s": wall, "machine": machine_info(), "code": version, "episodes": len(rows),
                 "reused_episodes": len(reused), "reused_from": args.reuse, "verified_reruns": verified,
+                "verify_tol": args.verify_tol,
                 "errors": len(errors), "cases": [dataclasses.asdict(c) for c in cases],
                 "controllers": [{**_controller_record(k), "cases": k.cases} for k in controllers],
                 "figures": figures}
     (out / "run.json").write_text(json.dumps(_jsonable(run_info), indent=1, default=str))
     header = results_header(command, wall, run_info["machine"], len(rows), len(errors), version, cases, controllers,
-                            reused=len(reused), reused_from=args.reuse, verified=len(verified))
+                            reused=len(reused), reused_from=args.reuse, verified=len(verified),
+                            verify_tol=args.verify_tol)
     (out / "results.md").write_text(results_markdown(header, tables, figures))
     print(tables)
     print(f"wrote {out}/episodes.csv, summary.csv, results.md, run.json, {len(figures)} figures; wall time {wall:.1f} s")

@@ -61,34 +61,44 @@ def paired_interval(mine, law, level: float = CI_LEVEL, resamples: int = CI_RESA
     return float(lo), float(hi)
 
 
+EPISODE_COLUMNS = ("case", "controller", "seed", "formation_rms")
+
+
 def per_seed(episode_rows) -> dict:
-    """{(case, controller): {seed: formation_rms}} of an episodes.csv's rows (an empty cell: NaN)."""
+    """{(case, controller): {seed: formation_rms}} of `report.read_episodes_csv` rows (an empty cell: NaN);
+    ValueError naming a missing column."""
     out = {}
     for r in episode_rows:
-        v = r.get("formation_rms", "")
+        missing = [c for c in EPISODE_COLUMNS if c not in r]
+        if missing:
+            raise ValueError(f"episodes.csv lacks the columns {missing}")
+        v = r["formation_rms"]
         out.setdefault((r["case"], r["controller"]), {})[int(r["seed"])] = math.nan if v == "" else float(v)
     return out
 
 
 def add_intervals(res: dict, controller: str, episode_rows) -> dict:
-    """`res` (from `compare`) with each run case's paired-bootstrap interval of its change ("ci", or None where
-    the two lack a common finite seed pair or have fewer than two) and the suite mean's ("mean_ci")."""
+    """`res` (from `compare`) with, for each case run, the paired-bootstrap interval of its change ("ci"; None
+    with fewer than two seeds on which both the controller's and the law's RMS are finite), the number of those
+    seeds ("ci_seeds", of "n_seeds": the seeds either ran) and the suite mean's interval ("mean_ci", on the
+    seeds finite in every case: "mean_ci_seeds"). "seeds": the (first, last) seed the controller ran."""
     eps = per_seed(episode_rows)
     mine = [s for (c, k), v in eps.items() if k == controller for s in v]
     res["seeds"] = (min(mine), max(mine)) if mine else None
-    mats = []
+    pairs = []
     for r in res["rows"]:
         if not r["ran"]:
             continue
         me, law = eps.get((r["case"], controller), {}), eps.get((r["case"], r["law"]), {})
-        seeds = sorted(s for s in set(me) & set(law) if math.isfinite(me[s]) and math.isfinite(law[s]))
-        r["ci_seeds"] = len(seeds)
+        ok = {s for s in set(me) & set(law) if math.isfinite(me[s]) and math.isfinite(law[s])}
+        seeds = sorted(ok)
+        r["ci_seeds"], r["n_seeds"] = len(seeds), len(set(me) | set(law))
         r["ci"] = paired_interval([me[s] for s in seeds], [law[s] for s in seeds]) if len(seeds) >= 2 else None
-        mats.append((seeds, [me[s] for s in seeds], [law[s] for s in seeds]))
-    common = [m for m in mats if m[0] == mats[0][0]] if mats else []
-    res["mean_ci"] = None
-    if mats and len(common) == len(mats) and len(mats[0][0]) >= 2:  # every case on the same finite seeds
-        res["mean_ci"] = paired_interval([m[1] for m in mats], [m[2] for m in mats])
+        pairs.append((ok, me, law))
+    common = sorted(set.intersection(*(ok for ok, _, _ in pairs))) if pairs else []
+    res["mean_ci_seeds"] = len(common)
+    res["mean_ci"] = (paired_interval([[me[s] for s in common] for _, me, _ in pairs],
+                                      [[law[s] for s in common] for _, _, law in pairs]) if len(common) >= 2 else None)
     return res
 
 
@@ -123,8 +133,9 @@ def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
             "unfinished": [r["case"] for r in ran if not math.isfinite(r["rms"])]}
 
 
-def _interval(ci) -> str:
-    return "-" if ci is None else f"{100 * ci[0]:+.1f} % to {100 * ci[1]:+.1f} %"
+def _interval(ci, k=None, n=None) -> str:
+    text = "-" if ci is None else f"{100 * ci[0]:+.1f} % to {100 * ci[1]:+.1f} %"
+    return text + (f" ({k} of {n} seeds)" if k is not None and k < n else "")
 
 
 def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
@@ -138,7 +149,7 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
         most = (f" ({r['most_ok_law']}: {r['most_ok']}/{r['episodes']})" if r["most_ok"] > r["law_ok"] else "")
         lines.append(f"| {r['case']} | {r['law']} | {r['law_rms']:.3f}, {r['law_ok']}/{r['episodes']}{most} | "
                      f"{r['rms']:.3f}, {r['ok']}/{r['episodes']} | {100 * r['change']:+.1f} % |"
-                     + (f" {_interval(r['ci'])} |" if ci else ""))
+                     + (f" {_interval(r['ci'], r['ci_seeds'], r['n_seeds'])} |" if ci else ""))
     goals = [("mean over cases at least 10 % lower", res["mean_change"] <= -0.10),
              ("no case more than 5 % worse", res["worst_change"] <= 0.05),
              ("no case with fewer successes", not res["fewer_successes"])]
@@ -154,8 +165,9 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
         ran = [r for r in res["rows"] if r["ran"] and r["ci"] is not None]
         bound = -0.25 if comm_goal else 0.05
         lines += ["", f"Paired bootstrap over the seeds ({CI_RESAMPLES} resamples): the mean over cases "
-                      f"{_interval(res['mean_ci'])}" + ("" if res["mean_ci"] is not None else
-                                                         " (the cases differ in their finite seeds)") + ".",
+                      f"{_interval(res['mean_ci'])}" + (f" (on the {res['mean_ci_seeds']} seeds finite in every case)"
+                                                         if res["mean_ci"] is not None else
+                                                         " (fewer than two seeds are finite in every case)") + ".",
                   f"- interval wholly above {100 * bound:+g} %: {', '.join(r['case'] for r in ran if r['ci'][0] > bound) or 'none'}",
                   f"- interval straddling {100 * bound:+g} %: "
                   f"{', '.join(r['case'] for r in ran if r['ci'][0] <= bound <= r['ci'][1]) or 'none'}"]
@@ -183,42 +195,67 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
         res = compare(rows, controller, laws=ANALYTIC_LAWS, cases=COMM_CASES)
     else:
         res = compare(rows, controller, laws=ANALYTIC_LAWS if all_laws else LAWS)
+    if not any(r["ran"] for r in res["rows"]):
+        raise SystemExit(f"{run}: no case of this comparison has both {controller!r} and a law to compare with"
+                         + (f" (--comm-goal: the cases {list(COMM_CASES)})" if comm_goal else ""))
     if ci:
+        from report import read_episodes_csv
+
         try:
-            res = add_intervals(res, controller, _read(run / "episodes.csv"))
-        except (OSError, UnicodeDecodeError, csv.Error, KeyError, ValueError) as err:
-            raise SystemExit(f"--ci: {run}/episodes.csv is not a readable benchmark episodes file ({err!r})") from None
+            episodes = read_episodes_csv(run / "episodes.csv")
+        except (OSError, UnicodeDecodeError, csv.Error) as err:
+            raise SystemExit(f"--ci: {run}/episodes.csv is not readable ({err})") from None
+        try:
+            res = add_intervals(res, controller, episodes)
+        except (ValueError, TypeError) as err:
+            raise SystemExit(f"--ci: {run}/episodes.csv: {err}") from None
     return res
 
 
+MEAN_ROW = "mean over cases"
+
+
+def plot_rows(results: dict) -> tuple:
+    """(row labels, {run label: [(row, change, interval or None), ...]}) of `plot`: every case any run ran, then
+    the suite mean; changes and intervals in per cent."""
+    cases = list(dict.fromkeys(r["case"] for res in results.values() for r in res["rows"] if r["ran"]))
+    rows = [*cases, MEAN_ROW]
+    out = {}
+    for label, res in results.items():
+        by = {r["case"]: (r["change"], r.get("ci")) for r in res["rows"] if r["ran"]}
+        by[MEAN_ROW] = (res["mean_change"], res.get("mean_ci"))
+        out[label] = [(i, 100 * ch, None if ci is None else (100 * ci[0], 100 * ci[1]))
+                      for i, name in enumerate(rows) if name in by for ch, ci in [by[name]] if math.isfinite(ch)]
+    return rows, out
+
+
 def plot(results: dict, controller: str, path: pathlib.Path, comm_goal: bool = False) -> None:
-    """Each case's change with its interval, one marker per run ({run label: res with intervals})."""
+    """Each case's change and the suite mean's, with their intervals, one marker per run ({run label: res
+    with intervals}); a hollow marker has no interval (fewer than two paired finite seeds)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cases = list(dict.fromkeys(r["case"] for res in results.values() for r in res["rows"] if r["ran"]))
-    k = len(results)
-    fig, ax = plt.subplots(figsize=(8.0, 0.28 * len(cases) * max(1, k) ** 0.5 + 1.3))
-    for j, (label, res) in enumerate(results.items()):
-        by = {r["case"]: r for r in res["rows"] if r["ran"]}
-        ys, xs, lo, hi = [], [], [], []
-        for i, c in enumerate(cases):
-            r = by.get(c)
-            if r is None or not math.isfinite(r["change"]):
-                continue
-            ys.append(i + (j - (k - 1) / 2) * 0.22)
-            xs.append(100 * r["change"])
-            ci = r.get("ci") or (r["change"], r["change"])
-            lo.append(100 * (r["change"] - ci[0]))
-            hi.append(100 * (ci[1] - r["change"]))
-        ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", ms=4, capsize=2, lw=1, label=label)
-    for x, style, name in ((0.0, "-", None), (-25.0 if comm_goal else 5.0, "--", "goal bound"),
-                           (None if comm_goal else -10.0, ":", "mean goal")):
+    rows, data = plot_rows(results)
+    k = len(data)
+    fig, ax = plt.subplots(figsize=(8.0, 0.28 * len(rows) * max(1, k) ** 0.5 + 1.3))
+    for j, (label, pts) in enumerate(data.items()):
+        color = f"C{j % 10}"
+        ys = [i + (j - (k - 1) / 2) * 0.22 for i, _, _ in pts]
+        for y, (_, x, ci) in zip(ys, pts):
+            if ci is not None:
+                ax.plot(ci, (y, y), color=color, lw=1)
+        ax.scatter([x for _, x, ci in pts if ci is not None], [y for y, (_, _, ci) in zip(ys, pts) if ci is not None],
+                   s=16, color=color, label=label, zorder=3)
+        ax.scatter([x for _, x, ci in pts if ci is None], [y for y, (_, _, ci) in zip(ys, pts) if ci is None],
+                   s=16, facecolors="none", edgecolors=color, zorder=3)
+    for x, style, name in ((0.0, "-", None), (-25.0 if comm_goal else 5.0, "--", "a case's bound"),
+                           (None if comm_goal else -10.0, ":", "the mean's goal")):
         if x is not None:
             ax.axvline(x, color="k" if name is None else "tab:red", ls=style, lw=0.8, label=name)
-    ax.set_yticks(range(len(cases)), cases)
+    ax.axhline(len(rows) - 1.5, color="0.6", lw=0.6)
+    ax.set_yticks(range(len(rows)), rows)
     ax.invert_yaxis()
     ax.set_xlabel(f"change of formation RMS against the {'best analytic' if comm_goal else 'better'} law [%]")
     ax.set_title(f"{controller}, {100 * CI_LEVEL:g} % paired-bootstrap intervals over the seeds", fontsize=9)
@@ -227,6 +264,23 @@ def plot(results: dict, controller: str, path: pathlib.Path, comm_goal: bool = F
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def check_plot_path(path: pathlib.Path) -> None:
+    """SystemExit unless matplotlib can write a figure to `path` (an existing, writable directory; a known type)."""
+    import os
+
+    from matplotlib.figure import Figure
+
+    kinds = Figure().canvas.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in kinds:
+        raise SystemExit(f"--plot {path}: give a file name ending in one of {sorted('.' + x for x in kinds)}")
+    if path.is_dir():
+        raise SystemExit(f"--plot {path}: is a directory")
+    if not path.parent.is_dir():
+        raise SystemExit(f"--plot: the directory {path.parent} does not exist")
+    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise SystemExit(f"--plot {path}: not writable")
 
 
 def main(argv=None):
@@ -249,8 +303,11 @@ def main(argv=None):
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
     if args.plot is not None and not args.ci:
         raise SystemExit("--plot draws the intervals: give --ci as well")
-    if args.plot is not None and not args.plot.parent.is_dir():
-        raise SystemExit(f"--plot: the directory {args.plot.parent} does not exist")
+    if args.plot is not None:
+        check_plot_path(args.plot)
+    twice = sorted({str(r) for r in args.runs if args.runs.count(r) > 1})
+    if twice:
+        raise SystemExit(f"a run directory is given twice: {twice}")
     # every run is read and checked before anything is printed or drawn
     results = {}
     for run in args.runs:

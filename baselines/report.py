@@ -317,7 +317,7 @@ def load_trajectories(path) -> dict:
 
 
 def results_header(command, wall, machine, n_episodes, n_errors, version, cases, controllers, reused=0,
-                   reused_from=None, verified=0) -> str:
+                   reused_from=None, verified=0, verify_tol=0.0) -> str:
     """The head of results.md: command, wall time, machine, code version, the case and controller lists."""
     if isinstance(reused_from, (list, tuple)):
         reused_from = "`, `".join(str(x) for x in reused_from)
@@ -325,7 +325,9 @@ def results_header(command, wall, machine, n_episodes, n_errors, version, cases,
             f"Wall time: {wall:.0f} s on {machine['cores']} cores ({machine['cpu']}), {n_episodes} episodes, "
             f"{n_errors} errors"
             + (f" ({reused} episodes reused from `{reused_from}`, whose case and controller definitions are "
-               f"unchanged; {verified} of them re-run with identical metrics; the wall time is this run's)"
+               f"unchanged; {verified} of them re-run with "
+               + ("identical metrics" if not verify_tol else f"metrics within {verify_tol:g} (relative above 1, absolute below)")
+               + "; the wall time is this run's)"
                if reused else "")
             + f". Code: commit {short_commit(version['commit'])}"
             + (f" ({version['commit_source']})" if version.get("commit_source") else "")
@@ -388,7 +390,8 @@ def regenerate(run_dir, out=None, plots=True) -> dict:
                 written["figures"] += [g] if g else []
     header = results_header(info["command"], info["wall_time_s"], info["machine"], len(rows), info.get("errors", 0),
                             info["code"], cases, controllers, reused=info.get("reused_episodes", 0),
-                            reused_from=info.get("reused_from"), verified=len(info.get("verified_reruns") or ()))
+                            reused_from=info.get("reused_from"), verified=len(info.get("verified_reruns") or ()),
+                            verify_tol=info.get("verify_tol", 0.0))
     (out / "results.md").write_text(results_markdown(header, tables, figures))
     if out.resolve() != run_dir.resolve():  # the figures results.md links and this call did not redraw
         import shutil

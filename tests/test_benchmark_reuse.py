@@ -56,30 +56,36 @@ def test_reuse_rtol_accepts_a_last_bit_difference_and_records_it(tmp_path):
     first, second, third = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     assert bench.main([*ARGS, "--out", str(first)]) == 0
     rows = _rows(first)
-    for r in rows:  # as if another machine had run these: every reused row 1e-6 relative off
+    for r in rows:  # as if another machine had run these: every reused row 1e-6 off (relative above 1, absolute below)
         if r["case"] == "saturated":
-            r["path_speed_error"] = repr(float(r["path_speed_error"]) * (1 + 1e-6))
+            x = float(r["path_speed_error"])
+            r["path_speed_error"] = repr(x * (1 + 1e-6) if abs(x) >= 1 else x + 1e-6)
     with open(first / "episodes.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    with pytest.raises(SystemExit, match=r"relative difference 1e-06, above --verify-rtol 1e-08"):
-        bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "1", "--verify-rtol", "1e-8"])
-    assert bench.main([*ARGS, "--out", str(third), "--reuse", str(first), "--verify", "1", "--verify-rtol", "1e-5"]) == 0
-    (rerun,) = json.loads((third / "run.json").read_text())["verified_reruns"]
-    assert rerun["max_rel_difference"] == pytest.approx(1e-6, rel=1e-3)
-    for bad in ("-1e-3", "1", "nan"):
+    with pytest.raises(SystemExit, match=r"difference 1e-06, above --verify-tol 1e-08"):
+        bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "1", "--verify-tol", "1e-8"])
+    assert bench.main([*ARGS, "--out", str(third), "--reuse", str(first), "--verify", "1", "--verify-tol", "1e-5"]) == 0
+    info = json.loads((third / "run.json").read_text())
+    (rerun,) = info["verified_reruns"]
+    assert rerun["max_difference"] == pytest.approx(1e-6, rel=1e-3) and info["verify_tol"] == 1e-5
+    assert "re-run with metrics within 1e-05" in (third / "results.md").read_text()
+    for bad in (["--verify-tol", "-1e-3"], ["--verify-tol", "1"], ["--verify-tol", "nan"],
+                ["--verify", "0", "--verify-tol", "1e-5"]):  # out of range, or nothing to apply it to
         with pytest.raises(SystemExit):
-            bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify-rtol", bad])
+            bench.main([*ARGS, "--out", str(second), "--reuse", str(first), *bad])
+    with pytest.raises(SystemExit):
+        bench.main([*ARGS, "--out", str(second), "--verify-tol", "1e-5"])
 
 
-def test_rel_difference():
-    nan, inf = float("nan"), float("inf")
-    assert bench._rel_difference(1.0, "1.0") == 0.0 and bench._rel_difference(nan, nan) == 0.0
-    assert bench._rel_difference(inf, inf) == 0.0 and bench._rel_difference("", "") == 0.0
-    assert bench._rel_difference(2.0, 1.0) == 0.5 and bench._rel_difference(-1.0, -2.0) == 0.5
-    assert bench._rel_difference(1.0, inf) == inf and bench._rel_difference(nan, 1.0) == inf
-    assert bench._rel_difference("", 1.0) == inf
+def test_difference_is_relative_above_one_and_absolute_below():
+    nan, inf, d = float("nan"), float("inf"), bench._difference
+    assert d(1.0, "1.0") == 0.0 and d(nan, nan) == 0.0 and d(inf, inf) == 0.0 and d("", "") == 0.0
+    assert d(4.0, 2.0) == 0.5 and d(-10.0, -8.0) == pytest.approx(0.2)  # relative: over the larger magnitude
+    assert d(0.2, 0.1) == pytest.approx(0.1) and d(-0.003, -0.018) == pytest.approx(0.015)  # absolute near 0
+    assert d(0.0, 1e-12) == pytest.approx(1e-12)
+    assert d(1.0, inf) == inf and d(nan, 1.0) == inf and d("", 1.0) == inf
 
 
 def test_reuse_skips_a_changed_case_definition(tmp_path):
@@ -228,36 +234,63 @@ def test_goals_suite_interval_resamples_whole_seeds_across_cases():
     assert goals.paired_interval(a.ravel(), b.ravel()) != pytest.approx(joint, rel=1e-3)  # not 18 separate samples
 
 
+def _write_csv(path, rows):
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _goals_run(d, per, successes=3):
+    """A run directory with the summary.csv and episodes.csv of {(case, controller): {seed: rms}}."""
+    import numpy as np
+
+    d.mkdir(exist_ok=True)
+    summary = [{"case": c, "controller": k, "formation_rms_mean": str(np.nanmean(list(v.values()))),
+                "successes": str(successes), "episodes": str(len(v))} for (c, k), v in per.items()]
+    episodes = [{"case": c, "controller": k, "seed": str(s), "formation_rms": "" if np.isnan(v) else repr(v)}
+                for (c, k), vals in per.items() for s, v in vals.items()]
+    _write_csv(d / "summary.csv", summary)
+    _write_csv(d / "episodes.csv", episodes)
+    return str(d)
+
+
 def test_goals_ci_reads_the_better_laws_episodes(tmp_path, capsys):
     import goals
 
-    summary = [{"case": c, "controller": k, "formation_rms_mean": str(v), "successes": "3", "episodes": "3"}
-               for c, k, v in [("a", "reference-paper", 2.0), ("a", "reference-tuned", 1.0), ("a", "x", 1.2),
-                               ("b", "reference-paper", 1.0), ("b", "reference-tuned", 3.0), ("b", "x", 0.9)]]
+    seeds = (10, 11, 12)
     per = {("a", "reference-tuned"): [1.0, 0.5, 1.5], ("a", "x"): [1.2, 0.6, 1.8], ("a", "reference-paper"): [2.0] * 3,
            ("b", "reference-paper"): [1.0, 1.0, 1.0], ("b", "x"): [0.9, 0.9, 0.9], ("b", "reference-tuned"): [3.0] * 3}
-    episodes = [{"case": c, "controller": k, "seed": str(10 + i), "formation_rms": str(v)}
-                for (c, k), vals in per.items() for i, v in enumerate(vals)]
-    for name, rows in (("summary.csv", summary), ("episodes.csv", episodes)):
-        with open(tmp_path / name, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
-    goals.main([str(tmp_path), "x", "--ci"])
+    run = _goals_run(tmp_path / "r", {k: dict(zip(seeds, v)) for k, v in per.items()})
+    goals.main([run, "x", "--ci"])
     out = capsys.readouterr().out
     # case a against the tuned law (x is 1.2 times it at every seed), b against the paper's (0.9 times)
     assert "| a | reference-tuned | 1.000, 3/3 | 1.200, 3/3 | +20.0 % | +20.0 % to +20.0 % |" in out
     assert "| b | reference-paper | 1.000, 3/3 | 0.900, 3/3 | -10.0 % | -10.0 % to -10.0 % |" in out
-    assert "- interval wholly above +5 %: a" in out
+    assert "- interval wholly above +5 %: a" in out and "- interval straddling +5 %: none" in out
+    assert "the mean over cases +0.0 % to +8.0 % (on the 3 seeds finite in every case)" in out
+    summary, episodes = goals._read(tmp_path / "r" / "summary.csv"), goals._read(tmp_path / "r" / "episodes.csv")
     res = goals.add_intervals(goals.compare(summary, "x"), "x", episodes)
-    lo, hi = res["mean_ci"]  # seed 11 alone: (0.6 + 0.9) / (0.5 + 1.0) - 1 = 0; seed 12: (1.8 + 0.9) / 2.5 - 1 = 8 %
-    assert lo >= 0.0 - 1e-12 and hi <= 0.08 + 1e-12 and lo < hi
-    episodes[1]["formation_rms"] = ""  # a crashed episode of the law: that seed leaves case a, and the suite interval
-    res = goals.add_intervals(goals.compare(summary, "x"), "x", episodes)
-    assert res["rows"][0]["ci_seeds"] == 2 and res["mean_ci"] is None
-    (tmp_path / "episodes.csv").unlink()
+    # the suite mean per seed: 10: (1.2 + 0.9) / 2.0 - 1 = 5 %, 11: 1.5 / 1.5 - 1 = 0, 12: 2.7 / 2.5 - 1 = 8 %
+    lo, hi = res["mean_ci"]
+    assert lo == pytest.approx(0.0, abs=1e-12) and hi == pytest.approx(0.08, abs=1e-12)
+    # a crashed episode of either side, in either case: that seed leaves its case and the mean
+    for row, (case, who) in ((0, ("a", "reference-tuned")), (0, ("a", "x")), (1, ("b", "reference-paper"))):
+        eps = [dict(r, formation_rms="") if (r["case"], r["controller"], r["seed"]) == (case, who, "11") else r
+               for r in episodes]
+        res = goals.add_intervals(goals.compare(summary, "x"), "x", eps)
+        assert (res["rows"][row]["ci_seeds"], res["rows"][row]["n_seeds"], res["mean_ci_seeds"]) == (2, 3, 2)
+        assert res["rows"][1 - row]["ci_seeds"] == 3
+        assert res["mean_ci"][0] == pytest.approx(0.05) and res["mean_ci"][1] == pytest.approx(0.08)  # seeds 10, 12
+        assert "(2 of 3 seeds)" in goals.markdown(res, "x")
+    with pytest.raises(SystemExit, match="lacks the columns"):  # per_seed's check, reached through main
+        _write_csv(tmp_path / "r" / "episodes.csv", [{k: v for k, v in r.items() if k != "formation_rms"} for r in episodes])
+        goals.main([run, "x", "--ci"])
+    (tmp_path / "r" / "episodes.csv").unlink()
     with pytest.raises(SystemExit, match="--ci"):
-        goals.main([str(tmp_path), "x", "--ci"])
+        goals.main([run, "x", "--ci"])
+    with pytest.raises(SystemExit, match="no case of this comparison"):  # no comm case in the run
+        goals.main([run, "x", "--comm-goal"])
 
 
 def test_goals_several_runs_and_the_interval_plot(tmp_path, capsys):
@@ -265,22 +298,20 @@ def test_goals_several_runs_and_the_interval_plot(tmp_path, capsys):
 
     runs = []
     for j, ratio in enumerate((1.2, 0.9)):
-        d = tmp_path / f"run{j}"
-        d.mkdir()
-        summary = [{"case": "a", "controller": k, "formation_rms_mean": str(v), "successes": "2", "episodes": "2"}
-                   for k, v in (("reference-paper", 1.0), ("x", ratio))]
-        episodes = [{"case": "a", "controller": k, "seed": str(100 * j + s), "formation_rms": str(v * (1 + s))}
-                    for k, v in (("reference-paper", 1.0), ("x", ratio)) for s in range(2)]
-        for name, rows in (("summary.csv", summary), ("episodes.csv", episodes)):
-            with open(d / name, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(rows[0]))
-                w.writeheader()
-                w.writerows(rows)
-        runs.append(str(d))
+        per = {("a", "reference-paper"): {100 * j + s: 1.0 + s for s in range(2)},
+               ("a", "x"): {100 * j + s: ratio * (1.0 + s) for s in range(2)}}
+        if j == 1:  # the law ran one seed more: the label gives the controller's seeds
+            per[("a", "reference-paper")][102] = 1.0
+        runs.append(_goals_run(tmp_path / f"run{j}", per, successes=2))
     with pytest.raises(SystemExit, match="--ci"):
         goals.main([*runs, "x", "--plot", str(tmp_path / "p.png")])
-    with pytest.raises(SystemExit, match="does not exist"):
-        goals.main([*runs, "x", "--ci", "--plot", str(tmp_path / "no" / "p.png")])
+    for bad, why in (("no/p.png", "does not exist"), ("p.xyz", "ending in one of"), ("run0.png/", "is a directory")):
+        if bad.endswith("/"):
+            (tmp_path / bad).mkdir()
+        with pytest.raises(SystemExit, match=why):
+            goals.main([*runs, "x", "--ci", "--plot", str(tmp_path / bad)])
+    with pytest.raises(SystemExit, match="given twice"):
+        goals.main([runs[0], runs[0], "x"])
     with pytest.raises(SystemExit, match="not a benchmark run"):  # every run is read before anything is written
         goals.main([*runs, str(tmp_path / "missing"), "x", "--ci", "--plot", str(tmp_path / "p.png")])
     assert not (tmp_path / "p.png").exists()
@@ -289,5 +320,16 @@ def test_goals_several_runs_and_the_interval_plot(tmp_path, capsys):
     out = capsys.readouterr().out
     # one table per run, each with its own seeds and change
     assert f"## {runs[0]} (seeds 0-1)" in out and f"## {runs[1]} (seeds 100-101)" in out
-    assert "| +20.0 % | +20.0 % to +20.0 % |" in out and "| -10.0 % | -10.0 % to -10.0 % |" in out
+    assert "| +20.0 % | +20.0 % to +20.0 % |" in out
+    # run1's change is of the summary means (the law's extra seed included: 1.35 / (4 / 3) - 1), its interval of
+    # the seeds both ran, and the table says so
+    assert "| +1.3 % | -10.0 % to -10.0 % (2 of 3 seeds) |" in out
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # what the plot draws: each run its own change and interval, then the suite mean's
+    results = {r: goals.evaluate(pathlib.Path(r), "x", ci=True) for r in runs}
+    rows, data = goals.plot_rows(results)
+    assert rows == ["a", goals.MEAN_ROW]
+    (a0, m0), (a1, m1) = data[runs[0]], data[runs[1]]
+    assert a0[0] == 0 and a0[1] == pytest.approx(20.0) and a0[2] == pytest.approx((20.0, 20.0))
+    assert a1[1] == pytest.approx(-100 * (1 - 0.9 * 1.5 / (4 / 3))) and a1[2] == pytest.approx((-10.0, -10.0))
+    assert m0[0] == 1 and m0[1] == pytest.approx(20.0) and m1[2] == pytest.approx((-10.0, -10.0))
