@@ -73,7 +73,7 @@ def per_seed(episode_rows) -> dict:
         if missing:
             raise ValueError(f"episodes.csv lacks the columns {missing}")
         v = r["formation_rms"]
-        out.setdefault((r["case"], r["controller"]), {})[int(r["seed"])] = math.nan if v == "" else float(v)
+        out.setdefault((str(r["case"]), str(r["controller"])), {})[int(r["seed"])] = math.nan if v == "" else float(v)
     return out
 
 
@@ -203,8 +203,8 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
 
         try:
             episodes = read_episodes_csv(run / "episodes.csv")
-        except (OSError, UnicodeDecodeError, csv.Error) as err:
-            raise SystemExit(f"--ci: {run}/episodes.csv is not readable ({err})") from None
+        except (OSError, UnicodeDecodeError, csv.Error, TypeError, ValueError) as err:  # (a ragged row: TypeError)
+            raise SystemExit(f"--ci: {run}/episodes.csv is not readable ({type(err).__name__}: {err})") from None
         try:
             res = add_intervals(res, controller, episodes)
         except (ValueError, TypeError) as err:
@@ -259,9 +259,11 @@ def plot(results: dict, controller: str, path: pathlib.Path, comm_goal: bool = F
     ax.invert_yaxis()
     ax.set_xlabel(f"change of formation RMS against the {'best analytic' if comm_goal else 'better'} law [%]")
     ax.set_title(f"{controller}, {100 * CI_LEVEL:g} % paired-bootstrap intervals over the seeds", fontsize=9)
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, frameon=False)
     ax.grid(axis="x", alpha=0.3)
-    fig.tight_layout()
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=2, frameon=False)
+    legend_in = 0.16 * math.ceil(len(labels) / 2) + 0.1  # [inch] below the axes for the legend's rows
+    fig.tight_layout(rect=(0.0, legend_in / fig.get_figheight(), 1.0, 1.0))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -305,7 +307,8 @@ def main(argv=None):
         raise SystemExit("--plot draws the intervals: give --ci as well")
     if args.plot is not None:
         check_plot_path(args.plot)
-    twice = sorted({str(r) for r in args.runs if args.runs.count(r) > 1})
+    real = [r.resolve() for r in args.runs]
+    twice = sorted({str(r) for r, x in zip(args.runs, real) if real.count(x) > 1})
     if twice:
         raise SystemExit(f"a run directory is given twice: {twice}")
     # every run is read and checked before anything is printed or drawn

@@ -64,13 +64,18 @@ def test_reuse_rtol_accepts_a_last_bit_difference_and_records_it(tmp_path):
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    with pytest.raises(SystemExit, match=r"difference 1e-06, above --verify-tol 1e-08"):
-        bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "1", "--verify-tol", "1e-8"])
+    for tol in ("1e-8", "5e-7"):  # a tolerance just under the difference refuses it
+        with pytest.raises(SystemExit, match=rf"difference 1e-06, above --verify-tol {float(tol):g}"):
+            bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "1", "--verify-tol", tol])
     assert bench.main([*ARGS, "--out", str(third), "--reuse", str(first), "--verify", "1", "--verify-tol", "1e-5"]) == 0
     info = json.loads((third / "run.json").read_text())
     (rerun,) = info["verified_reruns"]
     assert rerun["max_difference"] == pytest.approx(1e-6, rel=1e-3) and info["verify_tol"] == 1e-5
     assert "re-run with metrics within 1e-05" in (third / "results.md").read_text()
+    import report
+
+    report.main([str(third), "--out", str(tmp_path / "again"), "--no-plots"])  # results.md again from run.json
+    assert "re-run with metrics within 1e-05" in (tmp_path / "again" / "results.md").read_text()
     for bad in (["--verify-tol", "-1e-3"], ["--verify-tol", "1"], ["--verify-tol", "nan"],
                 ["--verify", "0", "--verify-tol", "1e-5"]):  # out of range, or nothing to apply it to
         with pytest.raises(SystemExit):
@@ -312,6 +317,8 @@ def test_goals_several_runs_and_the_interval_plot(tmp_path, capsys):
             goals.main([*runs, "x", "--ci", "--plot", str(tmp_path / bad)])
     with pytest.raises(SystemExit, match="given twice"):
         goals.main([runs[0], runs[0], "x"])
+    with pytest.raises(SystemExit, match="given twice"):  # the same directory by another path
+        goals.main([runs[0], str(pathlib.Path(runs[0]) / ".." / "run0"), "x"])
     with pytest.raises(SystemExit, match="not a benchmark run"):  # every run is read before anything is written
         goals.main([*runs, str(tmp_path / "missing"), "x", "--ci", "--plot", str(tmp_path / "p.png")])
     assert not (tmp_path / "p.png").exists()
