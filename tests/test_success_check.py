@@ -1,0 +1,48 @@
+"""training/success_check.py: the episodes a controller fails where the reference law completes, against hand rows."""
+
+import importlib.util
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("success_check", ROOT / "training" / "success_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _row(seed, controller, success, failure="", rms=1.0, sides=""):
+    return {"seed": seed, "controller": controller, "success": success, "failure": failure, "formation_rms": rms,
+            "n_vessels": 5, "switch_sides": sides}
+
+
+ROWS = [_row(1, "sw", 0, "edge", 2.5, "rough rough"), _row(1, "law", 1), _row(1, "tuned", 0, "obstacle"),
+        _row(2, "sw", 0, "edge"), _row(2, "law", 0, "edge"), _row(2, "tuned", 1),  # the law fails too: not listed
+        _row(3, "sw", 1), _row(3, "law", 1), _row(3, "tuned", 1),
+        _row(4, "sw", 0, "obstacle", 0.8, "clean clean"), _row(4, "law", 1), _row(4, "tuned", 1)]
+
+
+def test_lists_only_the_failures_the_reference_completes():
+    mod = _module()
+    assert mod.failures_table(ROWS, "sw", "law") == [1, 4]
+    assert mod.failures_table(ROWS, "law", "sw") == []  # the law fails only where sw fails too
+    assert mod.failures_table(ROWS, "tuned", "law") == [1]
+    text = mod.markdown(ROWS, ["sw", "tuned", "law"], "sw", "law", "cmd", 1.0)
+    assert "| sw | 1/4 |" in text and "| tuned | 3/4 |" in text and "| law | 3/4 |" in text
+    assert "Episodes `sw` fails where `law` completes: 2" in text
+    assert "| 1 | 5 | edge | 2.500 | rough rough | obstacle |" in text
+    assert "| 4 | 5 | obstacle | 0.800 | clean clean | ok |" in text
+
+
+def test_refuses_held_out_seeds_and_unknown_names(capsys):
+    mod = _module()
+    with pytest.raises(SystemExit, match="training seeds only"):
+        mod.main(["--seed", "990", "--episodes", "20"])
+    with pytest.raises(SystemExit, match="unknown case"):
+        mod.main(["--case", "nope", "--episodes", "1"])
+    with pytest.raises(SystemExit, match="unknown controller"):
+        mod.main(["--episodes", "1", "--controllers", "no-such-controller"])

@@ -1,0 +1,104 @@
+"""A diagnosis, nothing shipped: the episodes a controller fails where a reference law completes, on training seeds.
+
+The 40-seed run of `baselines/results/fresh_40000/` found the switch with fewer successes on random fleets
+than the paper's law (36/40 against 38/40). This runs one suite case on training seeds (below 1000, so no
+held-out seed is used) for the controllers named, counts their successes and lists every episode the first
+controller fails while the reference (`--reference`, default the paper's law) completes, with the fleet size,
+the failure and, for a switch, each vessel's side:
+
+    python training/success_check.py --case random --seed 600 --episodes 100 \\
+        --out baselines/results/switch_fit/random_successes.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import time
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "baselines"))
+
+import benchmark as bench  # noqa: E402
+import suite as suite_mod  # noqa: E402
+
+
+def by_seed(rows) -> dict:
+    """{seed: {controller: metrics row}}."""
+    out = {}
+    for r in rows:
+        out.setdefault(r["seed"], {})[r["controller"]] = r
+    return out
+
+
+def failures_table(rows, controller: str, reference: str) -> list:
+    """The seeds where `controller` failed and `reference` succeeded, in order."""
+    return [s for s, d in sorted(by_seed(rows).items())
+            if controller in d and reference in d and not d[controller]["success"] and d[reference]["success"]]
+
+
+def markdown(rows, names, controller, reference, command, wall) -> str:
+    seeds = by_seed(rows)
+    ok = {k: sum(1 for r in rows if r["controller"] == k and r["success"]) for k in names}
+    lines = ["# Successes on training seeds", "",
+             f"Command: `{command}`; seeds {min(seeds)}-{max(seeds)}, {len(rows)} episodes, {wall:.0f} s.", "",
+             "| controller | successes |", "|---|---|"]
+    lines += [f"| {k} | {ok[k]}/{len(seeds)} |" for k in names]
+    fails = failures_table(rows, controller, reference)
+    others = [k for k in names if k not in (controller, reference)]
+    lines += ["", f"Episodes `{controller}` fails where `{reference}` completes: {len(fails)}", ""]
+    if fails:
+        lines += ["| seed | vessels | failure | formation RMS [m] | sides | " + " | ".join(others) + " |",
+                  "|---|---|---|---|---|" + "---|" * len(others)]
+        for s in fails:
+            r = seeds[s][controller]
+            lines.append(f"| {s} | {r['n_vessels']} | {r['failure']} | {r['formation_rms']:.3f} | "
+                         f"{r.get('switch_sides') or '-'} | "
+                         + " | ".join("ok" if seeds[s][k]["success"] else seeds[s][k]["failure"] for k in others) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--case", default="random", help="one case of the default suite")
+    ap.add_argument("--seed", type=int, default=600, help="first training seed")
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--controllers", nargs="+", default=["switched_suite_v5", "reference-tuned"],
+                    help="benchmark controller names; the first is the one whose failures are listed")
+    ap.add_argument("--reference", default="reference-paper", help="the law whose successes the failures are set against")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the tables to this Markdown file")
+    args = ap.parse_args(argv)
+    if args.episodes < 1 or args.workers < 1:
+        raise SystemExit(f"--episodes and --workers must be >= 1, got {args.episodes} and {args.workers}")
+    if args.seed < 0 or args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
+        raise SystemExit(f"training seeds only: need 0 <= --seed and --seed + --episodes <= {suite_mod.TRAINING_SEED_LIMIT}")
+    if args.out is not None and not args.out.parent.is_dir():
+        raise SystemExit(f"--out: the directory {args.out.parent} does not exist")
+    try:
+        (case,) = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=[args.case],
+                                       allow_training_seeds=True)
+    except ValueError as err:
+        raise SystemExit(f"--case: {err}") from None
+    known = {c.name: c for c in bench.builtin_controllers()}
+    known.update({c.name: c for c in bench.discover_policies(log=lambda *a: None)})
+    names = list(dict.fromkeys([*args.controllers, args.reference]))
+    bad = [k for k in names if k not in known]
+    if bad:
+        raise SystemExit(f"unknown controller(s) {bad}; known: {sorted(known)}")
+    t0 = time.perf_counter()
+    rows, _ = bench.run([case], [known[k] for k in names], workers=args.workers)
+    errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
+    if errors:
+        raise SystemExit(f"{len(errors)} episodes raised, e.g. {errors[0]['failure']}")
+    command = "python training/success_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    text = markdown(rows, names, args.controllers[0], args.reference, command, time.perf_counter() - t0)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
