@@ -1,18 +1,13 @@
 """training/success_check.py: the episodes a controller fails where the reference law completes, against hand rows."""
 
-import importlib.util
 import pathlib
+import sys
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
 
-
-def _module():
-    spec = importlib.util.spec_from_file_location("success_check", ROOT / "training" / "success_check.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+import success_check as mod  # noqa: E402
 
 
 def _row(seed, controller, success, failure="", rms=1.0, sides=""):
@@ -27,7 +22,6 @@ ROWS = [_row(1, "sw", 0, "edge", 2.5, "rough rough"), _row(1, "law", 1), _row(1,
 
 
 def test_lists_only_the_failures_the_reference_completes():
-    mod = _module()
     assert mod.failures_table(ROWS, "sw", "law") == [1, 4]
     assert mod.failures_table(ROWS, "law", "sw") == []  # the law fails only where sw fails too
     assert mod.failures_table(ROWS, "tuned", "law") == [1]
@@ -39,7 +33,6 @@ def test_lists_only_the_failures_the_reference_completes():
 
 
 def test_refuses_held_out_seeds_and_unknown_names(capsys):
-    mod = _module()
     with pytest.raises(SystemExit, match="training seeds only"):
         mod.main(["--seed", "990", "--episodes", "20"])
     with pytest.raises(SystemExit, match="unknown case"):
