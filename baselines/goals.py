@@ -19,8 +19,12 @@ paper's law on measurement quality), with no fewer successes than any of them.
 bootstrap over the seeds, resampled in pairs (the controller's and the law's episode of one seed stay
 together, as the benchmark runs every controller on the same seeds), of the ratio of the two mean RMS,
 with the better law as chosen on the whole sample. The suite mean's interval resamples the seeds jointly
-across cases. A 10-seed block gives wide intervals: a case whose interval straddles +5 % is not shown to
-be more than 5 % worse, nor shown not to be.
+across cases. The interval takes the seeds on which both RMS are finite (an episode that ended before
+20 s has none); where those are fewer than the seeds that ran the table says "k of N seeds", while the
+change itself is still of the summary's means. A 10-seed block gives wide intervals: a case whose interval
+straddles +5 % is not shown to be more than 5 % worse, nor shown not to be, and a percentile bootstrap on
+few seeds tends to be narrower than its nominal level. Several runs give a table each; `--plot` draws
+every case's change and interval and the suite mean's, one marker per run.
 """
 
 from __future__ import annotations
