@@ -39,3 +39,29 @@ def test_refuses_held_out_seeds_and_unknown_names(capsys):
         mod.main(["--case", "nope", "--episodes", "1"])
     with pytest.raises(SystemExit, match="unknown controller"):
         mod.main(["--episodes", "1", "--controllers", "no-such-controller"])
+    with pytest.raises(SystemExit, match="is the controller whose failures"):
+        mod.main(["--episodes", "1", "--controllers", "reference-paper"])
+    with pytest.raises(SystemExit, match="do not run the case"):
+        mod.main(["--episodes", "1", "--controllers", "reference-dead-reckoning", "reference-tuned"])
+    with pytest.raises(SystemExit, match="a directory"):
+        mod.main(["--episodes", "1", "--out", str(pathlib.Path(__file__).parent)])
+
+
+def test_runs_each_name_once_on_the_last_training_seed_and_stops_on_an_error(monkeypatch, capsys):
+    calls = []
+
+    def fake_run(cases, controllers, workers=2):
+        (case,) = cases
+        calls.append((case.seeds, [k.name for k in controllers]))
+        return [_row(s, k.name, 1) for s in case.seeds for k in controllers], {}
+
+    monkeypatch.setattr(mod.bench, "run", fake_run)
+    assert mod.main(["--seed", "999", "--episodes", "1", "--controllers", "reference-tuned", "reference-tuned"]) == 0
+    assert calls == [((999,), ["reference-tuned", "reference-paper"])]  # the last training seed; a name once
+    assert "| reference-tuned | 1/1 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="training seeds only"):
+        mod.main(["--seed", "990", "--episodes", "11"])
+    monkeypatch.setattr(mod.bench, "run", lambda cases, controllers, workers=2: (
+        [dict(_row(1, k.name, 0), failure="error: boom") for k in controllers], {}))
+    with pytest.raises(SystemExit, match="episodes raised"):  # an error is not a failure
+        mod.main(["--episodes", "1"])

@@ -49,13 +49,13 @@ def markdown(rows, names, controller, reference, command, wall) -> str:
     others = [k for k in names if k not in (controller, reference)]
     lines += ["", f"Episodes `{controller}` fails where `{reference}` completes: {len(fails)}", ""]
     if fails:
-        lines += ["| seed | vessels | failure | formation RMS [m] | sides | " + " | ".join(others) + " |",
-                  "|---|---|---|---|---|" + "---|" * len(others)]
+        head = ["seed", "vessels", "failure", "formation RMS [m]", "sides", *others]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for s in fails:
             r = seeds[s][controller]
-            lines.append(f"| {s} | {r['n_vessels']} | {r['failure']} | {r['formation_rms']:.3f} | "
-                         f"{r.get('switch_sides') or '-'} | "
-                         + " | ".join("ok" if seeds[s][k]["success"] else seeds[s][k]["failure"] for k in others) + " |")
+            cells = [str(s), str(r["n_vessels"]), r["failure"], f"{r['formation_rms']:.3f}", r.get("switch_sides") or "-",
+                     *("ok" if seeds[s][k]["success"] else seeds[s][k]["failure"] for k in others)]
+            lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -74,8 +74,10 @@ def main(argv=None):
         raise SystemExit(f"--episodes and --workers must be >= 1, got {args.episodes} and {args.workers}")
     if args.seed < 0 or args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
         raise SystemExit(f"training seeds only: need 0 <= --seed and --seed + --episodes <= {suite_mod.TRAINING_SEED_LIMIT}")
-    if args.out is not None and not args.out.parent.is_dir():
-        raise SystemExit(f"--out: the directory {args.out.parent} does not exist")
+    if args.out is not None and (args.out.is_dir() or not args.out.parent.is_dir()):
+        raise SystemExit(f"--out {args.out}: a directory, or its directory does not exist")
+    if args.reference == args.controllers[0]:
+        raise SystemExit(f"--reference {args.reference!r} is the controller whose failures are listed: name another")
     try:
         (case,) = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=[args.case],
                                        allow_training_seeds=True)
@@ -87,6 +89,9 @@ def main(argv=None):
     bad = [k for k in names if k not in known]
     if bad:
         raise SystemExit(f"unknown controller(s) {bad}; known: {sorted(known)}")
+    idle = [k for k in names if not known[k].runs(case)]
+    if idle:
+        raise SystemExit(f"controller(s) {idle} do not run the case {args.case!r}")
     t0 = time.perf_counter()
     rows, _ = bench.run([case], [known[k] for k in names], workers=args.workers)
     errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
