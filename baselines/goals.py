@@ -2,6 +2,7 @@
 
     python baselines/goals.py baselines/results gains_suite
     python baselines/goals.py baselines/results gains_suite_v4 --comm-goal     # the communication and fault cases
+    python baselines/goals.py baselines/results switched_suite_v5 --comm-goal --fault-cost   # ... and their cost
     python baselines/goals.py baselines/results baselines/results/heldout_30000 switched_suite_v5 --ci --plot ci.png
 
 Reads the run's summary.csv. Per case the *better law* is whichever of reference-paper and
@@ -13,7 +14,10 @@ listed and left out of the means. `--comm-goal` checks the issue's other goal in
 communication and fault cases (COMM_CASES), every case at least 25 % below the *best analytic law*
 (`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction and with dead reckoning,
 the filter-controller, its rule-based schedule and `switched_laws`, the switch between the tuned and the
-paper's law on measurement quality), with no fewer successes than any of them.
+paper's law on measurement quality), with no fewer successes than any of them. `--fault-cost` (with
+`--comm-goal`) adds what each fault costs: every such case is the saturated case plus its fault on the same
+seeds, so the paired difference of a controller's RMS with and without the fault is the fault's cost to it,
+and where the best law pays nothing for a fault the -25 % bound lies below that law's RMS without any fault.
 
 `--ci` also reads the run's episodes.csv and gives each case's change a 95 % interval: a percentile
 bootstrap over the seeds, resampled in pairs (the controller's and the law's episode of one seed stay
@@ -42,6 +46,12 @@ ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "
                  "reference-dead-reckoning", "reference-tuned-dead-reckoning", "reference-filtered",
                  "reference-filtered-still", "switched_laws")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
+FAULT_BASE = "saturated"  # every COMM_CASE is this case plus its fault, on the same seeds (suite.py)
+# laws the benchmark runs only where their addition acts: on the saturated case, whose links are perfect and
+# whose fixes all arrive, each is the law named here (tests/test_goals.py checks it on one episode)
+SAME_WITHOUT_FAULT = {"reference-predictive": "reference-paper", "reference-tuned-predictive": "reference-tuned",
+                      "reference-dead-reckoning": "reference-paper", "reference-tuned-dead-reckoning": "reference-tuned"}
+OTHER_FLEET = ("vessel-lost",)  # its formation RMS leaves the lost vessel out (asv_envs.metrics): not FAULT_BASE's fleet
 CI_LEVEL, CI_RESAMPLES, CI_SEED = 0.95, 10_000, 0  # --ci: a 95 % interval from 10,000 resamples, a fixed RNG seed
 
 
@@ -104,6 +114,65 @@ def add_intervals(res: dict, controller: str, episode_rows) -> dict:
     res["mean_ci"] = (paired_interval([[me[s] for s in common] for _, me, _ in pairs],
                                       [[law[s] for s in common] for _, _, law in pairs]) if len(common) >= 2 else None)
     return res
+
+
+def add_fault_cost(res: dict, controller: str, episode_rows, base: str = FAULT_BASE) -> dict:
+    """`res` (from `compare` on COMM_CASES) with each case's cost of its fault: for the case's best law and for
+    the controller, the mean RMS without the fault (the `base` case's episodes on the seeds both ran and
+    finished; a law of SAME_WITHOUT_FAULT not run there takes that law's), its "cost" (the mean of the paired
+    differences with minus without) and the seeds used. "best_base": the analytic law with the lowest mean
+    RMS on `base` and that RMS (the floor the -25 % goal is set against once a law pays nothing for the fault)."""
+    eps = per_seed(episode_rows)
+
+    def cost(case, who):
+        src = who if (base, who) in eps else SAME_WITHOUT_FAULT.get(who)
+        with_, without = eps.get((case, who), {}), eps.get((base, src), {})
+        seeds = [s for s in sorted(set(with_) & set(without)) if math.isfinite(with_[s]) and math.isfinite(without[s])]
+        if not seeds:
+            return {"from": src, "seeds": 0, "without": math.nan, "cost": math.nan}
+        return {"from": src, "seeds": len(seeds), "without": float(np.mean([without[s] for s in seeds])),
+                "cost": float(np.mean([with_[s] - without[s] for s in seeds]))}
+
+    for r in res["rows"]:
+        if r["ran"]:
+            r["law_fault"], r["fault"] = cost(r["case"], r["law"]), cost(r["case"], controller)
+    means = {k: float(np.mean(v)) for (c, k), d in eps.items() if c == base
+             for v in [[x for x in d.values() if math.isfinite(x)]] if v}
+    laws = [(m, k) for k, m in means.items() if k in ANALYTIC_LAWS]
+    res["best_base"] = min(laws)[::-1] if laws else None
+    res["base"] = means.get(controller, math.nan)
+    return res
+
+
+def fault_markdown(res: dict, controller: str) -> str:
+    """The table of `add_fault_cost`, with what the -25 % goal asks of each case against the saturated floor."""
+    lines = [f"Each case without its fault is `{FAULT_BASE}` on the same seeds; the goal's bound is 0.75 x the best law's RMS.",
+             "", f"| case | best law | its RMS with the fault / without [m] | the fault's cost to it [m] | the goal's bound [m] "
+                 f"| {controller} with / without [m] | its fault's cost [m] |", "|---|---|---|---|---|---|---|"]
+    below = []
+    floor = res.get("best_base")
+    for r in res["rows"]:
+        if not r["ran"]:
+            lines.append(f"| {r['case']} | - | - | - | - | not run | - |")
+            continue
+        lf, f = r["law_fault"], r["fault"]
+        via = "" if lf["from"] == r["law"] else f" (without: {lf['from']})"
+        bound = 0.75 * r["law_rms"]
+        lines.append(f"| {r['case']} | {r['law']}{via} | {r['law_rms']:.3f} / {lf['without']:.3f} | {lf['cost']:+.3f} | "
+                     f"{bound:.3f} | {r['rms']:.3f} / {f['without']:.3f} | {f['cost']:+.3f} |")
+        if floor is not None and bound < floor[1] and r["case"] not in OTHER_FLEET:
+            below.append(f"{r['case']} ({100 * (bound / floor[1] - 1):+.1f} %)")
+    if floor is not None:
+        mine = res["base"]
+        lines += ["", f"The best analytic law without any fault ({FAULT_BASE}): {floor[0]}, {floor[1]:.3f} m"
+                      + (f"; {controller} there: {mine:.3f} m ({100 * (mine / floor[1] - 1):+.1f} %)."
+                         if math.isfinite(mine) else "."),
+                  "- cases whose goal bound is below that floor (there the goal asks for more than removing the fault's "
+                  "cost): " + (", ".join(below) or "none")]
+        other = [r["case"] for r in res["rows"] if r["ran"] and r["case"] in OTHER_FLEET]
+        if other:
+            lines.append(f"- not set against it: {', '.join(other)} (its RMS leaves the lost vessel out)")
+    return "\n".join(lines)
 
 
 def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
@@ -183,8 +252,9 @@ def _read(path: pathlib.Path) -> list:
         return list(csv.DictReader(f))
 
 
-def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False, ci=False) -> dict:
-    """`compare` (and, with ci, `add_intervals`) of one benchmark run directory; SystemExit naming the problem."""
+def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False, ci=False, fault_cost=False) -> dict:
+    """`compare` (and, with ci, `add_intervals`; with fault_cost, `add_fault_cost`) of one benchmark run
+    directory; SystemExit naming the problem."""
     try:
         rows = _read(run / "summary.csv")
     except (OSError, UnicodeDecodeError, csv.Error) as err:
@@ -202,17 +272,21 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
     if not any(r["ran"] for r in res["rows"]):
         raise SystemExit(f"{run}: no case of this comparison has both {controller!r} and a law to compare with"
                          + (f" (--comm-goal: the cases {list(COMM_CASES)})" if comm_goal else ""))
-    if ci:
+    if ci or fault_cost:
         from report import read_episodes_csv
 
+        what = "--ci" if ci else "--fault-cost"
         try:
             episodes = read_episodes_csv(run / "episodes.csv")
         except (OSError, UnicodeDecodeError, csv.Error, TypeError, ValueError) as err:  # (a ragged row: TypeError)
-            raise SystemExit(f"--ci: {run}/episodes.csv is not readable ({type(err).__name__}: {err})") from None
+            raise SystemExit(f"{what}: {run}/episodes.csv is not readable ({type(err).__name__}: {err})") from None
         try:
-            res = add_intervals(res, controller, episodes)
+            if ci:
+                res = add_intervals(res, controller, episodes)
+            if fault_cost:
+                res = add_fault_cost(res, controller, episodes)
         except (ValueError, TypeError) as err:
-            raise SystemExit(f"--ci: {run}/episodes.csv: {err}") from None
+            raise SystemExit(f"{what}: {run}/episodes.csv: {err}") from None
     return res
 
 
@@ -299,6 +373,9 @@ def main(argv=None):
     ap.add_argument("--all-laws", action="store_true",
                     help="every case against the best of every analytic law (ANALYTIC_LAWS), not only the paper's "
                          "and the tuned law")
+    ap.add_argument("--fault-cost", action="store_true",
+                    help=f"with --comm-goal: each case's cost of its fault to the best law and to the controller, "
+                         f"against the case without it ({FAULT_BASE}, same seeds), from the run's episodes.csv")
     ap.add_argument("--ci", action="store_true",
                     help=f"also a {100 * CI_LEVEL:g} %% paired-bootstrap interval of each case's change and of the mean "
                          "over cases, from the run's episodes.csv")
@@ -307,6 +384,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.comm_goal and args.all_laws:
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
+    if args.fault_cost and not args.comm_goal:
+        raise SystemExit("--fault-cost is of the communication and fault cases: give --comm-goal as well")
     if args.plot is not None and not args.ci:
         raise SystemExit("--plot draws the intervals: give --ci as well")
     if args.plot is not None:
@@ -318,13 +397,15 @@ def main(argv=None):
     # every run is read and checked before anything is printed or drawn
     results = {}
     for run in args.runs:
-        res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci)
+        res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci, args.fault_cost)
         seeds = res.get("seeds")
         results[f"{run}" + (f" (seeds {seeds[0]}-{seeds[1]})" if seeds else "")] = res
     for label, res in results.items():
         if len(results) > 1:
             print(f"## {label}\n")
         print(markdown(res, args.controller, comm_goal=args.comm_goal))
+        if args.fault_cost:
+            print("\n" + fault_markdown(res, args.controller))
         if len(results) > 1:
             print()
     if args.plot is not None:

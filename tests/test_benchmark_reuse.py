@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import pathlib
 import sys
 
@@ -340,3 +341,49 @@ def test_goals_several_runs_and_the_interval_plot(tmp_path, capsys):
     assert a0[0] == 0 and a0[1] == pytest.approx(20.0) and a0[2] == pytest.approx((20.0, 20.0))
     assert a1[1] == pytest.approx(-100 * (1 - 0.9 * 1.5 / (4 / 3))) and a1[2] == pytest.approx((-10.0, -10.0))
     assert m0[0] == 1 and m0[1] == pytest.approx(20.0) and m1[2] == pytest.approx((-10.0, -10.0))
+
+
+def test_goals_fault_cost_pairs_each_case_with_the_saturated_case(tmp_path, capsys):
+    import goals
+
+    seeds = (10, 11, 12)
+    per = {("saturated", "reference-tuned"): [1.0, 2.0, 3.0], ("saturated", "reference-paper"): [1.5, 1.5, 1.5],
+           ("saturated", "x"): [0.5, 1.0, 1.5],
+           # the predictive law is not run on the saturated case: its cost is against the tuned law's episodes there
+           ("comm-loss", "reference-tuned-predictive"): [1.2, 2.0, 2.5], ("comm-loss", "reference-paper"): [4.0] * 3,
+           ("comm-loss", "x"): [0.7, 1.0, math.nan],
+           ("vessel-lost", "reference-paper"): [0.6] * 3, ("vessel-lost", "x"): [0.3] * 3}
+    run = _goals_run(tmp_path / "r", {k: dict(zip(seeds, v)) for k, v in per.items()})
+    goals.main([run, "x", "--comm-goal", "--fault-cost"])
+    out = capsys.readouterr().out
+    # the law: with 5.7 / 3 = 1.9, without 6 / 3 = 2.0 (all three seeds), cost (0.2 + 0 - 0.5) / 3 = -0.1;
+    # the goal's bound 0.75 x 1.9 = 1.425; x: seeds 10 and 11 only (12 did not finish): with 0.85, without 0.75
+    assert ("| comm-loss | reference-tuned-predictive (without: reference-tuned) | 1.900 / 2.000 | -0.100 | 1.425 "
+            "| 0.850 / 0.750 | +0.100 |") in out
+    assert "| vessel-lost | reference-paper | 0.600 / 1.500 | -0.900 | 0.450 | 0.300 / 1.000 | -0.700 |" in out
+    # the floor is the best analytic law on the saturated case (the paper's 1.5 below the tuned 2.0); x there 1.0
+    assert "without any fault (saturated): reference-paper, 1.500 m; x there: 1.000 m (-33.3 %)." in out
+    # comm-loss's bound 1.425 is 5 % below the floor; vessel-lost's fleet is not the floor's
+    assert "cost): comm-loss (-5.0 %)\n" in out and "- not set against it: vessel-lost" in out
+    with pytest.raises(SystemExit, match="give --comm-goal"):
+        goals.main([run, "x", "--fault-cost"])
+
+
+@pytest.mark.parametrize("params", [{"link_prediction": 1.0}, {"dead_reckoning": True}])
+def test_a_law_run_only_where_its_addition_acts_is_its_base_law_on_the_saturated_case(params):
+    """goals.SAME_WITHOUT_FAULT: on perfect links with every fix present, prediction and dead reckoning change
+    nothing, so a fault's cost to such a law is taken against its base law's saturated episodes."""
+    import gymnasium as gym
+    import numpy as np
+
+    from asv_envs.control.params import ControlParams
+
+    runs = []
+    for cp in (ControlParams(**params), ControlParams()):
+        env = gym.make("ASVFormationResidual-v0", scenario="peng2020-saturated", control_params=cp)
+        env.reset(seed=3)
+        for _ in range(300):  # 30 s, through the start's transient
+            info = env.step(np.zeros(env.action_space.shape))[-1]
+        runs.append((info["eta"], info["tau"], info["theta"]))
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
