@@ -30,6 +30,19 @@ def test_lists_only_the_failures_the_reference_completes():
     assert "Episodes `sw` fails where `law` completes: 2" in text
     assert "| 1 | 5 | edge | 2.500 | rough rough | obstacle |" in text
     assert "| 4 | 5 | obstacle | 0.800 | clean clean | ok |" in text
+    assert "Episodes `law` fails where `sw` completes: 0" in text
+    assert "Exact sign test on these 2 against 0 episodes: p = 0.50 (two-sided)." in text
+    # the other way: tuned against law lists seed 1 one way and seed 2 (the law's edge, its sw failed too) the other
+    text = mod.markdown(ROWS, ["tuned", "sw", "law"], "tuned", "law", "cmd", 1.0)
+    assert "Episodes `law` fails where `tuned` completes: 1" in text
+    assert "| 2 | 5 | edge | 1.000 | - | edge |" in text
+
+
+def test_sign_test_is_the_exact_binomial():
+    # 5 against 0: 2 x 0.5^5; 5 against 2: 2 x (1 + 7 + 21) / 2^7; equal counts and none: 1
+    assert mod.sign_test(5, 0) == pytest.approx(0.0625) and mod.sign_test(0, 5) == pytest.approx(0.0625)
+    assert mod.sign_test(5, 2) == pytest.approx(58 / 128)
+    assert mod.sign_test(3, 3) == 1.0 and mod.sign_test(0, 0) == 1.0
 
 
 def test_refuses_held_out_seeds_and_unknown_names(capsys):

@@ -3,16 +3,18 @@
 The 40-seed run of `baselines/results/fresh_40000/` found the switch with fewer successes on random fleets
 than the paper's law (36/40 against 38/40). This runs one suite case on training seeds (below 1000, so no
 held-out seed is used) for the controllers named, counts their successes and lists every episode the first
-controller fails while the reference (`--reference`, default the paper's law) completes, with the fleet size,
-the failure and, for a switch, each vessel's side:
+controller fails while the reference (`--reference`, default the paper's law) completes and every episode the
+other way, with the fleet size, the failure and, for a switch, each vessel's side, and an exact sign test on
+the two counts:
 
-    python training/success_check.py --case random --seed 600 --episodes 100 \\
+    python training/success_check.py --case random --seed 600 --episodes 200 \\
         --out baselines/results/switch_fit/random_successes.md
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import pathlib
 import sys
 import time
@@ -38,6 +40,12 @@ def failures_table(rows, controller: str, reference: str) -> list:
             if controller in d and reference in d and not d[controller]["success"] and d[reference]["success"]]
 
 
+def sign_test(a: int, b: int) -> float:
+    """Two-sided exact sign test of a discordant pairs one way against b the other (p = 1 with none)."""
+    n, k = a + b, min(a, b)
+    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n) if n else 1.0
+
+
 def markdown(rows, names, controller, reference, command, wall) -> str:
     seeds = by_seed(rows)
     ok = {k: sum(1 for r in rows if r["controller"] == k and r["success"]) for k in names}
@@ -45,17 +53,22 @@ def markdown(rows, names, controller, reference, command, wall) -> str:
              f"Command: `{command}`; seeds {min(seeds)}-{max(seeds)}, {len(rows)} episodes, {wall:.0f} s.", "",
              "| controller | successes |", "|---|---|"]
     lines += [f"| {k} | {ok[k]}/{len(seeds)} |" for k in names]
-    fails = failures_table(rows, controller, reference)
     others = [k for k in names if k not in (controller, reference)]
-    lines += ["", f"Episodes `{controller}` fails where `{reference}` completes: {len(fails)}", ""]
-    if fails:
-        head = ["seed", "vessels", "failure", "formation RMS [m]", "sides", *others]
-        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    found = []
+    for who, against in ((controller, reference), (reference, controller)):
+        fails = failures_table(rows, who, against)
+        found.append(len(fails))
+        lines += ["", f"Episodes `{who}` fails where `{against}` completes: {len(fails)}", ""]
+        if fails:
+            head = ["seed", "vessels", "failure", "formation RMS [m]", "sides", *others]
+            lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for s in fails:
-            r = seeds[s][controller]
-            cells = [str(s), str(r["n_vessels"]), r["failure"], f"{r['formation_rms']:.3f}", r.get("switch_sides") or "-",
+            r = seeds[s][who]
+            sides = seeds[s][controller].get("switch_sides") or "-"  # the switch's sides, whichever failed
+            cells = [str(s), str(r["n_vessels"]), r["failure"], f"{r['formation_rms']:.3f}", sides,
                      *("ok" if seeds[s][k]["success"] else seeds[s][k]["failure"] for k in others)]
             lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", f"Exact sign test on these {found[0]} against {found[1]} episodes: p = {sign_test(*found):.2f} (two-sided)."]
     return "\n".join(lines) + "\n"
 
 
