@@ -78,6 +78,26 @@ def paired_interval(mine, law, level: float = CI_LEVEL, resamples: int = CI_RESA
 EPISODE_COLUMNS = ("case", "controller", "seed", "formation_rms")
 
 
+def sign_test(a: int, b: int) -> float:
+    """Two-sided exact sign test of a discordant pairs one way against b the other (p = 1 with none)."""
+    n, k = a + b, min(a, b)
+    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n) if n else 1.0
+
+
+def successes_by_seed(episode_rows) -> dict:
+    """{(case, controller): {seed: success (bool)}} of `report.read_episodes_csv` rows; ValueError without the
+    column or with a value other than 0/1."""
+    out = {}
+    for r in episode_rows:
+        if "success" not in r:
+            raise ValueError("episodes.csv lacks the column 'success'")
+        v = str(r["success"])  # parsed (read_episodes_csv) or as read
+        if v not in ("0", "1"):
+            raise ValueError(f"episodes.csv: success must be 0 or 1, got {r['success']!r}")
+        out.setdefault((str(r["case"]), str(r["controller"])), {})[int(r["seed"])] = v == "1"
+    return out
+
+
 def per_seed(episode_rows) -> dict:
     """{(case, controller): {seed: formation_rms}} of `report.read_episodes_csv` rows (an empty cell: NaN);
     ValueError naming a missing column."""
@@ -96,7 +116,7 @@ def add_intervals(res: dict, controller: str, episode_rows) -> dict:
     with fewer than two seeds on which both the controller's and the law's RMS are finite), the number of those
     seeds ("ci_seeds", of "n_seeds": the seeds either ran) and the suite mean's interval ("mean_ci", on the
     seeds finite in every case: "mean_ci_seeds"). "seeds": the (first, last) seed the controller ran."""
-    eps = per_seed(episode_rows)
+    eps, done = per_seed(episode_rows), successes_by_seed(episode_rows)
     mine = [s for (c, k), v in eps.items() if k == controller for s in v]
     res["seeds"] = (min(mine), max(mine)) if mine else None
     pairs = []
@@ -108,6 +128,9 @@ def add_intervals(res: dict, controller: str, episode_rows) -> dict:
         seeds = sorted(ok)
         r["ci_seeds"], r["n_seeds"] = len(seeds), len(set(me) | set(law))
         r["ci"] = paired_interval([me[s] for s in seeds], [law[s] for s in seeds]) if len(seeds) >= 2 else None
+        a, b = done.get((r["case"], controller), {}), done.get((r["case"], r["most_ok_law"]), {})
+        both = set(a) & set(b)  # the seeds the controller fails and the law with the most successes completes, and back
+        r["discordant"] = (sum(1 for s in both if b[s] and not a[s]), sum(1 for s in both if a[s] and not b[s]))
         pairs.append((ok, me, law))
     common = sorted(set.intersection(*(ok for ok, _, _ in pairs))) if pairs else []
     res["mean_ci_seeds"] = len(common)
@@ -206,6 +229,10 @@ def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
             "unfinished": [r["case"] for r in ran if not math.isfinite(r["rms"])]}
 
 
+def _p(p: float) -> str:
+    return "< 0.01" if p < 0.01 else f"= {p:.2f}"
+
+
 def _interval(ci, k=None, n=None) -> str:
     text = "-" if ci is None else f"{100 * ci[0]:+.1f} % to {100 * ci[1]:+.1f} %"
     return text + (f" ({k} of {n} seeds)" if k is not None and k < n else "")
@@ -244,6 +271,11 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
                   f"- interval wholly above {100 * bound:+g} %: {', '.join(r['case'] for r in ran if r['ci'][0] > bound) or 'none'}",
                   f"- interval straddling {100 * bound:+g} %: "
                   f"{', '.join(r['case'] for r in ran if r['ci'][0] <= bound <= r['ci'][1]) or 'none'}"]
+        odd = [r for r in res["rows"] if r["ran"] and sum(r.get("discordant", (0, 0)))]
+        lines.append("- successes, seeds failed where the law with the most completes against the other way (exact "
+                     "sign test): " + ("; ".join(f"{r['case']} {r['discordant'][0]} to {r['discordant'][1]} against "
+                                                 f"{r['most_ok_law']} (p {_p(sign_test(*r['discordant']))})" for r in odd)
+                                        or "none"))
     return "\n".join(lines)
 
 

@@ -247,14 +247,17 @@ def _write_csv(path, rows):
         w.writerows(rows)
 
 
-def _goals_run(d, per, successes=3):
-    """A run directory with the summary.csv and episodes.csv of {(case, controller): {seed: rms}}."""
+def _goals_run(d, per, successes=3, failed=()):
+    """A run directory with the summary.csv and episodes.csv of {(case, controller): {seed: rms}}; `failed`:
+    the (case, controller, seed) episodes that did not succeed (the summary's successes are given)."""
     import numpy as np
 
     d.mkdir(exist_ok=True)
     summary = [{"case": c, "controller": k, "formation_rms_mean": str(np.nanmean(list(v.values()))),
-                "successes": str(successes), "episodes": str(len(v))} for (c, k), v in per.items()]
-    episodes = [{"case": c, "controller": k, "seed": str(s), "formation_rms": "" if np.isnan(v) else repr(v)}
+                "successes": str(successes if isinstance(successes, int) else successes[(c, k)]),
+                "episodes": str(len(v))} for (c, k), v in per.items()]
+    episodes = [{"case": c, "controller": k, "seed": str(s), "formation_rms": "" if np.isnan(v) else repr(v),
+                 "success": "0" if (c, k, s) in failed else "1"}
                 for (c, k), vals in per.items() for s, v in vals.items()]
     _write_csv(d / "summary.csv", summary)
     _write_csv(d / "episodes.csv", episodes)
@@ -387,3 +390,25 @@ def test_a_law_run_only_where_its_addition_acts_is_its_base_law_on_the_saturated
         runs.append((info["eta"], info["tau"], info["theta"]))
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
+
+
+def test_goals_ci_counts_the_discordant_successes_against_the_law_with_the_most(tmp_path, capsys):
+    import goals
+
+    seeds = range(10, 17)
+    per = {(c, k): {s: 1.0 for s in seeds} for c in ("a", "b") for k in ("reference-paper", "reference-tuned", "x")}
+    # case a: x fails 10-14, the paper's law (the most successes, 6/7) only 15; the tuned law (better RMS, 4/7)
+    # is not the one compared; case b: nobody fails
+    failed = {("a", "x", s) for s in range(10, 15)} | {("a", "reference-paper", 15)} | \
+        {("a", "reference-tuned", s) for s in (10, 11, 12)}
+    for s in seeds:
+        per[("a", "reference-tuned")][s] = 0.9
+    ok = {k: 7 for k in per} | {("a", "x"): 2, ("a", "reference-paper"): 6, ("a", "reference-tuned"): 4}
+    run = _goals_run(tmp_path / "r", per, successes=ok, failed=failed)
+    goals.main([run, "x", "--ci"])
+    out = capsys.readouterr().out
+    # 5 against 1: p = 2 x (1 + 6) / 2^6
+    assert "(exact sign test): a 5 to 1 against reference-paper (p = 0.22)\n" in out
+    res = goals.evaluate(pathlib.Path(run), "x", ci=True)
+    assert [r["discordant"] for r in res["rows"]] == [(5, 1), (0, 0)]
+    assert goals.sign_test(5, 1) == pytest.approx(14 / 64)

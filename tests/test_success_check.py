@@ -38,7 +38,7 @@ def test_lists_only_the_failures_the_reference_completes():
     assert "| 2 | 5 | edge | 1.000 | - | edge |" in text
 
 
-def test_sign_test_is_the_exact_binomial():
+def test_sign_test_is_the_exact_binomial():  # (goals.sign_test, which success_check.py imports)
     # 5 against 0: 2 x 0.5^5; 5 against 2: 2 x (1 + 7 + 21) / 2^7; equal counts and none: 1
     assert mod.sign_test(5, 0) == pytest.approx(0.0625) and mod.sign_test(0, 5) == pytest.approx(0.0625)
     assert mod.sign_test(5, 2) == pytest.approx(58 / 128)

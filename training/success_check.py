@@ -14,7 +14,6 @@ the two counts:
 from __future__ import annotations
 
 import argparse
-import math
 import pathlib
 import sys
 import time
@@ -23,6 +22,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "baselines"))
 
 import benchmark as bench  # noqa: E402
+from goals import sign_test  # noqa: E402
 import suite as suite_mod  # noqa: E402
 
 
@@ -38,12 +38,6 @@ def failures_table(rows, controller: str, reference: str) -> list:
     """The seeds where `controller` failed and `reference` succeeded, in order."""
     return [s for s, d in sorted(by_seed(rows).items())
             if controller in d and reference in d and not d[controller]["success"] and d[reference]["success"]]
-
-
-def sign_test(a: int, b: int) -> float:
-    """Two-sided exact sign test of a discordant pairs one way against b the other (p = 1 with none)."""
-    n, k = a + b, min(a, b)
-    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n) if n else 1.0
 
 
 def markdown(rows, names, controller, reference, command, wall) -> str:
