@@ -95,6 +95,7 @@ UNDERACTUATED_CASES = ("underactuated",)
 # the law with link prediction (ControlParams.link_prediction): run on the cases with links; where packets never age
 # (no comm model and no link fault) it is the law itself
 PREDICTION_HORIZON = 1.0  # [s], fixed before its first run: about twice the comm-burst case's mean outage (0.45 s)
+MAX_EPISODES = 100_000  # per case: the seeds of a run are held in memory
 LINK_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 # the law with dead reckoning (ControlParams.dead_reckoning): run on the cases with a sensor dropout; where every
 # vessel has its fix it is the law itself
@@ -587,6 +588,14 @@ def main(argv=None):
         p.error("--verify-tol applies to the re-runs of --reuse: give --reuse DIR and --verify K > 0 as well")
     if args.duration is not None and not (0.0 < args.duration < math.inf):
         p.error(f"--duration must be a positive number of seconds, got {args.duration}")
+    for flag, names in (("--cases", args.cases), ("--controllers", args.controllers)):
+        if names is not None and not names:
+            p.error(f"{flag} was given without a name: give at least one (or leave {flag} out for all)")
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        p.error(f"--episodes must be 1..{MAX_EPISODES}, got {args.episodes}")
+    if args.duration is not None and args.duration <= TRANSIENT:
+        print(f"[benchmark] note: --duration {args.duration:g} s is within the first {TRANSIENT:g} s, which the "
+              f"formation figures leave out: they will be empty (NaN)", file=sys.stderr)
     try:
         cases = suite_mod.make_suite(args.suite, episodes=args.episodes, seed=args.seed, cases=args.cases,
                                      duration=args.duration)

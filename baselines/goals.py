@@ -198,6 +198,16 @@ def fault_markdown(res: dict, controller: str) -> str:
     return "\n".join(lines)
 
 
+def _rms(row, missing=math.nan) -> float:
+    """A summary row's mean formation RMS; `missing` for a NaN or infinite one, ValueError for text or an empty cell."""
+    try:
+        v = float(row["formation_rms_mean"])
+    except ValueError:
+        raise ValueError(f"summary.csv: formation_rms_mean of {row['case']} / {row['controller']} is not a number: "
+                         f"{row['formation_rms_mean']!r}") from None
+    return v if math.isfinite(v) else missing
+
+
 def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
     """The controller against the better of `laws` in each case (every case of the run, or `cases`)."""
     by = {(r["case"], r["controller"]): r for r in summary_rows}
@@ -209,9 +219,9 @@ def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
         if not found or me is None:
             out.append({"case": c, "ran": False})
             continue
-        law = min(found, key=lambda r: float(r["formation_rms_mean"]))
+        law = min(found, key=lambda r: _rms(r, missing=math.inf))  # a law without a finite RMS is not the better one
         most = max(found, key=lambda r: int(r["successes"]))  # the first of the laws with the most successes
-        lr, cr = float(law["formation_rms_mean"]), float(me["formation_rms_mean"])
+        lr, cr = _rms(law), _rms(me)
         out.append({"case": c, "ran": True, "law": law["controller"], "law_rms": lr, "law_ok": int(law["successes"]),
                     "most_ok": int(most["successes"]), "most_ok_law": most["controller"],
                     "rms": cr, "ok": int(me["successes"]), "episodes": int(me["episodes"]),
@@ -297,10 +307,11 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
     if not any(r["controller"] == controller for r in rows):
         raise SystemExit(f"{controller!r} is not in {run}/summary.csv; controllers: "
                          f"{sorted({r['controller'] for r in rows})}")
-    if comm_goal:
-        res = compare(rows, controller, laws=ANALYTIC_LAWS, cases=COMM_CASES)
-    else:
-        res = compare(rows, controller, laws=ANALYTIC_LAWS if all_laws else LAWS)
+    try:
+        res = compare(rows, controller, laws=ANALYTIC_LAWS if comm_goal or all_laws else LAWS,
+                      cases=COMM_CASES if comm_goal else None)
+    except ValueError as err:
+        raise SystemExit(f"{run}: {err}") from None
     if not any(r["ran"] for r in res["rows"]):
         raise SystemExit(f"{run}: no case of this comparison has both {controller!r} and a law to compare with"
                          + (f" (--comm-goal: the cases {list(COMM_CASES)})" if comm_goal else ""))

@@ -152,6 +152,13 @@ def test_goals_compare_per_case_better_law():
     assert res["fewer_successes"] == ["a", "b"]
     assert (res["rows"][0]["most_ok"], res["rows"][0]["most_ok_law"]) == (20, "reference-paper")
     assert "1.000, 18/20 (reference-paper: 20/20)" in goals.markdown(res, "x")
+    # a law without a finite RMS (every episode ended before 20 s) is not the better law, wherever it is listed
+    nan = [dict(r, formation_rms_mean="nan") if (r["case"], r["controller"]) == ("b", "reference-paper") else r
+           for r in rows]
+    res = goals.compare(nan, "x")
+    assert res["rows"][1]["law"] == "reference-tuned" and res["rows"][1]["change"] == pytest.approx(1.1 / 3.0 - 1)
+    with pytest.raises(ValueError, match="formation_rms_mean of a / reference-paper is not a number: ''"):
+        goals.compare([dict(r, formation_rms_mean="") if r["controller"] == "reference-paper" else r for r in rows], "x")
 
 
 def test_goals_comm_goal_takes_the_best_analytic_law_and_only_its_cases():

@@ -50,7 +50,9 @@ def test_train_refuses_an_out_that_is_a_directory_and_malformed_json(tmp_path, c
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["--episodes", "0"], "episodes must be >= 1"), (["--seed", "500"], "evaluation seeds"),
+    (["--episodes", "0"], "--episodes must be 1.."), (["--episodes", "100000000000"], "--episodes must be 1.."),
+    (["--cases"], "--cases was given without a name"), (["--controllers"], "--controllers was given without a name"),
+    (["--seed", "500"], "evaluation seeds"),
     (["--cases", "nope"], "unknown case"), (["--duration", "nan"], "--duration"), (["--out", "/proc/1/x/y"], "--out"),
     (["--controllers", "zero-action", "nope"], "unknown or unavailable"), (["--verify", "-1"], "--verify"),
     (["--workers", "0"], "--workers"), (["--trajectory-case", "nope"], "--trajectory-case"),
@@ -113,6 +115,9 @@ def test_bench_refuses_a_commit_that_does_not_exist_before_running(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--quick", "--compare", "not-a-commit-anywhere"])
     assert e.value.code == 2 and "is not a commit" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # an empty revision is not "no --compare"
+        main(["--quick", "--compare", " "])
+    assert e.value.code == 2 and "got an empty string" in capsys.readouterr().err
 
 
 def test_phases_refuses_unknown_controllers_and_an_out_in_a_missing_directory(tmp_path, capsys):

@@ -289,6 +289,17 @@ def test_overwrite_never_replaces_a_directory_that_is_not_an_earlier_result(tmp_
         check_output_dir(".", overwrite=True)
     monkeypatch.chdir(tmp_path)
     assert check_output_dir(other, overwrite=True) == other  # the same directory, from elsewhere
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.chdir(empty)  # an empty current directory is not replaced either (it would be renamed away)
+    with pytest.raises(ValueError, match="current directory"):
+        check_output_dir(".")
+    monkeypatch.chdir(tmp_path)
+    for name, target in (("loop", "loop"), ("dangling", "nowhere/deep/out")):
+        (tmp_path / name).symlink_to(target)
+        with pytest.raises(ValueError, match="symbolic link to nothing"):
+            check_output_dir(tmp_path / name)
+    assert not (tmp_path / "nowhere").exists()
 
 
 def test_cli_io_error_while_writing_exits_3_with_one_line_and_leaves_nothing(tmp_path):

@@ -648,6 +648,60 @@ def test_junk_and_bombs_inside_actor_npz_are_refused(tmp_path, opened):
         load_policy(_write(tmp_path / "p.zip", arrays=_npz_raw({**a, "W0": None}, W0=buf.getvalue() + bytes(32))))
 
 
+def test_the_arrays_of_actor_npz_are_capped_in_all_before_decompressing(tmp_path, opened, monkeypatch):
+    """Each member within the cap and within the ratio, but their sum above the cap: refused by the headers."""
+    import asv_envs.adapters.policy_file as pf
+
+    m, a = _base()
+    rng = np.random.default_rng(1)
+    inner = io.BytesIO()
+    with zipfile.ZipFile(inner, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for k, v in a.items():  # W0 and W1: 480 KB each of two-bit floats (about 20:1)
+            big = k in ("W0", "W1")
+            z.writestr(f"{k}.npy", _npy_bytes(rng.integers(0, 4, (3, 20_000)).astype(np.float64) if big else v))
+    raw = inner.getvalue()
+    sizes = [i.file_size for i in zipfile.ZipFile(io.BytesIO(raw)).infolist()]
+    cap = 600_000  # above the outer member and each inner one, below their sum
+    assert len(raw) < cap and max(sizes) < cap < sum(sizes)
+    monkeypatch.setattr(pf, "MAX_ACTOR_BYTES", cap)
+    opened.clear()
+    with pytest.raises(PolicyFileError, match=f"{sum(sizes)} bytes uncompressed in all"):
+        load_policy(_write(tmp_path / "p.zip", meta=m, arrays=raw))
+    assert not any(n.endswith(".npy") for n in opened)
+
+
+def test_a_fifo_a_device_and_a_bad_path_type_are_refused_by_name(tmp_path):
+    fifo = tmp_path / "f.zip"
+    os.mkfifo(fifo)
+    with pytest.raises(PolicyFileError, match="not a regular file"):  # (it would block at the open, or read forever)
+        load_policy(fifo)
+    with pytest.raises(PolicyFileError, match="not a regular file"):
+        load_policy("/dev/zero")
+    with pytest.raises(TypeError, match="path must be a path"):
+        load_policy(3)
+    good = _write(tmp_path / "p.zip")
+    assert load_policy(os.fsencode(good)).obs_dim == load_policy(good).obs_dim == 4  # a bytes path is a path
+    with open(good, "rb") as f:  # a file object stays the caller's: open after loading
+        load_policy(f)
+        assert not f.closed
+
+
+def test_max_cycles_is_checked_at_load_and_an_overflowing_actor_is_an_error(tmp_path):
+    m, a = _base()
+    for bad in ("abc", -5, 2.5, True):
+        with pytest.raises(PolicyFileError, match="max_cycles"):
+            load_policy(_write(tmp_path / "p.zip", meta={**m, "env_kwargs": {"max_cycles": bad}}))
+    assert load_policy(_write(tmp_path / "p.zip", meta={**m, "env_kwargs": {"max_cycles": 7}})).env_kwargs["max_cycles"] == 7
+    # finite weights whose hidden layer overflows to +inf, which the output layer turns into inf - inf = NaN
+    lin = {**m, "obs_norm": None, "actor": {"activations": ["identity", "identity"], "squash": False}}
+    p = load_policy(_write(tmp_path / "p.zip", meta=lin,
+                           arrays={k: v for k, v in {**a, "W0": np.full((3, 4), 1e308),
+                                                     "W1": np.array([[1e308, -1e308, 0.0], [1.0, 1.0, 1.0]])}.items()
+                                   if k not in ("obs_mean", "obs_var")}))
+    with pytest.raises(ValueError, match="not finite"):
+        p.predict(np.ones(4))
+
+
 def _npy_bytes(arr):
     buf = io.BytesIO()
     np.save(buf, arr)

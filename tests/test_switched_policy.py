@@ -608,3 +608,45 @@ def test_a_spec_stretch_rule_round_trips_and_episode_means_for_good(tmp_path):
     a = SwitchedGainsPolicy(pol.rough, pol.clean, 0.1, host_kwargs={"control_params": pol.rough.base}, stretch=rule)
     assert a.stretch is not rule and a.stretch.spec() == rule.spec()  # a copy: its episode state is its own
     assert load_switched(_stretch_spec(tmp_path, None)).stretch is None
+
+
+def test_the_joint_observation_gives_the_joint_action_and_odd_dtypes_are_refused():
+    """The module docstring's `env.step(p.predict(obs))`: a flat (N*D,) observation is the (N, D) one, vessel
+    by vessel, and the action comes back flat; bool, string and complex observations are refused unchanged."""
+    flat, per = _laws(gate_time=0.5), _laws(gate_time=0.5)
+    env = flat.make_env(scenario="peng2020-saturated")
+    obs, _ = env.reset(seed=2)
+    flat.reset()
+    per.reset()
+    n = env.unwrapped.n_vessels
+    for _ in range(8):  # through the gate: both latch alike
+        a = flat.predict(obs)
+        assert a.shape == (3 * n,)
+        np.testing.assert_array_equal(a, per.predict(obs.reshape(n, -1)).reshape(-1))
+        obs, *_ = env.step(a)
+    steps = flat.meter.steps
+    for bad, err in ((obs.astype(bool), TypeError), (obs.astype(str), TypeError), (obs + 1j, TypeError),
+                     (obs[:-1], ValueError)):
+        with pytest.raises(err, match="numeric" if err is TypeError else "joint"):
+            flat.predict(bad)
+    assert flat.meter.steps == steps
+
+
+def test_a_spec_is_read_only_from_a_regular_file_and_deep_nesting_is_a_file_error(tmp_path):
+    import os
+
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 0.1,
+            "rough": {"law": {}}, "clean": {"law": {}}}
+    p = tmp_path / "s.switch.json"
+    p.write_text(json.dumps({**spec, "fit": None})[:-1] + ', "x": ' + "[" * 30_000 + "]" * 30_000 + "}")
+    assert p.stat().st_size < 1 << 16  # within the size limit, so the parser meets it
+    with pytest.raises(PolicyFileError, match="RecursionError"):
+        load_switched(p)
+    fifo = tmp_path / "f.switch.json"
+    os.mkfifo(fifo)
+    with pytest.raises(PolicyFileError, match="not a regular file"):
+        load_switched(fifo)
+    p.write_text(json.dumps(spec))
+    assert load_switched(os.fsencode(p)).threshold == 0.1  # a bytes path is a path
+    with pytest.raises(TypeError, match="path must be a path"):
+        load_switched(None)

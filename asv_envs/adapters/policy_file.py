@@ -52,16 +52,20 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
 import os
 import pathlib
 import re
+import stat
 import zipfile
 import zlib
 
 import numpy as np
+
+from .. import _validate as V
 
 FORMAT_VERSION = 2
 """Version written by `save_policy`; `load_policy` reads versions 0 (unversioned), 1 and 2."""
@@ -128,8 +132,10 @@ def _check_env_kwargs(env_id: str, kw: dict) -> None:
     cp = kw.get("control_params")
     if cp is not None and not isinstance(cp, ControlParams):
         raise PolicyFileError(f"metadata env_kwargs.control_params must be an object of ControlParams fields, got {cp!r}")
-    env_only = ("max_cycles",)  # keywords of the env classes that are not EnvConfig's
+    env_only = ("max_cycles",)  # keywords of the env classes that are not EnvConfig's (checked as FleetEpisodes does)
     try:
+        if kw.get("max_cycles") is not None:
+            V.integer("max_cycles", kw["max_cycles"], 1)
         EnvConfig.from_kwargs(**{k: v for k, v in {**(registry[env_id].kwargs or {}), **kw}.items() if k not in env_only})
     except Exception as err:  # noqa: BLE001  (any defect of a file is a PolicyFileError)
         raise PolicyFileError(f"metadata env_kwargs: {err}"[:500]) from err
@@ -308,19 +314,17 @@ class Policy:
         Returns:
             actions in [-1, 1], float32.
         """
-        x = np.asarray(obs)
-        if x.dtype.kind not in "iuf":
-            raise TypeError(f"observation must be numeric (int or float), got dtype {x.dtype}")
-        x = x.astype(np.float64, copy=False)
-        if not np.isfinite(x).all():
-            raise ValueError("observation contains NaN or infinite values")
+        x = numeric_observation(obs)
         D = self.obs_dim
         if x.ndim == 0 or x.ndim > 2 or x.shape[-1] % D != 0 or x.shape[-1] == 0:
             raise ValueError(f"observation must have shape ({D},), (M, {D}) or a multiple of {D} in its last "
                              f"axis (joint observation), got {x.shape}")
         k = x.shape[-1] // D
         lead = x.shape[:-1]
-        a = self._forward(x.reshape(-1, D), deterministic)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, by name
+            a = self._forward(x.reshape(-1, D), deterministic)
+        if not np.isfinite(a).all():
+            raise ValueError("the policy's actions are not finite for this observation: its weights overflow")
         return a.reshape(*lead, k * self.act_dim).astype(np.float32)
 
     __call__ = predict
@@ -378,7 +382,43 @@ class Policy:
         return cls.load(src, env=env, device="cpu")
 
 
+def numeric_observation(obs) -> np.ndarray:
+    """`obs` as float64; TypeError unless int or float (a bool, string or complex array is refused, not cast),
+    ValueError with a NaN or an infinity."""
+    x = np.asarray(obs)
+    if x.dtype.kind not in "iuf":
+        raise TypeError(f"observation must be numeric (int or float), got dtype {x.dtype}")
+    x = x.astype(np.float64, copy=False)
+    if not np.isfinite(x).all():
+        raise ValueError("observation contains NaN or infinite values")
+    return x
+
+
 # ----------------------------------------------------------------------------- loading (numpy only)
+
+
+def open_regular(path):
+    """A binary file object of the regular file at `path` (str, bytes or os.PathLike), checked on the open
+    descriptor: a FIFO or a device would block or never end. PolicyFileError otherwise; OSError if it cannot be
+    opened."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))  # (a FIFO opens at once, not at a writer)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise PolicyFileError("not a regular file")
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _path_name(path) -> str | None:
+    """The path as text, None for a file object; TypeError for anything else."""
+    if isinstance(path, (str, bytes, os.PathLike)):
+        return os.fsdecode(os.fspath(path))
+    if all(callable(getattr(path, m, None)) for m in ("read", "seek", "tell")):
+        return None
+    raise TypeError(f"path must be a path (str, bytes, os.PathLike) or a seekable binary file object, "
+                    f"got {type(path).__name__}")
 
 
 def _read_member(z: zipfile.ZipFile, info: zipfile.ZipInfo, cap: int, what: str) -> bytes:
@@ -445,6 +485,9 @@ def _read_npz(raw: bytes, allowed: set) -> dict:
             m = _ARRAY_NAME.fullmatch(n)
             if m is None or n[:-4] not in allowed:
                 raise PolicyFileError(f"actor.npz holds an unexpected member {n[:80]!r} (expected {sorted(allowed)})")
+        total = sum(i.file_size for i in members.values())  # each member is then read to exactly its header's size
+        if total > MAX_ACTOR_BYTES:
+            raise PolicyFileError(f"actor.npz's arrays are {total} bytes uncompressed in all (at most {MAX_ACTOR_BYTES})")
         return {n[:-4]: _read_npy(_read_member(z, i, MAX_ACTOR_BYTES, f"actor.npz/{n}"), n[:-4])
                 for n, i in members.items()}
 
@@ -457,16 +500,18 @@ def load_policy(path) -> Policy:
     Returns:
         the Policy.
     Raises:
-        PolicyFileError: the file is not a valid policy file (the message says why).
+        PolicyFileError: the file is not a valid policy file (the message says why), or not a regular file.
         OSError: the path cannot be read.
+        TypeError: path is neither a path nor a file object.
     """
-    name = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "policy file"
+    name = _path_name(path)
     try:
-        try:
-            z = zipfile.ZipFile(path)
-        except zipfile.BadZipFile as err:
-            raise PolicyFileError(f"not a zip archive ({err})") from err
-        with z:
+        with contextlib.ExitStack() as stack:
+            f = path if name is None else stack.enter_context(open_regular(name))  # (ZipFile leaves it open)
+            try:
+                z = stack.enter_context(zipfile.ZipFile(f))
+            except zipfile.BadZipFile as err:
+                raise PolicyFileError(f"not a zip archive ({err})") from err
             members = _members(z, "the archive")
             missing = [m for m in OWN_MEMBERS if m not in members]
             if missing:
@@ -481,10 +526,10 @@ def load_policy(path) -> Policy:
                 layout = "nested" if "sb3_model.zip" in members else None
         return Policy(meta, arrays, source=path if layout else None, sb3_layout=layout)
     except PolicyFileError as err:
-        raise PolicyFileError(f"{name}: {err}") from err.__cause__
+        raise PolicyFileError(f"{name or 'policy file'}: {err}") from err.__cause__
     except (zipfile.BadZipFile, zlib.error, EOFError, UnicodeDecodeError, json.JSONDecodeError, RecursionError,
             NotImplementedError, ValueError, TypeError, KeyError, IndexError, OverflowError) as err:
-        raise PolicyFileError(f"{name}: {type(err).__name__}: {err}"[:500]) from err
+        raise PolicyFileError(f"{name or 'policy file'}: {type(err).__name__}: {err}"[:500]) from err
 
 
 # ----------------------------------------------------------------------------- saving (needs SB3)

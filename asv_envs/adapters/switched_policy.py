@@ -60,7 +60,6 @@ import json
 import math
 import os
 import pathlib
-import stat
 from typing import NamedTuple
 
 import numpy as np
@@ -72,7 +71,7 @@ from ..config import EnvConfig
 from ..core.dynamics import CYBERSHIP2_LIMITS
 from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
                                 observation_layout, observation_size)
-from .policy_file import PolicyFileError, _env_objects, load_policy
+from .policy_file import PolicyFileError, _env_objects, load_policy, numeric_observation, open_regular
 
 SPEC_FORMAT = "asv-envs-switched-gains"
 SPEC_VERSION = 1
@@ -497,12 +496,17 @@ class SwitchedGainsPolicy:
                      self.period_threshold, self.mismatch_threshold, self.unswayed is not None, self.rough_threshold)
 
     def predict(self, obs, deterministic: bool = True) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float64)
+        """Gain actions (N, 3) for the host env's (N, D) per-vessel observations, or the joint (3N,) for its
+        joint (N*D,) observation; one call per agent step (the switch keeps per-episode state: `reset()`)."""
+        x = numeric_observation(obs)
+        flat = x.ndim == 1  # the env's joint observation (N*D,): the joint action (3N,) back
+        fits = [w for w in sorted(self._widths) if flat and x.size and x.size % w == 0]
+        if len(fits) == 1:
+            x = x.reshape(-1, fits[0])
         if x.ndim != 2 or x.shape[1] not in self._widths:
             raise ValueError(f"observation must be (N, D) per-vessel observations of the host env (make_env(): "
-                             f"sensor_obs=True, D in {sorted(self._widths)}), got {x.shape}")
-        if not np.isfinite(x).all():
-            raise ValueError("observation contains NaN or infinite values")
+                             f"sensor_obs=True, D in {sorted(self._widths)}) or its joint (N*D,) observation, got "
+                             f"{np.shape(obs)}" + (" (a multiple of both widths: give (N, D))" if len(fits) > 1 else ""))
         if self.choice is not None and self.choice.shape[0] != x.shape[0]:
             raise ValueError(f"{x.shape[0]} vessels, {self.choice.shape[0]} at the episode start: call reset() between episodes")
         if self.choice is None or (self.choice < 0).all():  # the statistics are of the gate only
@@ -521,7 +525,8 @@ class SwitchedGainsPolicy:
             if self.stretched.any():
                 f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
         lo, hi = self.gain_range[:, 0], self.gain_range[:, 1]
-        return gain_action(np.clip(f, lo, hi), self.gain_range)
+        a = gain_action(np.clip(f, lo, hi), self.gain_range)
+        return a.reshape(-1) if flat else a
 
     __call__ = predict
 
@@ -560,12 +565,13 @@ def _expert(spec, side: str, folder: pathlib.Path) -> Expert:
 
 
 def load_switched(path) -> SwitchedGainsPolicy:
-    """Load a ``*.switch.json`` spec (see the module docstring); PolicyFileError on any defect."""
-    p = pathlib.Path(os.fspath(path))
+    """Load a ``*.switch.json`` spec (see the module docstring); PolicyFileError on any defect, TypeError unless
+    `path` is a path."""
+    if not isinstance(path, (str, bytes, os.PathLike)):
+        raise TypeError(f"path must be a path (str, bytes, os.PathLike), got {type(path).__name__}")
+    p = pathlib.Path(os.fsdecode(os.fspath(path)))
     try:
-        if not stat.S_ISREG(p.stat().st_mode):
-            raise PolicyFileError("not a regular file")
-        with open(p, "rb") as f:
+        with open_regular(p) as f:
             raw = f.read(MAX_SPEC_BYTES + 1)
         if len(raw) > MAX_SPEC_BYTES:
             raise PolicyFileError(f"larger than {MAX_SPEC_BYTES} bytes")
@@ -610,5 +616,6 @@ def load_switched(path) -> SwitchedGainsPolicy:
                                    stretch=stretch)
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
-    except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError) as err:
+    except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError,
+            RecursionError) as err:
         raise PolicyFileError(f"{p}: {type(err).__name__}: {err}"[:500]) from err

@@ -687,8 +687,10 @@ def main(args=None) -> int:
         args = p.parse_args(args)
         parser = p
     rev = getattr(args, "compare", None)
-    if rev:  # a bad commit is refused before the benchmark runs
+    if rev is not None:  # a bad commit (an empty one too) is refused before the benchmark runs
         try:
+            if not rev.strip():
+                raise ValueError("--compare needs a git revision, got an empty string")
             _resolve_commit(rev)
         except ValueError as err:
             if parser is not None:
@@ -734,7 +736,7 @@ def main(args=None) -> int:
     compile_cost = _compile_cost(q)
     machine["load_avg_end"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     other = None
-    if rev:
+    if rev is not None:
         log(f"bench: commit {rev}'s own benchmark in a subprocess (this takes a while: it compiles its kernels) ...")
         other = _run_other_commit(rev, quick)
     scored = [r for r in rows if r.get("pass") is not None]

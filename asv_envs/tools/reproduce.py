@@ -277,9 +277,15 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     if str(out_dir).strip() == "":
         raise ValueError("the output directory is an empty string: give a path")
     out = pathlib.Path(out_dir)
+    if out.is_symlink() and not out.exists():
+        raise ValueError(f"output directory {str(out)!r} is a symbolic link to nothing (dangling, or a loop)")
     if out.exists():
         if not out.is_dir():
             raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
+        cwd, real = pathlib.Path.cwd().resolve(), out.resolve()
+        if cwd == real or real in cwd.parents:  # the result directory is renamed into place: never this one
+            raise ValueError(f"output directory {str(out)!r} is or contains the current directory; refusing to "
+                             f"replace it (give a new subdirectory, e.g. --out results)")
         entries = list(out.iterdir())
         if entries and not overwrite:
             raise ValueError(f"output directory {str(out)!r} is not empty; pass --overwrite (overwrite=True) "
@@ -290,10 +296,6 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
                 raise ValueError(f"output directory {str(out)!r} holds files reproduce does not write "
                                  f"({', '.join(other[:5])}{', ...' if len(other) > 5 else ''}); "
                                  f"refusing to replace it even with --overwrite")
-            cwd, real = pathlib.Path.cwd().resolve(), out.resolve()
-            if cwd == real or real in cwd.parents:
-                raise ValueError(f"output directory {str(out)!r} is or contains the current directory; "
-                                 f"refusing to replace it")
     else:
         anc = nearest_existing(out)
         if not anc.is_dir():
