@@ -27,6 +27,7 @@ from .control.params import ControlParams
 from .core.dynamics import CYBERSHIP2_LIMITS
 from .task.presets import PRESET_NAMES, make_scenario
 from .task.random_scenario import MAX_RANDOM_OBSTACLES, random_scenario
+from .task.random_scenario import MAX_VESSELS as RANDOM_MAX_VESSELS
 from .task.reward import RewardWeights
 from .task.scenario import _PARTS, Disturbance, Mismatch, Scenario, Sensor
 
@@ -182,7 +183,7 @@ class EnvConfig:
         if self.n_vessels is not None:
             if sc != "random":
                 raise ValueError("n_vessels applies only to scenario='random'")
-            s("n_vessels", V.integer("n_vessels", self.n_vessels, 1, 4096))
+            s("n_vessels", V.integer("n_vessels", self.n_vessels, 1, RANDOM_MAX_VESSELS))
         s("scenario_overrides", _scenario_overrides(self.scenario_overrides) or None)
         if self.sensor_noise is not None:
             s("sensor_noise", V.vector("sensor_noise", self.sensor_noise, 2, nonneg=True))

@@ -266,3 +266,22 @@ def test_random_faults_seeded_and_poisson_count():
         random_faults(rng, N, EDGES, 200.0, -1.0)
     with pytest.raises(ValueError, match="kind"):
         random_faults(rng, N, EDGES, 200.0, 0.1, kinds=("meteor",))
+
+
+def test_a_fault_rate_beyond_the_fault_table_is_refused_before_drawing():
+    """rate x duration x N above MAX_EXPECTED_EVENTS (half the simulator's table) is refused at once, not after
+    drawing 1e8 events (a rate of 1e6/s grew memory without end) nor at a random later reset."""
+    import gymnasium as gym
+
+    from asv_envs.sim.fleet_sim import MAX_FAULT_ROWS
+    from asv_envs.task.faults import MAX_EXPECTED_EVENTS
+
+    assert 2 * MAX_EXPECTED_EVENTS <= MAX_FAULT_ROWS
+    at = MAX_EXPECTED_EVENTS / (200.0 * N)  # the largest rate allowed for this fleet and duration
+    assert len(random_faults(np.random.default_rng(0), N, EDGES, 200.0, at)) < MAX_FAULT_ROWS
+    with pytest.raises(ValueError, match="expected events; at most 2048"):
+        random_faults(np.random.default_rng(0), N, EDGES, 200.0, at * 1.001)
+    with pytest.raises(ValueError, match="fault_rate"):
+        gym.make("ASVFormation-v0", scenario="random", fault_rate=1e6)
+    with pytest.raises(ValueError, match="fault_rate"):
+        gym.make("ASVFormation-v0", scenario="random", fault_rate=3.35, n_vessels=8)  # 4020 expected

@@ -599,6 +599,12 @@ def test_a_comm_model_with_too_many_packets_in_flight_is_refused_by_name(kw):
     assert Comm(period=0.1, delay=0.1 * (MAX_IN_FLIGHT - 3)).capacity <= MAX_IN_FLIGHT
 
 
+def _twin_first_step(seed):
+    penv = asv_envs.parallel_env()
+    penv.reset(seed=seed)
+    return penv.step({a: np.zeros(3) for a in penv.agents})[0]["asv_0"]
+
+
 def test_reset_options_that_are_not_a_dict_and_a_fault_kind_that_is_not_a_string_are_named():
     """They raised "dictionary update sequence element #0 ..." and "unhashable type: 'list'"."""
     from asv_envs.task.faults import validate_faults
@@ -612,6 +618,12 @@ def test_reset_options_that_are_not_a_dict_and_a_fault_kind_that_is_not_a_string
     venv = gym.make_vec("ASVFormation-v0", num_envs=2)
     with pytest.raises(TypeError, match="reset options must be a dict"):
         venv.reset(seed=0, options=[("eta", None)])
+    penv = asv_envs.parallel_env()  # PettingZoo too (it warned and went on)
+    obs, _ = penv.reset(seed=0)
+    with pytest.raises(TypeError, match="reset options must be a dict"):
+        penv.reset(seed=1, options=[1])
+    np.testing.assert_array_equal(penv.step({a: np.zeros(3) for a in penv.agents})[0]["asv_0"],
+                                  _twin_first_step(0))
     with pytest.raises(ValueError, match="unknown kind"):
         validate_faults([{"kind": ["actuator"], "vessel": 0, "start": 1.0}], 5, [(0, 1)])
 
@@ -648,3 +660,52 @@ def test_a_reset_refused_by_the_simulator_leaves_the_generator_as_it_was():
     with pytest.raises(ValueError, match="6 vessels"):
         env.reset(options={"scenario": six})
     assert env.unwrapped.np_random.bit_generator.state == state
+
+
+def test_review_round_17_env_messages_name_the_problem_and_change_nothing():
+    """Found by a review: a ragged action, a text pose option, step before the first reset and a rendering
+    FleetVecEnv each gave numpy's message, a wrong one, or nothing."""
+    from asv_envs.adapters.episodes import EpisodeEndedError
+    from asv_envs.vec_env import FleetVecEnv
+
+    env = gym.make("ASVFormation-v0").unwrapped
+    with pytest.raises(EpisodeEndedError, match=r"before reset\(\)"):
+        env.step(np.zeros(15))
+    env.reset(seed=0)
+    twin = gym.make("ASVFormation-v0").unwrapped
+    twin.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be an array of shape .* a sequence numpy cannot"):
+        env.step([[0.0, 0.0, 0.0]] * 4 + [[0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"options\['eta'\] must be a finite real array of shape \(5, 3\)"):
+        env.reset(seed=1, options={"eta": [["a"] * 3] * 5})
+    np.testing.assert_array_equal(env.step(np.zeros(15))[0], twin.step(np.zeros(15))[0])  # neither call left a trace
+    penv = asv_envs.parallel_env()
+    with pytest.raises(EpisodeEndedError, match=r"before reset\(\)"):
+        penv.step({})
+    penv.reset(seed=0)
+    penv.step({a: np.zeros(3) for a in penv.agents})
+    with pytest.raises(ValueError, match="does not render"):
+        FleetVecEnv(n_fleets=1, render_mode="rgb_array")
+
+
+def test_closest_obstacle_is_at_the_current_poses_in_every_adapter():
+    """It was the step's least clearance in the Gymnasium and vector envs and the current one in PettingZoo (0.33 m
+    apart on this seed with dt = 1 s); now the current one everywhere, as closest_vessel, with the step's least in
+    min_obstacle_clearance_step. Checked against a direct computation from the true poses."""
+    env = gym.make("ASVFormation-v0", scenario="random", dt=1.0)
+    env.reset(seed=4)
+    info = env.step(np.zeros(env.action_space.shape))[-1]
+    obst = env.unwrapped.scenario.obstacles
+    eta = info["eta"]
+    direct = min(math.hypot(x - ox, y - oy) - r for x, y, _ in eta for ox, oy, r in obst)
+    assert info["closest_obstacle"] == pytest.approx(direct, abs=1e-9)
+    assert info["min_obstacle_clearance_step"].min() < info["closest_obstacle"]  # (the step's least is another figure)
+    venv = gym.make_vec("ASVFormation-v0", num_envs=1, vectorization_mode="vector_entry_point", scenario="random", dt=1.0)
+    venv.reset(seed=4)
+    vinfo = venv.step(np.zeros(venv.action_space.shape))[-1]  # (its pose noise is drawn otherwise: its own poses)
+    vdirect = min(math.hypot(x - ox, y - oy) - r for x, y, _ in vinfo["eta"][0] for ox, oy, r in obst)
+    assert vinfo["closest_obstacle"][0] == pytest.approx(vdirect, abs=1e-9)
+    penv = asv_envs.parallel_env(scenario="random", dt=1.0)
+    penv.reset(seed=4)
+    pinfo = penv.step({a: np.zeros(3) for a in penv.agents})[-1]
+    assert min(v["closest_obstacle"] for v in pinfo.values()) == pytest.approx(direct, abs=1e-9)

@@ -10,6 +10,7 @@ import dataclasses
 import json
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -295,13 +296,24 @@ def test_helpers_return_plain_python_values():
 @SETTINGS
 @given(st.lists(_finite(1e-3, 1e3), min_size=4, max_size=4, unique=True))
 def test_radii_must_be_strictly_increasing(r):
-    kw = dict(zip(("R", "R_bar", "R_m", "R_bar_m"), r))
+    kw = dict(zip(("R", "R_bar", "R_m", "R_bar_m"), r), detection=2e3)  # (covering every R_bar_m drawn)
     if r == sorted(r):
         radii = Radii(**kw)
-        assert radii.vector().tolist() == [*r, 1.0, 10.0]
+        assert radii.vector().tolist() == [*r, 1.0, 2e3]
     else:
         with pytest.raises(ValueError, match=r"Radii must satisfy 0 < R < R_bar < R_m < R_bar_m"):
             Radii(**kw)
+
+
+def test_the_detection_radius_covers_what_the_potentials_act_on():
+    """The potentials act on measured poses: a detection radius below the connectivity limit (or the obstacle
+    margin) would let a vessel's law react to a vessel it neither senses nor hears from."""
+    assert Radii(detection=6.0).detection == 6.0
+    for kw in ({"detection": 5.99}, {"detection": 7.0, "obstacle_margin": 7.5}):
+        with pytest.raises(ValueError, match="Radii.detection .* must be at least the connectivity limit"):
+            Radii(**kw)
+    with pytest.raises(ValueError, match="Radii.detection"):
+        gym.make("ASVFormationResidual-v0", scenario_overrides={"radii": {"detection": 3.0}})
 
 
 @pytest.mark.parametrize("field", ["R", "R_bar", "R_m", "R_bar_m", "obstacle_margin", "detection"])

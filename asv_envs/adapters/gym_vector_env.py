@@ -250,7 +250,7 @@ class ASVFormationVectorEnv(VectorEnv):
         fleet_figures(st.eta, st.eta_des, tk.adj, tk.obstacles, self._figs, self._err)
         figs, err, stats = self._figs, self._err, st.stats
         has_obst = np.array([len(sc.obstacles) > 0 for sc in sim.scenarios])
-        closest_obstacle = np.where(has_obst, stats[:, :, ST_MIN_CLEARANCE].min(axis=1), np.inf)
+        closest_obstacle = np.where(has_obst, figs[:, :, ST_MIN_CLEARANCE].min(axis=1), np.inf)  # now, as closest_vessel
         info = {
             "t": st.t, "theta": st.theta, "eta": st.eta, "nu": st.nu, "tau": st.tau, "eta_meas": st.eta_m,
             "eta_des": st.eta_des, "formation_error": err,

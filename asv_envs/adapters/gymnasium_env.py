@@ -16,7 +16,11 @@ from .episodes import EpisodeEndedError, FleetEpisodes, new_rng
 def check_action_array(action, shapes, what="action") -> np.ndarray:
     """The action as a float64 array of one of the accepted shapes (the caller's own array when it
     is one already; never written to); TypeError for a non-real dtype."""
-    a = np.asarray(action)
+    try:
+        a = np.asarray(action)
+    except ValueError as err:  # a ragged sequence
+        raise ValueError(f"{what} must be an array of shape {' or '.join(str(s) for s in shapes)}, got a sequence "
+                         f"numpy cannot make one array of ({err})") from None
     if a.dtype.kind not in "fiu":
         raise TypeError(f"{what} must be an array of real numbers, got dtype {a.dtype}")
     if a.shape not in shapes:
@@ -70,7 +74,8 @@ class ASVFormationEnv(gym.Env):
     (tau_cmd - tau) (N, 3), and with the cybership2 actuators actuator_commands and
     actuator_state (N, 5) (n1, n2, n3 [rps], delta1, delta2 [rad]);
     formation_error (N,); closest_vessel, closest_obstacle (clearance to the
-    nearest disc), longest_edge [m]; per-step extrema; diverged; reward_terms
+    nearest disc), longest_edge [m] at the current poses; per-step extrema
+    (min_pair_step, min_obstacle_clearance_step, max_edge_step); diverged; reward_terms
     (every term, (N,) each, from reset on).
 
     ## Arguments
@@ -98,6 +103,7 @@ class ASVFormationEnv(gym.Env):
         self._np_random = None
         self._terms = None
         self._ended = True
+        self._never_reset = True  # (step before the first reset: say so)
 
     # -- the task object's parts, by the names users reach today --------------------------
     @property
@@ -136,11 +142,13 @@ class ASVFormationEnv(gym.Env):
             self._np_random_seed = seed
         self._terms = None
         self._ended = False
+        self._never_reset = False
         return self._obs(), self._info()
 
     def step(self, action):
         if self._ended:
-            raise EpisodeEndedError("step() called after the episode ended (terminated or truncated); call reset()")
+            raise EpisodeEndedError("step() called before reset()" if self._never_reset else
+                                    "step() called after the episode ended (terminated or truncated); call reset()")
         n = self.n_vessels
         m = self.act_dim
         a = check_action_array(action, [(m * n,), (n, m)]).reshape(n, m)

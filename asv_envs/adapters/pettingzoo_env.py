@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -11,7 +10,7 @@ from ..config import RENDER_MODES, EnvConfig
 from ..task.observation import OBS_CLIP
 from ..task.reward import REWARD_TERMS
 from .docs import ARGS_DOC, SPACES_DOC, VERSION_DOC
-from .episodes import EpisodeEndedError, FleetEpisodes, new_rng
+from .episodes import EpisodeEndedError, FleetEpisodes, check_options_type, new_rng
 from .gymnasium_env import check_action_array
 
 INFO_ARRAYS = ("eta", "nu", "tau", "eta_meas", "eta_des")
@@ -80,6 +79,7 @@ class ASVFormationParallelEnv(ParallelEnv):
         self._np_random = None
         self._terms = None
         self._ended = True
+        self._never_reset = True  # (step before the first reset: say so)
 
     @property
     def sim(self):
@@ -113,15 +113,14 @@ class ASVFormationParallelEnv(ParallelEnv):
         return self._act_space
 
     def reset(self, seed=None, options=None):
-        if options is not None and not isinstance(options, dict):
-            gym.logger.warn(f"ignoring reset options {options!r}: not a dict")
-            options = None
+        check_options_type(options)  # as every adapter: a TypeError, not a warning
         self.task.warn_unknown_options(options)
         rng = new_rng(seed) if seed is not None else self._rng()
         self.task.reset_fleet(0, rng, options)
         self._np_random = rng
         self._terms = None
         self._ended = False
+        self._never_reset = False
         self.agents = list(self.possible_agents)
         return self._obs_dict(), self._infos()
 
@@ -152,7 +151,8 @@ class ASVFormationParallelEnv(ParallelEnv):
 
     def step(self, actions):
         if self._ended or not self.agents:
-            raise EpisodeEndedError("step() called after the episode ended; call reset()")
+            raise EpisodeEndedError("step() called before reset()" if self._never_reset else
+                                    "step() called after the episode ended; call reset()")
         if not isinstance(actions, dict):
             raise ValueError("actions must be a dict {agent: action}")
         unknown = [a for a in actions if a not in self._index]

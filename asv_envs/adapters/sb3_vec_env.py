@@ -95,6 +95,9 @@ class FleetVecEnv(VecEnv):
 
     def __init__(self, n_fleets=16, seed=None, stagger=False, parallel=None, scenario_fn=None, **kwargs):
         n_fleets = V.integer("n_fleets", n_fleets, 1, 1 << 20)
+        if kwargs.get("render_mode") is not None:
+            raise ValueError(f"FleetVecEnv does not render (render_mode={kwargs['render_mode']!r}); use "
+                             "ASVFormationEnv(render_mode='rgb_array')")
         self.config = EnvConfig.from_kwargs(**kwargs)
         self.n_fleets = n_fleets
         self.task = FleetEpisodes(self.config, n_fleets, parallel=parallel, scenario_fn=scenario_fn)

@@ -484,7 +484,10 @@ class FleetSim:
 
     def check_reset_pose(self, name, value):
         """A validated (N, 3) float64 copy of a reset pose or velocity option."""
-        a = np.array(value, dtype=np.float64) if not isinstance(value, np.ndarray) or value.dtype.kind in "fiu" else None
+        try:
+            a = np.array(value, dtype=np.float64) if not isinstance(value, np.ndarray) or value.dtype.kind in "fiu" else None
+        except (ValueError, TypeError):  # text, a ragged nesting, an object: named below, as any other bad pose
+            a = None
         if a is None or a.dtype.kind != "f" or a.shape != (self.N, 3) or not np.all(np.isfinite(a)):
             raise ValueError(f"options['{name}'] must be a finite real array of shape ({self.N}, 3)")
         if name == "eta" and (np.any(np.abs(a[:, :2]) > MAX_RESET_COORDINATE) or np.any(np.abs(a[:, 2]) > MAX_HEADING)):
@@ -746,7 +749,7 @@ class FleetSim:
             "eta_des": st.eta_des[b].copy(),
             "formation_error": err,
             "closest_vessel": float(now[ST_MIN_PAIR].min()),
-            "closest_obstacle": float(stats[ST_MIN_CLEARANCE].min()) if len(self.scenarios[b].obstacles) else math.inf,
+            "closest_obstacle": float(now[ST_MIN_CLEARANCE].min()) if len(self.scenarios[b].obstacles) else math.inf,
             "longest_edge": float(now[ST_MAX_EDGE].max()),
             "closest_vessel_each": now[ST_MIN_PAIR],
             "longest_edge_each": now[ST_MAX_EDGE],

@@ -317,6 +317,9 @@ def actuated(fs, b, i, d, tau):
 # ----------------------------------------------------------------------------- random scenarios
 
 RANDOM_KINDS = ("actuator", "actuator_stuck", "sensor_dropout", "sensor_outlier", "link_down")
+# expected events of one draw at most: half the simulator's fault table (fleet_sim.MAX_FAULT_ROWS = 4096), so a
+# Poisson draw overflows it with probability below 1e-300, and the draw's Python lists stay small
+MAX_EXPECTED_EVENTS = 2048
 
 
 def random_faults(rng: np.random.Generator, n_vessels: int, edges, duration: float, rate_per_vessel: float,
@@ -343,6 +346,11 @@ def random_faults(rng: np.random.Generator, n_vessels: int, edges, duration: flo
                     ("outlier_magnitude", outlier_magnitude)):
         if not _is_num(v) or not math.isfinite(float(v)) or float(v) < 0:
             raise ValueError(f"random_faults: {name} must be a finite number >= 0, got {v!r}")
+    expected = float(rate_per_vessel) * float(duration) * int(n_vessels)
+    if expected > MAX_EXPECTED_EVENTS:
+        raise ValueError(f"random_faults: rate_per_vessel (fault_rate) {float(rate_per_vessel):g}/s x duration "
+                         f"{float(duration):g} s x {int(n_vessels)} vessels is {expected:.4g} expected events; at most "
+                         f"{MAX_EXPECTED_EVENTS} (a rate up to {MAX_EXPECTED_EVENTS / max(float(duration) * int(n_vessels), 1e-300):.3g}/s here)")
     kinds = tuple(kinds)
     bad = [k for k in kinds if k not in KINDS]
     if bad or not kinds:

@@ -124,6 +124,11 @@ class Radii:
             raise ValueError(
                 f"Radii must satisfy 0 < R < R_bar < R_m < R_bar_m, got {self.R}, {self.R_bar}, {self.R_m}, {self.R_bar_m}"
             )
+        # the potentials act on measured poses and clearances: whatever they act on must be within sensing range
+        if self.detection < max(self.R_bar_m, self.obstacle_margin):
+            raise ValueError(f"Radii.detection ({self.detection}) must be at least the connectivity limit R_bar_m "
+                             f"({self.R_bar_m}) and the obstacle margin ({self.obstacle_margin}): the collision, "
+                             f"connectivity and obstacle potentials act on what a vessel senses")
 
     def vector(self) -> np.ndarray:
         return np.array([self.R, self.R_bar, self.R_m, self.R_bar_m, self.obstacle_margin, self.detection])
