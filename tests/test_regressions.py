@@ -709,3 +709,19 @@ def test_closest_obstacle_is_at_the_current_poses_in_every_adapter():
     penv.reset(seed=4)
     pinfo = penv.step({a: np.zeros(3) for a in penv.agents})[-1]
     assert min(v["closest_obstacle"] for v in pinfo.values()) == pytest.approx(direct, abs=1e-9)
+
+
+@pytest.mark.parametrize("kw", [{}, {"comm": {"period": 0.1}}])
+def test_an_env_pickles_after_reset_and_its_copy_steps_as_it_does(kw):
+    """pickle.dumps failed after the first step ("cannot pickle '_dynfunc._Closure'": the simulator's cache of
+    compiled entry points); the copy drops the cache and continues bit for bit."""
+    import pickle
+
+    env = gym.make("ASVFormationResidual-v0", **kw)
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape)
+    env.step(a)
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(3):
+        np.testing.assert_array_equal(env.step(a)[0], twin.step(a)[0])
+    assert env.unwrapped.sim._entry  # the original keeps its cache

@@ -713,6 +713,12 @@ class FleetSim:
             return
         fn(*args)
 
+    def __getstate__(self):
+        """Picklable: the compiled entry points (`_call`'s cache) are not, and are looked up again after loading."""
+        state = self.__dict__.copy()
+        state["_entry"] = {}
+        return state
+
     def _reward_results(self):
         out = self._out
         rows, flags = out.terms.copy(), out.flags.copy()  # one fresh copy each; the terms are its rows
