@@ -208,6 +208,38 @@ def _rms(row, missing=math.nan) -> float:
     return v if math.isfinite(v) else missing
 
 
+def clearance(episode_rows, controller: str, laws=LAWS) -> list:
+    """Per case of the run (with obstacles), each of `laws` and `controller`'s least obstacle clearance over its
+    episodes, the 5th percentile (numpy's linear) and the median [m]: [(case, {name: (min, p5, median)})]."""
+    by = {}
+    for r in episode_rows:
+        if "closest_obstacle" not in r:
+            raise ValueError("episodes.csv lacks the column 'closest_obstacle'")
+        v = r["closest_obstacle"]
+        if v != "" and math.isfinite(float(v)):  # inf: no obstacle in the scenario
+            by.setdefault(str(r["case"]), {}).setdefault(str(r["controller"]), []).append(float(v))
+    out = []
+    for case, d in by.items():
+        got = {k: tuple(float(x) for x in (np.min(d[k]), *np.quantile(d[k], [0.05, 0.5])))
+               for k in (*laws, controller) if k in d}
+        if controller in got:
+            out.append((case, got))
+    return out
+
+
+def clearance_markdown(rows, controller: str, laws=LAWS) -> str:
+    names = [*laws, controller]
+    lines = ["Obstacle clearance over each case's episodes [m]: least / 5th percentile / median.", "",
+             "| case | " + " | ".join(names) + " | lowest median |", "|---|" + "---|" * (len(names) + 1)]
+    for case, got in rows:
+        cells = [" / ".join(f"{x:.3f}" for x in got[k]) if k in got else "-" for k in names]
+        low = min(got, key=lambda k: got[k][2])
+        lines.append(f"| {case} | " + " | ".join(cells) + f" | {low} |")
+    below = [case for case, got in rows if len(got) > 1 and all(got[controller][2] < got[k][2] for k in got if k != controller)]
+    lines += ["", f"- cases where {controller}'s median is below every law's: {', '.join(below) or 'none'}"]
+    return "\n".join(lines)
+
+
 def compare(summary_rows, controller: str, laws=LAWS, cases=None) -> dict:
     """The controller against the better of `laws` in each case (every case of the run, or `cases`)."""
     by = {(r["case"], r["controller"]): r for r in summary_rows}
@@ -294,9 +326,10 @@ def _read(path: pathlib.Path) -> list:
         return list(csv.DictReader(f))
 
 
-def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False, ci=False, fault_cost=False) -> dict:
-    """`compare` (and, with ci, `add_intervals`; with fault_cost, `add_fault_cost`) of one benchmark run
-    directory; SystemExit naming the problem."""
+def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False, ci=False, fault_cost=False,
+             clearances=False) -> dict:
+    """`compare` (and, with ci, `add_intervals`; with fault_cost, `add_fault_cost`; with clearances, `clearance`
+    of the paper's and the tuned law as "clearance") of one benchmark run directory; SystemExit naming the problem."""
     try:
         rows = _read(run / "summary.csv")
     except (OSError, UnicodeDecodeError, csv.Error) as err:
@@ -315,10 +348,10 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
     if not any(r["ran"] for r in res["rows"]):
         raise SystemExit(f"{run}: no case of this comparison has both {controller!r} and a law to compare with"
                          + (f" (--comm-goal: the cases {list(COMM_CASES)})" if comm_goal else ""))
-    if ci or fault_cost:
+    if ci or fault_cost or clearances:
         from report import read_episodes_csv
 
-        what = "--ci" if ci else "--fault-cost"
+        what = "--ci" if ci else "--fault-cost" if fault_cost else "--clearance"
         try:
             episodes = read_episodes_csv(run / "episodes.csv")
         except (OSError, UnicodeDecodeError, csv.Error, TypeError, ValueError) as err:  # (a ragged row: TypeError)
@@ -328,6 +361,8 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
                 res = add_intervals(res, controller, episodes)
             if fault_cost:
                 res = add_fault_cost(res, controller, episodes)
+            if clearances:
+                res["clearance"] = clearance(episodes, controller)
         except (ValueError, TypeError) as err:
             raise SystemExit(f"{what}: {run}/episodes.csv: {err}") from None
     return res
@@ -419,6 +454,9 @@ def main(argv=None):
     ap.add_argument("--fault-cost", action="store_true",
                     help=f"with --comm-goal: each case's cost of its fault to the best law and to the controller, "
                          f"against the case without it ({FAULT_BASE}, same seeds), from the run's episodes.csv")
+    ap.add_argument("--clearance", action="store_true",
+                    help="also each case's obstacle clearance (least, 5th percentile, median) for the controller and the "
+                         "laws compared, from the run's episodes.csv")
     ap.add_argument("--ci", action="store_true",
                     help=f"also a {100 * CI_LEVEL:g} %% paired-bootstrap interval of each case's change and of the mean "
                          "over cases, from the run's episodes.csv")
@@ -440,7 +478,7 @@ def main(argv=None):
     # every run is read and checked before anything is printed or drawn
     results = {}
     for run in args.runs:
-        res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci, args.fault_cost)
+        res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci, args.fault_cost, args.clearance)
         seeds = res.get("seeds")
         results[f"{run}" + (f" (seeds {seeds[0]}-{seeds[1]})" if seeds else "")] = res
     for label, res in results.items():
@@ -449,6 +487,8 @@ def main(argv=None):
         print(markdown(res, args.controller, comm_goal=args.comm_goal))
         if args.fault_cost:
             print("\n" + fault_markdown(res, args.controller))
+        if args.clearance:
+            print("\n" + clearance_markdown(res["clearance"], args.controller))
         if len(results) > 1:
             print()
     if args.plot is not None:

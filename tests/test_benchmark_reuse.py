@@ -419,3 +419,21 @@ def test_goals_ci_counts_the_discordant_successes_against_the_law_with_the_most(
     res = goals.evaluate(pathlib.Path(run), "x", ci=True)
     assert [r["discordant"] for r in res["rows"]] == [(5, 1), (0, 0)]
     assert goals.sign_test(5, 1) == pytest.approx(14 / 64)
+
+
+def test_goals_clearance_is_each_controllers_least_quantile_and_median(tmp_path, capsys):
+    import goals
+
+    rows = [{"case": c, "controller": k, "seed": str(s), "closest_obstacle": v}
+            for c, k, vals in [("a", "reference-paper", ["0.5", "0.7", "0.9"]), ("a", "reference-tuned", ["0.6"] * 3),
+                               ("a", "x", ["0.1", "0.4", "0.55"]), ("b", "x", ["inf"] * 3),  # b has no obstacle
+                               ("c", "reference-paper", ["0.2"] * 3), ("c", "x", ["0.3"] * 3)]
+            for s, v in enumerate(vals)]
+    got = goals.clearance(rows, "x")
+    assert [c for c, _ in got] == ["a", "c"]
+    a = dict(got)["a"]
+    # numpy's linear 5th percentile of (0.1, 0.4, 0.55): 0.1 + 0.1 x (0.4 - 0.1); the medians 0.7, 0.6, 0.4
+    assert a["x"] == pytest.approx((0.1, 0.13, 0.4)) and a["reference-paper"] == pytest.approx((0.5, 0.52, 0.7))
+    text = goals.clearance_markdown(got, "x")
+    assert "| a | 0.500 / 0.520 / 0.700 | 0.600 / 0.600 / 0.600 | 0.100 / 0.130 / 0.400 | x |" in text
+    assert text.endswith("below every law's: a")  # not c, where x keeps more than the paper's law
