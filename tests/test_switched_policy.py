@@ -650,3 +650,31 @@ def test_a_spec_is_read_only_from_a_regular_file_and_deep_nesting_is_a_file_erro
     assert load_switched(os.fsencode(p)).threshold == 0.1  # a bytes path is a path
     with pytest.raises(TypeError, match="path must be a path"):
         load_switched(None)
+
+
+def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_side(tmp_path):
+    """`guard`: a vessel whose observation shows an obstacle clearance below it takes the paper's gains (omega 20,
+    K1 0.2, K2 129/169/13.8: on the tuned host, factors 20/0.7539, 0.2/0.0881 and 129/58.6407), whatever its
+    side; an invalid slot or a farther obstacle changes nothing."""
+    start, _, names = LAY["obstacles"]
+    valid, clear = start + names.index("0.valid"), start + names.index("0.clearance")
+    sw, plain = _laws(guard=0.8), _laws()
+    obs = np.zeros((3, D))
+    obs[:, valid] = [1.0, 1.0, 0.0]
+    obs[:, clear] = [0.79 / 10, 0.81 / 10, 0.0]  # (m / 10); the third's slot is empty
+    a, b = sw.predict(obs), plain.predict(obs)
+    assert sw.guarded.tolist() == [True, False, False]
+    np.testing.assert_allclose(gain_factors_of(a[0], sw.gain_range), [20.0 / 0.7539, 0.2 / 0.0881, 129.0 / 58.6407],
+                               rtol=1e-4)
+    np.testing.assert_array_equal(a[1:], b[1:])
+    np.testing.assert_allclose(gain_factors_of(b[0], plain.gain_range), [1.0, 1.0, 1.0], rtol=1e-9)  # the tuned law
+    spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 0.5,
+            "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
+            "clean": {"law": {}}, "guard": 0.8}
+    p = tmp_path / "g.switch.json"
+    p.write_text(json.dumps(spec))
+    assert load_switched(p).guard == 0.8 and "guard=0.8 m" in repr(load_switched(p))
+    for bad in (0.0, -1.0, "1"):
+        p.write_text(json.dumps({**spec, "guard": bad}))
+        with pytest.raises(PolicyFileError, match="guard"):
+            load_switched(p)

@@ -39,6 +39,7 @@ directory, no paths), so loading one runs nothing from it:
      "unswayed": {"law": {}},                                  (optional)
      "mid": {"policy": "gains_suite_v8.zip"}, "rough_threshold": 0.1,   (optional, both or neither)
      "stretch": {"lower": 5.0, "fix_hold": "episode", "not_expanding": true},   (optional: `StretchRule`)
+     "guard": 0.8,   (optional [m]: a vessel whose observation shows an obstacle closer than this takes the paper's gains)
      "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
@@ -78,7 +79,7 @@ SPEC_VERSION = 1
 GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
-             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "fit")
+             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "fit")
 STRETCH_KEYS = ("lower", "upper", "fix_hold", "not_expanding")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
 
@@ -141,6 +142,19 @@ def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: lis
     neighbour flag and the pair."""
     d = np.hypot(obs[:, rel_x], obs[:, rel_y]) * POS_SCALE
     return np.where(obs[:, neighbour] > 0.5, d, 0.0).max(axis=1, initial=0.0)
+
+
+def obstacle_columns(max_vessels: int = 8, max_obstacles: int = 4) -> tuple:
+    """(valid, clearance) column lists of the host observation's obstacle slots (`observation_layout`)."""
+    start, _, names = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)["obstacles"]
+    return tuple([start + i for i, f in enumerate(names) if f.endswith(f".{field}")] for field in ("valid", "clearance"))
+
+
+def nearest_clearance(obs: np.ndarray, valid: list, clearance: list) -> np.ndarray:
+    """(N,) the least clearance [m] to the obstacles each vessel's observation shows (its detection radius), inf
+    with none."""
+    c = obs[:, clearance] * POS_SCALE
+    return np.where(obs[:, valid] > 0.5, c, np.inf).min(axis=1, initial=np.inf)
 
 
 class StretchRule:
@@ -399,8 +413,10 @@ class SwitchedGainsPolicy:
     def __init__(self, rough: Expert, clean: Expert, threshold: float, gate_time: float = 5.0,
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
                  source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None,
-                 mid: Expert | None = None, rough_threshold: float | None = None, stretch: StretchRule | None = None):
+                 mid: Expert | None = None, rough_threshold: float | None = None, stretch: StretchRule | None = None,
+                 guard: float | None = None):
         self.threshold = V.real("threshold [m/s]", threshold, lo=0.0)
+        self.guard = None if guard is None else V.real("guard clearance [m]", guard, positive=True)
         if stretch is not None and not isinstance(stretch, StretchRule):
             raise TypeError(f"stretch must be None or a StretchRule, got {type(stretch).__name__}")
         if (mid is None) != (rough_threshold is None):
@@ -439,7 +455,8 @@ class SwitchedGainsPolicy:
         host["control_params"] = dataclasses.replace(host_cp, omega=rough.base.omega, K1=rough.base.K1, K2=rough.base.K2)
         # a copy of the rule: it holds per-episode state and (bound below) the host's columns
         self.stretch = None if stretch is None else copy.copy(stretch)
-        self.paper = None if stretch is None else Expert("law:stretch", ControlParams())  # the stretch rule's gains
+        # the gains of the stretch and guard rules (the paper's)
+        self.paper = None if stretch is None and guard is None else Expert("law:stretch", ControlParams())
         bounded = experts + ([self.paper] if self.paper is not None else [])
         self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in bounded}
         b = np.stack([e.factor_bounds(self._ratio[e.name]) for e in bounded])
@@ -465,6 +482,7 @@ class SwitchedGainsPolicy:
         self.meter = RoughnessMeter(self.cols)
         if self.stretch is not None:
             self.stretch.bind(mv, mo)
+        self._obstacle_cols = obstacle_columns(mv, mo)
         self.reset()
 
     def __repr__(self):
@@ -475,7 +493,8 @@ class SwitchedGainsPolicy:
                 f"threshold={self.threshold:g} m/s, period_threshold={self.period_threshold:g} s, "
                 f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s"
                 + ("" if self.stretch is None else f", stretch={self.stretch.spec()}"
-                   + (" (fleet oracle)" if self.stretch.fleet else "")) + ")")
+                   + (" (fleet oracle)" if self.stretch.fleet else ""))
+                + ("" if self.guard is None else f", guard={self.guard:g} m") + ")")
 
     def reset(self) -> None:
         """Forget the episode: the next `predict` is its first step."""
@@ -483,6 +502,7 @@ class SwitchedGainsPolicy:
         self.choice = None
         self.roughness = self.fix_period = self.mismatch = self.sway_ratio = None
         self.stretched = None  # (N,) the vessels the stretch rule put on the paper's gains at the last step
+        self.guarded = None  # (N,) the vessels the guard put on the paper's gains at the last step
         if self.stretch is not None:
             self.stretch.reset()
 
@@ -524,6 +544,10 @@ class SwitchedGainsPolicy:
             self.stretched = self.stretch.step(x, self.choice == SIDES.index("clean"), self.dt)
             if self.stretched.any():
                 f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
+        if self.guard is not None:  # near an obstacle, on every side: the gains the obstacle potential was designed with
+            self.guarded = nearest_clearance(x, *self._obstacle_cols) < self.guard
+            if self.guarded.any():
+                f[self.guarded] = self.paper.factors(x[self.guarded], self._ratio[self.paper.name], self.cols)
         lo, hi = self.gain_range[:, 0], self.gain_range[:, 1]
         a = gain_action(np.clip(f, lo, hi), self.gain_range)
         return a.reshape(-1) if flat else a
@@ -613,7 +637,7 @@ def load_switched(path) -> SwitchedGainsPolicy:
                                    limit("period_threshold"), host_kwargs=host, source=str(p),
                                    mismatch_threshold=limit("mismatch_threshold"), unswayed=third,
                                    force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"),
-                                   stretch=stretch)
+                                   stretch=stretch, guard=spec.get("guard"))
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
     except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError,

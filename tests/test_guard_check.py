@@ -1,0 +1,65 @@
+"""training/guard_check.py: the obstacle guard's pre-registered selection rule, against hand rows."""
+
+import json
+import math
+import pathlib
+import sys
+
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
+
+import guard_check as mod  # noqa: E402
+
+BASE, G1, G2 = mod.BASE, mod.name_of(0.6), mod.name_of(1.0)
+
+
+def _rows(case, controller, rms, clear, ok=None):
+    ok = [1] * len(rms) if ok is None else ok
+    return [{"case": case, "controller": controller, "formation_rms": r, "closest_obstacle": c, "success": s}
+            for r, c, s in zip(rms, clear, ok)]
+
+
+def _blocks(g1_clear=(0.5, 0.6, 0.7), g2_rms=1.0, g2_ok=(1, 1, 1)):
+    w = (_rows("waves-rough", BASE, [1.0] * 3, [0.1, 0.4, 0.5]) + _rows("waves-rough", G1, [1.0] * 3, list(g1_clear))
+         + _rows("waves-rough", G2, [1.0] * 3, [0.3, 0.45, 0.6], list(g2_ok)))
+    s = [r for k, rms in ((BASE, 1.0), (G1, 1.005), (G2, g2_rms)) for c in ("a", "b")
+         for r in _rows(c, k, [rms] * 2, [math.inf] * 2)]
+    return mod.summarise(w), mod.summarise(s)
+
+
+def test_summary_is_the_mean_the_successes_and_the_clearance_quantiles():
+    d = mod.summarise(_rows("c", "k", [1.0, math.nan, 2.0], [0.1, 0.4, 0.5], [1, 0, 1]))[("c", "k")]
+    # numpy's linear 5th percentile of (0.1, 0.4, 0.5) is 0.1 + 0.1 x 0.3
+    assert d["rms"] == 1.5 and (d["ok"], d["n"]) == (2, 3) and d["clear"] == pytest.approx((0.1, 0.13, 0.4))
+
+
+def test_the_rule_takes_the_higher_rough_wave_5th_percentile_among_those_that_pass():
+    waves, suite = _blocks()
+    chosen, why, mean = mod.select(waves, suite, [G1, G2])
+    assert chosen == G1 and why == {G1: [], G2: []} and mean[G1] == pytest.approx(1.005)  # 0.51 above 0.315
+    # G1 over the 1 % bound on the mean: G2
+    waves, suite = _blocks()
+    suite[("a", G1)]["rms"] = 1.03
+    chosen, why, _ = mod.select(waves, suite, [G1, G2])
+    assert chosen == G2 and "18-case mean RMS" in why[G1][0]
+    # G2 with one success fewer in rough waves, G1 over the bound: none
+    waves, suite = _blocks(g2_ok=(1, 0, 1))
+    suite[("a", G1)]["rms"] = 1.03
+    chosen, why, _ = mod.select(waves, suite, [G1, G2])
+    assert chosen is None and "fewer successes" in why[G2][0]
+    # the best passing candidate no higher than the base in rough waves: none
+    waves, suite = _blocks(g1_clear=(0.1, 0.1, 0.1), g2_rms=2.0)
+    chosen, why, _ = mod.select(waves, suite, [G1, G2])
+    assert chosen is None and "not above" in why[G1][0]
+
+
+def test_candidates_are_the_base_spec_plus_a_guard_and_its_experts(tmp_path):
+    models = pathlib.Path(mod.bench.MODELS_DIR)
+    mod.write_candidates(models, tmp_path)
+    base = json.loads((models / f"{BASE}.switch.json").read_text())
+    for g in mod.GUARDS:
+        spec = json.loads((tmp_path / f"{mod.name_of(g)}.switch.json").read_text())
+        assert spec == {**base, "guard": g}
+    assert sorted(p.name for p in tmp_path.glob("*.zip")) == sorted(
+        base[s]["policy"] for s in ("rough", "clean", "mid") if "policy" in base[s])

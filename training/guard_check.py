@@ -1,0 +1,156 @@
+"""Stage 1 of `baselines/results/guard/PREREGISTRATION.md`: the obstacle guard's candidates on training seeds.
+
+Each candidate is `switched_suite_v5` with a `"guard"` clearance. Two sets run: rough and moderate waves,
+seeds 600-639, with both laws for reference; and every case of the suite, seeds 600-603. The script prints
+and writes the tables and applies the pre-registered selection rule:
+
+    python training/guard_check.py --out baselines/results/guard/design.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "baselines"))
+
+import benchmark as bench  # noqa: E402
+import suite as suite_mod  # noqa: E402
+
+BASE = "switched_suite_v5"
+GUARDS = (0.6, 1.0)  # [m] the pre-registered candidates
+WAVES = ("waves-rough", "waves-moderate")
+LAWS = ("reference-paper", "reference-tuned")
+RMS_TOL = 0.01  # a candidate's 18-case mean RMS may be at most 1 % above the base's
+
+
+def name_of(guard: float) -> str:
+    return f"{BASE}_guard{guard:g}".replace(".", "p")
+
+
+def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS) -> None:
+    """The base spec and its experts copied to `out`, plus one spec per guard (the base's fields and "guard")."""
+    spec = json.loads((models / f"{BASE}.switch.json").read_text())
+    for side in ("rough", "clean", "unswayed", "mid"):
+        if isinstance(spec.get(side), dict) and "policy" in spec[side]:
+            shutil.copyfile(models / spec[side]["policy"], out / spec[side]["policy"])
+    shutil.copyfile(models / f"{BASE}.switch.json", out / f"{BASE}.switch.json")
+    for g in guards:
+        (out / f"{name_of(g)}.switch.json").write_text(json.dumps({**spec, "guard": g}, indent=1))
+
+
+def quantiles(values) -> tuple:
+    """(least, 5th percentile, median) of the finite values, NaN without any."""
+    v = [x for x in values if math.isfinite(x)]
+    return tuple(float(x) for x in (np.min(v), *np.quantile(v, [0.05, 0.5]))) if v else (math.nan,) * 3
+
+
+def summarise(rows) -> dict:
+    """{(case, controller): {"rms": mean finite formation RMS, "ok": successes, "n": episodes, "clear": quantiles}}."""
+    out = {}
+    for r in rows:
+        d = out.setdefault((r["case"], r["controller"]), {"rms": [], "ok": 0, "n": 0, "clear": []})
+        d["n"] += 1
+        d["ok"] += int(bool(r["success"]))
+        if math.isfinite(float(r["formation_rms"])):
+            d["rms"].append(float(r["formation_rms"]))
+        d["clear"].append(float(r["closest_obstacle"]))
+    for d in out.values():
+        d["rms"] = float(np.mean(d["rms"])) if d["rms"] else math.nan
+        d["clear"] = quantiles(d["clear"])
+    return out
+
+
+def select(waves: dict, suite: dict, candidates, base: str = BASE) -> tuple:
+    """(the chosen candidate or None, {candidate: reasons it fails}) by the pre-registered rule."""
+    cases = sorted({c for c, _ in suite})
+    mean = {k: float(np.mean([suite[(c, k)]["rms"] for c in cases])) for k in (base, *candidates)}
+    why = {}
+    for k in candidates:
+        no = []
+        if mean[k] > (1.0 + RMS_TOL) * mean[base]:
+            no.append(f"18-case mean RMS {mean[k]:.4f} m > {1.0 + RMS_TOL:g} x {mean[base]:.4f} m")
+        fewer = [c for block in (waves, suite) for (c, kk) in block if kk == k and block[(c, k)]["ok"] < block[(c, base)]["ok"]]
+        if fewer:
+            no.append(f"fewer successes than {base} in {fewer}")
+        why[k] = no
+    ok = [k for k in candidates if not why[k]]
+    best = max(ok, key=lambda k: waves[("waves-rough", k)]["clear"][1], default=None)
+    if best is not None and not waves[("waves-rough", best)]["clear"][1] > waves[("waves-rough", base)]["clear"][1]:
+        why[best] = [f"its rough-wave 5th-percentile clearance is not above {base}'s"]
+        best = None
+    return best, why, mean
+
+
+def markdown(waves, suite, names, chosen, why, mean, command, wall) -> str:
+    lines = ["# The obstacle guard on training seeds (stage 1)", "",
+             f"Command: `{command}`; {wall:.0f} s.", "",
+             "## Rough and moderate waves, seeds 600-639", "",
+             "| case | controller | formation RMS [m] | successes | clearance least / 5th pct / median [m] |",
+             "|---|---|---|---|---|"]
+    for c in WAVES:
+        for k in (*LAWS, *names):
+            d = waves[(c, k)]
+            lines.append(f"| {c} | {k} | {d['rms']:.4f} | {d['ok']}/{d['n']} | " + " / ".join(f"{x:.3f}" for x in d["clear"]) + " |")
+    cases = sorted({c for c, _ in suite}, key=lambda c: [x.name for x in suite_mod.make_suite("default")].index(c))
+    lines += ["", "## Every case, seeds 600-603: mean formation RMS [m] (successes)", "",
+              "| case | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for c in cases:
+        lines.append(f"| {c} | " + " | ".join(f"{suite[(c, k)]['rms']:.4f} ({suite[(c, k)]['ok']}/{suite[(c, k)]['n']})"
+                                            for k in names) + " |")
+    lines.append("| mean over cases | " + " | ".join(f"{mean[k]:.4f}" for k in names) + " |")
+    lines += ["", "## The pre-registered rule", ""]
+    lines += [f"- {k}: " + ("passes" if not why[k] else "; ".join(why[k])) for k in names[1:]]
+    lines += ["", f"**Chosen: {chosen}**" if chosen else "**None chosen: no version 6.**"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--models", type=pathlib.Path, default=bench.MODELS_DIR)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the tables to this Markdown file")
+    args = ap.parse_args(argv)
+    if args.workers < 1:
+        raise SystemExit(f"--workers must be >= 1, got {args.workers}")
+    if args.out is not None and (args.out.is_dir() or not args.out.parent.is_dir()):
+        raise SystemExit(f"--out {args.out}: a directory, or its directory does not exist")
+    if not (args.models / f"{BASE}.switch.json").is_file():
+        raise SystemExit(f"--models {args.models}: no {BASE}.switch.json")
+    names = [BASE, *(name_of(g) for g in GUARDS)]
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        write_candidates(args.models, pathlib.Path(tmp))
+        known = {c.name: c for c in bench.builtin_controllers()}
+        known.update({c.name: c for c in bench.discover_policies(tmp, log=lambda *a: None)})
+        missing = [k for k in names if k not in known]
+        if missing:
+            raise SystemExit(f"could not load {missing}")
+        wave_cases = suite_mod.make_suite("default", episodes=40, seed=600, cases=list(WAVES), allow_training_seeds=True)
+        rows_w, _ = bench.run(wave_cases, [known[k] for k in (*LAWS, *names)], workers=args.workers)
+        all_cases = suite_mod.make_suite("default", episodes=4, seed=600, allow_training_seeds=True)
+        rows_s, _ = bench.run(all_cases, [known[k] for k in names], workers=args.workers)
+    errors = [r for r in rows_w + rows_s if str(r.get("failure", "")).startswith("error")]
+    if errors:
+        raise SystemExit(f"{len(errors)} episodes raised, e.g. {errors[0]['failure']}")
+    waves, suite = summarise(rows_w), summarise(rows_s)
+    chosen, why, mean = select(waves, suite, names[1:])
+    command = "python training/guard_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    text = markdown(waves, suite, names, chosen, why, mean, command, time.perf_counter() - t0)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
