@@ -524,7 +524,7 @@ def load_policy(path) -> Policy:
                 layout = "top" if all(m in members for m in ("data", "policy.pth")) else None
             else:
                 layout = "nested" if "sb3_model.zip" in members else None
-        return Policy(meta, arrays, source=path if layout else None, sb3_layout=layout)
+        return Policy(meta, arrays, source=(path if name is None else name) if layout else None, sb3_layout=layout)
     except PolicyFileError as err:
         raise PolicyFileError(f"{name or 'policy file'}: {err}") from err.__cause__
     except (zipfile.BadZipFile, zlib.error, EOFError, UnicodeDecodeError, json.JSONDecodeError, RecursionError,

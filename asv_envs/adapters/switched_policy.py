@@ -389,7 +389,8 @@ def _check_compatible(e: Expert, host: dict) -> None:
 
 
 class SwitchedGainsPolicy:
-    """See the module docstring. `predict((N, D) observations)` -> (N, 3) host actions in [-1, 1].
+    """See the module docstring. `predict((N, D) observations)` -> (N, 3) host actions in [-1, 1] (or the
+    joint (N*D,) -> (3N,)).
 
     Args:
         rough, clean: the two `Expert`s; unswayed: an optional third, for vessels whose applied sway
@@ -403,11 +404,15 @@ class SwitchedGainsPolicy:
         gate_time [s]: how long every vessel runs the rough expert and measures.
         force: None, or one of `SIDES`: every vessel takes that side at the gate (for fitting).
         host_kwargs: the host env's keywords (default: the rough expert's env_kwargs).
+        stretch: an optional `StretchRule`; guard [m]: optional, a vessel whose observation shows an obstacle
+            clearance below it takes the paper's gains at that step, whatever its side (`nearest_clearance`).
     Attributes:
         env_id, env_kwargs: the host env (``gym.make(env_id, **env_kwargs, **task)``).
         obs_dim: None (it reads the whole per-vessel observation, the "sensor" block last).
         choice: (N,) the side each vessel latched to (codes of `SIDES`), -1 before the gate;
-        roughness, fix_period, mismatch, sway_ratio: the (N,) statistics at the gate.
+        roughness, fix_period, mismatch, sway_ratio: the (N,) statistics at the gate;
+        stretched, guarded: (N,) the vessels the stretch rule and the guard put on the paper's gains at the
+            last step (None without the rule).
     """
 
     def __init__(self, rough: Expert, clean: Expert, threshold: float, gate_time: float = 5.0,
