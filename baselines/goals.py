@@ -48,7 +48,7 @@ ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 FAULT_BASE = "saturated"  # every COMM_CASE is this case plus its fault, on the same seeds (suite.py)
 # laws the benchmark runs only where their addition acts: on the saturated case, whose links are perfect and
-# whose fixes all arrive, each is the law named here (tests/test_goals.py checks it on one episode)
+# whose fixes all arrive, each is the law named here (tests/test_benchmark_reuse.py checks it on one episode)
 SAME_WITHOUT_FAULT = {"reference-predictive": "reference-paper", "reference-tuned-predictive": "reference-tuned",
                       "reference-dead-reckoning": "reference-paper", "reference-tuned-dead-reckoning": "reference-tuned"}
 OTHER_FLEET = ("vessel-lost",)  # its formation RMS leaves the lost vessel out (asv_envs.metrics): not FAULT_BASE's fleet
@@ -208,6 +208,12 @@ def _rms(row, missing=math.nan) -> float:
     return v if math.isfinite(v) else missing
 
 
+def clearance_quantiles(values) -> tuple:
+    """(least, 5th percentile (numpy's linear), median) of the finite values; NaNs without any."""
+    v = [float(x) for x in values if math.isfinite(float(x))]
+    return tuple(float(x) for x in (np.min(v), *np.quantile(v, [0.05, 0.5]))) if v else (math.nan,) * 3
+
+
 def clearance(episode_rows, controller: str, laws=LAWS) -> list:
     """Per case of the run (with obstacles), each of `laws` and `controller`'s least obstacle clearance over its
     episodes, the 5th percentile (numpy's linear) and the median [m]: [(case, {name: (min, p5, median)})]."""
@@ -220,8 +226,7 @@ def clearance(episode_rows, controller: str, laws=LAWS) -> list:
             by.setdefault(str(r["case"]), {}).setdefault(str(r["controller"]), []).append(float(v))
     out = []
     for case, d in by.items():
-        got = {k: tuple(float(x) for x in (np.min(d[k]), *np.quantile(d[k], [0.05, 0.5])))
-               for k in (*laws, controller) if k in d}
+        got = {k: clearance_quantiles(d[k]) for k in (*laws, controller) if k in d}
         if controller in got:
             out.append((case, got))
     return out
@@ -292,16 +297,19 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
         lines.append(f"| {r['case']} | {r['law']} | {r['law_rms']:.3f}, {r['law_ok']}/{r['episodes']}{most} | "
                      f"{r['rms']:.3f}, {r['ok']}/{r['episodes']} | {100 * r['change']:+.1f} % |"
                      + (f" {_interval(r['ci'], r['ci_seeds'], r['n_seeds'])} |" if ci else ""))
+    done = not res["unfinished"]  # a case without the controller's RMS cannot be shown within any bound
     goals = [("mean over cases at least 10 % lower", res["mean_change"] <= -0.10),
-             ("no case more than 5 % worse", res["worst_change"] <= 0.05),
+             ("no case more than 5 % worse", res["worst_change"] <= 0.05 and done),
              ("no case with fewer successes", not res["fewer_successes"])]
     if comm_goal:
-        goals = [("every case at least 25 % lower than the best analytic law", res["worst_change"] <= -0.25),
+        goals = [("every case at least 25 % lower than the best analytic law", res["worst_change"] <= -0.25 and done),
                  ("no case with fewer successes", not res["fewer_successes"])]
     lines.append("")
     lines.append(f"Mean over cases: {res['mean']:.3f} m against {res['mean_law']:.3f} m ({100 * res['mean_change']:+.1f} %); "
                  f"worst case {100 * res['worst_change']:+.1f} %; fewer successes in: "
-                 f"{', '.join(res['fewer_successes']) or 'none'}.")
+                 f"{', '.join(res['fewer_successes']) or 'none'}."
+                 + (f" No finite RMS of {controller} (left out of the means and the worst case) in: "
+                    f"{', '.join(res['unfinished'])}." if res["unfinished"] else ""))
     lines += [f"- {'met' if ok else 'NOT met'}: {g}" for g, ok in goals]
     if ci:
         ran = [r for r in res["rows"] if r["ran"] and r["ci"] is not None]
@@ -351,7 +359,7 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
     if ci or fault_cost or clearances:
         from report import read_episodes_csv
 
-        what = "--ci" if ci else "--fault-cost" if fault_cost else "--clearance"
+        what = "/".join(f for f, on in (("--ci", ci), ("--fault-cost", fault_cost), ("--clearance", clearances)) if on)
         try:
             episodes = read_episodes_csv(run / "episodes.csv")
         except (OSError, UnicodeDecodeError, csv.Error, TypeError, ValueError) as err:  # (a ragged row: TypeError)
@@ -455,8 +463,8 @@ def main(argv=None):
                     help=f"with --comm-goal: each case's cost of its fault to the best law and to the controller, "
                          f"against the case without it ({FAULT_BASE}, same seeds), from the run's episodes.csv")
     ap.add_argument("--clearance", action="store_true",
-                    help="also each case's obstacle clearance (least, 5th percentile, median) for the controller and the "
-                         "laws compared, from the run's episodes.csv")
+                    help="also every case's obstacle clearance (least, 5th percentile, median) for the controller and the "
+                         "paper's and the tuned law, from the run's episodes.csv")
     ap.add_argument("--ci", action="store_true",
                     help=f"also a {100 * CI_LEVEL:g} %% paired-bootstrap interval of each case's change and of the mean "
                          "over cases, from the run's episodes.csv")

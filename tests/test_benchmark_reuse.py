@@ -157,6 +157,12 @@ def test_goals_compare_per_case_better_law():
            for r in rows]
     res = goals.compare(nan, "x")
     assert res["rows"][1]["law"] == "reference-tuned" and res["rows"][1]["change"] == pytest.approx(1.1 / 3.0 - 1)
+    # the controller without a finite RMS in a case: that case is named and the 5 % goal is not claimed
+    rows2 = [{"case": c, "controller": k, "formation_rms_mean": v, "successes": "20", "episodes": "20"}
+             for c, k, v in [("a", "reference-paper", "1.0"), ("a", "x", "nan"), ("b", "reference-paper", "1.0"),
+                             ("b", "x", "0.5")]]
+    text = goals.markdown(goals.compare(rows2, "x"), "x")
+    assert "- NOT met: no case more than 5 % worse" in text and "No finite RMS of x" in text and "in: a." in text
     with pytest.raises(ValueError, match="formation_rms_mean of a / reference-paper is not a number: ''"):
         goals.compare([dict(r, formation_rms_mean="") if r["controller"] == "reference-paper" else r for r in rows], "x")
 

@@ -48,6 +48,15 @@ def test_the_rule_takes_the_higher_rough_wave_5th_percentile_among_those_that_pa
     suite[("a", G1)]["rms"] = 1.03
     chosen, why, _ = mod.select(waves, suite, [G1, G2])
     assert chosen is None and "fewer successes" in why[G2][0]
+    # ranked on the 5th percentile, not the median: G2's median is the higher, G1's 5th percentile
+    waves, suite = _blocks(g1_clear=(0.4, 0.42, 0.44))
+    assert waves[("waves-rough", G2)]["clear"][2] > waves[("waves-rough", G1)]["clear"][2]
+    assert mod.select(waves, suite, [G1, G2])[0] == G1
+    # a NaN mean does not pass the 1 % bound
+    waves, suite = _blocks()
+    suite[("a", G1)]["rms"] = math.nan
+    chosen, why, _ = mod.select(waves, suite, [G1, G2])
+    assert chosen == G2 and "18-case mean RMS" in why[G1][0]
     # the best passing candidate no higher than the base in rough waves: none
     waves, suite = _blocks(g1_clear=(0.1, 0.1, 0.1), g2_rms=2.0)
     chosen, why, _ = mod.select(waves, suite, [G1, G2])

@@ -698,8 +698,16 @@ def test_max_cycles_is_checked_at_load_and_an_overflowing_actor_is_an_error(tmp_
                            arrays={k: v for k, v in {**a, "W0": np.full((3, 4), 1e308),
                                                      "W1": np.array([[1e308, -1e308, 0.0], [1.0, 1.0, 1.0]])}.items()
                                    if k not in ("obs_mean", "obs_var")}))
-    with pytest.raises(ValueError, match="not finite"):
+    with pytest.raises(ValueError, match="overflow"):
         p.predict(np.ones(4))
+    # an overflow to +inf alone, which the final clip would have turned into a finite 1
+    p = load_policy(_write(tmp_path / "p.zip", meta=lin,
+                           arrays={k: v for k, v in {**a, "W0": np.full((3, 4), 1e308), "W1": np.ones((2, 3))}.items()
+                                   if k not in ("obs_mean", "obs_var")}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match="overflow"):
+            p.predict(np.ones(4))
 
 
 def _npy_bytes(arr):

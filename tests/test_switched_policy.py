@@ -657,17 +657,30 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     K1 0.2, K2 129/169/13.8: on the tuned host, factors 20/0.7539, 0.2/0.0881 and 129/58.6407), whatever its
     side; an invalid slot or a farther obstacle changes nothing."""
     start, _, names = LAY["obstacles"]
-    valid, clear = start + names.index("0.valid"), start + names.index("0.clearance")
+    col = {f: [start + names.index(f"{k}.{f}") for k in range(2)] for f in ("valid", "clearance")}
     sw, plain = _laws(guard=0.8), _laws()
-    obs = np.zeros((3, D))
-    obs[:, valid] = [1.0, 1.0, 0.0]
-    obs[:, clear] = [0.79 / 10, 0.81 / 10, 0.0]  # (m / 10); the third's slot is empty
+    obs = np.zeros((4, D))
+    obs[:, col["valid"][0]] = [1.0, 1.0, 0.0, 1.0]
+    obs[:, col["clearance"][0]] = [0.79 / 10, 0.81 / 10, 0.0, 2.0 / 10]  # (m / 10); the third's slot is empty
+    obs[3, col["valid"][1]], obs[3, col["clearance"][1]] = 1.0, 0.5 / 10  # the fourth: its second slot is near
+    obs[2, col["clearance"][1]] = 0.1 / 10  # an invalid slot's number is no obstacle
     a, b = sw.predict(obs), plain.predict(obs)
-    assert sw.guarded.tolist() == [True, False, False]
+    assert sw.guarded.tolist() == [True, False, False, True]
     np.testing.assert_allclose(gain_factors_of(a[0], sw.gain_range), [20.0 / 0.7539, 0.2 / 0.0881, 129.0 / 58.6407],
                                rtol=1e-4)
-    np.testing.assert_array_equal(a[1:], b[1:])
+    np.testing.assert_array_equal(a[1:3], b[1:3])
+    np.testing.assert_array_equal(a[3], a[0])
     np.testing.assert_allclose(gain_factors_of(b[0], plain.gain_range), [1.0, 1.0, 1.0], rtol=1e-9)  # the tuned law
+    # after the gate too, on a clean side of other gains (omega 2: still observations latch clean)
+    other = Expert("other", dataclasses.replace(TUNED, omega=2.0))
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), other, threshold=0.5, gate_time=0.5, guard=0.8,
+                             host_kwargs={"control_params": TUNED})
+    for _ in range(7):
+        a = sw.predict(obs)
+    assert (sw.choice == 1).all() and sw.guarded.tolist() == [True, False, False, True]
+    f = gain_factors_of(a, sw.gain_range)
+    np.testing.assert_allclose(f[[0, 3]], [[20.0 / 0.7539, 0.2 / 0.0881, 129.0 / 58.6407]] * 2, rtol=1e-4)
+    np.testing.assert_allclose(f[[1, 2]], [[2.0 / 0.7539, 1.0, 1.0]] * 2, rtol=1e-9)
     spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 0.5,
             "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
             "clean": {"law": {}}, "guard": 0.8}

@@ -25,6 +25,7 @@ sys.path.insert(0, str(HERE.parent / "baselines"))
 
 import benchmark as bench  # noqa: E402
 import suite as suite_mod  # noqa: E402
+from goals import clearance_quantiles  # noqa: E402
 
 BASE = "switched_suite_v5"
 GUARDS = (0.6, 1.0)  # [m] the pre-registered candidates
@@ -48,12 +49,6 @@ def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS) -> 
         (out / f"{name_of(g)}.switch.json").write_text(json.dumps({**spec, "guard": g}, indent=1))
 
 
-def quantiles(values) -> tuple:
-    """(least, 5th percentile, median) of the finite values, NaN without any."""
-    v = [x for x in values if math.isfinite(x)]
-    return tuple(float(x) for x in (np.min(v), *np.quantile(v, [0.05, 0.5]))) if v else (math.nan,) * 3
-
-
 def summarise(rows) -> dict:
     """{(case, controller): {"rms": mean finite formation RMS, "ok": successes, "n": episodes, "clear": quantiles}}."""
     out = {}
@@ -66,7 +61,7 @@ def summarise(rows) -> dict:
         d["clear"].append(float(r["closest_obstacle"]))
     for d in out.values():
         d["rms"] = float(np.mean(d["rms"])) if d["rms"] else math.nan
-        d["clear"] = quantiles(d["clear"])
+        d["clear"] = clearance_quantiles(d["clear"])
     return out
 
 
@@ -77,7 +72,7 @@ def select(waves: dict, suite: dict, candidates, base: str = BASE) -> tuple:
     why = {}
     for k in candidates:
         no = []
-        if mean[k] > (1.0 + RMS_TOL) * mean[base]:
+        if not mean[k] <= (1.0 + RMS_TOL) * mean[base]:  # (a NaN mean fails too)
             no.append(f"18-case mean RMS {mean[k]:.4f} m > {1.0 + RMS_TOL:g} x {mean[base]:.4f} m")
         fewer = [c for block in (waves, suite) for (c, kk) in block if kk == k and block[(c, k)]["ok"] < block[(c, base)]["ok"]]
         if fewer:

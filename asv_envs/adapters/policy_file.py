@@ -296,7 +296,10 @@ class Policy:
     def _forward(self, x: np.ndarray, deterministic: bool) -> np.ndarray:
         x = self.normalize_obs(x)
         for (W, b), act in zip(self._layers, self._acts):
-            x = act(x @ W.T + b)
+            z = x @ W.T + b
+            if not np.isfinite(z).all():  # before an activation or the clip could hide it
+                raise ValueError("the policy's layers overflow for this observation: its actions would not be finite")
+            x = act(z)
         if not deterministic:
             if self._log_std is None:
                 raise ValueError("this policy file has no log_std; use deterministic=True")
@@ -321,10 +324,8 @@ class Policy:
                              f"axis (joint observation), got {x.shape}")
         k = x.shape[-1] // D
         lead = x.shape[:-1]
-        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, by name
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported by name (_forward)
             a = self._forward(x.reshape(-1, D), deterministic)
-        if not np.isfinite(a).all():
-            raise ValueError("the policy's actions are not finite for this observation: its weights overflow")
         return a.reshape(*lead, k * self.act_dim).astype(np.float32)
 
     __call__ = predict
