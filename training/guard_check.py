@@ -22,8 +22,10 @@ import numpy as np
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "baselines"))
+sys.path.insert(0, str(HERE))
 
 import benchmark as bench  # noqa: E402
+import diagnosis as diag  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from goals import clearance_quantiles  # noqa: E402
 
@@ -117,33 +119,26 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.workers < 1:
         raise SystemExit(f"--workers must be >= 1, got {args.workers}")
-    if args.out is not None and (args.out.is_dir() or not args.out.parent.is_dir()):
-        raise SystemExit(f"--out {args.out}: a directory, or its directory does not exist")
+    diag.check_out(args.out)
     if not (args.models / f"{BASE}.switch.json").is_file():
         raise SystemExit(f"--models {args.models}: no {BASE}.switch.json")
     names = [BASE, *(name_of(g) for g in GUARDS)]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         write_candidates(args.models, pathlib.Path(tmp))
-        known = {c.name: c for c in bench.builtin_controllers()}
-        known.update({c.name: c for c in bench.discover_policies(tmp, log=lambda *a: None)})
+        known = diag.known_controllers(tmp)
         missing = [k for k in names if k not in known]
         if missing:
             raise SystemExit(f"could not load {missing}")
         wave_cases = suite_mod.make_suite("default", episodes=40, seed=600, cases=list(WAVES), allow_training_seeds=True)
-        rows_w, _ = bench.run(wave_cases, [known[k] for k in (*LAWS, *names)], workers=args.workers)
+        rows_w = diag.run(wave_cases, [known[k] for k in (*LAWS, *names)], args.workers)
         all_cases = suite_mod.make_suite("default", episodes=4, seed=600, allow_training_seeds=True)
-        rows_s, _ = bench.run(all_cases, [known[k] for k in names], workers=args.workers)
-    errors = [r for r in rows_w + rows_s if str(r.get("failure", "")).startswith("error")]
-    if errors:
-        raise SystemExit(f"{len(errors)} episodes raised, e.g. {errors[0]['failure']}")
+        rows_s = diag.run(all_cases, [known[k] for k in names], args.workers)
     waves, suite = summarise(rows_w), summarise(rows_s)
     chosen, why, mean = select(waves, suite, names[1:])
-    command = "python training/guard_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    text = markdown(waves, suite, names, chosen, why, mean, command, time.perf_counter() - t0)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text)
+    text = markdown(waves, suite, names, chosen, why, mean, diag.command("guard_check.py", argv),
+                    time.perf_counter() - t0)
+    diag.emit(text, args.out)
     return 0
 
 

@@ -20,8 +20,10 @@ import time
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "baselines"))
+sys.path.insert(0, str(HERE))
 
-import benchmark as bench  # noqa: E402
+import benchmark as bench  # noqa: E402,F401  (the tests reach the benchmark through it)
+import diagnosis as diag  # noqa: E402
 from goals import sign_test  # noqa: E402
 import suite as suite_mod  # noqa: E402
 
@@ -81,8 +83,7 @@ def main(argv=None):
         raise SystemExit(f"--episodes and --workers must be >= 1, got {args.episodes} and {args.workers}")
     if args.seed < 0 or args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
         raise SystemExit(f"training seeds only: need 0 <= --seed and --seed + --episodes <= {suite_mod.TRAINING_SEED_LIMIT}")
-    if args.out is not None and (args.out.is_dir() or not args.out.parent.is_dir()):
-        raise SystemExit(f"--out {args.out}: a directory, or its directory does not exist")
+    diag.check_out(args.out)
     if args.reference == args.controllers[0]:
         raise SystemExit(f"--reference {args.reference!r} is the controller whose failures are listed: name another")
     try:
@@ -90,8 +91,7 @@ def main(argv=None):
                                        allow_training_seeds=True)
     except ValueError as err:
         raise SystemExit(f"--case: {err}") from None
-    known = {c.name: c for c in bench.builtin_controllers()}
-    known.update({c.name: c for c in bench.discover_policies(log=lambda *a: None)})
+    known = diag.known_controllers()
     names = list(dict.fromkeys([*args.controllers, args.reference]))
     bad = [k for k in names if k not in known]
     if bad:
@@ -100,15 +100,10 @@ def main(argv=None):
     if idle:
         raise SystemExit(f"controller(s) {idle} do not run the case {args.case!r}")
     t0 = time.perf_counter()
-    rows, _ = bench.run([case], [known[k] for k in names], workers=args.workers)
-    errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
-    if errors:
-        raise SystemExit(f"{len(errors)} episodes raised, e.g. {errors[0]['failure']}")
-    command = "python training/success_check.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    text = markdown(rows, names, args.controllers[0], args.reference, command, time.perf_counter() - t0)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text)
+    rows = diag.run([case], [known[k] for k in names], args.workers)
+    text = markdown(rows, names, args.controllers[0], args.reference, diag.command("success_check.py", argv),
+                    time.perf_counter() - t0)
+    diag.emit(text, args.out)
     return 0
 
 
