@@ -681,12 +681,25 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     f = gain_factors_of(a, sw.gain_range)
     np.testing.assert_allclose(f[[0, 3]], [[20.0 / 0.7539, 0.2 / 0.0881, 129.0 / 58.6407]] * 2, rtol=1e-4)
     np.testing.assert_allclose(f[[1, 2]], [[2.0 / 0.7539, 1.0, 1.0]] * 2, rtol=1e-9)
+    # guard_gains="host": the guarded take the host's base gains (the rough expert's law, every factor 1)
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), other, threshold=0.5, gate_time=0.5, guard=0.8,
+                             guard_gains="host", host_kwargs={"control_params": TUNED})
+    for _ in range(7):
+        a = sw.predict(obs)
+    f = gain_factors_of(a, sw.gain_range)
+    np.testing.assert_allclose(f[[0, 3]], np.ones((2, 3)), rtol=1e-12)
+    np.testing.assert_allclose(f[[1, 2]], [[2.0 / 0.7539, 1.0, 1.0]] * 2, rtol=1e-9)
+    with pytest.raises(ValueError, match="guard_gains"):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), other, threshold=0.5, guard=0.8, guard_gains="tuned",
+                            host_kwargs={"control_params": TUNED})
     spec = {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 0.5,
             "rough": {"law": {"omega": 0.7539, "K1": [0.0881] * 3, "K2": [58.6407, 76.8239, 6.2732]}},
             "clean": {"law": {}}, "guard": 0.8}
     p = tmp_path / "g.switch.json"
     p.write_text(json.dumps(spec))
-    assert load_switched(p).guard == 0.8 and "guard=0.8 m" in repr(load_switched(p))
+    assert load_switched(p).guard == 0.8 and "guard=0.8 m on the paper gains" in repr(load_switched(p))
+    p.write_text(json.dumps({**spec, "guard_gains": "host"}))
+    assert load_switched(p).guard_gains == "host"
     for bad in (0.0, -1.0, "1"):
         p.write_text(json.dumps({**spec, "guard": bad}))
         with pytest.raises(PolicyFileError, match="guard"):

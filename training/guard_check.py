@@ -5,6 +5,7 @@ seeds 600-639, with both laws for reference; and every case of the suite, seeds 
 and writes the tables and applies the pre-registered selection rule:
 
     python training/guard_check.py --out baselines/results/guard/design.md
+    python training/guard_check.py --gains host --out baselines/results/guard/design_host.md
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ sys.path.insert(0, str(HERE))
 import benchmark as bench  # noqa: E402
 import diagnosis as diag  # noqa: E402
 import suite as suite_mod  # noqa: E402
+from asv_envs.adapters.switched_policy import GUARD_GAINS  # noqa: E402
 from goals import clearance_quantiles  # noqa: E402
 
 BASE = "switched_suite_v5"
@@ -36,19 +38,21 @@ LAWS = ("reference-paper", "reference-tuned")
 RMS_TOL = 0.01  # a candidate's 18-case mean RMS may be at most 1 % above the base's
 
 
-def name_of(guard: float) -> str:
-    return f"{BASE}_guard{guard:g}".replace(".", "p")
+def name_of(guard: float, gains: str = "paper") -> str:
+    return f"{BASE}_guard{guard:g}".replace(".", "p") + ("" if gains == "paper" else f"_{gains}")
 
 
-def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS) -> None:
-    """The base spec and its experts copied to `out`, plus one spec per guard (the base's fields and "guard")."""
+def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gains: str = "paper") -> None:
+    """The base spec and its experts copied to `out`, plus one spec per guard (the base's fields, "guard" and,
+    but for the paper's gains, "guard_gains")."""
     spec = json.loads((models / f"{BASE}.switch.json").read_text())
     for side in ("rough", "clean", "unswayed", "mid"):
         if isinstance(spec.get(side), dict) and "policy" in spec[side]:
             shutil.copyfile(models / spec[side]["policy"], out / spec[side]["policy"])
     shutil.copyfile(models / f"{BASE}.switch.json", out / f"{BASE}.switch.json")
+    extra = {} if gains == "paper" else {"guard_gains": gains}
     for g in guards:
-        (out / f"{name_of(g)}.switch.json").write_text(json.dumps({**spec, "guard": g}, indent=1))
+        (out / f"{name_of(g, gains)}.switch.json").write_text(json.dumps({**spec, "guard": g, **extra}, indent=1))
 
 
 def summarise(rows) -> dict:
@@ -114,6 +118,8 @@ def markdown(waves, suite, names, chosen, why, mean, command, wall) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--models", type=pathlib.Path, default=bench.MODELS_DIR)
+    ap.add_argument("--gains", choices=GUARD_GAINS, default="paper",
+                    help="the guard's gains: the paper's (PREREGISTRATION.md) or the host's base (PREREGISTRATION_host.md)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the tables to this Markdown file")
     args = ap.parse_args(argv)
@@ -122,10 +128,10 @@ def main(argv=None):
     diag.check_out(args.out)
     if not (args.models / f"{BASE}.switch.json").is_file():
         raise SystemExit(f"--models {args.models}: no {BASE}.switch.json")
-    names = [BASE, *(name_of(g) for g in GUARDS)]
+    names = [BASE, *(name_of(g, args.gains) for g in GUARDS)]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        write_candidates(args.models, pathlib.Path(tmp))
+        write_candidates(args.models, pathlib.Path(tmp), gains=args.gains)
         known = diag.known_controllers(tmp)
         missing = [k for k in names if k not in known]
         if missing:

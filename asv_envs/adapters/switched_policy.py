@@ -39,7 +39,8 @@ directory, no paths), so loading one runs nothing from it:
      "unswayed": {"law": {}},                                  (optional)
      "mid": {"policy": "gains_suite_v8.zip"}, "rough_threshold": 0.1,   (optional, both or neither)
      "stretch": {"lower": 5.0, "fix_hold": "episode", "not_expanding": true},   (optional: `StretchRule`)
-     "guard": 0.8,   (optional [m]: a vessel whose observation shows an obstacle closer than this takes the paper's gains)
+     "guard": 0.8,   (optional [m]: a vessel whose observation shows an obstacle closer than this takes the paper's gains,
+     "guard_gains": "host",   or, with this, the host's base gains: the rough expert's law at factor 1)
      "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
@@ -79,7 +80,8 @@ SPEC_VERSION = 1
 GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
-             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "fit")
+             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "guard_gains", "fit")
+GUARD_GAINS = ("paper", "host")  # the guard's gains: the paper's, or the host's base (the rough expert's law)
 STRETCH_KEYS = ("lower", "upper", "fix_hold", "not_expanding")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
 
@@ -405,7 +407,8 @@ class SwitchedGainsPolicy:
         force: None, or one of `SIDES`: every vessel takes that side at the gate (for fitting).
         host_kwargs: the host env's keywords (default: the rough expert's env_kwargs).
         stretch: an optional `StretchRule`; guard [m]: optional, a vessel whose observation shows an obstacle
-            clearance below it takes the paper's gains at that step, whatever its side (`nearest_clearance`).
+            clearance below it takes the paper's gains at that step, whatever its side (`nearest_clearance`), or
+            with guard_gains="host" the host's base gains (every factor 1).
     Attributes:
         env_id, env_kwargs: the host env (``gym.make(env_id, **env_kwargs, **task)``).
         obs_dim: None (it reads the whole per-vessel observation, the "sensor" block last).
@@ -419,9 +422,10 @@ class SwitchedGainsPolicy:
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
                  source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None,
                  mid: Expert | None = None, rough_threshold: float | None = None, stretch: StretchRule | None = None,
-                 guard: float | None = None):
+                 guard: float | None = None, guard_gains: str = "paper"):
         self.threshold = V.real("threshold [m/s]", threshold, lo=0.0)
         self.guard = None if guard is None else V.real("guard clearance [m]", guard, positive=True)
+        self.guard_gains = V.choice("guard_gains", guard_gains, GUARD_GAINS)
         if stretch is not None and not isinstance(stretch, StretchRule):
             raise TypeError(f"stretch must be None or a StretchRule, got {type(stretch).__name__}")
         if (mid is None) != (rough_threshold is None):
@@ -499,7 +503,7 @@ class SwitchedGainsPolicy:
                 f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s"
                 + ("" if self.stretch is None else f", stretch={self.stretch.spec()}"
                    + (" (fleet oracle)" if self.stretch.fleet else ""))
-                + ("" if self.guard is None else f", guard={self.guard:g} m") + ")")
+                + ("" if self.guard is None else f", guard={self.guard:g} m on the {self.guard_gains} gains") + ")")
 
     def reset(self) -> None:
         """Forget the episode: the next `predict` is its first step."""
@@ -549,10 +553,11 @@ class SwitchedGainsPolicy:
             self.stretched = self.stretch.step(x, self.choice == SIDES.index("clean"), self.dt)
             if self.stretched.any():
                 f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
-        if self.guard is not None:  # near an obstacle, on every side: the gains the obstacle potential was designed with
+        if self.guard is not None:  # near an obstacle, on every side: a law's own gains, as the potential was designed
             self.guarded = nearest_clearance(x, *self._obstacle_cols) < self.guard
             if self.guarded.any():
-                f[self.guarded] = self.paper.factors(x[self.guarded], self._ratio[self.paper.name], self.cols)
+                f[self.guarded] = (1.0 if self.guard_gains == "host" else
+                                   self.paper.factors(x[self.guarded], self._ratio[self.paper.name], self.cols))
         lo, hi = self.gain_range[:, 0], self.gain_range[:, 1]
         a = gain_action(np.clip(f, lo, hi), self.gain_range)
         return a.reshape(-1) if flat else a
@@ -642,7 +647,8 @@ def load_switched(path) -> SwitchedGainsPolicy:
                                    limit("period_threshold"), host_kwargs=host, source=str(p),
                                    mismatch_threshold=limit("mismatch_threshold"), unswayed=third,
                                    force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"),
-                                   stretch=stretch, guard=spec.get("guard"))
+                                   stretch=stretch, guard=spec.get("guard"),
+                                   guard_gains=spec.get("guard_gains", "paper"))
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
     except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError,
