@@ -75,7 +75,29 @@ def paired_interval(mine, law, level: float = CI_LEVEL, resamples: int = CI_RESA
     return float(lo), float(hi)
 
 
-EPISODE_COLUMNS = ("case", "controller", "seed", "formation_rms")
+EPISODE_KEYS = ("case", "controller", "seed")
+
+
+def by_seed(episode_rows, column: str, parse=float) -> dict:
+    """{(case, controller): {seed: parse(cell)}} of one column of `report.read_episodes_csv` rows (or of rows
+    as read); ValueError naming the columns missing."""
+    out = {}
+    for r in episode_rows:
+        missing = [c for c in (*EPISODE_KEYS, column) if c not in r]
+        if missing:
+            raise ValueError(f"episodes.csv lacks the columns {missing}")
+        out.setdefault((str(r["case"]), str(r["controller"])), {})[int(r["seed"])] = parse(r[column])
+    return out
+
+
+def _number(v) -> float:
+    return math.nan if v == "" else float(v)  # an empty cell: an episode without the figure
+
+
+def _success(v) -> bool:
+    if str(v) not in ("0", "1"):  # parsed (read_episodes_csv) or as read
+        raise ValueError(f"episodes.csv: success must be 0 or 1, got {v!r}")
+    return str(v) == "1"
 
 
 def sign_test(a: int, b: int) -> float:
@@ -85,30 +107,13 @@ def sign_test(a: int, b: int) -> float:
 
 
 def successes_by_seed(episode_rows) -> dict:
-    """{(case, controller): {seed: success (bool)}} of `report.read_episodes_csv` rows; ValueError without the
-    column or with a value other than 0/1."""
-    out = {}
-    for r in episode_rows:
-        if "success" not in r:
-            raise ValueError("episodes.csv lacks the column 'success'")
-        v = str(r["success"])  # parsed (read_episodes_csv) or as read
-        if v not in ("0", "1"):
-            raise ValueError(f"episodes.csv: success must be 0 or 1, got {r['success']!r}")
-        out.setdefault((str(r["case"]), str(r["controller"])), {})[int(r["seed"])] = v == "1"
-    return out
+    """{(case, controller): {seed: success (bool)}}; ValueError without the column or with a value but 0/1."""
+    return by_seed(episode_rows, "success", _success)
 
 
 def per_seed(episode_rows) -> dict:
-    """{(case, controller): {seed: formation_rms}} of `report.read_episodes_csv` rows (an empty cell: NaN);
-    ValueError naming a missing column."""
-    out = {}
-    for r in episode_rows:
-        missing = [c for c in EPISODE_COLUMNS if c not in r]
-        if missing:
-            raise ValueError(f"episodes.csv lacks the columns {missing}")
-        v = r["formation_rms"]
-        out.setdefault((str(r["case"]), str(r["controller"])), {})[int(r["seed"])] = math.nan if v == "" else float(v)
-    return out
+    """{(case, controller): {seed: formation_rms}} (an empty cell: NaN); ValueError naming a missing column."""
+    return by_seed(episode_rows, "formation_rms", _number)
 
 
 def add_intervals(res: dict, controller: str, episode_rows) -> dict:
@@ -217,16 +222,11 @@ def clearance_quantiles(values) -> tuple:
 def clearance(episode_rows, controller: str, laws=LAWS) -> list:
     """Per case of the run (with obstacles), each of `laws` and `controller`'s least obstacle clearance over its
     episodes, the 5th percentile (numpy's linear) and the median [m]: [(case, {name: (min, p5, median)})]."""
-    by = {}
-    for r in episode_rows:
-        if "closest_obstacle" not in r:
-            raise ValueError("episodes.csv lacks the column 'closest_obstacle'")
-        v = r["closest_obstacle"]
-        if v != "" and math.isfinite(float(v)):  # inf: no obstacle in the scenario
-            by.setdefault(str(r["case"]), {}).setdefault(str(r["controller"]), []).append(float(v))
+    eps = by_seed(episode_rows, "closest_obstacle", _number)
     out = []
-    for case, d in by.items():
-        got = {k: clearance_quantiles(d[k]) for k in (*laws, controller) if k in d}
+    for case in dict.fromkeys(c for c, _ in eps):
+        got = {k: clearance_quantiles(eps[(case, k)].values()) for k in (*laws, controller)
+               if any(math.isfinite(v) for v in eps.get((case, k), {}).values())}  # (inf: no obstacle there)
         if controller in got:
             out.append((case, got))
     return out
