@@ -131,10 +131,11 @@ def latch(roughness, fix_period, mismatch, sway_ratio, threshold, period_thresho
     return np.where(np.asarray(sway_ratio) < SWAY_RATIO, 2, choice) if unswayed else choice
 
 
-def slot_columns(field: str, max_vessels: int = 8, max_obstacles: int = 4) -> list:
-    """The host observation's columns of every other-vessel slot's `field` (e.g. "neighbour", "rel_x"), in slot
-    order, for a host with these slots (`observation_layout`, residual and gains blocks)."""
-    start, _, names = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)["others"]
+def slot_columns(field: str, max_vessels: int = 8, max_obstacles: int = 4, block: str = "others") -> list:
+    """The host observation's columns of every slot's `field` in `block` ("others": e.g. "neighbour", "rel_x";
+    "obstacles": e.g. "valid", "clearance"), in slot order, for a host with these slots (`observation_layout`,
+    residual and gains blocks)."""
+    start, _, names = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)[block]
     return [start + i for i, f in enumerate(names) if f.endswith(f".{field}")]
 
 
@@ -144,12 +145,6 @@ def farthest_neighbour(obs: np.ndarray, neighbour: list, rel_x: list, rel_y: lis
     neighbour flag and the pair."""
     d = np.hypot(obs[:, rel_x], obs[:, rel_y]) * POS_SCALE
     return np.where(obs[:, neighbour] > 0.5, d, 0.0).max(axis=1, initial=0.0)
-
-
-def obstacle_columns(max_vessels: int = 8, max_obstacles: int = 4) -> tuple:
-    """(valid, clearance) column lists of the host observation's obstacle slots (`observation_layout`)."""
-    start, _, names = observation_layout(max_vessels, max_obstacles, residual=True, gains=True)["obstacles"]
-    return tuple([start + i for i, f in enumerate(names) if f.endswith(f".{field}")] for field in ("valid", "clearance"))
 
 
 def nearest_clearance(obs: np.ndarray, valid: list, clearance: list) -> np.ndarray:
@@ -491,7 +486,7 @@ class SwitchedGainsPolicy:
         self.meter = RoughnessMeter(self.cols)
         if self.stretch is not None:
             self.stretch.bind(mv, mo)
-        self._obstacle_cols = obstacle_columns(mv, mo)
+        self._obstacle_cols = [slot_columns(f, mv, mo, "obstacles") for f in ("valid", "clearance")]
         self.reset()
 
     def __repr__(self):
