@@ -73,5 +73,8 @@ def test_candidates_are_the_base_spec_plus_a_guard_and_its_experts(tmp_path):
     mod.write_candidates(models, tmp_path, gains="host")
     spec = json.loads((tmp_path / f"{mod.name_of(1.0, 'host')}.switch.json").read_text())
     assert spec == {**base, "guard": 1.0, "guard_gains": "host"} and mod.name_of(1.0, "host").endswith("_guard1_host")
+    assert mod.main(["--gains", "floor", "--write", str(tmp_path / "w")]) == 0  # --write: the specs only, no episode
+    spec = json.loads((tmp_path / "w" / f"{mod.name_of(0.6, 'floor')}.switch.json").read_text())
+    assert spec == {**base, "guard": 0.6, "guard_gains": "floor"}
     assert sorted(p.name for p in tmp_path.glob("*.zip")) == sorted(
         base[s]["policy"] for s in ("rough", "clean", "mid") if "policy" in base[s])

@@ -689,6 +689,19 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     f = gain_factors_of(a, sw.gain_range)
     np.testing.assert_allclose(f[[0, 3]], np.ones((2, 3)), rtol=1e-12)
     np.testing.assert_allclose(f[[1, 2]], [[2.0 / 0.7539, 1.0, 1.0]] * 2, rtol=1e-9)
+    # guard_gains="floor": the guarded keep their side's factors, each raised to at least 1 (the host's base);
+    # the clean side here asks omega x 2/0.7539, K1 x 0.5, K2 x 1.3
+    low = Expert("low", dataclasses.replace(TUNED, omega=2.0, K1=tuple(np.multiply(TUNED.K1, 0.5)),
+                                              K2=tuple(np.multiply(TUNED.K2, 1.3))))
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, gate_time=0.5, guard=0.8,
+                             guard_gains="floor", host_kwargs={"control_params": TUNED})
+    for _ in range(7):
+        a = sw.predict(obs)
+    assert (sw.choice == 1).all() and sw.guarded.tolist() == [True, False, False, True]
+    f = gain_factors_of(a, sw.gain_range)
+    np.testing.assert_allclose(f[[0, 3]], [[2.0 / 0.7539, 1.0, 1.3]] * 2, rtol=1e-6)
+    np.testing.assert_allclose(f[[1, 2]], [[2.0 / 0.7539, 0.5, 1.3]] * 2, rtol=1e-6)
+    assert sw.paper is None and sw.gain_range[1].tolist() == [0.5, 1.0]  # no paper's gains to cover: K1 0.5 to 1
     with pytest.raises(ValueError, match="guard_gains"):
         SwitchedGainsPolicy(Expert("tuned", TUNED), other, threshold=0.5, guard=0.8, guard_gains="tuned",
                             host_kwargs={"control_params": TUNED})
@@ -700,6 +713,8 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     assert load_switched(p).guard == 0.8 and "guard=0.8 m on the paper gains" in repr(load_switched(p))
     p.write_text(json.dumps({**spec, "guard_gains": "host"}))
     assert load_switched(p).guard_gains == "host"
+    p.write_text(json.dumps({**spec, "guard_gains": "floor"}))
+    assert load_switched(p).guard_gains == "floor" and "guard=0.8 m on the floor gains" in repr(load_switched(p))
     for bad in (0.0, -1.0, "1"):
         p.write_text(json.dumps({**spec, "guard": bad}))
         with pytest.raises(PolicyFileError, match="guard"):

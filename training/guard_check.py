@@ -6,6 +6,7 @@ and writes the tables and applies the pre-registered selection rule:
 
     python training/guard_check.py --out baselines/results/guard/design.md
     python training/guard_check.py --gains host --out baselines/results/guard/design_host.md
+    python training/guard_check.py --gains floor --out baselines/results/guard/design_floor.md
 """
 
 from __future__ import annotations
@@ -119,15 +120,23 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--models", type=pathlib.Path, default=bench.MODELS_DIR)
     ap.add_argument("--gains", choices=GUARD_GAINS, default="paper",
-                    help="the guard's gains: the paper's (PREREGISTRATION.md) or the host's base (PREREGISTRATION_host.md)")
+                    help="the guard's gains: the paper's (PREREGISTRATION.md), the host's base (PREREGISTRATION_host.md) "
+                         "or the side's own raised to the host's (PREREGISTRATION_floor.md)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the tables to this Markdown file")
+    ap.add_argument("--write", type=pathlib.Path, default=None, metavar="DIR",
+                    help="only write the base's and the candidates' specs, with their experts, to DIR (a test's --models)")
     args = ap.parse_args(argv)
     if args.workers < 1:
         raise SystemExit(f"--workers must be >= 1, got {args.workers}")
     diag.check_out(args.out)
     if not (args.models / f"{BASE}.switch.json").is_file():
         raise SystemExit(f"--models {args.models}: no {BASE}.switch.json")
+    if args.write is not None:
+        args.write.mkdir(parents=True, exist_ok=True)
+        write_candidates(args.models, args.write, gains=args.gains)
+        print(f"wrote {BASE} and {[name_of(g, args.gains) for g in GUARDS]} to {args.write}")
+        return 0
     names = [BASE, *(name_of(g, args.gains) for g in GUARDS)]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:

@@ -40,7 +40,8 @@ directory, no paths), so loading one runs nothing from it:
      "mid": {"policy": "gains_suite_v8.zip"}, "rough_threshold": 0.1,   (optional, both or neither)
      "stretch": {"lower": 5.0, "fix_hold": "episode", "not_expanding": true},   (optional: `StretchRule`)
      "guard": 0.8,   (optional [m]: a vessel whose observation shows an obstacle closer than this takes the paper's gains,
-     "guard_gains": "host",   or, with this, the host's base gains: the rough expert's law at factor 1)
+     "guard_gains": "host",   or, with "host", the host's base gains: the rough expert's law at factor 1; with
+                              "floor", its own side's factors, each raised to at least the host's (1))
      "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
@@ -81,7 +82,8 @@ GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
              "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "guard_gains", "fit")
-GUARD_GAINS = ("paper", "host")  # the guard's gains: the paper's, or the host's base (the rough expert's law)
+# the guard's gains: the paper's; the host's base (the rough expert's law); or the side's own, none below the host's
+GUARD_GAINS = ("paper", "host", "floor")
 STRETCH_KEYS = ("lower", "upper", "fix_hold", "not_expanding")
 RATIO_TOL = 1e-4  # relative spread allowed among the components of K1 (K2) between two bases
 
@@ -403,14 +405,15 @@ class SwitchedGainsPolicy:
         host_kwargs: the host env's keywords (default: the rough expert's env_kwargs).
         stretch: an optional `StretchRule`; guard [m]: optional, a vessel whose observation shows an obstacle
             clearance below it takes the paper's gains at that step, whatever its side (`nearest_clearance`), or
-            with guard_gains="host" the host's base gains (every factor 1).
+            with guard_gains="host" the host's base gains (every factor 1), with "floor" its side's factors raised
+            to at least 1 (no gain below the host's base).
     Attributes:
         env_id, env_kwargs: the host env (``gym.make(env_id, **env_kwargs, **task)``).
         obs_dim: None (it reads the whole per-vessel observation, the "sensor" block last).
         choice: (N,) the side each vessel latched to (codes of `SIDES`), -1 before the gate;
         roughness, fix_period, mismatch, sway_ratio: the (N,) statistics at the gate;
-        stretched, guarded: (N,) the vessels the stretch rule and the guard put on the paper's gains at the
-            last step (None without the rule).
+        stretched, guarded: (N,) the vessels the stretch rule put on the paper's gains and the guard on its gains at
+            the last step (None without the rule).
     """
 
     def __init__(self, rough: Expert, clean: Expert, threshold: float, gate_time: float = 5.0,
@@ -459,8 +462,9 @@ class SwitchedGainsPolicy:
         host["control_params"] = dataclasses.replace(host_cp, omega=rough.base.omega, K1=rough.base.K1, K2=rough.base.K2)
         # a copy of the rule: it holds per-episode state and (bound below) the host's columns
         self.stretch = None if stretch is None else copy.copy(stretch)
-        # the gains of the stretch and guard rules (the paper's)
-        self.paper = None if stretch is None and guard is None else Expert("law:stretch", ControlParams())
+        # the paper's gains, of the stretch rule and of a guard on them (the host's range covers them only then)
+        on_paper = stretch is not None or (guard is not None and self.guard_gains == "paper")
+        self.paper = Expert("law:stretch", ControlParams()) if on_paper else None
         bounded = experts + ([self.paper] if self.paper is not None else [])
         self._ratio = {e.name: base_log_ratio(e.base, host["control_params"], f"expert {e.name!r}") for e in bounded}
         b = np.stack([e.factor_bounds(self._ratio[e.name]) for e in bounded])
@@ -506,7 +510,7 @@ class SwitchedGainsPolicy:
         self.choice = None
         self.roughness = self.fix_period = self.mismatch = self.sway_ratio = None
         self.stretched = None  # (N,) the vessels the stretch rule put on the paper's gains at the last step
-        self.guarded = None  # (N,) the vessels the guard put on the paper's gains at the last step
+        self.guarded = None  # (N,) the vessels the guard put on its gains at the last step
         if self.stretch is not None:
             self.stretch.reset()
 
@@ -550,9 +554,13 @@ class SwitchedGainsPolicy:
                 f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
         if self.guard is not None:  # near an obstacle, on every side: a law's own gains, as the potential was designed
             self.guarded = nearest_clearance(x, *self._obstacle_cols) < self.guard
-            if self.guarded.any():
-                f[self.guarded] = (1.0 if self.guard_gains == "host" else
-                                   self.paper.factors(x[self.guarded], self._ratio[self.paper.name], self.cols))
+            g = self.guarded
+            if g.any():
+                if self.guard_gains == "floor":
+                    f[g] = np.maximum(f[g], 1.0)
+                else:
+                    f[g] = 1.0 if self.guard_gains == "host" else self.paper.factors(x[g], self._ratio[self.paper.name],
+                                                                                     self.cols)
         lo, hi = self.gain_range[:, 0], self.gain_range[:, 1]
         a = gain_action(np.clip(f, lo, hi), self.gain_range)
         return a.reshape(-1) if flat else a

@@ -1,0 +1,95 @@
+"""The gain factors `switched_suite_v5` asks for, by the obstacle clearance its vessels observe, on training seeds.
+
+What motivated the floor guard (`baselines/results/guard/PREREGISTRATION_floor.md`): the factors on the host's
+base gains (the tuned law: factor 1) that each side of the switch chooses, as geometric means over the
+vessel-steps whose nearest observed obstacle clearance (`nearest_clearance`, inf with none in range) falls in
+each band, and the 10th percentiles of K1 and K2:
+
+    python training/guard_factors.py --out baselines/results/guard/factors_rough.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "baselines"))
+sys.path.insert(0, str(HERE))
+
+import benchmark as bench  # noqa: E402
+import diagnosis as diag  # noqa: E402
+import suite as suite_mod  # noqa: E402
+from asv_envs.adapters.switched_policy import SIDES, nearest_clearance  # noqa: E402
+from asv_envs.envs import ASVFormationEnv  # noqa: E402
+from asv_envs.sim.fleet_sim import gain_factors  # noqa: E402
+
+BANDS = (0.0, 0.6, 0.8, 1.0, 1.5, 3.0, np.inf)  # [m] of observed clearance; the last takes none in range
+
+
+def episode_factors(case, seed: int, ctrl) -> np.ndarray:
+    """(vessel-steps, 5): observed clearance [m], side code (-1 at the gate), and the host factors omega, K1, K2
+    of the switch's actions over one episode of `case`."""
+    pol = bench._get_policy(ctrl.path)
+    kw, options = bench.episode_env_kwargs(case, seed, ctrl)
+    env = ASVFormationEnv(**kw)
+    obs, _ = env.reset(seed=seed, options=options)
+    pol.reset()
+    n, d = env.unwrapped.n_vessels, env.unwrapped.obs_dim
+    out, done = [], False
+    while not done:
+        x = obs.reshape(n, d)
+        a = pol.predict(x)
+        f = gain_factors(np.clip(a, -1.0, 1.0), pol.gain_range)
+        out.append(np.column_stack([nearest_clearance(x, *pol._obstacle_cols), pol.choice, f]))
+        obs, _, term, trunc, _ = env.step(a.astype(np.float32))
+        done = term or trunc
+    env.close()
+    return np.concatenate(out)
+
+
+def table(rec: np.ndarray) -> list:
+    """Markdown rows: side, clearance band, vessel-steps, geometric-mean factors, 10th percentiles of K1 and K2."""
+    rows = []
+    for code in sorted(set(rec[:, 1].astype(int))):
+        for lo, hi in zip(BANDS[:-1], BANDS[1:]):
+            m = (rec[:, 1] == code) & (rec[:, 0] >= lo) & ((rec[:, 0] < hi) | (hi == np.inf))  # inf: none in range
+            if m.any():
+                g = np.exp(np.log(rec[m, 2:]).mean(axis=0))
+                p10 = np.percentile(rec[m, 3:], 10, axis=0)
+                rows.append(f"| {SIDES[code] if code >= 0 else 'gate'} | {lo:g}-{hi:g} | {int(m.sum())} | "
+                            + " / ".join(f"{v:.3f}" for v in g) + " | " + " / ".join(f"{v:.3f}" for v in p10) + " |")
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--case", default="waves-rough")
+    ap.add_argument("--seed", type=int, default=600)
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the table to this Markdown file")
+    args = ap.parse_args(argv)
+    diag.check_out(args.out)
+    if not (args.episodes >= 1 and 0 <= args.seed and args.seed + args.episodes <= 1000):
+        raise SystemExit(f"seeds {args.seed}..{args.seed + args.episodes - 1}: a diagnosis reads training seeds (below 1000)")
+    t0 = time.perf_counter()
+    case = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=[args.case],
+                                allow_training_seeds=True)[0]
+    ctrl = diag.known_controllers()["switched_suite_v5"]
+    rec = np.concatenate([episode_factors(case, s, ctrl) for s in case.seeds])
+    text = "\n".join([f"# The factors `switched_suite_v5` asks for by observed obstacle clearance: {args.case}, seeds "
+                      f"{args.seed}-{args.seed + args.episodes - 1}", "",
+                      f"Command: `{diag.command('guard_factors.py', argv)}`; {time.perf_counter() - t0:.0f} s. Factors on "
+                      "the host's base gains (the tuned law: 1).", "",
+                      "| side | clearance [m] | vessel-steps | geometric mean omega / K1 / K2 | 10th pct K1 / K2 |",
+                      "|---|---|---|---|---|", *table(rec)]) + "\n"
+    diag.emit(text, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
