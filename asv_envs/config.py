@@ -28,6 +28,8 @@ from .core.dynamics import CYBERSHIP2_LIMITS
 from .task.presets import PRESET_NAMES, make_scenario
 from .task.random_scenario import MAX_RANDOM_OBSTACLES, random_scenario
 from .task.random_scenario import MAX_VESSELS as RANDOM_MAX_VESSELS
+
+DEFAULT_RESIDUAL_SCALE = 0.5  # the residual authority where residual_scale is not given
 from .task.reward import RewardWeights
 from .task.scenario import _PARTS, Disturbance, Mismatch, Scenario, Sensor
 
@@ -65,7 +67,8 @@ KWARG_DOCS = {
     "action_level": ('"force"', '"force": normalised tau, 3 per vessel; "actuator" (cybership2 actuators only): '
                      'normalised (n1, n2, n3, delta1, delta2), 5 per vessel'),
     "residual": ("False", "act as a correction on top of the reference law (the residual env ids set it)"),
-    "residual_scale": ("0.5", "per-DOF residual authority as a fraction of the action scale (one or three numbers)"),
+    "residual_scale": ("0.5", "per-DOF residual authority as a fraction of the action scale (one or three numbers); "
+                       "residual=True only: refused without it"),
     "residual_mode": ('"force"', 'residual action: "force" (a force correction on the law\'s clipped output) or "gains" '
                       "(gain scheduling: per-vessel factors on the law's omega, K1, K2); a zero action is the law"),
     "gain_range": ("(1/16, 2), (1/4, 4), (1/16, 2)", 'residual_mode="gains": (low, high) factors of omega, K1, K2 at '
@@ -146,7 +149,7 @@ class EnvConfig:
     actuators: str = "force"
     action_level: str = "force"
     residual: bool = False
-    residual_scale: object = 0.5
+    residual_scale: object = None  # None: DEFAULT_RESIDUAL_SCALE with residual=True (given without it: refused)
     residual_mode: str = "force"
     gain_range: object = None
     gain_filter: float = 0.0
@@ -224,12 +227,16 @@ class EnvConfig:
         s("residual", V.flag("residual", self.residual))
         s("sensor_obs", V.flag("sensor_obs", self.sensor_obs))
         rs = self.residual_scale
-        try:
-            scalar = np.ndim(rs) == 0
-        except ValueError:  # a ragged sequence
-            raise ValueError(f"residual_scale must be one or three non-negative finite numbers, got {rs!r}") from None
-        s("residual_scale", V.real("residual_scale", rs, nonneg=True) if scalar
-          else V.vector("residual_scale", rs, 3, nonneg=True))
+        if rs is not None:
+            try:
+                scalar = np.ndim(rs) == 0
+            except ValueError:  # a ragged sequence
+                raise ValueError(f"residual_scale must be one or three non-negative finite numbers, got {rs!r}") from None
+            s("residual_scale", V.real("residual_scale", rs, nonneg=True) if scalar
+              else V.vector("residual_scale", rs, 3, nonneg=True))
+            if not self.residual:
+                raise ValueError(f"residual_scale={rs!r} applies only to residual=True (the ASVFormationResidual-v0 id): "
+                                 "a pure-RL action is the force itself")
         from .sim.fleet_sim import RESIDUAL_MODES, check_gain_range, check_still_gains
 
         s("residual_mode", V.choice("residual_mode", self.residual_mode, RESIDUAL_MODES, what="residual mode"))
@@ -347,6 +354,11 @@ class EnvConfig:
         """A new random scenario from rng (redrawn while the overrides make it infeasible), else the fixed one."""
         return self._draw(rng) if self.is_random else self._first
 
+    @property
+    def effective_residual_scale(self):
+        """The residual authority the sim uses: `residual_scale`, or DEFAULT_RESIDUAL_SCALE where it is None."""
+        return DEFAULT_RESIDUAL_SCALE if self.residual_scale is None else self.residual_scale
+
     # -- building -----------------------------------------------------------------------
     def sim_settings(self):
         """The `SimSettings` of these interface fields."""
@@ -356,7 +368,7 @@ class EnvConfig:
                            actuator_limits="scenario" if self.actuator_limits is None else self.actuator_limits,
                            action_scale=CYBERSHIP2_LIMITS if self.action_scale is None else self.action_scale,
                            actuators=self.actuators, action_level=self.action_level, residual=self.residual,
-                           residual_scale=self.residual_scale, residual_mode=self.residual_mode,
+                           residual_scale=self.effective_residual_scale, residual_mode=self.residual_mode,
                            gain_range=self.gain_range, gain_filter=self.gain_filter, still_gains=self.still_gains,
                            sensor_obs=self.sensor_obs, control_params=self.control_params,
                            reference=self.reference, los_params=self.los_params, max_vessels=self.max_vessels,

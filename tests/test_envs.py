@@ -499,7 +499,8 @@ def test_zero_residual_equals_the_reference_policy_on_the_pure_env(api, observer
 @pytest.mark.parametrize("api", ["gym", "pettingzoo"])
 @pytest.mark.parametrize("residual", [False, True], ids=["pure", "residual"])
 def test_diverging_state_terminates_with_finite_observations(api, residual):
-    env = make(api, residual, actuator_limits=(1e6, 1e6, 1e6), action_scale=(1e6, 1e6, 1e6), residual_scale=1.0)
+    env = make(api, residual, actuator_limits=(1e6, 1e6, 1e6), action_scale=(1e6, 1e6, 1e6),
+               **({"residual_scale": 1.0} if residual else {}))
     obs, _ = env.reset(seed=0)
     n = n_agents(env)
     full = (np.ones(3 * n, np.float32) if api == "gym" else {f"asv_{i}": np.ones(3, np.float32) for i in range(n)})

@@ -89,9 +89,13 @@ KWARG_VALUES = {
 }
 
 
+# what a keyword applies only with: n_vessels to random scenarios, residual_scale to the residual envs
+NEEDS = {"n_vessels": {"scenario": "random"}, "residual_scale": {"residual": True}}
+
+
 def _accepted_alone(k, v) -> bool:
     try:
-        EnvConfig.from_kwargs(**({k: v, "scenario": "random"} if k == "n_vessels" else {k: v}))
+        EnvConfig.from_kwargs(**{k: v, **NEEDS.get(k, {})})
         return True
     except CLEAR:
         return False
@@ -107,8 +111,9 @@ def env_kwargs(draw, keys=tuple(KWARG_VALUES), max_keys=5):
     chosen = draw(st.lists(st.sampled_from(keys), max_size=max_keys, unique=True))
     pool = GOOD_VALUES if draw(st.integers(0, 2)) else KWARG_VALUES
     kw = {k: draw(st.sampled_from(pool[k])) for k in chosen}
-    if "n_vessels" in kw and pool is GOOD_VALUES:
-        kw["scenario"] = "random"
+    if pool is GOOD_VALUES:
+        for k in set(kw) & set(NEEDS):
+            kw.update(NEEDS[k])
     if draw(st.integers(0, 19)) == 0:
         kw["bogus_keyword"] = 1
     return kw

@@ -344,11 +344,11 @@ def test_bad_scalar_kwargs_raise_clear_errors(kwargs, exc, name):
 
 
 def test_numpy_scalars_accepted():
-    env = ASVFormationEnv(dt=np.float64(0.1), max_vessels=np.int64(6), max_obstacles=np.int64(3),
+    env = ASVFormationEnv(dt=np.float64(0.1), max_vessels=np.int64(6), max_obstacles=np.int64(3), residual=True,
                           residual_scale=np.float32(0.5), mismatch=(np.float32(1.25), np.int64(1)))
     env.reset(seed=0)  # (gymnasium itself wants a Python int seed)
     env.step(np.zeros(15, np.float32))
-    assert env.obs_dim == EnvConfig.from_kwargs(max_vessels=6, max_obstacles=3).build_sim().obs_dim
+    assert env.obs_dim == EnvConfig.from_kwargs(max_vessels=6, max_obstacles=3, residual=True).build_sim().obs_dim
     env2 = ASVFormationEnv(scenario="random", n_vessels=np.int64(6))
     assert env2.n_vessels == 6
 
@@ -630,9 +630,21 @@ def test_reset_options_that_are_not_a_dict_and_a_fault_kind_that_is_not_a_string
 
 def test_a_0d_array_residual_scale_is_a_number():
     """np.array(0.5) has __len__ as an attribute but no length: it was refused as a bad vector."""
-    assert EnvConfig(residual_scale=np.array(0.5)).residual_scale == 0.5
+    assert EnvConfig(residual=True, residual_scale=np.array(0.5)).residual_scale == 0.5
     with pytest.raises(TypeError, match="residual_scale"):
-        EnvConfig(residual_scale="0.5")
+        EnvConfig(residual=True, residual_scale="0.5")
+
+
+@pytest.mark.parametrize("make", [lambda **k: ASVFormationEnv(**k), lambda **k: EnvConfig(**k)])
+def test_a_residual_scale_without_a_residual_is_refused_not_ignored(make):
+    """A pure-RL action is the force itself: a residual_scale there did nothing and was silently dropped. It is
+    refused by name; without one the residual envs keep the default authority 0.5 (sim.residual_scale)."""
+    for rs in (0.5, 0.3, (0.1, 0.2, 0.3)):
+        with pytest.raises(ValueError, match="residual_scale.*only to residual=True"):
+            make(residual_scale=rs)
+    assert EnvConfig().residual_scale is None and EnvConfig().effective_residual_scale == 0.5
+    np.testing.assert_array_equal(EnvConfig(residual=True).build_sim().residual_scale, [0.5] * 3)
+    np.testing.assert_array_equal(EnvConfig(residual=True, residual_scale=0.3).build_sim().residual_scale, [0.3] * 3)
 
 
 def test_random_fault_draws_beyond_the_first_tables_rows_reset_every_fleet():

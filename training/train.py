@@ -242,6 +242,7 @@ def resolve(argv=None, preset=None, description=None) -> dict:
     args = vars(build_parser(description, preset).parse_args(argv))
     cfg = {**DEFAULTS, **(preset or {})}
     path = args.pop("config", None)
+    given = set(args)  # the flags and --config keys set, not the defaults
     if path is not None:
         try:
             loaded = json.loads(pathlib.Path(path).read_text())
@@ -253,7 +254,10 @@ def resolve(argv=None, preset=None, description=None) -> dict:
         if unknown:
             raise SystemExit(f"unknown key(s) in {path}: {unknown}; known: {sorted(DEFAULTS)}")
         cfg.update(loaded)
+        given |= set(loaded)
     cfg.update(args)
+    if "residual_scale" in given and not cfg["residual"]:
+        raise SystemExit("--residual-scale applies only with --residual: a pure-RL action is the force itself")
     if cfg["out"] is None:
         raise SystemExit("--out is required (the policy file to write)")
     if cfg["checkpoint_every"] is not None and cfg["checkpoint_every"] <= 0:

@@ -70,7 +70,7 @@ import numpy as np
 from ..control import ControlParams
 from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
 from .. import _validate as V
-from ..config import EnvConfig
+from ..config import DEFAULT_RESIDUAL_SCALE, EnvConfig
 from ..core.dynamics import CYBERSHIP2_LIMITS
 from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
                                 observation_layout, observation_size)
@@ -363,6 +363,8 @@ _SHARED = ("dt", "control_dt", "residual_scale", "gain_filter", "still_gains", "
 def _effective(kw: dict, key: str):
     if key == "action_scale" and kw.get(key) is None:
         return CYBERSHIP2_LIMITS  # what EnvConfig's None means
+    if key == "residual_scale" and kw.get(key) is None:
+        return DEFAULT_RESIDUAL_SCALE
     return kw[key] if kw.get(key) is not None else getattr(EnvConfig(), key)
 
 
