@@ -28,10 +28,10 @@ from .core.dynamics import CYBERSHIP2_LIMITS
 from .task.presets import PRESET_NAMES, make_scenario
 from .task.random_scenario import MAX_RANDOM_OBSTACLES, random_scenario
 from .task.random_scenario import MAX_VESSELS as RANDOM_MAX_VESSELS
-
-DEFAULT_RESIDUAL_SCALE = 0.5  # the residual authority where residual_scale is not given
 from .task.reward import RewardWeights
 from .task.scenario import _PARTS, Disturbance, Mismatch, Scenario, Sensor
+
+DEFAULT_RESIDUAL_SCALE = 0.5  # the residual authority where residual_scale is not given
 
 RENDER_MODES = ("human", "rgb_array")
 MAX_REDRAWS = 100  # random scenarios whose overrides make a draw infeasible are redrawn at most this often
@@ -235,8 +235,10 @@ class EnvConfig:
             s("residual_scale", V.real("residual_scale", rs, nonneg=True) if scalar
               else V.vector("residual_scale", rs, 3, nonneg=True))
             if not self.residual:
-                raise ValueError(f"residual_scale={rs!r} applies only to residual=True (the ASVFormationResidual-v0 id): "
-                                 "a pure-RL action is the force itself")
+                raise ValueError(f"residual_scale={rs!r} applies only to residual=True (the residual env ids): a pure-RL "
+                                 "action is the force itself")
+            if np.all(np.asarray(self.residual_scale) == DEFAULT_RESIDUAL_SCALE):
+                s("residual_scale", None)  # the default given: stored as not given (equality, to_json, replace)
         from .sim.fleet_sim import RESIDUAL_MODES, check_gain_range, check_still_gains
 
         s("residual_mode", V.choice("residual_mode", self.residual_mode, RESIDUAL_MODES, what="residual mode"))
@@ -357,7 +359,7 @@ class EnvConfig:
     @property
     def effective_residual_scale(self):
         """The residual authority the sim uses: `residual_scale`, or DEFAULT_RESIDUAL_SCALE where it is None."""
-        return DEFAULT_RESIDUAL_SCALE if self.residual_scale is None else self.residual_scale
+        return effective_residual_scale(self.residual_scale)
 
     # -- building -----------------------------------------------------------------------
     def sim_settings(self):
@@ -407,6 +409,11 @@ class EnvConfig:
         return isinstance(other, EnvConfig) and self.to_json() == other.to_json()
 
     __hash__ = None
+
+
+def effective_residual_scale(value):
+    """A residual_scale keyword as the sim reads it: DEFAULT_RESIDUAL_SCALE where it is None (not given)."""
+    return DEFAULT_RESIDUAL_SCALE if value is None else value
 
 
 def _default_los():

@@ -62,7 +62,7 @@ from asv_envs.tools.reproduce import nearest_existing, writable_dir  # noqa: E40
 from report import (  # noqa: E402,F401  (re-exported: the tests, tune_gains.py and select_checkpoint.py use bench.*)
     EPISODE_COLUMNS, METRICS, _f, _fmt_csv, _jsonable, _parse_csv_value, code_version, machine_info, markdown_tables,
     plot_bars, plot_trajectories, read_episodes_csv, results_header, results_markdown, save_trajectories, summarise,
-    write_episodes_csv, write_summary_csv)
+    verify_phrase, write_episodes_csv, write_summary_csv)
 
 MODELS_DIR = HERE / "models"
 
@@ -534,8 +534,7 @@ def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, tol: 
                     f"machine differs and --verify-tol can accept the difference")
             verified.append({"case": r["case"], "controller": r["controller"], "seed": int(r["seed"]),
                              "max_difference": diffs[worst]})
-    within = "identical metrics" if tol == 0 else f"metrics within {tol:g}"
-    print(f"[reuse] {len(keep)} episodes from {src}; {len(verified)} re-run with {within}"
+    print(f"[reuse] {len(keep)} episodes from {src}; {len(verified)} re-run with {verify_phrase(tol)}"
           + (f" (largest difference {max(v['max_difference'] for v in verified):.3g})" if verified and tol > 0 else ""))
     return keep, verified
 

@@ -316,6 +316,11 @@ def load_trajectories(path) -> dict:
     return out
 
 
+def verify_phrase(tol: float) -> str:
+    """How re-run reused episodes were compared (`benchmark.py --verify-tol`): results.md and the run's log."""
+    return "identical metrics" if not tol else f"metrics within {tol:g} (relative above 1, absolute below)"
+
+
 def results_header(command, wall, machine, n_episodes, n_errors, version, cases, controllers, reused=0,
                    reused_from=None, verified=0, verify_tol=0.0) -> str:
     """The head of results.md: command, wall time, machine, code version, the case and controller lists."""
@@ -326,8 +331,7 @@ def results_header(command, wall, machine, n_episodes, n_errors, version, cases,
             f"{n_errors} errors"
             + (f" ({reused} episodes reused from `{reused_from}`, whose case and controller definitions are "
                f"unchanged; {verified} of them re-run with "
-               + ("identical metrics" if not verify_tol else f"metrics within {verify_tol:g} (relative above 1, absolute below)")
-               + "; the wall time is this run's)"
+               + verify_phrase(verify_tol) + "; the wall time is this run's)"
                if reused else "")
             + f". Code: commit {short_commit(version['commit'])}"
             + (f" ({version['commit_source']})" if version.get("commit_source") else "")

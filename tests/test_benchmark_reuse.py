@@ -31,6 +31,8 @@ def test_reuse_keeps_matching_episodes_and_verifies_them(tmp_path, capsys):
     info = json.loads((second / "run.json").read_text())
     # smoke: cases "saturated" and "random", 2 seeds, 2 controllers; "random" seed 0 is recorded, so it is re-run
     assert info["reused_episodes"] == 4 and len(info["verified_reruns"]) == 2
+    assert "2 re-run with identical metrics" in capsys.readouterr().out  # the log and results.md say it alike
+    assert "2 of them re-run with identical metrics;" in (second / "results.md").read_text()
     assert [r["case"] for r in _rows(first)] == [r["case"] for r in _rows(second)]  # the same order
     a = {(r["case"], r["controller"], r["seed"]): r for r in _rows(first)}
     for r in _rows(second):  # same episodes, same numbers, whether reused or re-run (the code did not move)

@@ -30,7 +30,7 @@ def _load(rel):
     (["--n-fleets", "0"], "--n-fleets"), (["--dt", "-1"], "bad env settings.*dt"),
     (["--net-arch", "0,-3"], "--net-arch"), (["--learning-rate", "-1"], "--learning-rate"),
     (["--n-vessels", "3"], "--n-vessels applies only"),
-    (["--residual-scale", "0.7"], "--residual-scale applies only with --residual"),
+    (["--residual-scale", "0.7"], "--residual-scale .* applies only with --residual"),
 ])
 def test_train_refuses_bad_settings_before_training(tmp_path, argv, match):
     train = _load("training/train.py")
@@ -43,12 +43,15 @@ def test_train_takes_a_residual_scale_with_a_residual_from_flags_or_config(tmp_p
     train = _load("training/train.py")
     out = ["--out", str(tmp_path / "p.zip")]
     assert train.resolve([*out, "--residual", "--residual-scale", "0.7"])["residual_scale"] == 0.7
-    assert train.resolve(out)["residual_scale"] == train.DEFAULTS["residual_scale"]  # the default: no refusal
+    assert "residual_scale" not in train.env_kwargs_for(train.resolve(out), True)  # pure: none, and no refusal
+    assert train.env_kwargs_for(train.resolve([*out, "--residual"]), True)["residual_scale"] == train.TRAIN_RESIDUAL_SCALE
     cfg = tmp_path / "c.json"
     cfg.write_text('{"residual_scale": 0.7}')
-    with pytest.raises(SystemExit, match="--residual-scale applies only"):
+    with pytest.raises(SystemExit, match="residual_scale\\) applies only with --residual"):
         train.resolve([*out, "--config", str(cfg)])
     assert train.env_kwargs_for(train.resolve([*out, "--config", str(cfg), "--residual"]), True)["residual_scale"] == 0.7
+    cfg.write_text('{"residual_scale": null}')  # a pure run's recorded settings feed back
+    assert train.resolve([*out, "--config", str(cfg)])["residual_scale"] is None
 
 
 def test_train_refuses_an_out_that_is_a_directory_and_malformed_json(tmp_path, capsys):

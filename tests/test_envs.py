@@ -267,7 +267,7 @@ def test_stepping_after_the_episode_ended_raises(api):
         (dict(dt=math.nan), "dt"),
         (dict(control_dt=-0.005), "control_dt"),
         (dict(render_mode="ascii"), "render_mode"),
-        (dict(residual_scale=(0.5, -0.5, 0.5)), "residual_scale"),
+        (dict(residual=True, residual_scale=(0.5, -0.5, 0.5)), "residual_scale must be three non-negative"),
         (dict(sensor_period=0.0123), "sensor period"),
         (dict(disturbance="tsunami"), "disturbance"),
         (dict(max_vessels=0), "max_vessels"),

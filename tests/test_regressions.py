@@ -630,7 +630,7 @@ def test_reset_options_that_are_not_a_dict_and_a_fault_kind_that_is_not_a_string
 
 def test_a_0d_array_residual_scale_is_a_number():
     """np.array(0.5) has __len__ as an attribute but no length: it was refused as a bad vector."""
-    assert EnvConfig(residual=True, residual_scale=np.array(0.5)).residual_scale == 0.5
+    assert EnvConfig(residual=True, residual_scale=np.array(0.25)).residual_scale == 0.25
     with pytest.raises(TypeError, match="residual_scale"):
         EnvConfig(residual=True, residual_scale="0.5")
 
@@ -643,6 +643,10 @@ def test_a_residual_scale_without_a_residual_is_refused_not_ignored(make):
         with pytest.raises(ValueError, match="residual_scale.*only to residual=True"):
             make(residual_scale=rs)
     assert EnvConfig().residual_scale is None and EnvConfig().effective_residual_scale == 0.5
+    # the default given is the default: equal configs, the same JSON, and replace() back to a pure env works
+    given = EnvConfig(residual=True, residual_scale=(0.5, 0.5, 0.5))
+    assert given == EnvConfig(residual=True) and "residual_scale" not in given.to_json()
+    assert given.replace(residual=False) == EnvConfig()
     np.testing.assert_array_equal(EnvConfig(residual=True).build_sim().residual_scale, [0.5] * 3)
     np.testing.assert_array_equal(EnvConfig(residual=True, residual_scale=0.3).build_sim().residual_scale, [0.3] * 3)
 

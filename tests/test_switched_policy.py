@@ -689,9 +689,10 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     f = gain_factors_of(a, sw.gain_range)
     np.testing.assert_allclose(f[[0, 3]], np.ones((2, 3)), rtol=1e-12)
     np.testing.assert_allclose(f[[1, 2]], [[2.0 / 0.7539, 1.0, 1.0]] * 2, rtol=1e-9)
+    assert sw.paper is None  # no rule on the paper's gains: they do not widen the host's range
     # guard_gains="floor": the guarded keep their side's factors, each raised to at least 1 (the host's base);
-    # the clean side here asks omega x 2/0.7539, K1 x 0.5, K2 x 1.3
-    low = Expert("low", dataclasses.replace(TUNED, omega=2.0, K1=tuple(np.multiply(TUNED.K1, 0.5)),
+    # the clean side here asks omega x 0.5, K1 x 0.5, K2 x 1.3 (still observations latch clean, as above)
+    low = Expert("low", dataclasses.replace(TUNED, omega=0.5 * 0.7539, K1=tuple(np.multiply(TUNED.K1, 0.5)),
                                               K2=tuple(np.multiply(TUNED.K2, 1.3))))
     sw = SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, gate_time=0.5, guard=0.8,
                              guard_gains="floor", host_kwargs={"control_params": TUNED})
@@ -699,8 +700,8 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
         a = sw.predict(obs)
     assert (sw.choice == 1).all() and sw.guarded.tolist() == [True, False, False, True]
     f = gain_factors_of(a, sw.gain_range)
-    np.testing.assert_allclose(f[[0, 3]], [[2.0 / 0.7539, 1.0, 1.3]] * 2, rtol=1e-6)
-    np.testing.assert_allclose(f[[1, 2]], [[2.0 / 0.7539, 0.5, 1.3]] * 2, rtol=1e-6)
+    np.testing.assert_allclose(f[[0, 3]], [[1.0, 1.0, 1.3]] * 2, rtol=1e-6)
+    np.testing.assert_allclose(f[[1, 2]], [[0.5, 0.5, 1.3]] * 2, rtol=1e-6)
     assert sw.paper is None and sw.gain_range[1].tolist() == [0.5, 1.0]  # no paper's gains to cover: K1 0.5 to 1
     with pytest.raises(ValueError, match="guard_gains"):
         SwitchedGainsPolicy(Expert("tuned", TUNED), other, threshold=0.5, guard=0.8, guard_gains="tuned",
@@ -719,3 +720,18 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
         p.write_text(json.dumps({**spec, "guard": bad}))
         with pytest.raises(PolicyFileError, match="guard"):
             load_switched(p)
+
+
+def test_an_expert_recording_the_default_residual_scale_shares_a_host_that_records_none():
+    """A residual_scale that is not recorded is the default 0.5 (`effective_residual_scale`), on either side."""
+    import types
+
+    from asv_envs.adapters.switched_policy import _check_compatible
+
+    for given, ok in ((0.5, True), ((0.5, 0.5, 0.5), True), (None, True), (0.3, False)):
+        e = Expert("e", TUNED, types.SimpleNamespace(env_kwargs={"residual_mode": "gains", "residual_scale": given}))
+        if ok:
+            _check_compatible(e, {"residual_mode": "gains"})
+        else:
+            with pytest.raises(ValueError, match="residual_scale=0.3"):
+                _check_compatible(e, {"residual_mode": "gains"})

@@ -3,7 +3,8 @@
 What motivated the floor guard (`baselines/results/guard/PREREGISTRATION_floor.md`): the factors on the host's
 base gains (the tuned law: factor 1) that each side of the switch chooses, as geometric means over the
 vessel-steps whose nearest observed obstacle clearance (`nearest_clearance`, inf with none in range) falls in
-each band, and the 10th percentiles of K1 and K2:
+each band (the last: 3 m or more, or none in range), and the 10th percentiles of K1 and K2. They are the factors
+the switch asks for, before the host env's gain filter:
 
     python training/guard_factors.py --out baselines/results/guard/factors_rough.md
 """

@@ -30,6 +30,8 @@ import time
 
 import numpy as np
 
+TRAIN_RESIDUAL_SCALE = 0.3  # the residual authority of a --residual run without --residual-scale
+
 DEFAULTS = {
     "algo": "ppo",
     "residual": False,
@@ -38,7 +40,7 @@ DEFAULTS = {
     "n_vessels": None,
     "sensor_noise": None,  # [pos m, heading rad]
     "actuator_limits": None,  # None: the scenario's; "none"; or [u, v, r]
-    "residual_scale": 0.3,
+    "residual_scale": None,  # None: TRAIN_RESIDUAL_SCALE with --residual; refused without it
     "residual_mode": "force",  # "force" (a force correction) or "gains" (gain scheduling of the law), residual only
     "gain_range": None,  # (low, high) factors of omega, K1, K2 in the "gains" mode (None: the env's default)
     "gain_filter": 0.0,  # [s] filter time constant of the gain factors in the "gains" mode
@@ -131,7 +133,8 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
       help=f"pose-measurement noise std [m, rad] (default {d['sensor_noise']}: the scenario's)")
     a("--actuator-limits", type=_limits, default=S, metavar="U,V,R",
       help="actuator limits [N,N,N m], 'none' or 'scenario' (default: the scenario's)")
-    a("--residual-scale", type=float, default=S, help=f"residual authority / limits (default {d['residual_scale']})")
+    a("--residual-scale", type=float, default=S, help="residual authority / limits, with --residual (default "
+      f"{TRAIN_RESIDUAL_SCALE if d['residual_scale'] is None else d['residual_scale']})")
     a("--residual-mode", choices=["force", "gains"], default=S,
       help=f"residual action: force correction or gain scheduling of the law (default {d['residual_mode']})")
     a("--gain-range", type=_json_arg, default=S, metavar="JSON",
@@ -242,7 +245,6 @@ def resolve(argv=None, preset=None, description=None) -> dict:
     args = vars(build_parser(description, preset).parse_args(argv))
     cfg = {**DEFAULTS, **(preset or {})}
     path = args.pop("config", None)
-    given = set(args)  # the flags and --config keys set, not the defaults
     if path is not None:
         try:
             loaded = json.loads(pathlib.Path(path).read_text())
@@ -254,10 +256,11 @@ def resolve(argv=None, preset=None, description=None) -> dict:
         if unknown:
             raise SystemExit(f"unknown key(s) in {path}: {unknown}; known: {sorted(DEFAULTS)}")
         cfg.update(loaded)
-        given |= set(loaded)
     cfg.update(args)
-    if "residual_scale" in given and not cfg["residual"]:
-        raise SystemExit("--residual-scale applies only with --residual: a pure-RL action is the force itself")
+    if cfg["residual_scale"] is not None and not cfg["residual"]:
+        raise SystemExit("--residual-scale (or a --config residual_scale) applies only with --residual: a pure-RL "
+                         "action is the force itself (settings recorded before 0.2.0 hold an unused 0.3 there: drop "
+                         "the key or set it to null)")
     if cfg["out"] is None:
         raise SystemExit("--out is required (the policy file to write)")
     if cfg["checkpoint_every"] is not None and cfg["checkpoint_every"] <= 0:
@@ -278,7 +281,7 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
     if cfg["sensor_noise"] is not None:
         kw["sensor_noise"] = list(cfg["sensor_noise"])
     if cfg["residual"]:
-        kw["residual_scale"] = cfg["residual_scale"]
+        kw["residual_scale"] = TRAIN_RESIDUAL_SCALE if cfg["residual_scale"] is None else cfg["residual_scale"]
     # the gains-mode keywords as given (JSON), with or without --residual: the env config validates them and
     # refuses them outside residual_mode="gains", so a flag is never silently dropped
     if cfg["residual_mode"] != "force":

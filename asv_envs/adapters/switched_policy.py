@@ -70,7 +70,7 @@ import numpy as np
 from ..control import ControlParams
 from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
 from .. import _validate as V
-from ..config import DEFAULT_RESIDUAL_SCALE, EnvConfig
+from ..config import EnvConfig, effective_residual_scale
 from ..core.dynamics import CYBERSHIP2_LIMITS
 from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
                                 observation_layout, observation_size)
@@ -363,8 +363,8 @@ _SHARED = ("dt", "control_dt", "residual_scale", "gain_filter", "still_gains", "
 def _effective(kw: dict, key: str):
     if key == "action_scale" and kw.get(key) is None:
         return CYBERSHIP2_LIMITS  # what EnvConfig's None means
-    if key == "residual_scale" and kw.get(key) is None:
-        return DEFAULT_RESIDUAL_SCALE
+    if key == "residual_scale":
+        return effective_residual_scale(kw.get(key))
     return kw[key] if kw.get(key) is not None else getattr(EnvConfig(), key)
 
 
@@ -554,7 +554,7 @@ class SwitchedGainsPolicy:
             self.stretched = self.stretch.step(x, self.choice == SIDES.index("clean"), self.dt)
             if self.stretched.any():
                 f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
-        if self.guard is not None:  # near an obstacle, on every side: a law's own gains, as the potential was designed
+        if self.guard is not None:  # near an obstacle, on every side: a law's gains, or (floor) none below the host's
             self.guarded = nearest_clearance(x, *self._obstacle_cols) < self.guard
             g = self.guarded
             if g.any():
