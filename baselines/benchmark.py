@@ -194,6 +194,10 @@ def _policy_cases(policy, iface) -> tuple | None:
     return UNDERACTUATED_CASES if under else None
 
 
+GUARD_TEXT = {"paper": "the paper's gains", "host": "the host's base gains (every factor 1)",
+              "floor": "its side's factors, none below 1 (the host's base)"}  # a switch's guard, by guard_gains
+
+
 def _switch_text(pol, fname: str, sha: str) -> str:
     """A switch's description: its spec and each expert's file hash (a changed expert re-runs its rows)."""
     def side(e):
@@ -209,7 +213,10 @@ def _switch_text(pol, fname: str, sha: str) -> str:
             f"over the first {pol.gate_time:g} s exceeds {over}, its receiver's period "
             f"{pol.period_threshold:g} s or its actuation mismatch {pol.mismatch_threshold:.4g}{mid}, else "
             f"{side(pol.clean)}{third}"
-            + ("" if pol.stretch is None else f"; the stretch rule {pol.stretch.spec()} on the clean side"))
+            + ("" if pol.stretch is None else f"; the stretch rule {pol.stretch.spec()} on the clean side")
+            + ("" if pol.guard is None else f"; within {pol.guard:g} m of an observed obstacle, "
+               + GUARD_TEXT[pol.guard_gains]
+               + ("" if pol.guard_sides is None else f", on the {' and '.join(pol.guard_sides)} sides")))
 
 
 def _policy_interface(policy) -> dict:

@@ -73,8 +73,23 @@ def test_candidates_are_the_base_spec_plus_a_guard_and_its_experts(tmp_path):
     mod.write_candidates(models, tmp_path, gains="host")
     spec = json.loads((tmp_path / f"{mod.name_of(1.0, 'host')}.switch.json").read_text())
     assert spec == {**base, "guard": 1.0, "guard_gains": "host"} and mod.name_of(1.0, "host").endswith("_guard1_host")
+    assert mod.main(["--gains", "floor", "--sides", "rough", "mid", "--guards", "1.0", "--write", str(tmp_path / "s")]) == 0
+    (only,) = (tmp_path / "s").glob("*_guard*.switch.json")
+    assert only.name == "switched_suite_v5_guard1_floor_rough_mid.switch.json"
+    assert json.loads(only.read_text()) == {**base, "guard": 1.0, "guard_gains": "floor", "guard_sides": ["rough", "mid"]}
+    for bad in (["--guards", "0"], ["--guards", "1", "1"], ["--sides", "mid", "mid"]):
+        with pytest.raises(SystemExit, match="--guards|--sides"):
+            mod.main([*bad, "--write", str(tmp_path / "x")])
     assert mod.main(["--gains", "floor", "--write", str(tmp_path / "w")]) == 0  # --write: the specs only, no episode
     spec = json.loads((tmp_path / "w" / f"{mod.name_of(0.6, 'floor')}.switch.json").read_text())
     assert spec == {**base, "guard": 0.6, "guard_gains": "floor"}
     assert sorted(p.name for p in tmp_path.glob("*.zip")) == sorted(
         base[s]["policy"] for s in ("rough", "clean", "mid") if "policy" in base[s])
+
+
+def test_per_seed_lists_each_episode_by_case_in_suite_order_then_seed():
+    rows = [{"case": c, "seed": s, "controller": k, "formation_rms": f"{v}"}
+            for c, s, k, v in (("waves-rough", 601, BASE, 0.7), ("nominal", 601, BASE, 0.5), ("nominal", 600, BASE, 0.4),
+                               ("nominal", 600, G1, 0.45), ("nominal", 601, G1, 0.55), ("waves-rough", 601, G1, 0.75))]
+    assert mod.per_seed(rows, [BASE, G1]) == ["| nominal | 600 | 0.4000 | 0.4500 |", "| nominal | 601 | 0.5000 | 0.5500 |",
+                                             "| waves-rough | 601 | 0.7000 | 0.7500 |"]

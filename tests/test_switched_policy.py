@@ -547,6 +547,13 @@ def test_the_benchmark_describes_a_mid_side():
                              rough_threshold=0.2, host_kwargs={"control_params": TUNED})
     text = bench._switch_text(sw, "x.switch.json", "abc")
     assert "over the first 5 s exceeds 0.2 m/s" in text and "omega=40.0 where it exceeds 0.01 m/s" in text
+    assert "obstacle" not in text  # no guard, no word of one (the shipped switches' definitions are unchanged)
+    for gains, words in (("paper", "the paper's gains"), ("host", "host's base gains"), ("floor", "none below 1")):
+        sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.01, guard=0.8,
+                                 guard_gains=gains, host_kwargs={"control_params": TUNED})
+        assert bench._switch_text(sw, "x.switch.json", "abc").endswith(f"within 0.8 m of an observed obstacle, "
+                                                                        f"{bench.GUARD_TEXT[gains]}")
+        assert words in bench.GUARD_TEXT[gains]
 
 
 def _stretch_spec(tmp_path, stretch):
@@ -703,6 +710,25 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     np.testing.assert_allclose(f[[0, 3]], [[1.0, 1.0, 1.3]] * 2, rtol=1e-6)
     np.testing.assert_allclose(f[[1, 2]], [[0.5, 0.5, 1.3]] * 2, rtol=1e-6)
     assert sw.paper is None and sw.gain_range[1].tolist() == [0.5, 1.0]  # no paper's gains to cover: K1 0.5 to 1
+    # guard_sides: only the vessels of these sides; before the latch every vessel is on the rough side
+    for sides, before, after in ((["clean"], [False] * 4, [True, False, False, True]),
+                                 (["rough", "mid"], [True, False, False, True], [False] * 4)):
+        sw = SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, gate_time=0.5, guard=0.8,
+                                 guard_gains="floor", guard_sides=sides, host_kwargs={"control_params": TUNED})
+        sw.predict(obs)
+        assert (sw.choice < 0).all() and sw.guarded.tolist() == before
+        for _ in range(6):
+            a = sw.predict(obs)
+        assert (sw.choice == 1).all() and sw.guarded.tolist() == after
+        f = gain_factors_of(a, sw.gain_range)
+        np.testing.assert_allclose(f, np.where(np.array(after)[:, None], [1.0, 1.0, 1.3], [0.5, 0.5, 1.3]), rtol=1e-6)
+    for bad, err in (("rough", TypeError), (["left"], ValueError), ([], ValueError), (["mid", "mid"], ValueError)):
+        with pytest.raises(err, match="guard_sides"):
+            SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, guard=0.8, guard_sides=bad,
+                                host_kwargs={"control_params": TUNED})
+    with pytest.raises(ValueError, match="guard_sides needs a guard"):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, guard_sides=["mid"],
+                            host_kwargs={"control_params": TUNED})
     with pytest.raises(ValueError, match="guard_gains"):
         SwitchedGainsPolicy(Expert("tuned", TUNED), other, threshold=0.5, guard=0.8, guard_gains="tuned",
                             host_kwargs={"control_params": TUNED})
@@ -716,6 +742,11 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     assert load_switched(p).guard_gains == "host"
     p.write_text(json.dumps({**spec, "guard_gains": "floor"}))
     assert load_switched(p).guard_gains == "floor" and "guard=0.8 m on the floor gains" in repr(load_switched(p))
+    p.write_text(json.dumps({**spec, "guard_gains": "floor", "guard_sides": ["rough", "mid"]}))
+    assert load_switched(p).guard_sides == ("rough", "mid") and "for the rough/mid sides" in repr(load_switched(p))
+    p.write_text(json.dumps({**spec, "guard_sides": "mid"}))
+    with pytest.raises(PolicyFileError, match="guard_sides"):
+        load_switched(p)
     for bad in (0.0, -1.0, "1"):
         p.write_text(json.dumps({**spec, "guard": bad}))
         with pytest.raises(PolicyFileError, match="guard"):

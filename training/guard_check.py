@@ -7,6 +7,8 @@ and writes the tables and applies the pre-registered selection rule:
     python training/guard_check.py --out baselines/results/guard/design.md
     python training/guard_check.py --gains host --out baselines/results/guard/design_host.md
     python training/guard_check.py --gains floor --out baselines/results/guard/design_floor.md
+    python training/guard_check.py --gains floor --sides rough mid --guards 1.0 \
+        --out baselines/results/guard/design_floor_sides.md
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ sys.path.insert(0, str(HERE))
 import benchmark as bench  # noqa: E402
 import diagnosis as diag  # noqa: E402
 import suite as suite_mod  # noqa: E402
-from asv_envs.adapters.switched_policy import GUARD_GAINS  # noqa: E402
+from asv_envs.adapters.switched_policy import GUARD_GAINS, SIDES  # noqa: E402
 from goals import clearance_quantiles  # noqa: E402
 
 BASE = "switched_suite_v5"
@@ -39,21 +41,22 @@ LAWS = ("reference-paper", "reference-tuned")
 RMS_TOL = 0.01  # a candidate's 18-case mean RMS may be at most 1 % above the base's
 
 
-def name_of(guard: float, gains: str = "paper") -> str:
-    return f"{BASE}_guard{guard:g}".replace(".", "p") + ("" if gains == "paper" else f"_{gains}")
+def name_of(guard: float, gains: str = "paper", sides=None) -> str:
+    return (f"{BASE}_guard{guard:g}".replace(".", "p") + ("" if gains == "paper" else f"_{gains}")
+            + ("" if sides is None else "_" + "_".join(sides)))
 
 
-def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gains: str = "paper") -> None:
+def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gains: str = "paper", sides=None) -> None:
     """The base spec and its experts copied to `out`, plus one spec per guard (the base's fields, "guard" and,
-    but for the paper's gains, "guard_gains")."""
+    but for the paper's gains, "guard_gains"; with `sides`, "guard_sides")."""
     spec = json.loads((models / f"{BASE}.switch.json").read_text())
     for side in ("rough", "clean", "unswayed", "mid"):
         if isinstance(spec.get(side), dict) and "policy" in spec[side]:
             shutil.copyfile(models / spec[side]["policy"], out / spec[side]["policy"])
     shutil.copyfile(models / f"{BASE}.switch.json", out / f"{BASE}.switch.json")
-    extra = {} if gains == "paper" else {"guard_gains": gains}
+    extra = ({} if gains == "paper" else {"guard_gains": gains}) | ({} if sides is None else {"guard_sides": list(sides)})
     for g in guards:
-        (out / f"{name_of(g, gains)}.switch.json").write_text(json.dumps({**spec, "guard": g, **extra}, indent=1))
+        (out / f"{name_of(g, gains, sides)}.switch.json").write_text(json.dumps({**spec, "guard": g, **extra}, indent=1))
 
 
 def summarise(rows) -> dict:
@@ -93,7 +96,14 @@ def select(waves: dict, suite: dict, candidates, base: str = BASE) -> tuple:
     return best, why, mean
 
 
-def markdown(waves, suite, names, chosen, why, mean, command, wall) -> str:
+def per_seed(rows, names) -> list:
+    """Markdown rows of each episode's formation RMS [m] in the every-case set: case, seed, one column per name."""
+    rms = {(r["case"], int(r["seed"]), r["controller"]): float(r["formation_rms"]) for r in rows}
+    keys = sorted({(c, s) for c, s, _ in rms}, key=lambda k: ([x.name for x in suite_mod.make_suite("default")].index(k[0]), k[1]))
+    return [f"| {c} | {s} | " + " | ".join(f"{rms[(c, s, k)]:.4f}" for k in names) + " |" for c, s in keys]
+
+
+def markdown(waves, suite, names, chosen, why, mean, command, wall, rows_s=None) -> str:
     lines = ["# The obstacle guard on training seeds (stage 1)", "",
              f"Command: `{command}`; {wall:.0f} s.", "",
              "## Rough and moderate waves, seeds 600-639", "",
@@ -110,6 +120,9 @@ def markdown(waves, suite, names, chosen, why, mean, command, wall) -> str:
         lines.append(f"| {c} | " + " | ".join(f"{suite[(c, k)]['rms']:.4f} ({suite[(c, k)]['ok']}/{suite[(c, k)]['n']})"
                                             for k in names) + " |")
     lines.append("| mean over cases | " + " | ".join(f"{mean[k]:.4f}" for k in names) + " |")
+    if rows_s is not None:
+        lines += ["", "## Every case, each episode's formation RMS [m]", "",
+                  "| case | seed | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names), *per_seed(rows_s, names)]
     lines += ["", "## The pre-registered rule", ""]
     lines += [f"- {k}: " + ("passes" if not why[k] else "; ".join(why[k])) for k in names[1:]]
     lines += ["", f"**Chosen: {chosen}**" if chosen else "**None chosen: no version 6.**"]
@@ -122,6 +135,10 @@ def main(argv=None):
     ap.add_argument("--gains", choices=GUARD_GAINS, default="paper",
                     help="the guard's gains: the paper's (PREREGISTRATION.md), the host's base (PREREGISTRATION_host.md) "
                          "or the side's own raised to the host's (PREREGISTRATION_floor.md)")
+    ap.add_argument("--sides", nargs="+", choices=SIDES, default=None,
+                    help="the guard acts only on these sides (PREREGISTRATION_floor_sides.md; default every side)")
+    ap.add_argument("--guards", nargs="+", type=float, default=list(GUARDS), metavar="C",
+                    help=f"the candidates' guard clearances [m] (default {' '.join(f'{g:g}' for g in GUARDS)})")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the tables to this Markdown file")
     ap.add_argument("--write", type=pathlib.Path, default=None, metavar="DIR",
@@ -132,15 +149,20 @@ def main(argv=None):
     diag.check_out(args.out)
     if not (args.models / f"{BASE}.switch.json").is_file():
         raise SystemExit(f"--models {args.models}: no {BASE}.switch.json")
+    if not args.guards or not all(0.0 < g < 100.0 for g in args.guards) or len(set(args.guards)) != len(args.guards):
+        raise SystemExit(f"--guards must be distinct clearances in (0, 100) m, got {args.guards}")
+    if args.sides is not None and len(set(args.sides)) != len(args.sides):
+        raise SystemExit(f"--sides must be distinct, got {args.sides}")
+    cands = [name_of(g, args.gains, args.sides) for g in args.guards]
     if args.write is not None:
         args.write.mkdir(parents=True, exist_ok=True)
-        write_candidates(args.models, args.write, gains=args.gains)
-        print(f"wrote {BASE} and {[name_of(g, args.gains) for g in GUARDS]} to {args.write}")
+        write_candidates(args.models, args.write, args.guards, args.gains, args.sides)
+        print(f"wrote {BASE} and {cands} to {args.write}")
         return 0
-    names = [BASE, *(name_of(g, args.gains) for g in GUARDS)]
+    names = [BASE, *cands]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        write_candidates(args.models, pathlib.Path(tmp), gains=args.gains)
+        write_candidates(args.models, pathlib.Path(tmp), args.guards, args.gains, args.sides)
         known = diag.known_controllers(tmp)
         missing = [k for k in names if k not in known]
         if missing:
@@ -152,7 +174,7 @@ def main(argv=None):
     waves, suite = summarise(rows_w), summarise(rows_s)
     chosen, why, mean = select(waves, suite, names[1:])
     text = markdown(waves, suite, names, chosen, why, mean, diag.command("guard_check.py", argv),
-                    time.perf_counter() - t0)
+                    time.perf_counter() - t0, rows_s)
     diag.emit(text, args.out)
     return 0
 

@@ -42,6 +42,8 @@ directory, no paths), so loading one runs nothing from it:
      "guard": 0.8,   (optional [m]: a vessel whose observation shows an obstacle closer than this takes the paper's gains,
      "guard_gains": "host",   or, with "host", the host's base gains: the rough expert's law at factor 1; with
                               "floor", its own side's factors, each raised to at least the host's (1))
+     "guard_sides": ["rough", "mid"],   (optional: the guard acts only on vessels of these sides; before the gate
+                                        every vessel is on the rough side; default every side)
      "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
@@ -81,7 +83,7 @@ SPEC_VERSION = 1
 GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
-             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "guard_gains", "fit")
+             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "guard_gains", "guard_sides", "fit")
 # the guard's gains: the paper's; the host's base (the rough expert's law); or the side's own, none below the host's
 GUARD_GAINS = ("paper", "host", "floor")
 STRETCH_KEYS = ("lower", "upper", "fix_hold", "not_expanding")
@@ -408,7 +410,8 @@ class SwitchedGainsPolicy:
         stretch: an optional `StretchRule`; guard [m]: optional, a vessel whose observation shows an obstacle
             clearance below it takes the paper's gains at that step, whatever its side (`nearest_clearance`), or
             with guard_gains="host" the host's base gains (every factor 1), with "floor" its side's factors raised
-            to at least 1 (no gain below the host's base).
+            to at least 1 (no gain below the host's base); guard_sides: None (every side) or the `SIDES` whose
+            vessels it acts on (a vessel before its latch is on the rough side).
     Attributes:
         env_id, env_kwargs: the host env (``gym.make(env_id, **env_kwargs, **task)``).
         obs_dim: None (it reads the whole per-vessel observation, the "sensor" block last).
@@ -422,10 +425,20 @@ class SwitchedGainsPolicy:
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
                  source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None,
                  mid: Expert | None = None, rough_threshold: float | None = None, stretch: StretchRule | None = None,
-                 guard: float | None = None, guard_gains: str = "paper"):
+                 guard: float | None = None, guard_gains: str = "paper", guard_sides=None):
         self.threshold = V.real("threshold [m/s]", threshold, lo=0.0)
         self.guard = None if guard is None else V.real("guard clearance [m]", guard, positive=True)
         self.guard_gains = V.choice("guard_gains", guard_gains, GUARD_GAINS)
+        if guard_sides is not None:
+            if isinstance(guard_sides, (str, bytes)) or not hasattr(guard_sides, "__iter__"):
+                raise TypeError(f"guard_sides must be None or a list of sides of {list(SIDES)}, got {guard_sides!r}")
+            guard_sides = tuple(guard_sides)
+            bad = [x for x in guard_sides if not isinstance(x, str) or x not in SIDES]
+            if bad or not guard_sides or len(set(guard_sides)) != len(guard_sides):
+                raise ValueError(f"guard_sides must be distinct sides of {list(SIDES)}, at least one, got {list(guard_sides)}")
+            if guard is None:
+                raise ValueError("guard_sides needs a guard")
+        self.guard_sides = guard_sides
         if stretch is not None and not isinstance(stretch, StretchRule):
             raise TypeError(f"stretch must be None or a StretchRule, got {type(stretch).__name__}")
         if (mid is None) != (rough_threshold is None):
@@ -504,7 +517,8 @@ class SwitchedGainsPolicy:
                 f"mismatch_threshold={self.mismatch_threshold:g}, gate_time={self.gate_time:g} s"
                 + ("" if self.stretch is None else f", stretch={self.stretch.spec()}"
                    + (" (fleet oracle)" if self.stretch.fleet else ""))
-                + ("" if self.guard is None else f", guard={self.guard:g} m on the {self.guard_gains} gains") + ")")
+                + ("" if self.guard is None else f", guard={self.guard:g} m on the {self.guard_gains} gains"
+                   + ("" if self.guard_sides is None else f" for the {'/'.join(self.guard_sides)} sides")) + ")")
 
     def reset(self) -> None:
         """Forget the episode: the next `predict` is its first step."""
@@ -556,6 +570,9 @@ class SwitchedGainsPolicy:
                 f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
         if self.guard is not None:  # near an obstacle, on every side: a law's gains, or (floor) none below the host's
             self.guarded = nearest_clearance(x, *self._obstacle_cols) < self.guard
+            if self.guard_sides is not None:  # before its latch (-1) a vessel runs the rough expert
+                side = np.where(self.choice < 0, SIDES.index("rough"), self.choice)
+                self.guarded &= np.isin(side, [SIDES.index(x) for x in self.guard_sides])
             g = self.guarded
             if g.any():
                 if self.guard_gains == "floor":
@@ -653,7 +670,7 @@ def load_switched(path) -> SwitchedGainsPolicy:
                                    mismatch_threshold=limit("mismatch_threshold"), unswayed=third,
                                    force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"),
                                    stretch=stretch, guard=spec.get("guard"),
-                                   guard_gains=spec.get("guard_gains", "paper"))
+                                   guard_gains=spec.get("guard_gains", "paper"), guard_sides=spec.get("guard_sides"))
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
     except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError,

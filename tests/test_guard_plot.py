@@ -1,0 +1,27 @@
+"""training/guard_plot.py reads the stage-1 reports guard_check.py writes: the right column of the right table."""
+
+import pathlib
+import sys
+
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "training"))
+
+import guard_plot as mod  # noqa: E402
+
+
+@pytest.mark.parametrize("report", sorted(f for f in mod.REPORTS if (mod.GUARD_DIR / f).is_file()))
+def test_each_committed_report_gives_the_5th_percentile_and_the_18_case_mean(report):
+    clear, mean = mod.read_report((mod.GUARD_DIR / report).read_text())
+    # the same training seeds in every study: v5's rough-wave clearance quantiles 0.320 / 0.443 / 0.576 m and
+    # its 18-case mean 0.7301 m; the laws' 5th percentiles 0.508 (paper) and 0.535 m (tuned)
+    assert clear[mod.BASE] == 0.443 and mean[mod.BASE] == 0.7301
+    assert (clear["reference-paper"], clear["reference-tuned"]) == (0.508, 0.535)
+    assert len(mean) == 3 and set(mean) <= set(clear)  # v5 and two candidates, each also in the waves table
+
+
+def test_a_file_that_is_not_a_report_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="not a guard_check.py report"):
+        mod.read_report("# something else\n| a | b |\n")
+    with pytest.raises(SystemExit, match="none of"):
+        mod.main(["--dir", str(tmp_path), "--out", str(tmp_path / "g.png")])
