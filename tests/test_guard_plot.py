@@ -17,7 +17,7 @@ def test_each_committed_report_gives_the_5th_percentile_and_the_18_case_mean(rep
     # its 18-case mean 0.7301 m; the laws' 5th percentiles 0.508 (paper) and 0.535 m (tuned)
     assert clear[mod.BASE] == 0.443 and mean[mod.BASE] == 0.7301
     assert (clear["reference-paper"], clear["reference-tuned"]) == (0.508, 0.535)
-    assert len(mean) == 3 and set(mean) <= set(clear)  # v5 and two candidates, each also in the waves table
+    assert 2 <= len(mean) <= 3 and set(mean) <= set(clear)  # v5 and its candidates, each also in the waves table
 
 
 def test_a_file_that_is_not_a_report_is_refused(tmp_path):

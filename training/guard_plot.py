@@ -68,7 +68,7 @@ def main(argv=None):
     ax.plot([0.0], [base], "k*", markersize=12, label=f"{BASE} (no guard)")
     for j, (k, v) in enumerate(sorted(laws.items())):
         ax.axhline(v, color="0.5", ls=("--", ":")[j % 2], lw=1, label=f"{k} clearance")
-    ax.axvline(RMS_TOL, color="C3", lw=1, label=f"rule: suite mean at most +{RMS_TOL:g} %")
+    ax.axvline(RMS_TOL, color="k", ls="-.", lw=1, label=f"rule: suite mean at most +{RMS_TOL:g} %")
     ax.set_xlabel("18-case mean formation RMS against version 5 [%] (seeds 600-603)")
     ax.set_ylabel("rough waves: 5th-percentile clearance [m]\n(seeds 600-639)")
     ax.set_title("Obstacle guards for the switch, stage 1 on training seeds")
