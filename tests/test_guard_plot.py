@@ -25,3 +25,14 @@ def test_a_file_that_is_not_a_report_is_refused(tmp_path):
         mod.read_report("# something else\n| a | b |\n")
     with pytest.raises(SystemExit, match="none of"):
         mod.main(["--dir", str(tmp_path), "--out", str(tmp_path / "g.png")])
+
+
+def test_points_are_the_percent_change_of_the_mean_and_the_clearance():
+    clear = {mod.BASE: 0.4, "c1": 0.5, "c2": 0.3, "reference-paper": 0.6}
+    xs = mod.points(clear, {mod.BASE: 0.8, "c1": 0.82, "c2": 0.76})
+    assert [(k, round(x, 9), y) for k, x, y in xs] == [("c1", 2.5, 0.5), ("c2", -5.0, 0.3)]
+
+
+def test_a_negative_least_clearance_is_read():
+    text = (mod.GUARD_DIR / "design.md").read_text().replace("| 0.472 / 0.508 / 0.662 |", "| -0.003 / 0.508 / 0.662 |")
+    assert "-0.003" in text and mod.read_report(text)[0]["reference-paper"] == 0.508

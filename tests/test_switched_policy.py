@@ -554,6 +554,9 @@ def test_the_benchmark_describes_a_mid_side():
         assert bench._switch_text(sw, "x.switch.json", "abc").endswith(f"within 0.8 m of an observed obstacle, "
                                                                         f"{bench.GUARD_TEXT[gains]}")
         assert words in bench.GUARD_TEXT[gains]
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.01, guard=0.8,
+                             guard_gains="floor", guard_sides=["rough"], host_kwargs={"control_params": TUNED})
+    assert bench._switch_text(sw, "x.switch.json", "abc").endswith(f"{bench.GUARD_TEXT['floor']}, on the rough sides")
 
 
 def _stretch_spec(tmp_path, stretch):
@@ -712,7 +715,7 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     assert sw.paper is None and sw.gain_range[1].tolist() == [0.5, 1.0]  # no paper's gains to cover: K1 0.5 to 1
     # guard_sides: only the vessels of these sides; before the latch every vessel is on the rough side
     for sides, before, after in ((["clean"], [False] * 4, [True, False, False, True]),
-                                 (["rough", "mid"], [True, False, False, True], [False] * 4)):
+                                 (["rough"], [True, False, False, True], [False] * 4)):
         sw = SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, gate_time=0.5, guard=0.8,
                                  guard_gains="floor", guard_sides=sides, host_kwargs={"control_params": TUNED})
         sw.predict(obs)
@@ -726,6 +729,9 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
         with pytest.raises(err, match="guard_sides"):
             SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, guard=0.8, guard_sides=bad,
                                 host_kwargs={"control_params": TUNED})
+    with pytest.raises(ValueError, match=r"guard_sides \['mid'\] name sides this switch has no expert for"):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, guard=0.8, guard_sides=["rough", "mid"],
+                            host_kwargs={"control_params": TUNED})
     with pytest.raises(ValueError, match="guard_sides needs a guard"):
         SwitchedGainsPolicy(Expert("tuned", TUNED), low, threshold=0.5, guard_sides=["mid"],
                             host_kwargs={"control_params": TUNED})
@@ -742,8 +748,8 @@ def test_the_guard_puts_a_vessel_near_an_obstacle_on_the_papers_gains_on_any_sid
     assert load_switched(p).guard_gains == "host"
     p.write_text(json.dumps({**spec, "guard_gains": "floor"}))
     assert load_switched(p).guard_gains == "floor" and "guard=0.8 m on the floor gains" in repr(load_switched(p))
-    p.write_text(json.dumps({**spec, "guard_gains": "floor", "guard_sides": ["rough", "mid"]}))
-    assert load_switched(p).guard_sides == ("rough", "mid") and "for the rough/mid sides" in repr(load_switched(p))
+    p.write_text(json.dumps({**spec, "guard_gains": "floor", "guard_sides": ["clean", "rough"]}))
+    assert load_switched(p).guard_sides == ("clean", "rough") and "for the clean/rough sides" in repr(load_switched(p))
     p.write_text(json.dumps({**spec, "guard_sides": "mid"}))
     with pytest.raises(PolicyFileError, match="guard_sides"):
         load_switched(p)

@@ -96,10 +96,16 @@ def select(waves: dict, suite: dict, candidates, base: str = BASE) -> tuple:
     return best, why, mean
 
 
+def case_order() -> list:
+    """The default suite's case names in its order (the tables' row order)."""
+    return [x.name for x in suite_mod.make_suite("default")]
+
+
 def per_seed(rows, names) -> list:
     """Markdown rows of each episode's formation RMS [m] in the every-case set: case, seed, one column per name."""
     rms = {(r["case"], int(r["seed"]), r["controller"]): float(r["formation_rms"]) for r in rows}
-    keys = sorted({(c, s) for c, s, _ in rms}, key=lambda k: ([x.name for x in suite_mod.make_suite("default")].index(k[0]), k[1]))
+    order = case_order()
+    keys = sorted({(c, s) for c, s, _ in rms}, key=lambda k: (order.index(k[0]), k[1]))
     return [f"| {c} | {s} | " + " | ".join(f"{rms[(c, s, k)]:.4f}" for k in names) + " |" for c, s in keys]
 
 
@@ -113,7 +119,8 @@ def markdown(waves, suite, names, chosen, why, mean, command, wall, rows_s=None)
         for k in (*LAWS, *names):
             d = waves[(c, k)]
             lines.append(f"| {c} | {k} | {d['rms']:.4f} | {d['ok']}/{d['n']} | " + " / ".join(f"{x:.3f}" for x in d["clear"]) + " |")
-    cases = sorted({c for c, _ in suite}, key=lambda c: [x.name for x in suite_mod.make_suite("default")].index(c))
+    order = case_order()
+    cases = sorted({c for c, _ in suite}, key=order.index)
     lines += ["", "## Every case, seeds 600-603: mean formation RMS [m] (successes)", "",
               "| case | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for c in cases:
@@ -154,15 +161,19 @@ def main(argv=None):
     if args.sides is not None and len(set(args.sides)) != len(args.sides):
         raise SystemExit(f"--sides must be distinct, got {args.sides}")
     cands = [name_of(g, args.gains, args.sides) for g in args.guards]
+
+    def write(folder):
+        write_candidates(args.models, folder, args.guards, args.gains, args.sides)
+
     if args.write is not None:
         args.write.mkdir(parents=True, exist_ok=True)
-        write_candidates(args.models, args.write, args.guards, args.gains, args.sides)
+        write(args.write)
         print(f"wrote {BASE} and {cands} to {args.write}")
         return 0
     names = [BASE, *cands]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        write_candidates(args.models, pathlib.Path(tmp), args.guards, args.gains, args.sides)
+        write(pathlib.Path(tmp))
         known = diag.known_controllers(tmp)
         missing = [k for k in names if k not in known]
         if missing:

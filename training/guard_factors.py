@@ -25,11 +25,12 @@ sys.path.insert(0, str(HERE))
 import benchmark as bench  # noqa: E402
 import diagnosis as diag  # noqa: E402
 import suite as suite_mod  # noqa: E402
+from guard_check import BASE  # noqa: E402
 from asv_envs.adapters.switched_policy import SIDES, nearest_clearance  # noqa: E402
 from asv_envs.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.sim.fleet_sim import gain_factors  # noqa: E402
 
-BANDS = (0.0, 0.6, 0.8, 1.0, 1.5, 3.0, np.inf)  # [m] of observed clearance; the last takes none in range
+BANDS = (-np.inf, 0.6, 0.8, 1.0, 1.5, 3.0, np.inf)  # [m] of observed clearance (below 0: inside); the last takes none
 
 
 def episode_factors(case, seed: int, ctrl) -> np.ndarray:
@@ -62,7 +63,7 @@ def table(rec: np.ndarray) -> list:
             if m.any():
                 g = np.exp(np.log(rec[m, 2:]).mean(axis=0))
                 p10 = np.percentile(rec[m, 3:], 10, axis=0)
-                rows.append(f"| {SIDES[code] if code >= 0 else 'gate'} | {lo:g}-{hi:g} | {int(m.sum())} | "
+                rows.append(f"| {SIDES[code] if code >= 0 else 'gate'} | {max(lo, 0.0):g}-{hi:g} | {int(m.sum())} | "
                             + " / ".join(f"{v:.3f}" for v in g) + " | " + " / ".join(f"{v:.3f}" for v in p10) + " |")
     return rows
 
@@ -80,9 +81,9 @@ def main(argv=None):
     t0 = time.perf_counter()
     case = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=[args.case],
                                 allow_training_seeds=True)[0]
-    ctrl = diag.known_controllers()["switched_suite_v5"]
+    ctrl = diag.known_controllers()[BASE]
     rec = np.concatenate([episode_factors(case, s, ctrl) for s in case.seeds])
-    text = "\n".join([f"# The factors `switched_suite_v5` asks for by observed obstacle clearance: {args.case}, seeds "
+    text = "\n".join([f"# The factors `{BASE}` asks for by observed obstacle clearance: {args.case}, seeds "
                       f"{args.seed}-{args.seed + args.episodes - 1}", "",
                       f"Command: `{diag.command('guard_factors.py', argv)}`; {time.perf_counter() - t0:.0f} s. Factors on "
                       "the host's base gains (the tuned law: 1).", "",

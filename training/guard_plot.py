@@ -15,19 +15,22 @@ import pathlib
 import re
 import sys
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+from guard_check import BASE, RMS_TOL  # noqa: E402
+
 GUARD_DIR = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "results" / "guard"
 REPORTS = {"design.md": "guard: the paper's gains", "design_host.md": "guard: the host's gains (tuned law)",
            "design_floor.md": "floor guard: own gains, none below the host's",
            "design_floor_sides.md": "floor guard on the rough and mid sides only"}
-BASE = "switched_suite_v5"
-RMS_TOL = 1.0  # [%] the rule's bound on the suite mean (guard_check.RMS_TOL)
 
 
 def read_report(text: str) -> tuple:
     """({controller: rough-wave 5th-percentile clearance [m]}, {controller: 18-case mean RMS [m]}) of one
     guard_check.py report."""
     clear = {}
-    for m in re.finditer(r"^\| waves-rough \| (\S+) \| [\d.]+ \| \d+/\d+ \| [\d.]+ / ([\d.]+) / [\d.]+ \|$", text, re.M):
+    num = r"-?[\d.]+"  # (a least clearance below 0 is a collision)
+    for m in re.finditer(rf"^\| waves-rough \| (\S+) \| {num} \| \d+/\d+ \| {num} / ({num}) / {num} \|$", text, re.M):
         clear[m.group(1)] = float(m.group(2))
     every = text.split("## Every case, seeds", 1)[-1]  # the 18-case table: one column per controller
     head = re.search(r"^\| case \| (.+) \|$", every, re.M)
@@ -36,6 +39,11 @@ def read_report(text: str) -> tuple:
         raise ValueError("not a guard_check.py report: no rough-wave table or no 18-case mean")
     names = [x.strip() for x in head.group(1).split("|")]
     return clear, dict(zip(names, (float(x) for x in mean.group(1).split("|"))))
+
+
+def points(clear: dict, mean: dict) -> list:
+    """[(candidate, change of the 18-case mean from the base's [%], rough-wave 5th-percentile clearance [m])]."""
+    return [(k, 100.0 * (mean[k] / mean[BASE] - 1.0), clear[k]) for k in mean if k != BASE]
 
 
 def main(argv=None):
@@ -58,17 +66,16 @@ def main(argv=None):
     for i, (f, path) in enumerate(found.items()):
         clear, mean = read_report(path.read_text())
         laws.update({k: v for k, v in clear.items() if k.startswith("reference-")})
-        cands = [k for k in mean if k != BASE]
-        x = [100.0 * (mean[k] / mean[BASE] - 1.0) for k in cands]
-        ax.plot(x, [clear[k] for k in cands], "o-", color=f"C{i}", label=REPORTS[f])
-        for k, xi in zip(cands, x):
-            ax.annotate(re.search(r"guard(\w+?)(?:_|$)", k).group(1).replace("p", ".") + " m", (xi, clear[k]),
+        pts = points(clear, mean)
+        ax.plot([x for _, x, _ in pts], [y for *_, y in pts], "o-", color=f"C{i}", label=REPORTS[f])
+        for k, xi, yi in pts:
+            ax.annotate(re.search(r"guard(\w+?)(?:_|$)", k).group(1).replace("p", ".") + " m", (xi, yi),
                         textcoords="offset points", xytext=(6, -12 + 10 * i), fontsize=8, color=f"C{i}")
         base = clear[BASE]
     ax.plot([0.0], [base], "k*", markersize=12, label=f"{BASE} (no guard)")
     for j, (k, v) in enumerate(sorted(laws.items())):
         ax.axhline(v, color="0.5", ls=("--", ":")[j % 2], lw=1, label=f"{k} clearance")
-    ax.axvline(RMS_TOL, color="k", ls="-.", lw=1, label=f"rule: suite mean at most +{RMS_TOL:g} %")
+    ax.axvline(100 * RMS_TOL, color="k", ls="-.", lw=1, label=f"rule: suite mean at most +{100 * RMS_TOL:g} %")
     ax.set_xlabel("18-case mean formation RMS against version 5 [%] (seeds 600-603)")
     ax.set_ylabel("rough waves: 5th-percentile clearance [m]\n(seeds 600-639)")
     ax.set_title("Obstacle guards for the switch, stage 1 on training seeds")

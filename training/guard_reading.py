@@ -24,8 +24,7 @@ sys.path.insert(0, str(HERE))
 
 import diagnosis as diag  # noqa: E402
 import goals  # noqa: E402
-
-WAVES = ("waves-rough", "waves-moderate")
+from guard_check import WAVES  # noqa: E402
 MEAN_TOL = 0.01  # the suite mean's change may be at most 1 percentage point above the base's
 
 
@@ -45,8 +44,10 @@ def read(waves: pathlib.Path, suite: pathlib.Path, base: str, cand: str) -> tupl
     clear_ok = all(p5[cand][c] > p5[base][c] for c in WAVES)
     fewer = []
     for block, of_base, of_cand in (("waves", successes(wb), successes(wc)), ("suite", successes(sb), successes(sc))):
-        fewer += [f"{block} {c} ({of_cand[c]} against {of_base[c]})" for c in of_base
-                  if c in of_cand and of_cand[c] < of_base[c]]
+        unrun = sorted(set(of_base) - set(of_cand))
+        if unrun:
+            raise SystemExit(f"{block} block: {cand} did not run {unrun}, which {base} ran")
+        fewer += [f"{block} {c} ({of_cand[c]} against {of_base[c]})" for c in of_base if of_cand[c] < of_base[c]]
     mb, mc = sb["mean_change"], sc["mean_change"]
     mean_ok = mc <= mb + MEAN_TOL  # (a NaN fails)
     rows = [("5th-percentile clearance above the base's in both wave cases", clear_ok,

@@ -408,7 +408,7 @@ class SwitchedGainsPolicy:
         force: None, or one of `SIDES`: every vessel takes that side at the gate (for fitting).
         host_kwargs: the host env's keywords (default: the rough expert's env_kwargs).
         stretch: an optional `StretchRule`; guard [m]: optional, a vessel whose observation shows an obstacle
-            clearance below it takes the paper's gains at that step, whatever its side (`nearest_clearance`), or
+            clearance below it takes the paper's gains at that step, on every side (`nearest_clearance`), or
             with guard_gains="host" the host's base gains (every factor 1), with "floor" its side's factors raised
             to at least 1 (no gain below the host's base); guard_sides: None (every side) or the `SIDES` whose
             vessels it acts on (a vessel before its latch is on the rough side).
@@ -456,6 +456,9 @@ class SwitchedGainsPolicy:
             raise ValueError(f"force must be None or one of the experts {given}, got {force!r}")
         self.force = force
         self.rough, self.clean, self.unswayed, self.mid = rough, clean, unswayed, mid
+        absent = [x for x in (self.guard_sides or ()) if x not in given]
+        if absent:
+            raise ValueError(f"guard_sides {absent} name sides this switch has no expert for (it has {given})")
         experts = [e for e in (rough, clean, unswayed, mid) if e is not None]
         if len({e.name for e in experts}) != len(experts):
             raise ValueError(f"the experts need different names, got {[e.name for e in experts]}")
@@ -568,7 +571,7 @@ class SwitchedGainsPolicy:
             self.stretched = self.stretch.step(x, self.choice == SIDES.index("clean"), self.dt)
             if self.stretched.any():
                 f[self.stretched] = self.paper.factors(x[self.stretched], self._ratio[self.paper.name], self.cols)
-        if self.guard is not None:  # near an obstacle, on every side: a law's gains, or (floor) none below the host's
+        if self.guard is not None:  # near an obstacle, on its sides: a law's gains, or (floor) none below the host's
             self.guarded = nearest_clearance(x, *self._obstacle_cols) < self.guard
             if self.guard_sides is not None:  # before its latch (-1) a vessel runs the rough expert
                 side = np.where(self.choice < 0, SIDES.index("rough"), self.choice)
