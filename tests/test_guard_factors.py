@@ -23,3 +23,12 @@ def test_table_groups_by_side_then_band_with_geometric_means():
     # 10th percentiles (numpy's linear) of K1 (0.5, 2) and K2 (2, 0.5): 0.5 + 0.1 x 1.5 = 0.65
     assert rows[2] == "| mid | 0.6-0.8 | 2 | 2.000 / 1.000 / 1.000 | 0.650 / 0.650 |"
     assert len(rows) == 3
+
+
+def test_only_training_seeds_and_at_least_one_episode_before_any_episode_runs():
+    import pytest
+
+    for argv, match in ((["--seed", "995"], "training seeds only"), (["--seed", "-1"], "training seeds only"),
+                        (["--episodes", "0"], "--episodes must be >= 1")):
+        with pytest.raises(SystemExit, match=match):
+            mod.main(argv)

@@ -10,6 +10,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "baselines"))
 
 import benchmark as bench  # noqa: E402
+import suite as suite_mod  # noqa: E402
 
 
 def known_controllers(models_dir=None) -> dict:
@@ -25,6 +26,14 @@ def check_out(out) -> None:
     """SystemExit unless `out` (None: none) can be a Markdown file: not a directory, in an existing one."""
     if out is not None and (out.is_dir() or not out.parent.is_dir()):
         raise SystemExit(f"--out {out}: a directory, or its directory does not exist")
+
+
+def check_training_seeds(seed: int, episodes: int) -> None:
+    """SystemExit unless seeds seed .. seed + episodes - 1 (at least one) are all training seeds."""
+    if episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {episodes}")
+    if seed < 0 or seed + episodes > suite_mod.TRAINING_SEED_LIMIT:
+        raise SystemExit(f"training seeds only: need 0 <= --seed and --seed + --episodes <= {suite_mod.TRAINING_SEED_LIMIT}")
 
 
 def run(cases, controllers, workers: int) -> list:

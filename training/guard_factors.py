@@ -76,8 +76,7 @@ def main(argv=None):
     ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the table to this Markdown file")
     args = ap.parse_args(argv)
     diag.check_out(args.out)
-    if not (args.episodes >= 1 and 0 <= args.seed and args.seed + args.episodes <= 1000):
-        raise SystemExit(f"seeds {args.seed}..{args.seed + args.episodes - 1}: a diagnosis reads training seeds (below 1000)")
+    diag.check_training_seeds(args.seed, args.episodes)
     t0 = time.perf_counter()
     case = suite_mod.make_suite("default", episodes=args.episodes, seed=args.seed, cases=[args.case],
                                 allow_training_seeds=True)[0]

@@ -79,10 +79,9 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the tables to this Markdown file")
     args = ap.parse_args(argv)
-    if args.episodes < 1 or args.workers < 1:
-        raise SystemExit(f"--episodes and --workers must be >= 1, got {args.episodes} and {args.workers}")
-    if args.seed < 0 or args.seed + args.episodes > suite_mod.TRAINING_SEED_LIMIT:
-        raise SystemExit(f"training seeds only: need 0 <= --seed and --seed + --episodes <= {suite_mod.TRAINING_SEED_LIMIT}")
+    if args.workers < 1:
+        raise SystemExit(f"--workers must be >= 1, got {args.workers}")
+    diag.check_training_seeds(args.seed, args.episodes)
     diag.check_out(args.out)
     if args.reference == args.controllers[0]:
         raise SystemExit(f"--reference {args.reference!r} is the controller whose failures are listed: name another")
