@@ -137,6 +137,30 @@ def test_kind_weights_set_the_draw_frequencies():
     assert only == ("currents",) and dist.weighted_kinds({"nominal": 0}) == dist.KINDS[1:]
 
 
+def test_the_opt_in_wave_kind_is_drawn_only_when_named():
+    assert "waves" not in dist.weighted_kinds() and "waves" not in dist.weighted_kinds({"nominal": 3})
+    kinds = dist.weighted_kinds({"nominal": 3, "waves": 6})
+    assert kinds[:len(dist.KINDS) + 2] == dist.weighted_kinds({"nominal": 3}) and kinds[-6:] == ("waves",) * 6
+    # an earlier recipe's draws are unchanged: the same generator gives the same scenarios with and without the kind known
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    for _ in range(50):
+        assert dist.draw_scenario(a, dist.weighted_kinds())[0].to_dict() == dist.draw_scenario(b, dist.KINDS)[0].to_dict()
+    rng = np.random.default_rng(0)
+    base = make_scenario("peng2020-saturated")
+    seas = [dist.draw_scenario(rng, ("waves",))[0] for _ in range(200)]
+    for sc in seas:
+        w = sc.disturbance
+        assert w.kind == "waves" and 0.02 <= w.hs <= 0.06 and 0.8 <= w.tp <= 1.4 and -np.pi <= w.direction <= np.pi
+        assert sc.actuator_limits == base.actuator_limits and sc.duration == 250.0 and not sc.faults
+    dirs = np.array([sc.disturbance.direction for sc in seas])
+    assert dirs.min() < -2.5 and dirs.max() > 2.5  # every direction, not only the suite's 3 pi / 4
+    noisy = np.mean([sc.sensor.position_noise > 0 for sc in seas])
+    assert 0.4 < noisy < 0.6  # pose noise on top, as every kind
+    with pytest.raises(ValueError, match="unknown training kind"):
+        dist.SuiteDistribution(("swell",))
+    assert dist.SuiteDistribution(("waves",)).kinds == ("waves",)
+
+
 def test_validation_episodes_give_consecutive_seeds():
     assert sel.validation_seeds() == sel.VALIDATION_SEEDS == (500, 501)
     assert sel.validation_seeds(4) == (500, 501, 502, 503)

@@ -20,8 +20,11 @@ below `TRAINING_SEED_LIMIT` by the training env), never the benchmark's seeds.
 | thrust-loss | one vessel at effectiveness U(0.3, 0.8) from U(20, 150) s |
 | vessel-lost | one vessel lost at U(40, 200) s |
 | current-step | a current step of U(-0.6, 0.6) N (surge, sway) at U(30, 200) s |
+| waves (opt-in) | a JONSWAP sea, hs U(0.02, 0.06) m, tp U(0.8, 1.4) s, travelling at U(-pi, pi) rad (the suite's two seas: hs 0.03 and 0.05 m, tp 1.0 and 1.2 s, at 3 pi / 4) |
 
-The peng2020 kinds start from the paper's poses with the suite's uniform jitter.
+The peng2020 kinds start from the paper's poses with the suite's uniform jitter. The *opt-in* kinds
+(`OPT_IN_KINDS`) are drawn only when a kind weight names them: a recipe written before they existed draws
+exactly what it drew then.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from asv_envs.task.scenario import Disturbance, Mismatch, Sensor  # noqa: E402
 
 KINDS = ("nominal", "saturated", "noise", "mismatch", "currents", "low-rate", "random", "comm", "gnss-outage",
          "thrust-loss", "vessel-lost", "current-step")
+OPT_IN_KINDS = ("waves",)  # weight 0 unless named: added after recipes v1-v9, which do not draw them
 P_EXTRA_NOISE = 0.5  # probability of pose noise on top of any kind (besides "noise" and "random")
 N_VESSELS = 5  # the training env's fleet size (the policy is per vessel and sees nearest-K slots)
 LINKS_COMM = {"period": 0.005}  # the training env's first scenario: links on (every control step, no loss)
@@ -91,6 +95,9 @@ def draw_scenario(rng: np.random.Generator, kinds=KINDS):
     elif kind == "current-step":
         ch["faults"] = [{"kind": "current_step", "start": float(rng.uniform(30, 200)),
                          "force": [float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.6, 0.6)), 0.0]}]
+    elif kind == "waves":
+        ch["disturbance"] = Disturbance(kind="waves", hs=float(rng.uniform(0.02, 0.06)), tp=float(rng.uniform(0.8, 1.4)),
+                                        direction=float(rng.uniform(-np.pi, np.pi)))
     if kind != "noise" and rng.random() < P_EXTRA_NOISE:
         period = ch["sensor"].period if "sensor" in ch else None
         noisy = _noise(rng)
@@ -99,19 +106,20 @@ def draw_scenario(rng: np.random.Generator, kinds=KINDS):
 
 
 def weighted_kinds(weights=None) -> tuple:
-    """KINDS with kind k repeated weights[k] times (a whole number >= 0; 0 leaves it out, unnamed kinds
-    once), for `SuiteDistribution`: a uniform draw over the result draws kind k with probability
+    """KINDS, then OPT_IN_KINDS, with kind k repeated weights[k] times (a whole number >= 0; 0 leaves it out;
+    unnamed kinds of KINDS once, unnamed opt-in kinds never), for `SuiteDistribution`: a uniform draw over the result draws kind k with probability
     weights[k] / sum. A specialist trains on one kind: every other kind at 0."""
     if weights is not None and not isinstance(weights, dict):
         raise ValueError(f"kind weights must be a dict {{kind: whole number}}, got {type(weights).__name__}")
     weights = dict(weights or {})
-    bad = sorted(set(weights) - set(KINDS))
+    bad = sorted(set(weights) - set(KINDS + OPT_IN_KINDS))
     if bad:
-        raise ValueError(f"unknown training kind(s) {bad} in the kind weights; known: {list(KINDS)}")
+        raise ValueError(f"unknown training kind(s) {bad} in the kind weights; known: {list(KINDS + OPT_IN_KINDS)}")
     for k, w in weights.items():
         if isinstance(w, bool) or not isinstance(w, int) or w < 0:
             raise ValueError(f"kind weight of {k!r} must be a whole number >= 0, got {w!r}")
-    kinds = tuple(k for k in KINDS for _ in range(weights.get(k, 1)))
+    kinds = (tuple(k for k in KINDS for _ in range(weights.get(k, 1)))
+             + tuple(k for k in OPT_IN_KINDS for _ in range(weights.get(k, 0))))
     if not kinds:
         raise ValueError("the kind weights leave no kind to draw: give at least one a weight >= 1")
     return kinds
@@ -121,9 +129,9 @@ class SuiteDistribution:
     """Callable rng -> Scenario for `FleetVecEnv(scenario_fn=...)`; counts the kinds it drew."""
 
     def __init__(self, kinds=KINDS):
-        bad = sorted(set(kinds) - set(KINDS))
+        bad = sorted(set(kinds) - set(KINDS + OPT_IN_KINDS))
         if bad:
-            raise ValueError(f"unknown training kind(s) {bad}; known: {list(KINDS)}")
+            raise ValueError(f"unknown training kind(s) {bad}; known: {list(KINDS + OPT_IN_KINDS)}")
         self.kinds = tuple(kinds)
         self.counts = dict.fromkeys(self.kinds, 0)
 
