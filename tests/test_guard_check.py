@@ -87,6 +87,32 @@ def test_candidates_are_the_base_spec_plus_a_guard_and_its_experts(tmp_path):
         base[s]["policy"] for s in ("rough", "clean", "mid") if "policy" in base[s])
 
 
+def test_a_mid_candidate_is_the_base_spec_with_only_its_mid_expert_replaced(tmp_path):
+    models = pathlib.Path(mod.bench.MODELS_DIR)
+    base = json.loads((models / f"{BASE}.switch.json").read_text())
+    mid = tmp_path / "gains_waves.zip"
+    mid.write_bytes((models / base["rough"]["policy"]).read_bytes())  # any policy file: only copied here
+    assert mod.main(["--mid", str(mid), "--write", str(tmp_path / "m")]) == 0
+    specs = sorted(p.name for p in (tmp_path / "m").glob("*.switch.json"))
+    assert specs == [f"{BASE}.switch.json", f"{BASE}_mid_gains_waves.switch.json"]
+    spec = json.loads((tmp_path / "m" / specs[1]).read_text())
+    assert spec == {**base, "mid": {"policy": "gains_waves.zip"}} and base["mid"] != spec["mid"]
+    assert (tmp_path / "m" / "gains_waves.zip").read_bytes() == mid.read_bytes()
+    for f in mod.experts(base):  # the base's experts beside it, unchanged
+        assert (tmp_path / "m" / f).read_bytes() == (models / f).read_bytes()
+    for bad, msg in ((["--guards", "1.0"], "drop --guards"), (["--gains", "paper"], "drop --gains"),
+                     (["--sides", "mid"], "drop --sides")):
+        with pytest.raises(SystemExit, match=msg):
+            mod.main(["--mid", str(mid), *bad, "--write", str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match="no such policy file"):
+        mod.main(["--mid", str(tmp_path / "none.zip"), "--write", str(tmp_path / "x")])
+    same = tmp_path / base["mid"]["policy"]
+    same.write_bytes(mid.read_bytes())
+    with pytest.raises(SystemExit, match="already has an expert file named"):
+        mod.main(["--mid", str(same), "--write", str(tmp_path / "x")])
+    assert not (tmp_path / "x").exists()  # refused before anything is written
+
+
 def test_per_seed_lists_each_episode_by_case_in_suite_order_then_seed():
     rows = [{"case": c, "seed": s, "controller": k, "formation_rms": f"{v}"}
             for c, s, k, v in (("waves-rough", 601, BASE, 0.7), ("nominal", 601, BASE, 0.5), ("nominal", 600, BASE, 0.4),

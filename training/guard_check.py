@@ -9,6 +9,9 @@ and writes the tables and applies the pre-registered selection rule:
     python training/guard_check.py --gains floor --out baselines/results/guard/design_floor.md
     python training/guard_check.py --gains floor --sides rough mid --guards 1.0 \
         --out baselines/results/guard/design_floor_sides.md
+
+With `--mid POLICY` the one candidate is instead `switched_suite_v5` with its mid expert replaced by POLICY and
+no guard (`baselines/results/mid_waves/PREREGISTRATION.md`), run on the same seeds under the same rule.
 """
 
 from __future__ import annotations
@@ -46,14 +49,30 @@ def name_of(guard: float, gains: str = "paper", sides=None) -> str:
             + ("" if sides is None else "_" + "_".join(sides)))
 
 
-def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gains: str = "paper", sides=None) -> None:
+def mid_name(mid: pathlib.Path) -> str:
+    return f"{BASE}_mid_{mid.stem}"
+
+
+def experts(spec: dict) -> list:
+    """The policy files a switch spec names, side by side."""
+    return [spec[side]["policy"] for side in SIDES if isinstance(spec.get(side), dict) and "policy" in spec[side]]
+
+
+def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gains: str = "paper", sides=None,
+                     mid: pathlib.Path | None = None) -> None:
     """The base spec and its experts copied to `out`, plus one spec per guard (the base's fields, "guard" and,
-    but for the paper's gains, "guard_gains"; with `sides`, "guard_sides")."""
+    but for the paper's gains, "guard_gains"; with `sides`, "guard_sides"); with `mid`, instead one spec, the
+    base's with that policy file (copied beside it) as its mid expert."""
     spec = json.loads((models / f"{BASE}.switch.json").read_text())
-    for side in ("rough", "clean", "unswayed", "mid"):
-        if isinstance(spec.get(side), dict) and "policy" in spec[side]:
-            shutil.copyfile(models / spec[side]["policy"], out / spec[side]["policy"])
+    for f in experts(spec):
+        shutil.copyfile(models / f, out / f)
     shutil.copyfile(models / f"{BASE}.switch.json", out / f"{BASE}.switch.json")
+    if mid is not None:
+        if mid.name in experts(spec):
+            raise ValueError(f"--mid {mid}: {BASE} already has an expert file named {mid.name}; rename the candidate")
+        shutil.copyfile(mid, out / mid.name)
+        (out / f"{mid_name(mid)}.switch.json").write_text(json.dumps({**spec, "mid": {"policy": mid.name}}, indent=1))
+        return
     extra = ({} if gains == "paper" else {"guard_gains": gains}) | ({} if sides is None else {"guard_sides": list(sides)})
     for g in guards:
         (out / f"{name_of(g, gains, sides)}.switch.json").write_text(json.dumps({**spec, "guard": g, **extra}, indent=1))
@@ -109,8 +128,9 @@ def per_seed(rows, names) -> list:
     return [f"| {c} | {s} | " + " | ".join(f"{rms[(c, s, k)]:.4f}" for k in names) + " |" for c, s in keys]
 
 
-def markdown(waves, suite, names, chosen, why, mean, command, wall, rows_s=None) -> str:
-    lines = ["# The obstacle guard on training seeds (stage 1)", "",
+def markdown(waves, suite, names, chosen, why, mean, command, wall, rows_s=None,
+             title="The obstacle guard on training seeds (stage 1)") -> str:
+    lines = [f"# {title}", "",
              f"Command: `{command}`; {wall:.0f} s.", "",
              "## Rough and moderate waves, seeds 600-639", "",
              "| case | controller | formation RMS [m] | successes | clearance least / 5th pct / median [m] |",
@@ -139,13 +159,16 @@ def markdown(waves, suite, names, chosen, why, mean, command, wall, rows_s=None)
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--models", type=pathlib.Path, default=bench.MODELS_DIR)
-    ap.add_argument("--gains", choices=GUARD_GAINS, default="paper",
+    ap.add_argument("--gains", choices=GUARD_GAINS, default=None,
                     help="the guard's gains: the paper's (PREREGISTRATION.md), the host's base (PREREGISTRATION_host.md) "
-                         "or the side's own raised to the host's (PREREGISTRATION_floor.md)")
+                         "or the side's own raised to the host's (PREREGISTRATION_floor.md); default the paper's")
     ap.add_argument("--sides", nargs="+", choices=SIDES, default=None,
                     help="the guard acts only on these sides (PREREGISTRATION_floor_sides.md; default every side)")
-    ap.add_argument("--guards", nargs="+", type=float, default=list(GUARDS), metavar="C",
+    ap.add_argument("--guards", nargs="+", type=float, default=None, metavar="C",
                     help=f"the candidates' guard clearances [m] (default {' '.join(f'{g:g}' for g in GUARDS)})")
+    ap.add_argument("--mid", type=pathlib.Path, default=None, metavar="POLICY",
+                    help="instead of guards, one candidate: the base with this policy file as its mid expert "
+                         "(baselines/results/mid_waves/PREREGISTRATION.md)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the tables to this Markdown file")
     ap.add_argument("--write", type=pathlib.Path, default=None, metavar="DIR",
@@ -156,14 +179,27 @@ def main(argv=None):
     diag.check_out(args.out)
     if not (args.models / f"{BASE}.switch.json").is_file():
         raise SystemExit(f"--models {args.models}: no {BASE}.switch.json")
-    if not args.guards or not all(0.0 < g < 100.0 for g in args.guards) or len(set(args.guards)) != len(args.guards):
-        raise SystemExit(f"--guards must be distinct clearances in (0, 100) m, got {args.guards}")
-    if args.sides is not None and len(set(args.sides)) != len(args.sides):
-        raise SystemExit(f"--sides must be distinct, got {args.sides}")
-    cands = [name_of(g, args.gains, args.sides) for g in args.guards]
+    if args.mid is not None:
+        given = [flag for flag, v in (("--guards", args.guards), ("--gains", args.gains),
+                                      ("--sides", args.sides)) if v is not None]
+        if given:
+            raise SystemExit(f"--mid runs one candidate without a guard; drop {' '.join(given)}")
+        if not args.mid.is_file():
+            raise SystemExit(f"--mid {args.mid}: no such policy file")
+        if args.mid.name in experts(json.loads((args.models / f"{BASE}.switch.json").read_text())):
+            raise SystemExit(f"--mid {args.mid}: {BASE} already has an expert file named {args.mid.name}; rename it")
+        cands = [mid_name(args.mid)]
+    else:
+        args.guards = list(GUARDS) if args.guards is None else args.guards
+        args.gains = args.gains or "paper"
+        if not args.guards or not all(0.0 < g < 100.0 for g in args.guards) or len(set(args.guards)) != len(args.guards):
+            raise SystemExit(f"--guards must be distinct clearances in (0, 100) m, got {args.guards}")
+        if args.sides is not None and len(set(args.sides)) != len(args.sides):
+            raise SystemExit(f"--sides must be distinct, got {args.sides}")
+        cands = [name_of(g, args.gains, args.sides) for g in args.guards]
 
     def write(folder):
-        write_candidates(args.models, folder, args.guards, args.gains, args.sides)
+        write_candidates(args.models, folder, args.guards, args.gains, args.sides, args.mid)
 
     if args.write is not None:
         args.write.mkdir(parents=True, exist_ok=True)
@@ -184,8 +220,10 @@ def main(argv=None):
         rows_s = diag.run(all_cases, [known[k] for k in names], args.workers)
     waves, suite = summarise(rows_w), summarise(rows_s)
     chosen, why, mean = select(waves, suite, names[1:])
+    title = ("A mid expert for the switch on training seeds (stage 1)" if args.mid is not None
+             else "The obstacle guard on training seeds (stage 1)")
     text = markdown(waves, suite, names, chosen, why, mean, diag.command("guard_check.py", argv),
-                    time.perf_counter() - t0, rows_s)
+                    time.perf_counter() - t0, rows_s, title)
     diag.emit(text, args.out)
     return 0
 
