@@ -111,6 +111,10 @@ def test_a_mid_candidate_is_the_base_spec_with_only_its_mid_expert_replaced(tmp_
     with pytest.raises(SystemExit, match="already has an expert file named"):
         mod.main(["--mid", str(same), "--write", str(tmp_path / "x")])
     assert not (tmp_path / "x").exists()  # refused before anything is written
+    (tmp_path / "y").mkdir()
+    with pytest.raises(ValueError, match="already has an expert file named"):  # the library call too: no overwrite
+        mod.write_candidates(models, tmp_path / "y", mid=same)
+    assert (tmp_path / "y" / same.name).read_bytes() == (models / same.name).read_bytes()
 
 
 def test_per_seed_lists_each_episode_by_case_in_suite_order_then_seed():

@@ -58,6 +58,12 @@ def experts(spec: dict) -> list:
     return [spec[side]["policy"] for side in SIDES if isinstance(spec.get(side), dict) and "policy" in spec[side]]
 
 
+def check_mid(spec: dict, mid: pathlib.Path) -> None:
+    """ValueError if `mid` would overwrite one of the base's experts beside it (the base would then run it too)."""
+    if mid.name in experts(spec):
+        raise ValueError(f"--mid {mid}: {BASE} already has an expert file named {mid.name}; rename the candidate")
+
+
 def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gains: str = "paper", sides=None,
                      mid: pathlib.Path | None = None) -> None:
     """The base spec and its experts copied to `out`, plus one spec per guard (the base's fields, "guard" and,
@@ -68,8 +74,7 @@ def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gai
         shutil.copyfile(models / f, out / f)
     shutil.copyfile(models / f"{BASE}.switch.json", out / f"{BASE}.switch.json")
     if mid is not None:
-        if mid.name in experts(spec):
-            raise ValueError(f"--mid {mid}: {BASE} already has an expert file named {mid.name}; rename the candidate")
+        check_mid(spec, mid)
         shutil.copyfile(mid, out / mid.name)
         (out / f"{mid_name(mid)}.switch.json").write_text(json.dumps({**spec, "mid": {"policy": mid.name}}, indent=1))
         return
@@ -186,8 +191,10 @@ def main(argv=None):
             raise SystemExit(f"--mid runs one candidate without a guard; drop {' '.join(given)}")
         if not args.mid.is_file():
             raise SystemExit(f"--mid {args.mid}: no such policy file")
-        if args.mid.name in experts(json.loads((args.models / f"{BASE}.switch.json").read_text())):
-            raise SystemExit(f"--mid {args.mid}: {BASE} already has an expert file named {args.mid.name}; rename it")
+        try:
+            check_mid(json.loads((args.models / f"{BASE}.switch.json").read_text()), args.mid)
+        except ValueError as err:
+            raise SystemExit(str(err)) from None
         cands = [mid_name(args.mid)]
     else:
         args.guards = list(GUARDS) if args.guards is None else args.guards
