@@ -106,15 +106,22 @@ def test_a_mid_candidate_is_the_base_spec_with_only_its_mid_expert_replaced(tmp_
             mod.main(["--mid", str(mid), *bad, "--write", str(tmp_path / "x")])
     with pytest.raises(SystemExit, match="no such policy file"):
         mod.main(["--mid", str(tmp_path / "none.zip"), "--write", str(tmp_path / "x")])
+    (tmp_path / "notes.txt").write_text("not a policy")
+    (tmp_path / "notes.zip").write_text("not a policy")
+    for bad, msg in (("notes.txt", "not a policy file"), ("notes.zip", "not a zip archive")):
+        with pytest.raises(SystemExit, match=msg):
+            mod.main(["--mid", str(tmp_path / bad), "--write", str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match="schedules gains"):  # a pure-RL policy cannot be an expert
+        mod.main(["--mid", str(models / "ppo_random.zip"), "--write", str(tmp_path / "x")])
     same = tmp_path / base["mid"]["policy"]
     same.write_bytes(mid.read_bytes())
     with pytest.raises(SystemExit, match="already has an expert file named"):
         mod.main(["--mid", str(same), "--write", str(tmp_path / "x")])
     assert not (tmp_path / "x").exists()  # refused before anything is written
     (tmp_path / "y").mkdir()
-    with pytest.raises(ValueError, match="already has an expert file named"):  # the library call too: no overwrite
+    with pytest.raises(ValueError, match="already has an expert file named"):  # the library call too: nothing written
         mod.write_candidates(models, tmp_path / "y", mid=same)
-    assert (tmp_path / "y" / same.name).read_bytes() == (models / same.name).read_bytes()
+    assert not any((tmp_path / "y").iterdir())
 
 
 def test_per_seed_lists_each_episode_by_case_in_suite_order_then_seed():

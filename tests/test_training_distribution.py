@@ -1,5 +1,6 @@
 """The generalist training recipe: the suite-kind distribution, scenario_fn resets, the training CLI."""
 
+import hashlib
 import json
 import pathlib
 import sys
@@ -18,6 +19,7 @@ import train as train_script  # noqa: E402
 from asv_envs.rl import load_policy  # noqa: E402
 from asv_envs.task.observation import observation_size  # noqa: E402
 from asv_envs.task.presets import make_scenario  # noqa: E402
+from asv_envs.task.scenario import Disturbance  # noqa: E402
 from asv_envs.vec_env import FleetVecEnv  # noqa: E402
 
 
@@ -141,19 +143,27 @@ def test_the_opt_in_wave_kind_is_drawn_only_when_named():
     assert "waves" not in dist.weighted_kinds() and "waves" not in dist.weighted_kinds({"nominal": 3})
     kinds = dist.weighted_kinds({"nominal": 3, "waves": 6})
     assert kinds[:len(dist.KINDS) + 2] == dist.weighted_kinds({"nominal": 3}) and kinds[-6:] == ("waves",) * 6
-    # an earlier recipe's draws are unchanged: the same generator gives the same scenarios with and without the kind known
-    a, b = np.random.default_rng(3), np.random.default_rng(3)
-    for _ in range(50):
-        assert dist.draw_scenario(a, dist.weighted_kinds())[0].to_dict() == dist.draw_scenario(b, dist.KINDS)[0].to_dict()
+    # an earlier recipe's draws are unchanged: digests of 60 draws and the generator's next number, computed with
+    # the distribution before the opt-in kinds existed (872c90c's training/distribution.py, the same code)
+    for weights, digest in ((None, "1bfd287469341f5f"),
+                            ({"nominal": 3, "currents": 2, "gnss-outage": 2, "thrust-loss": 2}, "2d435fb5576b398f")):
+        rng, kinds, h = np.random.default_rng(11), dist.weighted_kinds(weights), hashlib.sha256()
+        for _ in range(60):
+            sc, k = dist.draw_scenario(rng, kinds)
+            h.update(json.dumps([k, sc.to_dict()], sort_keys=True, default=repr).encode())
+        h.update(repr(rng.random()).encode())
+        assert h.hexdigest()[:16] == digest, weights
     rng = np.random.default_rng(0)
     base = make_scenario("peng2020-saturated")
     seas = [dist.draw_scenario(rng, ("waves",))[0] for _ in range(200)]
     for sc in seas:
-        w = sc.disturbance
-        assert w.kind == "waves" and 0.02 <= w.hs <= 0.06 and 0.8 <= w.tp <= 1.4 and -np.pi <= w.direction <= np.pi
+        w = sc.disturbance  # a sea and nothing else: the Disturbance of these three numbers with every other default
+        assert w == Disturbance(kind="waves", hs=w.hs, tp=w.tp, direction=w.direction)
+        assert 0.02 <= w.hs <= 0.06 and 0.8 <= w.tp <= 1.4 and -np.pi <= w.direction <= np.pi
         assert sc.actuator_limits == base.actuator_limits and sc.duration == 250.0 and not sc.faults
-    dirs = np.array([sc.disturbance.direction for sc in seas])
-    assert dirs.min() < -2.5 and dirs.max() > 2.5  # every direction, not only the suite's 3 pi / 4
+    for key, lo, hi in (("hs", 0.02, 0.06), ("tp", 0.8, 1.4), ("direction", -np.pi, np.pi)):  # the whole ranges
+        x = np.array([getattr(sc.disturbance, key) for sc in seas])
+        assert x.min() < lo + 0.1 * (hi - lo) and x.max() > hi - 0.1 * (hi - lo), key
     noisy = np.mean([sc.sensor.position_noise > 0 for sc in seas])
     assert 0.4 < noisy < 0.6  # pose noise on top, as every kind
     with pytest.raises(ValueError, match="unknown training kind"):

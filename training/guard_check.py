@@ -35,6 +35,7 @@ import benchmark as bench  # noqa: E402
 import diagnosis as diag  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from asv_envs.adapters.switched_policy import GUARD_GAINS, SIDES  # noqa: E402
+from asv_envs.rl import load_policy  # noqa: E402
 from goals import clearance_quantiles  # noqa: E402
 
 BASE = "switched_suite_v5"
@@ -59,9 +60,19 @@ def experts(spec: dict) -> list:
 
 
 def check_mid(spec: dict, mid: pathlib.Path) -> None:
-    """ValueError if `mid` would overwrite one of the base's experts beside it (the base would then run it too)."""
+    """ValueError unless `mid` is a gain-scheduling policy file (.zip) that overwrites none of the base's files
+    beside it (an expert of the same name would make the base run it too)."""
+    if mid.suffix != ".zip":
+        raise ValueError(f"--mid {mid}: not a policy file (.zip)")
     if mid.name in experts(spec):
         raise ValueError(f"--mid {mid}: {BASE} already has an expert file named {mid.name}; rename the candidate")
+    try:
+        policy = load_policy(mid)
+    except (OSError, ValueError) as err:  # (a PolicyFileError is a ValueError)
+        raise ValueError(f"--mid {mid}: {err}") from None
+    if policy.env_kwargs.get("residual_mode") != "gains":
+        raise ValueError(f"--mid {mid}: a switch's expert schedules gains; this policy's env is {policy.env_id} "
+                         f"(residual_mode {policy.env_kwargs.get('residual_mode')!r})")
 
 
 def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gains: str = "paper", sides=None,
@@ -70,11 +81,12 @@ def write_candidates(models: pathlib.Path, out: pathlib.Path, guards=GUARDS, gai
     but for the paper's gains, "guard_gains"; with `sides`, "guard_sides"); with `mid`, instead one spec, the
     base's with that policy file (copied beside it) as its mid expert."""
     spec = json.loads((models / f"{BASE}.switch.json").read_text())
+    if mid is not None:
+        check_mid(spec, mid)  # before anything is written
     for f in experts(spec):
         shutil.copyfile(models / f, out / f)
     shutil.copyfile(models / f"{BASE}.switch.json", out / f"{BASE}.switch.json")
     if mid is not None:
-        check_mid(spec, mid)
         shutil.copyfile(mid, out / mid.name)
         (out / f"{mid_name(mid)}.switch.json").write_text(json.dumps({**spec, "mid": {"policy": mid.name}}, indent=1))
         return

@@ -3,7 +3,8 @@
 It reads the stage-1 reports `training/guard_check.py` wrote (`baselines/results/guard/design*.md`) and plots,
 for `switched_suite_v5` and every guard candidate, the 5th-percentile obstacle clearance in rough waves (seeds
 600-639) against the change of the 18-case mean formation RMS from version 5's (seeds 600-603), with both laws'
-clearance and the pre-registered 1 % bound as lines:
+clearance and the pre-registered 1 % bound as lines. The wave-trained mid expert's stage 1
+(`baselines/results/mid_waves/design.md`, the same seeds and rule) is drawn beside them when its report is there:
 
     python training/guard_plot.py --out baselines/results/guard/guards.png
 """
@@ -23,6 +24,7 @@ GUARD_DIR = pathlib.Path(__file__).resolve().parent.parent / "baselines" / "resu
 REPORTS = {"design.md": "guard: the paper's gains", "design_host.md": "guard: the host's gains (tuned law)",
            "design_floor.md": "floor guard: own gains, none below the host's",
            "design_floor_sides.md": "floor guard on the rough and mid sides only"}
+MID_REPORT = GUARD_DIR.parent / "mid_waves" / "design.md"
 
 
 def read_report(text: str) -> tuple:
@@ -49,10 +51,16 @@ def points(clear: dict, mean: dict) -> list:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dir", type=pathlib.Path, default=GUARD_DIR, help="where the design*.md reports are")
+    ap.add_argument("--mid", type=pathlib.Path, default=None,
+                    help="the mid expert's stage-1 report (default: baselines/results/mid_waves/design.md, drawn "
+                         "when it is there)")
     ap.add_argument("--out", type=pathlib.Path, required=True, help="the figure to write (.png)")
     args = ap.parse_args(argv)
     if args.out.is_dir() or not args.out.parent.is_dir():
         raise SystemExit(f"--out {args.out}: a directory, or its directory does not exist")
+    if args.mid is not None and not args.mid.is_file():
+        raise SystemExit(f"--mid {args.mid}: no such report")
+    mid = args.mid or (MID_REPORT if MID_REPORT.is_file() else None)
     found = {f: args.dir / f for f in REPORTS if (args.dir / f).is_file()}
     if not found:
         raise SystemExit(f"--dir {args.dir}: none of {list(REPORTS)}")
@@ -72,13 +80,16 @@ def main(argv=None):
             ax.annotate(re.search(r"guard(\w+?)(?:_|$)", k).group(1).replace("p", ".") + " m", (xi, yi),
                         textcoords="offset points", xytext=(6, -12 + 10 * i), fontsize=8, color=f"C{i}")
         base = clear[BASE]
+    if mid is not None:
+        for k, xi, yi in points(*read_report(mid.read_text())):
+            ax.plot([xi], [yi], "D", color="C5", markersize=8, label=f"{BASE}, mid expert trained in waves ({k[len(BASE) + 5:]})")
     ax.plot([0.0], [base], "k*", markersize=12, label=f"{BASE} (no guard)")
     for j, (k, v) in enumerate(sorted(laws.items())):
         ax.axhline(v, color="0.5", ls=("--", ":")[j % 2], lw=1, label=f"{k} clearance")
     ax.axvline(100 * RMS_TOL, color="k", ls="-.", lw=1, label=f"rule: suite mean at most +{100 * RMS_TOL:g} %")
     ax.set_xlabel("18-case mean formation RMS against version 5 [%] (seeds 600-603)")
     ax.set_ylabel("rough waves: 5th-percentile clearance [m]\n(seeds 600-639)")
-    ax.set_title("Obstacle guards for the switch, stage 1 on training seeds")
+    ax.set_title("Obstacle guards and a mid expert: stage 1 on training seeds")
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3)
     fig.tight_layout()

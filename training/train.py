@@ -46,7 +46,7 @@ DEFAULTS = {
     "gain_filter": 0.0,  # [s] filter time constant of the gain factors in the "gains" mode
     "still_gains": None,  # factors on omega, K1, K2 where a vessel's offset is still (the env's rule), "gains" mode
     "distribution": None,  # "suite": train on training/distribution.py's mixture of the suite's kinds of case
-    "kind_weights": None,  # with --distribution suite: {kind: whole-number weight >= 0} (default: every kind once)
+    "kind_weights": None,  # with --distribution suite: {kind: whole-number weight >= 0} (default: every kind once, opt-in kinds never)
     "actuator_mix": None,  # {actuators: fleets}: that many of the n_fleets with that actuator layer (parameter sharing)
     "dt": 0.1,
     "control_dt": 0.005,
@@ -147,8 +147,8 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
       help="train on a mixture of the benchmark suite's kinds of case (training/distribution.py) instead of "
            "one scenario; the saved env stays --scenario")
     a("--kind-weights", type=_json_arg, default=S, metavar="JSON",
-      help='with --distribution suite: whole-number weights of the kinds, e.g. \'{"nominal": 3}\' (default: all 1; '
-           '0 leaves a kind out)')
+      help='with --distribution suite: whole-number weights of the kinds, e.g. \'{"nominal": 3}\' (default: all 1 but the '
+           'opt-in kinds, e.g. "waves", 0; 0 leaves a kind out)')
     a("--control-params", type=_json_arg, default=S, metavar="JSON",
       help='gains of the internal reference law as JSON, e.g. \'{"omega": 5, "K2": [20, 20, 2]}\' (default: the paper\'s)')
     a("--reward-weights", type=_json_arg, default=S, metavar="JSON",
