@@ -107,8 +107,8 @@ def draw_scenario(rng: np.random.Generator, kinds=KINDS):
 
 def weighted_kinds(weights=None) -> tuple:
     """KINDS, then OPT_IN_KINDS, with kind k repeated weights[k] times (a whole number >= 0; 0 leaves it out;
-    unnamed kinds of KINDS once, unnamed opt-in kinds never), for `SuiteDistribution`: a uniform draw over the result draws kind k with probability
-    weights[k] / sum. A specialist trains on one kind: every other kind at 0."""
+    unnamed kinds of KINDS once, unnamed opt-in kinds never), for `SuiteDistribution`: a uniform draw over the
+    result draws kind k with probability weights[k] / sum. A specialist trains on one kind: every other kind at 0."""
     if weights is not None and not isinstance(weights, dict):
         raise ValueError(f"kind weights must be a dict {{kind: whole number}}, got {type(weights).__name__}")
     weights = dict(weights or {})
