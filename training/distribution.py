@@ -48,6 +48,7 @@ from asv_envs.task.scenario import Disturbance, Mismatch, Sensor  # noqa: E402
 KINDS = ("nominal", "saturated", "noise", "mismatch", "currents", "low-rate", "random", "comm", "gnss-outage",
          "thrust-loss", "vessel-lost", "current-step")
 OPT_IN_KINDS = ("waves",)  # weight 0 unless named: added after recipes v1-v9, which do not draw them
+KNOWN_KINDS = KINDS + OPT_IN_KINDS
 P_EXTRA_NOISE = 0.5  # probability of pose noise on top of any kind (besides "noise" and "random")
 N_VESSELS = 5  # the training env's fleet size (the policy is per vessel and sees nearest-K slots)
 LINKS_COMM = {"period": 0.005}  # the training env's first scenario: links on (every control step, no loss)
@@ -112,9 +113,9 @@ def weighted_kinds(weights=None) -> tuple:
     if weights is not None and not isinstance(weights, dict):
         raise ValueError(f"kind weights must be a dict {{kind: whole number}}, got {type(weights).__name__}")
     weights = dict(weights or {})
-    bad = sorted(set(weights) - set(KINDS + OPT_IN_KINDS))
+    bad = sorted(set(weights) - set(KNOWN_KINDS))
     if bad:
-        raise ValueError(f"unknown training kind(s) {bad} in the kind weights; known: {list(KINDS + OPT_IN_KINDS)}")
+        raise ValueError(f"unknown training kind(s) {bad} in the kind weights; known: {list(KNOWN_KINDS)}")
     for k, w in weights.items():
         if isinstance(w, bool) or not isinstance(w, int) or w < 0:
             raise ValueError(f"kind weight of {k!r} must be a whole number >= 0, got {w!r}")
@@ -129,9 +130,9 @@ class SuiteDistribution:
     """Callable rng -> Scenario for `FleetVecEnv(scenario_fn=...)`; counts the kinds it drew."""
 
     def __init__(self, kinds=KINDS):
-        bad = sorted(set(kinds) - set(KINDS + OPT_IN_KINDS))
+        bad = sorted(set(kinds) - set(KNOWN_KINDS))
         if bad:
-            raise ValueError(f"unknown training kind(s) {bad}; known: {list(KINDS + OPT_IN_KINDS)}")
+            raise ValueError(f"unknown training kind(s) {bad}; known: {list(KNOWN_KINDS)}")
         self.kinds = tuple(kinds)
         self.counts = dict.fromkeys(self.kinds, 0)
 
