@@ -29,6 +29,14 @@ change itself is still of the summary's means. A 10-seed block gives wide interv
 straddles +5 % is not shown to be more than 5 % worse, nor shown not to be, and a percentile bootstrap on
 few seeds tends to be narrower than its nominal level. Several runs give a table each; `--plot` draws
 every case's change and interval and the suite mean's, one marker per run.
+
+`--pool` reads several runs as one sample instead, one table: their episodes are pooled (a case, controller
+and seed in two runs is refused, as is a case or controller defined differently in two runs, or, within a
+case, controllers run on different seeds) and each case's summary is recomputed from them by the benchmark's
+`report.summarise`; everything above then applies to the pooled seeds. `--rename OLD=NEW` reads a controller
+of a run under another name (a candidate's, in its own test), and the output says so:
+
+    python baselines/goals.py --pool RUN1 RUN2 switched_suite_v6 --ci --rename switched_suite_v5_mid_gains_waves=switched_suite_v6
 """
 
 from __future__ import annotations
@@ -37,7 +45,9 @@ import argparse
 import csv
 import math
 import pathlib
+import re
 import sys
+import types
 
 import numpy as np
 
@@ -342,37 +352,139 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
         rows = _read(run / "summary.csv")
     except (OSError, UnicodeDecodeError, csv.Error) as err:
         raise SystemExit(f"{run}: not a benchmark run with a readable summary.csv ({err})") from None
+
+    def episodes():
+        from report import read_episodes_csv
+
+        try:
+            return read_episodes_csv(run / "episodes.csv")
+        except (OSError, UnicodeDecodeError, csv.Error, TypeError, ValueError) as err:  # (a ragged row: TypeError)
+            raise SystemExit(f"{_episode_flags(ci, fault_cost, clearances)}: {run}/episodes.csv is not readable "
+                             f"({type(err).__name__}: {err})") from None
+
+    return _analyse(rows, episodes, f"{run}/summary.csv", f"{run}/episodes.csv", controller, comm_goal, all_laws, ci,
+                    fault_cost, clearances)
+
+
+def _episode_flags(ci, fault_cost, clearances) -> str:
+    return "/".join(f for f, on in (("--ci", ci), ("--fault-cost", fault_cost), ("--clearance", clearances)) if on)
+
+
+def _analyse(rows, episodes, summary_name, episodes_name, controller, comm_goal, all_laws, ci, fault_cost,
+             clearances) -> dict:
+    """`evaluate` on summary rows and a callable giving the episode rows (read only if a flag needs them)."""
     need = {"case", "controller", "formation_rms_mean", "successes"}
     if not rows or not need <= set(rows[0]):
-        raise SystemExit(f"{run}/summary.csv lacks the columns {sorted(need - set(rows[0] if rows else ()))}")
+        raise SystemExit(f"{summary_name} lacks the columns {sorted(need - set(rows[0] if rows else ()))}")
     if not any(r["controller"] == controller for r in rows):
-        raise SystemExit(f"{controller!r} is not in {run}/summary.csv; controllers: "
+        raise SystemExit(f"{controller!r} is not in {summary_name}; controllers: "
                          f"{sorted({r['controller'] for r in rows})}")
     try:
         res = compare(rows, controller, laws=ANALYTIC_LAWS if comm_goal or all_laws else LAWS,
                       cases=COMM_CASES if comm_goal else None)
     except ValueError as err:
-        raise SystemExit(f"{run}: {err}") from None
+        raise SystemExit(f"{summary_name}: {err}") from None
     if not any(r["ran"] for r in res["rows"]):
-        raise SystemExit(f"{run}: no case of this comparison has both {controller!r} and a law to compare with"
+        raise SystemExit(f"{summary_name}: no case of this comparison has both {controller!r} and a law to compare with"
                          + (f" (--comm-goal: the cases {list(COMM_CASES)})" if comm_goal else ""))
     if ci or fault_cost or clearances:
-        from report import read_episodes_csv
-
-        what = "/".join(f for f, on in (("--ci", ci), ("--fault-cost", fault_cost), ("--clearance", clearances)) if on)
-        try:
-            episodes = read_episodes_csv(run / "episodes.csv")
-        except (OSError, UnicodeDecodeError, csv.Error, TypeError, ValueError) as err:  # (a ragged row: TypeError)
-            raise SystemExit(f"{what}: {run}/episodes.csv is not readable ({type(err).__name__}: {err})") from None
+        eps = episodes()
         try:
             if ci:
-                res = add_intervals(res, controller, episodes)
+                res = add_intervals(res, controller, eps)
             if fault_cost:
-                res = add_fault_cost(res, controller, episodes)
+                res = add_fault_cost(res, controller, eps)
             if clearances:
-                res["clearance"] = clearance(episodes, controller)
+                res["clearance"] = clearance(eps, controller)
         except (ValueError, TypeError) as err:
-            raise SystemExit(f"{what}: {run}/episodes.csv: {err}") from None
+            raise SystemExit(f"{_episode_flags(ci, fault_cost, clearances)}: {episodes_name}: {err}") from None
+    return res
+
+
+def parse_rename(text: str) -> tuple:
+    """An argparse type: "OLD=NEW", two controller names."""
+    old, sep, new = text.partition("=")
+    if not sep or not old or not new or "=" in new or old == new:
+        raise argparse.ArgumentTypeError(f"expected OLD=NEW, two different controller names, got {text!r}")
+    return old, new
+
+
+def _definition(record: dict, renamed: bool) -> dict:
+    """What must agree for one name in two runs: a case's record but its seeds; a controller's kind, interface
+    and case filter, and the sha256 digests its description names (the files it runs), unless it was renamed
+    (then the digests differ by construction: the caller said they are the same controller)."""
+    if "seeds" in record:
+        return {k: v for k, v in record.items() if k != "seeds"}
+    out = {k: record.get(k) for k in ("kind", "interface", "cases")}
+    if not renamed:
+        out["sha256"] = re.findall(r"sha256 ([0-9a-f]+)", record.get("description", ""))
+    return out
+
+
+def pool(runs, renames=()) -> tuple:
+    """(summary rows, episode rows) of several benchmark runs taken as one sample, the summary recomputed from the
+    pooled episodes by `report.summarise`; renames: (old, new) controller names applied in every run.
+
+    SystemExit if a run is not readable, a rename names no controller, a case or a controller is defined
+    differently in two runs, the same case, controller and seed is in two runs, or, in one case, two controllers
+    ran on different seeds (the comparison is paired)."""
+    from report import ControllerInfo, load_run
+
+    mapping = dict(renames)
+    if len(mapping) < len(renames) or set(mapping) & set(mapping.values()):
+        raise SystemExit(f"--rename: each old name once, and no name both old and new: {list(renames)}")
+    used, cases, ctrls, seen, rows = set(), {}, {}, {}, []
+    for run in runs:
+        try:
+            info, _, _, eps = load_run(run)
+        except (OSError, UnicodeDecodeError, csv.Error, KeyError, TypeError, ValueError) as err:
+            raise SystemExit(f"--pool: {run} is not a readable benchmark run (run.json, episodes.csv): "
+                             f"{type(err).__name__}: {err}") from None
+        for c in info["cases"]:
+            d = _definition(c, False)
+            if cases.setdefault(c["name"], (d, run))[0] != d:
+                raise SystemExit(f"--pool: case {c['name']!r} is defined differently in {cases[c['name']][1]} and {run}")
+        for k in info["controllers"]:
+            name = mapping.get(k["name"], k["name"])
+            used.update({k["name"]} & set(mapping))
+            d = _definition(k, name in mapping.values())
+            if ctrls.setdefault(name, (d, run, k))[0] != d:
+                raise SystemExit(f"--pool: controller {name!r} is defined differently in {ctrls[name][1]} and {run}")
+        for r in eps:
+            r = {**r, "controller": mapping.get(r["controller"], r["controller"])}
+            key = (r["case"], r["controller"], int(r["seed"]))
+            if key in seen:
+                raise SystemExit(f"--pool: {key[0]} / {key[1]} / seed {key[2]} is in both {seen[key]} and {run}: "
+                                 "a seed would count twice")
+            seen[key] = run
+            rows.append(r)
+    unused = sorted(set(mapping) - used)
+    if unused:
+        raise SystemExit(f"--rename: no run has a controller named {unused}")
+    seeds = {}
+    for case, ctrl, s in seen:
+        seeds.setdefault(case, {}).setdefault(ctrl, set()).add(s)
+    for case, by in seeds.items():
+        first = next(iter(by))
+        for ctrl, ss in by.items():
+            if ss != by[first]:
+                raise SystemExit(f"--pool: in {case}, {ctrl} ran on {len(ss)} seeds and {first} on {len(by[first])}, "
+                                 f"not the same seeds ({sorted(ss ^ by[first])[:5]} ...): the comparison is paired")
+    case_list = [types.SimpleNamespace(name=name) for name in cases if name in seeds]  # summarise reads the name
+    infos = [ControllerInfo(n, k.get("description", ""), tuple(k["cases"]) if k.get("cases") is not None else None)
+             for n, (_, _, k) in ctrls.items()]
+    from report import summarise
+
+    return summarise(rows, case_list, infos), rows
+
+
+def evaluate_pooled(runs, controller: str, renames=(), comm_goal=False, all_laws=False, ci=False, fault_cost=False,
+                    clearances=False) -> dict:
+    """`evaluate` on the pooled sample of `runs` (`pool`); "pooled": the runs and the renames."""
+    rows, eps = pool(runs, renames)
+    res = _analyse(rows, lambda: eps, "the pooled summary", "the pooled episodes", controller, comm_goal, all_laws,
+                   ci, fault_cost, clearances)
+    res["pooled"] = {"runs": [str(r) for r in runs], "renames": [f"{a}={b}" for a, b in renames]}
     return res
 
 
@@ -468,6 +580,13 @@ def main(argv=None):
     ap.add_argument("--ci", action="store_true",
                     help=f"also a {100 * CI_LEVEL:g} %% paired-bootstrap interval of each case's change and of the mean "
                          "over cases, from the run's episodes.csv")
+    ap.add_argument("--pool", action="store_true",
+                    help="take the runs as one sample (their episodes pooled, each case's summary recomputed from them; "
+                         "a seed in two runs, a case or controller defined differently, or unpaired seeds are refused): "
+                         "one table")
+    ap.add_argument("--rename", type=parse_rename, action="append", default=[], metavar="OLD=NEW",
+                    help="with --pool: read the controller OLD of any run as NEW (the same controller under another "
+                         "name, e.g. a candidate's in its own test); listed in the output")
     ap.add_argument("--plot", type=pathlib.Path, default=None, metavar="PNG",
                     help="also draw each case's change and interval, one marker per run, to this file (needs --ci)")
     args = ap.parse_args(argv)
@@ -475,6 +594,8 @@ def main(argv=None):
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
     if args.fault_cost and not args.comm_goal:
         raise SystemExit("--fault-cost is of the communication and fault cases: give --comm-goal as well")
+    if args.rename and not args.pool:
+        raise SystemExit("--rename applies to --pool: give --pool as well")
     if args.plot is not None and not args.ci:
         raise SystemExit("--plot draws the intervals: give --ci as well")
     if args.plot is not None:
@@ -485,7 +606,13 @@ def main(argv=None):
         raise SystemExit(f"a run directory is given twice: {twice}")
     # every run is read and checked before anything is printed or drawn
     results = {}
-    for run in args.runs:
+    if args.pool:
+        res = evaluate_pooled(args.runs, args.controller, args.rename, args.comm_goal, args.all_laws, args.ci,
+                              args.fault_cost, args.clearance)
+        results[f"pooled: {len(args.runs)} runs"] = res
+        print(f"Pooled: {', '.join(res['pooled']['runs'])}"
+              + (f"; renamed: {', '.join(res['pooled']['renames'])}" if args.rename else "") + ".\n")
+    for run in () if args.pool else args.runs:
         res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci, args.fault_cost, args.clearance)
         seeds = res.get("seeds")
         results[f"{run}" + (f" (seeds {seeds[0]}-{seeds[1]})" if seeds else "")] = res
