@@ -322,8 +322,11 @@ def episode_env_kwargs(case, seed, ctrl: Controller):
     return kw, options
 
 
-def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict:
+def run_episode(case, seed: int, ctrl: Controller, record: bool = False, observe=None) -> dict:
     """Run one episode and return its metrics (and, if `record`, the trajectory).
+
+    observe: optional callable(obs (N, D), action, policy), called at every step before the env steps with the
+        per-vessel observation and the policy's action as it returned it (None for a law), for diagnoses.
 
     Returns:
         dict with "metrics" (see `episode_metrics`) and, when recording, "traj":
@@ -357,6 +360,9 @@ def run_episode(case, seed: int, ctrl: Controller, record: bool = False) -> dict
             else:  # a centralised policy on the joint observation
                 act = policy.predict(obs, deterministic=True)
             act = act[0] if isinstance(act, tuple) else act
+        if observe is not None:
+            observe(obs.reshape(n, d), None if policy is None else act, policy)
+        if policy is not None:
             act = np.asarray(act, dtype=np.float32).reshape(n, 3)
         obs, _, term, trunc, info = env.step(act)
         steps.append(step_record(info, info.get("reward_terms"), w_effort, env))

@@ -27,7 +27,6 @@ import diagnosis as diag  # noqa: E402
 import suite as suite_mod  # noqa: E402
 from guard_check import BASE  # noqa: E402
 from asv_envs.adapters.switched_policy import SIDES, nearest_clearance  # noqa: E402
-from asv_envs.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.sim.fleet_sim import gain_factors  # noqa: E402
 
 BANDS = (-np.inf, 0.6, 0.8, 1.0, 1.5, 3.0, np.inf)  # [m] of observed clearance (below 0: inside); the last takes none
@@ -35,22 +34,14 @@ BANDS = (-np.inf, 0.6, 0.8, 1.0, 1.5, 3.0, np.inf)  # [m] of observed clearance 
 
 def episode_factors(case, seed: int, ctrl) -> np.ndarray:
     """(vessel-steps, 5): observed clearance [m], side code (-1 at the gate), and the host factors omega, K1, K2
-    of the switch's actions over one episode of `case`."""
-    pol = bench._get_policy(ctrl.path)
-    kw, options = bench.episode_env_kwargs(case, seed, ctrl)
-    env = ASVFormationEnv(**kw)
-    obs, _ = env.reset(seed=seed, options=options)
-    pol.reset()
-    n, d = env.unwrapped.n_vessels, env.unwrapped.obs_dim
-    out, done = [], False
-    while not done:
-        x = obs.reshape(n, d)
-        a = pol.predict(x)
+    of the switch's actions over one episode of `case` (the benchmark's episode, observed at every step)."""
+    out = []
+
+    def observe(x, a, pol):
         f = gain_factors(np.clip(a, -1.0, 1.0), pol.gain_range)
         out.append(np.column_stack([nearest_clearance(x, *pol._obstacle_cols), pol.choice, f]))
-        obs, _, term, trunc, _ = env.step(a.astype(np.float32))
-        done = term or trunc
-    env.close()
+
+    bench.run_episode(case, seed, ctrl, observe=observe)
     return np.concatenate(out)
 
 
