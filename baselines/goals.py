@@ -32,7 +32,7 @@ every case's change and interval and the suite mean's, one marker per run.
 
 `--pool` reads several runs as one sample instead, one table: their episodes are pooled (a case, controller
 and seed in two runs is refused, as is a case or controller defined differently in two runs, or, within a
-case, controllers run on different seeds) and each case's summary is recomputed from them by the benchmark's
+case, the compared controllers run on different seeds; other controllers are left out) and each case's summary is recomputed from them by the benchmark's
 `report.summarise`; everything above then applies to the pooled seeds. `--rename OLD=NEW` reads a controller
 of a run under another name (a candidate's, in its own test), and the output says so:
 
@@ -421,9 +421,10 @@ def _definition(record: dict, renamed: bool) -> dict:
     return out
 
 
-def pool(runs, renames=()) -> tuple:
-    """(summary rows, episode rows) of several benchmark runs taken as one sample, the summary recomputed from the
-    pooled episodes by `report.summarise`; renames: (old, new) controller names applied in every run.
+def pool(runs, names, renames=()) -> tuple:
+    """(summary rows, episode rows) of the controllers `names` in several benchmark runs taken as one sample, the
+    summary recomputed from the pooled episodes by `report.summarise`; renames: (old, new) controller names
+    applied in every run (before `names` selects). Other controllers are left out.
 
     SystemExit if a run is not readable, a rename names no controller, a case or a controller is defined
     differently in two runs, the same case, controller and seed is in two runs, or, in one case, two controllers
@@ -447,11 +448,15 @@ def pool(runs, renames=()) -> tuple:
         for k in info["controllers"]:
             name = mapping.get(k["name"], k["name"])
             used.update({k["name"]} & set(mapping))
+            if name not in names:
+                continue
             d = _definition(k, name in mapping.values())
             if ctrls.setdefault(name, (d, run, k))[0] != d:
                 raise SystemExit(f"--pool: controller {name!r} is defined differently in {ctrls[name][1]} and {run}")
         for r in eps:
             r = {**r, "controller": mapping.get(r["controller"], r["controller"])}
+            if r["controller"] not in names:
+                continue
             key = (r["case"], r["controller"], int(r["seed"]))
             if key in seen:
                 raise SystemExit(f"--pool: {key[0]} / {key[1]} / seed {key[2]} is in both {seen[key]} and {run}: "
@@ -481,7 +486,7 @@ def pool(runs, renames=()) -> tuple:
 def evaluate_pooled(runs, controller: str, renames=(), comm_goal=False, all_laws=False, ci=False, fault_cost=False,
                     clearances=False) -> dict:
     """`evaluate` on the pooled sample of `runs` (`pool`); "pooled": the runs and the renames."""
-    rows, eps = pool(runs, renames)
+    rows, eps = pool(runs, (controller, *(ANALYTIC_LAWS if comm_goal or all_laws else LAWS)), renames)
     res = _analyse(rows, lambda: eps, "the pooled summary", "the pooled episodes", controller, comm_goal, all_laws,
                    ci, fault_cost, clearances)
     res["pooled"] = {"runs": [str(r) for r in runs], "renames": [f"{a}={b}" for a, b in renames]}

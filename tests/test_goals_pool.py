@@ -55,7 +55,8 @@ def _two_blocks(tmp_path, failed=()):
     on block one and 1.1 x on block two; the paper's law is 2 m throughout."""
     rng = np.random.default_rng(3)
     tuned = {s: float(rng.uniform(0.5, 1.5)) for s in (*range(10, 13), *range(20, 24))}
-    one = {("a", "reference-tuned"): {s: tuned[s] for s in range(10, 13)},
+    one = {("a", "other"): {10: 9.0},  # a controller not compared, on one seed only: left out of the pool
+           ("a", "reference-tuned"): {s: tuned[s] for s in range(10, 13)},
            ("a", "x"): {s: 0.8 * tuned[s] for s in range(10, 13)},
            ("a", "reference-paper"): {s: 2.0 for s in range(10, 13)}}
     two = {("a", "reference-tuned"): {s: tuned[s] for s in range(20, 24)},
@@ -84,6 +85,8 @@ def test_pool_is_the_union_of_the_episodes_compared_in_pairs(tmp_path, capsys):
     assert res["mean_change"] == pytest.approx((np.mean(mine) + 0.5) / (np.mean(law) + 1.0) - 1.0)
     assert res["mean_ci_seeds"] == 4  # only block two has both cases
     assert res["fewer_successes"] == ["a"]
+    summary, _ = goals.pool([one, two], ("x", *LAWS))
+    assert {r["controller"] for r in summary} == {"x", *LAWS}
     goals.main(["--pool", str(one), str(two), "x", "--ci"])
     out = capsys.readouterr().out
     assert out.startswith(f"Pooled: {one}, {two}.\n")
