@@ -17,6 +17,7 @@ reward weights, rendering).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -110,6 +111,7 @@ def _scenario_overrides(value) -> dict:
     out = {}
     for k, v in value.items():
         part = _PARTS.get(k)
+        v = copy.deepcopy(v)  # the caller's lists and dicts stay theirs: a later edit must not reach the config
         out[k] = part(**v) if part is not None and isinstance(v, dict) else v
     return out
 
@@ -208,7 +210,8 @@ class EnvConfig:
         if self.faults is not None:
             if isinstance(self.faults, (str, bytes, dict)) or not hasattr(self.faults, "__iter__"):
                 raise TypeError(f"faults must be a list of dict events, got {type(self.faults).__name__}")
-            s("faults", tuple(self.faults))  # checked against the scenario (vessels, edges) when it is built
+            # copied (the caller's dicts stay theirs); checked against the scenario (vessels, edges) when it is built
+            s("faults", tuple(copy.deepcopy(list(self.faults))))
         if self.fault_rate is not None:
             if not self.is_random:
                 raise ValueError("fault_rate applies only to scenario='random' (give scheduled faults with faults=[...])")

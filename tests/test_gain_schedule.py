@@ -88,6 +88,8 @@ def test_factors_are_per_vessel():
     (dict(residual=True, residual_mode="gains", gain_range=((0.5, 2.0), (0.5, 2.0))), "gain_range"),
     (dict(residual=True, residual_mode="gains", gain_range=((1.5, 2.0), (0.5, 2.0), (0.5, 2.0))), "low <= 1"),
     (dict(residual=True, residual_mode="gains", gain_range=((0.0, 2.0), (0.5, 2.0), (0.5, 2.0))), "0 < low"),
+    (dict(residual=True, residual_mode="gains", gain_range=(("0.5", "2"), (0.5, 2.0), (0.5, 2.0))), "pairs of numbers"),
+    (dict(residual=True, residual_mode="gains", gain_range=((True, 2.0), (0.5, 2.0), (0.5, 2.0))), "pairs of numbers"),
     (dict(residual=True, gain_range=((0.5, 2.0), (0.5, 2.0), (0.5, 2.0))), "gain_range applies only"),
     (dict(residual=True, gain_filter=1.0), "gain_filter applies only"),
 ])

@@ -741,3 +741,20 @@ def test_an_env_pickles_after_reset_and_its_copy_steps_as_it_does(kw):
     for _ in range(3):
         np.testing.assert_array_equal(env.step(a)[0], twin.step(a)[0])
     assert env.unwrapped.sim._entry  # the original keeps its cache
+
+
+def test_the_config_copies_the_fault_events_and_overrides_it_was_given():
+    """A caller's later edit of the dicts and lists it passed changes neither the validated config nor the next
+    episode (the config kept references to them: fails without the copies in EnvConfig)."""
+    fault = {"kind": "actuator", "vessel": 1, "start": 0.0, "effectiveness": [0.5, 0.5, 0.5]}
+    env = gym.make("ASVFormation-v0", scenario="random", n_vessels=3, faults=[fault]).unwrapped
+    before = env.config.to_json()
+    fault["vessel"], fault["effectiveness"][0] = 99, 0.0
+    assert env.config.to_json() == before
+    env.reset(seed=1)  # vessel 99 would make every draw infeasible
+    assert env.unwrapped.scenario.faults[0]["vessel"] == 1
+    obstacles = [[5.0, 5.0, 0.5]]
+    env = gym.make("ASVFormation-v0", scenario="peng2020", scenario_overrides={"obstacles": obstacles}).unwrapped
+    before = env.config.to_json()
+    obstacles[0][0] = 50.0
+    assert env.config.to_json() == before and env.unwrapped.scenario.obstacles[0, 0] == 5.0

@@ -803,6 +803,9 @@ MALFORMED_META = {
     "NaN clip": ({"obs_norm": {"clip_obs": float("nan"), "epsilon": 1e-8}}, "clip_obs"),
     "epsilon a string": ({"obs_norm": {"clip_obs": 10.0, "epsilon": "x"}}, "epsilon"),
     "obs_norm a list": ({"obs_norm": [10.0]}, "obs_norm"),
+    "count a string": ({"obs_norm": {"clip_obs": 10.0, "epsilon": 1e-8, "count": "abc"}}, "obs_norm.count"),
+    "count NaN": ({"obs_norm": {"clip_obs": 10.0, "epsilon": 1e-8, "count": float("nan")}}, "obs_norm.count"),
+    "count negative": ({"obs_norm": {"clip_obs": 10.0, "epsilon": 1e-8, "count": -5}}, "obs_norm.count"),
     "env_kwargs a list": ({"env_kwargs": [1]}, "env_kwargs"),
     "unknown control parameter": ({"env_kwargs": {"control_params": {"no_such": 1.0}}}, "control_params"),
 }

@@ -37,7 +37,8 @@ def test_gain_action_with_a_bound_of_one_and_bad_factors():
 
 
 def test_still_gains_rejects_bad_values_and_other_modes():
-    for bad in [(1.0, 1.0), (0.0, 1.0, 1.0), (float("nan"), 1.0, 1.0), "abc", (-1.0, 2.0, 1.0), (True, 3.0, 1.0), 0.7]:
+    for bad in [(1.0, 1.0), (0.0, 1.0, 1.0), (float("nan"), 1.0, 1.0), "abc", (-1.0, 2.0, 1.0), (True, 3.0, 1.0), 0.7,
+                ("1", "2", "0.5")]:  # numbers only: a string is refused, not parsed
         with pytest.raises(ValueError, match="still_gains"):
             gym.make("ASVFormationGainScheduled-v0", disable_env_checker=True, still_gains=bad)
     with pytest.raises(ValueError, match="still_gains applies only"):

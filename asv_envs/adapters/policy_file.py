@@ -183,6 +183,9 @@ def _check_metadata(meta) -> None:
             raise PolicyFileError(f"metadata obs_norm.clip_obs must be a finite number > 0, got {clip!r}")
         if not _real(eps) or eps < 0:
             raise PolicyFileError(f"metadata obs_norm.epsilon must be a finite number >= 0, got {eps!r}")
+        count = norm.get("count", 1.0)  # VecNormalize's sample count (absent in a hand-written file: 1)
+        if not _real(count) or count < 0:
+            raise PolicyFileError(f"metadata obs_norm.count must be a finite number >= 0, got {count!r}")
 
 
 def _array_names(meta) -> set:

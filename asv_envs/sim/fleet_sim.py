@@ -113,13 +113,21 @@ def check_reference(reference, los_params, residual, residual_mode, actuators, l
 GAIN_RANGE = ((1.0 / 16.0, 2.0), (0.25, 4.0), (1.0 / 16.0, 2.0))
 
 
+def _all_real(items) -> bool:
+    """Every entry of a flat sequence a real number (int, float or numpy real; not bool, str or None)."""
+    return all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+               for x in items)
+
+
 def check_gain_range(value) -> np.ndarray:
     """The (3, 2) array of validated (low, high) factors of omega, K1 and K2 (None: GAIN_RANGE)."""
     r = np.array(GAIN_RANGE if value is None else value, dtype=object)
     try:
-        r = np.asarray(r.tolist(), dtype=np.float64)
+        r = np.asarray(r.tolist(), dtype=np.float64) if _all_real(r.ravel()) else None
     except (TypeError, ValueError):
-        raise ValueError(f"gain_range must be three (low, high) pairs for omega, K1, K2, got {value!r}") from None
+        r = None
+    if r is None:  # a string, a bool or a ragged list: refused, never coerced
+        raise ValueError(f"gain_range must be three (low, high) pairs of numbers for omega, K1, K2, got {value!r}")
     if r.shape != (3, 2):
         raise ValueError(f"gain_range must be three (low, high) pairs for omega, K1, K2, got shape {r.shape}")
     if not (np.isfinite(r).all() and (r[:, 0] > 0).all() and (r[:, 0] <= 1).all() and (r[:, 1] >= 1).all()):
@@ -143,8 +151,8 @@ def check_still_gains(value) -> np.ndarray:
     The factors multiply the action's, so the product may leave `gain_range`, which bounds the
     action's part only."""
     items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
-    if items is None or len(items) != 3 or any(isinstance(x, (bool, np.bool_)) for x in items):
-        raise ValueError(f"still_gains must be three factors on omega, K1, K2, got {value!r}")
+    if items is None or len(items) != 3 or not _all_real(items):  # no bools, no strings
+        raise ValueError(f"still_gains must be three factors (numbers) on omega, K1, K2, got {value!r}")
     try:
         f = np.asarray(items, dtype=np.float64)
     except (TypeError, ValueError):
