@@ -489,6 +489,29 @@ def test_observer_backstepping_needs_an_asv_env():
         ObserverBackstepping(object())
 
 
+@pytest.mark.parametrize("env_id, kw, match", [
+    ("ASVFormationResidual-v0", {"dt": 0.005}, "residual_mode='force'"),
+    ("ASVFormationGainScheduled-v0", {}, "residual_mode='gains'"),
+    ("ASVFormation-v0", {"actuators": "cybership2", "action_level": "actuator"}, "actuator commands"),
+])
+def test_the_force_policies_refuse_an_env_whose_action_is_not_the_force(env_id, kw, match):
+    """On a residual env the law would act twice, on a gains env its forces would be read as gain factors, on an
+    actuator-level env as commands: refused when built, before any observer step."""
+    import warnings
+
+    import gymnasium as gym
+
+    from asv_envs.control.los import LOSFormation
+
+    env = gym.make(env_id, disable_env_checker=True, **kw).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the agent-step warning
+        for policy in (ObserverBackstepping, LOSFormation):
+            with pytest.raises(ValueError, match=match):
+                policy(env)
+        ObserverBackstepping(gym.make("ASVFormation-v0", **{k: v for k, v in kw.items() if k != "action_level"}).unwrapped)
+
+
 def test_observer_backstepping_warns_when_the_agent_step_is_too_long():
     from asv_envs.adapters.envs import ASVFormationEnv
 

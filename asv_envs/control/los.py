@@ -64,6 +64,7 @@ from ..core.kinematics import P_M11, P_M22, P_M23, P_M32, P_M33, to_body, wrap
 from ..core.state import ETA_HAT, NU_HAT, R_BAR, R_BAR_M, R_COLLISION, R_M, R_OBSTACLE_MARGIN, ZETA_HAT
 from ..task.guidance import formation_scale, path_eval
 from .law import eso_vessel
+from .policy import check_force_env
 from .potentials import connectivity_factor, repulsive_factor
 
 # columns of LOSParams.vector(), in the order of GAIN_FIELDS
@@ -408,6 +409,7 @@ class LOSFormation:
         sim = getattr(env, "sim", None)
         if sim is None or sim.B != 1:
             raise ValueError("LOSFormation needs an asv_envs environment (ASVFormationEnv or ASVFormationParallelEnv)")
+        check_force_env(env, "LOSFormation")
         self.params = params if params is not None else LOSParams()
         if not isinstance(self.params, LOSParams):
             raise TypeError(f"params must be a LOSParams, got {type(self.params).__name__}")

@@ -11,6 +11,22 @@ from .params import ControlParams
 from .. import _validate as V
 
 
+def check_force_env(env, name: str) -> None:
+    """ValueError unless `env` (unwrapped) takes body forces as its action: a residual or gain-scheduled env runs
+    its own law under the action, and an actuator-level env takes actuator commands."""
+    cfg = getattr(env, "config", None)
+    if cfg is None:
+        return
+    if cfg.residual:
+        raise ValueError(f"{name} drives the pure envs (ASVFormation-v0, parallel_env()), whose action is the force: "
+                         f"this env is residual (residual_mode={cfg.residual_mode!r}) and runs its own law under the "
+                         "action, so the law would act twice; give its gains to the residual env instead "
+                         "(control_params=..., a zero action)")
+    if cfg.action_level != "force":
+        raise ValueError(f"{name} gives body forces; this env takes actuator commands (action_level="
+                         f"{cfg.action_level!r}): use action_level='force', whose allocation turns forces into commands")
+
+
 class ObserverBackstepping:
     """The paper's law as a stateful policy for `ASVFormation-v0` and `parallel_env`.
 
@@ -42,6 +58,7 @@ class ObserverBackstepping:
         sim = getattr(env, "sim", None)
         if sim is None or sim.B != 1:
             raise ValueError("ObserverBackstepping needs an asv_envs environment (ASVFormationEnv or ASVFormationParallelEnv)")
+        check_force_env(env, "ObserverBackstepping")
         self.env = env
         self.params = params if params is not None else ControlParams()
         if not isinstance(self.params, ControlParams):
