@@ -79,10 +79,11 @@ class ASVFormationVectorEnv(VectorEnv):
     Seeding: reset(seed=s) seeds sub-env k with s + k (a list of K seeds, entries None
     allowed, is used as given), so with the same actions sub-env k equals
     `gym.make(id).reset(seed=s + k)` bit for bit, its random scenario draws (scenario=
-    "random") and later autoresets included. One exception: sensor noise and Gauss-Markov
-    forces during steps come from one generator shared by all fleets (one draw per step
-    for the whole batch, as the SB3 vec env), so with noise sub-envs match the single env
-    only in distribution. reset(seed=None) continues each sub-env's generator (fresh
+    "random") and later autoresets included. One exception: sensor noise, Gauss-Markov
+    forces and a link model's loss and jitter draws during steps come from one generator
+    shared by all fleets (one draw per step for the whole batch, as the SB3 vec env), so
+    with noise, those forces or lossy or jittered links sub-envs match the single env only
+    in distribution. reset(seed=None) continues each sub-env's generator (fresh
     entropy on the first reset).
 
     Rendering: render_mode "rgb_array" only; render() returns a tuple of the K frames

@@ -66,8 +66,9 @@ class FleetVecEnv(VecEnv):
     Seeding: fleet b draws its scenario (for "random"), reset noise and
     Gauss-Markov start from its own generator seeded with seed + b, so its
     first reset is identical to `ASVFormationEnv.reset(seed=seed + b)`. Sensor
-    noise during steps comes from one shared generator (one draw for all
-    fleets), so noisy trajectories match the single env only in distribution.
+    noise, Gauss-Markov forces and a link model's loss and jitter draws during
+    steps come from one shared generator (one draw for all fleets), so such
+    trajectories match the single env only in distribution.
 
     Args:
         n_fleets: number of fleets B.
