@@ -33,6 +33,13 @@ def test_the_block_holds_the_receivers_period(kw, period):
     assert (obs[:, :, lay["sensor"][0] + 2] == 10.0).all()  # no lost fix known
 
 
+def test_a_period_beyond_the_clip_is_clipped_like_every_entry():
+    """A 20 s receiver period reads 10 (OBS_CLIP), so the observation stays in the space (it read 20)."""
+    env, obs = _run(2, sensor_obs=True, sensor_period=20.0)
+    assert obs[:, :, env.unwrapped.obs_layout["sensor"][0]].max() == 10.0
+    assert all(env.observation_space.contains(o.reshape(-1)) for o in obs)
+
+
 def test_no_fix_is_1_exactly_while_the_vessel_is_in_dropout():
     env, obs = _run(30, sensor_obs=True, faults=DROPOUT)
     flag = obs[:, :, env.unwrapped.obs_layout["sensor"][0] + 1]  # (steps + 1, N) at t = 0, 0.1, ..., 3 s

@@ -580,7 +580,7 @@ class FleetSim:
         """The blocks FleetSim writes after the kernel; a lost vessel's observation stays all zeros.
 
         "gains" (gain-scheduling mode): applied tau / action scale, log factors / log 16.
-        "sensor" (sensor_obs): the receiver's period between fixes [s], 1 while without a fix, and the
+        "sensor" (sensor_obs): the receiver's period between fixes [s] (at most OBS_CLIP), 1 while without a fix, and the
         seconds since the latest lost fix of any vessel that it knows of (its own, 0 while it lasts, or
         relayed over the links, `PK_FIX_LOSS`), OBS_CLIP when none is known.
         """
@@ -592,7 +592,7 @@ class FleetSim:
             cols.append(slice(c, c + 6))
         if self._sensor_cols >= 0:
             c = self._sensor_cols
-            self.obs[:, :, c] = (self.task.meas_every * self.control_dt)[:, None]
+            self.obs[:, :, c] = np.minimum(self.task.meas_every * self.control_dt, OBS_CLIP)[:, None]  # as every entry
             if self.net is None:
                 self.obs[:, :, c + 1] = 0.0
                 self.obs[:, :, c + 2] = OBS_CLIP
