@@ -808,6 +808,12 @@ MALFORMED_META = {
     "count negative": ({"obs_norm": {"clip_obs": 10.0, "epsilon": 1e-8, "count": -5}}, "obs_norm.count"),
     "env_kwargs a list": ({"env_kwargs": [1]}, "env_kwargs"),
     "unknown control parameter": ({"env_kwargs": {"control_params": {"no_such": 1.0}}}, "control_params"),
+    # a small file whose scenario would make the checks allocate (N, N) arrays of a huge N: refused before
+    "a fleet too large for a file": (
+        {"env_kwargs": {"scenario": {"name": "big", "initial_eta": [[2.0 * i, 0, 0] for i in range(1025)]}}},
+        "initial_eta has 1025 entries"),
+    "too many obstacles for a file": ({"env_kwargs": {"scenario": {"name": "big", "obstacles": [[0, 0, 1]] * 1025}}},
+                                      "obstacles has 1025"),
 }
 
 

@@ -122,6 +122,24 @@ def _env_objects(env_kwargs: dict) -> dict:
     return kw
 
 
+MAX_FILE_VESSELS = 1024  # a scenario recorded in a policy file: its checks hold (N, N) and (N, K) arrays
+MAX_FILE_OBSTACLES = 1024
+
+
+def _check_scenario_size(sc) -> None:
+    """PolicyFileError if a scenario dict of a file names more vessels or obstacles than a file may (a small file
+    could otherwise make its checks allocate gigabytes), before anything is built from it."""
+    if not isinstance(sc, dict):
+        return
+    formation = sc.get("formation") if isinstance(sc.get("formation"), dict) else {}
+    for what, value, cap in (("initial_eta", sc.get("initial_eta"), MAX_FILE_VESSELS),
+                             ("formation.offsets", formation.get("offsets"), MAX_FILE_VESSELS),
+                             ("obstacles", sc.get("obstacles"), MAX_FILE_OBSTACLES)):
+        if isinstance(value, list) and len(value) > cap:
+            raise PolicyFileError(f"metadata env_kwargs.scenario.{what} has {len(value)} entries; a policy file's "
+                                  f"scenario may have at most {cap}")
+
+
 def _check_env_kwargs(env_id: str, kw: dict) -> None:
     """The env keywords a policy file records, checked as its env would (EnvConfig) at load, not at make_env."""
     from gymnasium.envs.registration import registry
@@ -129,6 +147,7 @@ def _check_env_kwargs(env_id: str, kw: dict) -> None:
     from ..config import EnvConfig
     from ..control.params import ControlParams
 
+    _check_scenario_size(kw.get("scenario"))
     cp = kw.get("control_params")
     if cp is not None and not isinstance(cp, ControlParams):
         raise PolicyFileError(f"metadata env_kwargs.control_params must be an object of ControlParams fields, got {cp!r}")
