@@ -288,6 +288,31 @@ def test_diverged_step_reports_the_last_finite_time_and_targets():
     assert np.all(np.isfinite(info["eta"])) and np.all(np.isfinite(info["nu"]))
 
 
+@pytest.mark.parametrize("env_id, kw", [
+    ("ASVFormationResidual-v0", {"control_params": {"omega": 1e300}}),  # finite gains the validators accept
+    ("ASVFormationGainScheduled-v0", {"gain_range": ((0.5, 1e300), (0.25, 4.0), (0.125, 4.0))}),
+])
+def test_a_diverged_step_keeps_the_forces_and_factors_of_its_start(env_id, kw):
+    """The rollback covers what the observation and info report of the law: tau_ref (observed) and tau (the gains
+    block, info) are those of the step's start, and every entry is finite (tau_ref and tau were NaN: a review's
+    finding); the gain factors are the step's action's, as commanded (clipped in the observation)."""
+    from asv_envs.control.params import ControlParams
+
+    if "control_params" in kw:
+        kw = {"control_params": ControlParams(**kw["control_params"])}
+    env = gym.make(env_id, disable_env_checker=True, **kw).unwrapped
+    obs0, info0 = env.reset(seed=0)
+    tau0, ref0 = info0["tau"].copy(), env.sim.state.tau_ref[0].copy()
+    obs, _, term, _, info = env.step(np.ones(env.action_space.shape))
+    assert info["diverged"] and term and np.isfinite(obs).all()
+    np.testing.assert_array_equal(info["tau"], tau0)
+    np.testing.assert_array_equal(env.sim.state.tau_ref[0], ref0)
+    assert np.isfinite(env.sim.state.gain_scale[0]).all()
+    col = env.obs_layout["reference"][0] + env.obs_layout["reference"][2].index("tau_ref_u")
+    np.testing.assert_array_equal(obs.reshape(env.n_vessels, -1)[:, col:col + 3],
+                                  obs0.reshape(env.n_vessels, -1)[:, col:col + 3])  # as observed at the start
+
+
 def test_render_after_reset_to_a_new_random_scenario_draws_its_path():
     env = ASVFormationEnv(scenario="random", render_mode="rgb_array")
     env.reset(seed=0)

@@ -319,6 +319,10 @@ class StartState(NamedTuple):
     vartheta: np.ndarray  # (B,)
     ctrl: np.ndarray  # (B, N, CTRL_LEN)
     act_x: np.ndarray  # (B, N, N_ACT) actuator states (the cybership2 layer)
+    tau_ref: np.ndarray  # (B, N, 3) the forces and gain factors observed and reported (tau_ref in the observation,
+    tau: np.ndarray  # the gains block's tau and factors, info's tau): a diverged step leaves them NaN
+    tau_plant: np.ndarray
+    gain_scale: np.ndarray
 
 
 def start_state(st) -> StartState:
@@ -336,6 +340,10 @@ def save_start(st, start):
     start.vartheta[:] = st.vartheta
     start.ctrl[:] = st.ctrl
     start.act_x[:] = st.act_x
+    start.tau_ref[:] = st.tau_ref
+    start.tau[:] = st.tau
+    start.tau_plant[:] = st.tau_plant
+    start.gain_scale[:] = st.gain_scale
 
 
 class Post(NamedTuple):
