@@ -564,6 +564,23 @@ def test_observer_backstepping_carries_on_in_pettingzoo_after_a_vessel_is_lost()
     assert "asv_1" not in penv.agents
 
 
+def test_an_ended_agents_action_is_ignored_unchecked():
+    """After a vessel is lost its agent has ended: an action for it (even NaN) changes nothing and is not blamed;
+    an unknown agent is still refused, naming every possible agent."""
+    faults = [{"kind": "vessel_lost", "vessel": 2, "start": 0.0}]
+    envs = [asv_envs.parallel_env(scenario="peng2020-saturated", faults=faults) for _ in range(2)]
+    for e in envs:
+        e.reset(seed=0)
+        e.step({a: np.zeros(3) for a in e.agents})
+    assert "asv_2" not in envs[0].agents
+    live = {a: np.full(3, 0.5) for a in envs[0].agents}
+    a_obs, a_rew, *_ = envs[0].step({**live, "asv_2": np.full(3, np.nan)})
+    b_obs, b_rew, *_ = envs[1].step(live)
+    assert a_rew == b_rew and all(np.array_equal(a_obs[k], b_obs[k]) for k in b_obs)
+    with pytest.raises(ValueError, match=r"unknown agent\(s\) \['asv_9'\]; agents are \['asv_0'.*'asv_4'\]"):
+        envs[0].step({**live, "asv_9": np.zeros(3)})
+
+
 def _hand_policy(env_kwargs, env_id="ASVFormationGainScheduled-v0"):
     from asv_envs.adapters.policy_file import Policy
 

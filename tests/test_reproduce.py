@@ -302,18 +302,34 @@ def test_overwrite_never_replaces_a_directory_that_is_not_an_earlier_result(tmp_
     assert not (tmp_path / "nowhere").exists()
 
 
-def test_cli_io_error_while_writing_exits_3_with_one_line_and_leaves_nothing(tmp_path):
-    # a 255-byte name is valid for --out itself, so the checks pass, but the temporary directory
-    # beside it (".<name>.tmp-...") is too long for the filesystem: a real I/O error at write time
-    out = tmp_path / ("x" * 255)
-    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet")
-    assert res.returncode == 3, (res.stdout, res.stderr)
-    _no_traceback(res)
-    lines = res.stderr.strip().splitlines()
+def test_cli_refuses_a_name_too_long_for_the_file_system_before_running(tmp_path):
+    """A name the file system takes but whose temporary directory beside it (".<name>.tmp-<pid>-<hex>") it does
+    not, and a name it does not take at all: exit 2 before the simulation, nothing created (the first ran the
+    whole simulation, then failed with an OSError and left newdir/ behind; the second was an OSError, exit 3)."""
+    for name, match in (("b" * 245, "245 characters; at most"), ("b" * 300, "300 characters, longer than")):
+        res = _run("reproduce", "peng2020", "--out", str(tmp_path / "newdir" / name), "--duration", "1", "--quiet")
+        assert res.returncode == 2 and match in res.stderr, res.stderr
+        _no_traceback(res)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_io_error_while_writing_exits_3_with_one_line_and_leaves_nothing(tmp_path, monkeypatch, capsys):
+    # the checks pass, then writing the result fails (a full disk): one line, exit 3, no directory left
+    import asv_envs.tools.reproduce as rep
+    from asv_envs.tools import cli
+
+    def full(path, **arrays):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rep.np, "savez", full)
+    out = tmp_path / "run"
+    argv = ["reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet"]
+    assert cli.main(argv) == cli.EXIT_ERROR == 3
+    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("asv-envs: error: OSError") and "--debug" in lines[0]
     assert list(tmp_path.iterdir()) == []
-    res = _run("reproduce", "peng2020", "--out", str(out), "--duration", "1", "--quiet", "--debug")
-    assert res.returncode == 3 and "Traceback" in res.stderr
+    assert cli.main([*argv, "--debug"]) == 3 and "Traceback" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_cli_crash_exits_3_one_line_and_debug_shows_the_traceback(tmp_path, monkeypatch, capsys):

@@ -32,7 +32,8 @@ class ASVFormationParallelEnv(ParallelEnv):
 
     Per agent Box(-1, 1, (3,), float32): (tau_u, tau_v, tau_r) / action scale
     (in residual mode a correction on top of the reference law). Every live agent
-    must act; unknown agents raise ValueError. With `action_level="actuator"`
+    must act; unknown agents raise ValueError; the actions of agents that have ended
+    (a lost vessel's) are ignored, unchecked. With `action_level="actuator"`
     (cybership2 actuators) Box(-1, 1, (5,)): the normalised (n1, n2, n3, delta1,
     delta2) of the agent's own actuators.
     """
@@ -157,13 +158,13 @@ class ASVFormationParallelEnv(ParallelEnv):
             raise ValueError("actions must be a dict {agent: action}")
         unknown = [a for a in actions if a not in self._index]
         if unknown:
-            raise ValueError(f"unknown agent(s) {unknown}; agents are {self.agents}")
+            raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents} (live: {self.agents})")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing actions for agent(s) {missing}")
         joint = np.zeros((self.n_vessels, self.act_dim))
-        for a, act in actions.items():
-            joint[self._index[a]] = check_action_array(act, [(self.act_dim,)], f"action of {a}")
+        for a in self.agents:  # an ended agent's action acts on nothing: not read, not checked
+            joint[self._index[a]] = check_action_array(actions[a], [(self.act_dim,)], f"action of {a}")
         _, reward, term, trunc, self._terms = self.task.step(joint[None], self._rng())
         term, trunc = bool(term[0]), bool(trunc[0])
         self._ended = term or trunc

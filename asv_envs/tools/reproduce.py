@@ -277,6 +277,7 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     if str(out_dir).strip() == "":
         raise ValueError("the output directory is an empty string: give a path")
     out = pathlib.Path(out_dir)
+    _check_name_lengths(out)  # first: a name too long makes every look-up below an OSError
     if out.is_symlink() and not out.exists():
         raise ValueError(f"output directory {str(out)!r} is a symbolic link to nothing (dangling, or a loop)")
     if out.exists():
@@ -305,6 +306,35 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     if out.exists() and not writable_dir(out):
         raise ValueError(f"output directory {str(out)!r} is not writable")
     return out
+
+
+TMP_NAME_EXTRA = len(".") + len(".tmp-") + 7 + len("-") + 8  # _write_atomically's ".{name}.tmp-{pid}-{hex8}"
+
+
+def _check_name_lengths(out: pathlib.Path) -> None:
+    """ValueError if a name along out, or the temporary directory beside it, is longer than the file system takes
+    (checked before a run, which would otherwise end in an OSError after the simulation, with folders made)."""
+    absolute = out.absolute()
+
+    def exists(q):
+        try:
+            return q.exists()
+        except OSError:  # a name too long to even look up
+            return False
+
+    anc = next(q for q in (absolute, *absolute.parents) if exists(q))
+    try:
+        name_max = os.pathconf(anc if anc.is_dir() else anc.parent, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        name_max = 255
+    for part in absolute.relative_to(anc).parts if absolute != anc else ():
+        if len(part) > name_max:
+            raise ValueError(f"output directory {str(out)!r}: the name {part[:40]!r}... is {len(part)} characters, "
+                             f"longer than this file system's {name_max}")
+    if len(absolute.name) + TMP_NAME_EXTRA > name_max:
+        raise ValueError(f"output directory {str(out)!r}: its name is {len(absolute.name)} characters; at most "
+                         f"{name_max - TMP_NAME_EXTRA} here (the temporary directory beside it adds "
+                         f"{TMP_NAME_EXTRA})")
 
 
 def _write_atomically(out: pathlib.Path, write, overwrite: bool) -> None:
