@@ -564,7 +564,8 @@ def main(argv=None):
     p.add_argument("--models", default=str(MODELS_DIR), help="directory of policy files")
     p.add_argument("--duration", type=float, default=None, help="override every case's duration [s]")
     p.add_argument("--trajectory-case", default=None,
-                   help="case whose first seed is recorded and plotted (default: noise, or the first case run)")
+                   help="case whose first seed is recorded and plotted (default: noise, or the first case run); "
+                        "with --no-plots nothing is recorded unless --save-trajectories")
     p.add_argument("--record-all", action="store_true", help="record and plot the first seed of every case (implies --save-trajectories)")
     p.add_argument("--save-trajectories", action="store_true", help="write the recorded episodes to trajectories.npz")
     p.add_argument("--no-plots", action="store_true")
@@ -640,6 +641,8 @@ def main(argv=None):
         p.error(f"--trajectory-case {args.trajectory_case!r} is not a case of this run ({[c.name for c in cases]})")
     traj_case = args.trajectory_case or ("noise" if any(c.name == "noise" for c in cases) else cases[0].name)
     record = {(c.name, c.seeds[0]) for c in cases} if args.record_all else {(traj_case, next(c for c in cases if c.name == traj_case).seeds[0])}
+    if args.no_plots and not args.save_trajectories and not args.record_all:
+        record = set()  # no figure and no file would use a trajectory: none is recorded, so --reuse takes every episode
     n_ep = sum(len(c.seeds) for c in cases for k in controllers if k.runs(c))
     print(f"{len(cases)} cases x {len(controllers)} controllers: {n_ep} episodes on {args.workers} worker(s); "
           f"controllers: {', '.join(k.name for k in controllers)}")

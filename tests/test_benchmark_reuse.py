@@ -16,7 +16,8 @@ sys.path.insert(0, str(BASELINES))
 import benchmark as bench  # noqa: E402
 
 ARGS = ["--suite", "smoke", "--duration", "4", "--episodes", "2", "--controllers", "reference-paper", "zero-action",
-        "--no-plots", "--quiet", "--workers", "1", "--trajectory-case", "random"]
+        "--no-plots", "--quiet", "--workers", "1", "--trajectory-case", "random", "--save-trajectories"]
+NOT_SAVED = [a for a in ARGS if a != "--save-trajectories"]  # with --no-plots: nothing recorded
 
 
 def _rows(d):
@@ -29,7 +30,8 @@ def test_reuse_keeps_matching_episodes_and_verifies_them(tmp_path, capsys):
     assert bench.main([*ARGS, "--out", str(first)]) == 0
     assert bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "2"]) == 0
     info = json.loads((second / "run.json").read_text())
-    # smoke: cases "saturated" and "random", 2 seeds, 2 controllers; "random" seed 0 is recorded, so it is re-run
+    # smoke: cases "saturated" and "random", 2 seeds, 2 controllers; "random" seed 0 is recorded (its trajectory is
+    # saved), so that case is re-run
     assert info["reused_episodes"] == 4 and len(info["verified_reruns"]) == 2
     assert "2 re-run with identical metrics" in capsys.readouterr().out  # the log and results.md say it alike
     assert "2 of them re-run with identical metrics;" in (second / "results.md").read_text()
@@ -38,6 +40,14 @@ def test_reuse_keeps_matching_episodes_and_verifies_them(tmp_path, capsys):
     for r in _rows(second):  # same episodes, same numbers, whether reused or re-run (the code did not move)
         assert {k: v for k, v in r.items() if k != "wall_s"} == {k: v for k, v in a[r["case"], r["controller"], r["seed"]].items()
                                                                  if k != "wall_s"}
+
+
+def test_without_plots_or_saved_trajectories_nothing_is_recorded_so_every_episode_is_reused(tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert bench.main([*NOT_SAVED, "--out", str(first)]) == 0
+    assert bench.main([*NOT_SAVED, "--out", str(second), "--reuse", str(first), "--verify", "1"]) == 0
+    assert json.loads((second / "run.json").read_text())["reused_episodes"] == 8  # the trajectory case too
+    assert not (second / "trajectories.npz").exists()
 
 
 def test_reuse_refuses_results_the_code_no_longer_gives(tmp_path):
