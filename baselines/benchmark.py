@@ -527,7 +527,8 @@ def reuse_rows(src: pathlib.Path, cases, controllers, record, verify: int, tol: 
     verified = []
     if keep and verify > 0:
         pairs = sorted({(r["case"], r["controller"]) for r in keep})
-        pick = [pairs[i * len(pairs) // verify] for i in range(min(verify, len(pairs)))]
+        n = min(verify, len(pairs))  # spread over the pairs, each at most once (verify > pairs repeated the first)
+        pick = [pairs[i * len(pairs) // n] for i in range(n)]
         probe = [next(r for r in keep if (r["case"], r["controller"]) == p) for p in pick]
         cs = {c.name: c for c in cases}
         ks = {k.name: k for k in controllers}

@@ -411,14 +411,23 @@ def parse_rename(text: str) -> tuple:
 
 def _definition(record: dict, renamed: bool) -> dict:
     """What must agree for one name in two runs: a case's record but its seeds; a controller's kind, interface
-    and case filter, and the sha256 digests its description names (the files it runs), unless it was renamed
-    (then the digests differ by construction: the caller said they are the same controller)."""
+    (control_params at their defaults left out, as `--reuse` compares) and case filter, and the sha256 digests its
+    description names (the files it runs; not its path, which a copied folder changes), but for a record that was
+    renamed (its digests differ by construction: the caller said it is the same controller)."""
     if "seeds" in record:
         return {k: v for k, v in record.items() if k != "seeds"}
-    out = {k: record.get(k) for k in ("kind", "interface", "cases")}
-    if not renamed:
-        out["sha256"] = re.findall(r"sha256 ([0-9a-f]+)", record.get("description", ""))
+    from benchmark import _without_defaults
+
+    out = {k: _without_defaults(record).get(k) for k in ("kind", "interface", "cases")}
+    out["sha256"] = None if renamed else re.findall(r"sha256 ([0-9a-f]+)", record.get("description", ""))
     return out
+
+
+def _same(a: dict, b: dict) -> bool:
+    """Two controller `_definition`s agree (a renamed record's digests, None, agree with any)."""
+    if a.keys() != b.keys() or any(a[k] != b[k] for k in a if k != "sha256"):
+        return False
+    return a["sha256"] is None or b["sha256"] is None or a["sha256"] == b["sha256"]
 
 
 def pool(runs, names, renames=()) -> tuple:
@@ -429,7 +438,7 @@ def pool(runs, names, renames=()) -> tuple:
     SystemExit if a run is not readable, a rename names no controller, a case or a controller is defined
     differently in two runs, the same case, controller and seed is in two runs, or, in one case, two controllers
     ran on different seeds (the comparison is paired)."""
-    from report import ControllerInfo, load_run
+    from report import ControllerInfo, load_run, summarise
 
     mapping = dict(renames)
     if len(mapping) < len(renames) or set(mapping) & set(mapping.values()):
@@ -450,9 +459,12 @@ def pool(runs, names, renames=()) -> tuple:
             used.update({k["name"]} & set(mapping))
             if name not in names:
                 continue
-            d = _definition(k, name in mapping.values())
-            if ctrls.setdefault(name, (d, run, k))[0] != d:
-                raise SystemExit(f"--pool: controller {name!r} is defined differently in {ctrls[name][1]} and {run}")
+            d = _definition(k, k["name"] in mapping)
+            first = ctrls.setdefault(name, (d, run, k))
+            if not _same(first[0], d):
+                raise SystemExit(f"--pool: controller {name!r} is defined differently in {first[1]} and {run}")
+            if first[0]["sha256"] is None and d["sha256"] is not None:  # the digests to hold the later runs to
+                ctrls[name] = (d, run, k)
         for r in eps:
             r = {**r, "controller": mapping.get(r["controller"], r["controller"])}
             if r["controller"] not in names:
@@ -478,8 +490,6 @@ def pool(runs, names, renames=()) -> tuple:
     case_list = [types.SimpleNamespace(name=name) for name in cases if name in seeds]  # summarise reads the name
     infos = [ControllerInfo(n, k.get("description", ""), tuple(k["cases"]) if k.get("cases") is not None else None)
              for n, (_, _, k) in ctrls.items()]
-    from report import summarise
-
     return summarise(rows, case_list, infos), rows
 
 

@@ -42,6 +42,16 @@ def test_reuse_keeps_matching_episodes_and_verifies_them(tmp_path, capsys):
                                                                  if k != "wall_s"}
 
 
+def test_verify_re_runs_each_pair_at_most_once(tmp_path):
+    """--verify 4 with two reusable (case, controller) pairs re-runs two different episodes (it re-ran the first
+    pair's twice)."""
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert bench.main([*ARGS, "--out", str(first)]) == 0
+    assert bench.main([*ARGS, "--out", str(second), "--reuse", str(first), "--verify", "4"]) == 0
+    runs = [(r["case"], r["controller"]) for r in json.loads((second / "run.json").read_text())["verified_reruns"]]
+    assert sorted(runs) == [("saturated", "reference-paper"), ("saturated", "zero-action")]
+
+
 def test_without_plots_or_saved_trajectories_nothing_is_recorded_so_every_episode_is_reused(tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     assert bench.main([*NOT_SAVED, "--out", str(first)]) == 0

@@ -122,6 +122,37 @@ def test_rename_reads_a_controller_of_one_run_under_another_name(tmp_path, capsy
         goals.main(["--pool", str(one), "x", "--rename", "cand"])
 
 
+def test_a_rename_waives_the_digests_of_the_renamed_records_only(tmp_path):
+    """Two runs whose x runs different files are refused, and a third run's rename onto x does not let them pass
+    (it waived the check for every x); the renamed record itself may differ in digest."""
+    one, two, _ = _two_blocks(tmp_path)
+    info = json.loads((two / "run.json").read_text())
+    info["controllers"] = [dict(k, description=k["description"].replace("bbbb", "dddd")) for k in info["controllers"]]
+    (two / "run.json").write_text(json.dumps(info))
+    three = _run(tmp_path / "three", {("a", k): {30: 1.0} for k in ("cand", *LAWS)},
+                 controllers=[_controller("cand", description="`cand.switch.json` (sha256 eeeeeeeeeeee)"),
+                              *(_controller(k) for k in LAWS)])
+    with pytest.raises(SystemExit, match="controller 'x' is defined differently"):
+        goals.evaluate_pooled([one, two, three], "x", renames=[("cand", "x")])
+    res = goals.evaluate_pooled([one, three], "x", renames=[("cand", "x")])
+    assert res["rows"][0]["episodes"] == 4
+
+
+def test_pairing_compares_the_seeds_not_their_number(tmp_path):
+    """x on seeds 20-23 of case b and the laws on 20-22 and 24: as many seeds, not the same ones."""
+    one, two, _ = _two_blocks(tmp_path)
+    rows = list(csv.DictReader(open(two / "episodes.csv")))
+    for r in rows:
+        if r["case"] == "b" and r["controller"] != "x" and r["seed"] == "23":
+            r["seed"] = "24"
+    with open(two / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    with pytest.raises(SystemExit, match="in b, .* not the same seeds"):
+        goals.evaluate_pooled([one, two], "x")
+
+
 @pytest.mark.parametrize("what", ["seed twice", "case", "controller digest", "unpaired", "not a run"])
 def test_pool_refuses_what_would_not_be_one_paired_sample(tmp_path, what):
     one, two, _ = _two_blocks(tmp_path)

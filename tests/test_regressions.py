@@ -291,20 +291,25 @@ def test_diverged_step_reports_the_last_finite_time_and_targets():
 @pytest.mark.parametrize("env_id, kw", [
     ("ASVFormationResidual-v0", {"control_params": {"omega": 1e300}}),  # finite gains the validators accept
     ("ASVFormationGainScheduled-v0", {"gain_range": ((0.5, 1e300), (0.25, 4.0), (0.125, 4.0))}),
+    ("ASVFormationResidual-v0", {"control_params": {"omega": 1e300}, "actuators": "cybership2"}),
 ])
-def test_a_diverged_step_keeps_the_forces_and_factors_of_its_start(env_id, kw):
-    """The rollback covers what the observation and info report of the law: tau_ref (observed) and tau (the gains
-    block, info) are those of the step's start, and every entry is finite (tau_ref and tau were NaN: a review's
-    finding); the gain factors are the step's action's, as commanded (clipped in the observation)."""
+def test_a_diverged_step_keeps_the_forces_of_its_start(env_id, kw):
+    """The rollback covers what the observation and info report of the law: tau_ref (observed), tau (the gains
+    block, info) and the actuator layer's tau_cmd and commands are those of the step's start, and every entry is
+    finite (they were NaN: a review's finding); the gain factors are the step's action's, as commanded (clipped
+    in the observation)."""
     from asv_envs.control.params import ControlParams
 
-    if "control_params" in kw:
-        kw = {"control_params": ControlParams(**kw["control_params"])}
+    kw = {**kw, "control_params": ControlParams(**kw["control_params"])} if "control_params" in kw else kw
     env = gym.make(env_id, disable_env_checker=True, **kw).unwrapped
     obs0, info0 = env.reset(seed=0)
     tau0, ref0 = info0["tau"].copy(), env.sim.state.tau_ref[0].copy()
     obs, _, term, _, info = env.step(np.ones(env.action_space.shape))
     assert info["diverged"] and term and np.isfinite(obs).all()
+    for k in ("tau_cmd", "tau_unproduced", "actuator_commands"):
+        if k in info0:
+            np.testing.assert_array_equal(info[k], info0[k])
+    assert all(np.isfinite(v).all() for v in info.values() if isinstance(v, np.ndarray) and v.dtype.kind == "f")
     np.testing.assert_array_equal(info["tau"], tau0)
     np.testing.assert_array_equal(env.sim.state.tau_ref[0], ref0)
     assert np.isfinite(env.sim.state.gain_scale[0]).all()

@@ -306,11 +306,19 @@ def test_cli_refuses_a_name_too_long_for_the_file_system_before_running(tmp_path
     """A name the file system takes but whose temporary directory beside it (".<name>.tmp-<pid>-<hex>") it does
     not, and a name it does not take at all: exit 2 before the simulation, nothing created (the first ran the
     whole simulation, then failed with an OSError and left newdir/ behind; the second was an OSError, exit 3)."""
-    for name, match in (("b" * 245, "245 characters; at most"), ("b" * 300, "300 characters, longer than")):
+    for name, match in (("b" * 245, "245 bytes; at most"), ("b" * 300, "300 bytes, longer than"),
+                        ("\u6587" * 80, "240 bytes; at most"),  # 80 characters of 3 bytes each: the limit is bytes
+                        ("\u6587" * 90, "270 bytes, longer than")):
         res = _run("reproduce", "peng2020", "--out", str(tmp_path / "newdir" / name), "--duration", "1", "--quiet")
         assert res.returncode == 2 and match in res.stderr, res.stderr
         _no_traceback(res)
     assert list(tmp_path.iterdir()) == []
+    target = tmp_path / ("t" * 245)  # a short link to a long name: the temporary directory takes the target's
+    target.mkdir()
+    (tmp_path / "short").symlink_to(target)
+    res = _run("reproduce", "peng2020", "--out", str(tmp_path / "short"), "--duration", "1", "--quiet")
+    assert res.returncode == 2 and "245 bytes; at most" in res.stderr, res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["short", target.name] and not any(target.iterdir())
 
 
 def test_cli_io_error_while_writing_exits_3_with_one_line_and_leaves_nothing(tmp_path, monkeypatch, capsys):

@@ -814,6 +814,9 @@ MALFORMED_META = {
         "initial_eta has 1025 entries"),
     "too many obstacles for a file": ({"env_kwargs": {"scenario": {"name": "big", "obstacles": [[0, 0, 1]] * 1025}}},
                                       "obstacles has 1025"),
+    "a fleet too large through overrides": (
+        {"env_kwargs": {"scenario": "peng2020", "scenario_overrides": {"initial_nu": [[0, 0, 0]] * 1025}}},
+        "scenario_overrides.initial_nu has 1025"),
 }
 
 

@@ -126,18 +126,22 @@ MAX_FILE_VESSELS = 1024  # a scenario recorded in a policy file: its checks hold
 MAX_FILE_OBSTACLES = 1024
 
 
-def _check_scenario_size(sc) -> None:
-    """PolicyFileError if a scenario dict of a file names more vessels or obstacles than a file may (a small file
-    could otherwise make its checks allocate gigabytes), before anything is built from it."""
-    if not isinstance(sc, dict):
-        return
-    formation = sc.get("formation") if isinstance(sc.get("formation"), dict) else {}
-    for what, value, cap in (("initial_eta", sc.get("initial_eta"), MAX_FILE_VESSELS),
-                             ("formation.offsets", formation.get("offsets"), MAX_FILE_VESSELS),
-                             ("obstacles", sc.get("obstacles"), MAX_FILE_OBSTACLES)):
-        if isinstance(value, list) and len(value) > cap:
-            raise PolicyFileError(f"metadata env_kwargs.scenario.{what} has {len(value)} entries; a policy file's "
-                                  f"scenario may have at most {cap}")
+def _check_scenario_size(kw: dict) -> None:
+    """PolicyFileError if the scenario of a file's env keywords (a scenario dict, or scenario_overrides on a
+    preset) names more vessels or obstacles than a file may (a small file could otherwise make its checks
+    allocate gigabytes), before anything is built from it."""
+    for key in ("scenario", "scenario_overrides"):
+        sc = kw.get(key)
+        if not isinstance(sc, dict):
+            continue
+        formation = sc.get("formation") if isinstance(sc.get("formation"), dict) else {}
+        for what, value, cap in (("initial_eta", sc.get("initial_eta"), MAX_FILE_VESSELS),
+                                 ("initial_nu", sc.get("initial_nu"), MAX_FILE_VESSELS),
+                                 ("formation.offsets", formation.get("offsets"), MAX_FILE_VESSELS),
+                                 ("obstacles", sc.get("obstacles"), MAX_FILE_OBSTACLES)):
+            if isinstance(value, list) and len(value) > cap:
+                raise PolicyFileError(f"metadata env_kwargs.{key}.{what} has {len(value)} entries; a policy file's "
+                                      f"scenario may have at most {cap}")
 
 
 def _check_env_kwargs(env_id: str, kw: dict) -> None:
@@ -147,7 +151,7 @@ def _check_env_kwargs(env_id: str, kw: dict) -> None:
     from ..config import EnvConfig
     from ..control.params import ControlParams
 
-    _check_scenario_size(kw.get("scenario"))
+    _check_scenario_size(kw)
     cp = kw.get("control_params")
     if cp is not None and not isinstance(cp, ControlParams):
         raise PolicyFileError(f"metadata env_kwargs.control_params must be an object of ControlParams fields, got {cp!r}")

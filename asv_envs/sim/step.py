@@ -319,10 +319,11 @@ class StartState(NamedTuple):
     vartheta: np.ndarray  # (B,)
     ctrl: np.ndarray  # (B, N, CTRL_LEN)
     act_x: np.ndarray  # (B, N, N_ACT) actuator states (the cybership2 layer)
-    tau_ref: np.ndarray  # (B, N, 3) the forces and gain factors observed and reported (tau_ref in the observation,
-    tau: np.ndarray  # the gains block's tau and factors, info's tau): a diverged step leaves them NaN
-    tau_plant: np.ndarray
-    gain_scale: np.ndarray
+    tau_ref: np.ndarray  # (B, N, 3) the forces observed and reported: tau_ref in the observation, tau in the gains
+    tau: np.ndarray  # block and info, tau_cmd and act_cmd in the actuator layer's info; a diverged step leaves
+    tau_plant: np.ndarray  # them NaN
+    tau_cmd: np.ndarray
+    act_cmd: np.ndarray  # (B, N, N_ACT)
 
 
 def start_state(st) -> StartState:
@@ -343,7 +344,8 @@ def save_start(st, start):
     start.tau_ref[:] = st.tau_ref
     start.tau[:] = st.tau
     start.tau_plant[:] = st.tau_plant
-    start.gain_scale[:] = st.gain_scale
+    start.tau_cmd[:] = st.tau_cmd
+    start.act_cmd[:] = st.act_cmd
 
 
 class Post(NamedTuple):

@@ -315,6 +315,11 @@ def _check_name_lengths(out: pathlib.Path) -> None:
     """ValueError if a name along out, or the temporary directory beside it, is longer than the file system takes
     (checked before a run, which would otherwise end in an OSError after the simulation, with folders made)."""
     absolute = out.absolute()
+    try:
+        if out.is_symlink():  # _write_atomically replaces the link's target: its name makes the temporary one
+            absolute = pathlib.Path(os.path.realpath(out))  # (never raises: a loop or a dangling link is refused later)
+    except OSError:
+        pass
 
     def exists(q):
         try:
@@ -327,12 +332,16 @@ def _check_name_lengths(out: pathlib.Path) -> None:
         name_max = os.pathconf(anc if anc.is_dir() else anc.parent, "PC_NAME_MAX")
     except (OSError, ValueError, AttributeError):
         name_max = 255
+
+    def size(name):  # the limit is in bytes: UTF-8 takes up to 4 a character
+        return len(os.fsencode(name))
+
     for part in absolute.relative_to(anc).parts if absolute != anc else ():
-        if len(part) > name_max:
-            raise ValueError(f"output directory {str(out)!r}: the name {part[:40]!r}... is {len(part)} characters, "
+        if size(part) > name_max:
+            raise ValueError(f"output directory {str(out)!r}: the name {part[:40]!r}... is {size(part)} bytes, "
                              f"longer than this file system's {name_max}")
-    if len(absolute.name) + TMP_NAME_EXTRA > name_max:
-        raise ValueError(f"output directory {str(out)!r}: its name is {len(absolute.name)} characters; at most "
+    if size(absolute.name) + TMP_NAME_EXTRA > name_max:
+        raise ValueError(f"output directory {str(out)!r}: its name is {size(absolute.name)} bytes; at most "
                          f"{name_max - TMP_NAME_EXTRA} here (the temporary directory beside it adds "
                          f"{TMP_NAME_EXTRA})")
 
