@@ -580,9 +580,9 @@ class FleetSim:
         """The blocks FleetSim writes after the kernel; a lost vessel's observation stays all zeros.
 
         "gains" (gain-scheduling mode): applied tau / action scale, log factors / log 16.
-        "sensor" (sensor_obs): the receiver's period between fixes [s] (at most OBS_CLIP), 1 while without a fix, and the
-        seconds since the latest lost fix of any vessel that it knows of (its own, 0 while it lasts, or
-        relayed over the links, `PK_FIX_LOSS`), OBS_CLIP when none is known.
+        "sensor" (sensor_obs): the receiver's period between fixes [s] (at most OBS_CLIP), 1 while without a
+        fix, and the seconds since the latest lost fix of any vessel that it knows of (its own, 0 while it
+        lasts, or relayed over the links, `PK_FIX_LOSS`), OBS_CLIP when none is known.
         """
         st, cols = self.state, []
         if self._gain_cols >= 0:

@@ -319,10 +319,12 @@ class StartState(NamedTuple):
     vartheta: np.ndarray  # (B,)
     ctrl: np.ndarray  # (B, N, CTRL_LEN)
     act_x: np.ndarray  # (B, N, N_ACT) actuator states (the cybership2 layer)
-    tau_ref: np.ndarray  # (B, N, 3) the forces observed and reported: tau_ref in the observation, tau in the gains
-    tau: np.ndarray  # block and info, tau_cmd and act_cmd in the actuator layer's info; a diverged step leaves
-    tau_plant: np.ndarray  # them NaN
-    tau_cmd: np.ndarray
+    # the forces observed and reported, which a diverged step leaves NaN: tau_ref (the observation), tau (the gains
+    # block, info), tau_plant, and the actuator layer's tau_cmd and act_cmd (info)
+    tau_ref: np.ndarray  # (B, N, 3)
+    tau: np.ndarray  # (B, N, 3)
+    tau_plant: np.ndarray  # (B, N, 3)
+    tau_cmd: np.ndarray  # (B, N, 3)
     act_cmd: np.ndarray  # (B, N, N_ACT)
 
 

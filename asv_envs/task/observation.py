@@ -62,10 +62,10 @@ BLOCK_DOCS = {
                "own feedback) and log of the current gain factors of omega, K1, K2 / log 16", "-")],
     "links": [(LINK_FEATURES, "with a comm model or faults only: age of the held packet of each other-vessel slot "
                "(0 for vessels only sensed), then of the leader's theta (0 unless a_i0 = 1)", "s")],
-    "sensor": [(SENSOR_FEATURES, "sensor_obs=True only: own pose receiver's period between fixes (at most 10), 1 while it has "
-                "no fix (sensor dropout), else 0, and the seconds since the latest lost fix of any vessel of the fleet "
-                "that the vessel knows of: its own (0 while it lasts) or relayed hop by hop over the links; 10 when "
-                "none is known or it is 10 s old", "s, -, s")],
+    "sensor": [(SENSOR_FEATURES, "sensor_obs=True only: own pose receiver's period between fixes (at most 10), 1 "
+                "while it has no fix (sensor dropout), else 0, and the seconds since the latest lost fix of any vessel "
+                "of the fleet that the vessel knows of: its own (0 while it lasts) or relayed hop by hop over the "
+                "links; 10 when none is known or it is 10 s old", "s, -, s")],
 }
 
 

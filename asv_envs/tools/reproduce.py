@@ -308,7 +308,12 @@ def check_output_dir(out_dir, overwrite=False) -> pathlib.Path:
     return out
 
 
-TMP_NAME_EXTRA = len(".") + len(".tmp-") + 7 + len("-") + 8  # _write_atomically's ".{name}.tmp-{pid}-{hex8}"
+def _side_name(name: str, kind: str, tag: str) -> str:
+    """The name of _write_atomically's temporary ("tmp") or replaced ("old") directory beside `name`."""
+    return f".{name}.{kind}-{tag}"
+
+
+TMP_NAME_EXTRA = len(_side_name("", "tmp", "9" * 7 + "-" + "f" * 8))  # a pid of up to 7 digits, 8 hex digits
 
 
 def _check_name_lengths(out: pathlib.Path) -> None:
@@ -356,13 +361,13 @@ def _write_atomically(out: pathlib.Path, write, overwrite: bool) -> None:
     parent = out.parent
     parent.mkdir(parents=True, exist_ok=True)
     tag = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    tmp = parent / f".{out.name}.tmp-{tag}"
+    tmp = parent / _side_name(out.name, "tmp", tag)
     tmp.mkdir()  # same filesystem as out, so the renames below are atomic
     try:
         write(tmp)
         if out.exists():
             check_output_dir(out, overwrite)  # again: it may have changed while the simulation ran
-            old = parent / f".{out.name}.old-{tag}"
+            old = parent / _side_name(out.name, "old", tag)
             os.rename(out, old)
             try:
                 os.rename(tmp, out)
