@@ -32,8 +32,9 @@ every case's change and interval and the suite mean's, one marker per run.
 
 `--pool` reads several runs as one sample instead, one table: their episodes are pooled (a case, controller
 and seed in two runs is refused, as is a case or controller defined differently in two runs, or, within a
-case, the compared controllers run on different seeds; other controllers are left out) and each case's summary is recomputed from them by the benchmark's
-`report.summarise`; everything above then applies to the pooled seeds. `--rename OLD=NEW` reads a controller
+case, the compared controllers run on different seeds; other controllers are left out) and each case's
+summary is recomputed from them by the benchmark's `report.summarise`; everything above then applies to the
+pooled seeds. `--rename OLD=NEW` reads a controller
 of a run under another name (a candidate's, in its own test), and the output says so:
 
     python baselines/goals.py --pool RUN1 RUN2 switched_suite_v6 --ci --rename switched_suite_v5_mid_gains_waves=switched_suite_v6
@@ -482,11 +483,11 @@ def pool(runs, names, renames=()) -> tuple:
     for case, ctrl, s in seen:
         seeds.setdefault(case, {}).setdefault(ctrl, set()).add(s)
     for case, by in seeds.items():
-        first = next(iter(by))
+        ref = next(iter(by))
         for ctrl, ss in by.items():
-            if ss != by[first]:
-                raise SystemExit(f"--pool: in {case}, {ctrl} ran on {len(ss)} seeds and {first} on {len(by[first])}, "
-                                 f"not the same seeds ({sorted(ss ^ by[first])[:5]} ...): the comparison is paired")
+            if ss != by[ref]:
+                raise SystemExit(f"--pool: in {case}, {ctrl} ran on {len(ss)} seeds and {ref} on {len(by[ref])}, "
+                                 f"not the same seeds ({sorted(ss ^ by[ref])[:5]} ...): the comparison is paired")
     case_list = [types.SimpleNamespace(name=name) for name in cases if name in seeds]  # summarise reads the name
     infos = [ControllerInfo(n, k.get("description", ""), tuple(k["cases"]) if k.get("cases") is not None else None)
              for n, (_, _, k) in ctrls.items()]
