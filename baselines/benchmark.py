@@ -316,9 +316,17 @@ def _get_policy(path):
 
 
 def episode_env_kwargs(case, seed, ctrl: Controller):
-    """(env kwargs, reset options) of one episode of `case` for `ctrl`."""
+    """(env kwargs, reset options) of one episode of `case` for `ctrl`.
+
+    A controller's `scenario_overrides` (the law's design radii, `margins.design_radii`) are merged into the
+    case's (which set at least its duration) rather than replacing them.
+    """
     kw, options = case.episode(seed)
-    kw.update(ctrl.interface)
+    iface = dict(ctrl.interface)
+    over = iface.pop("scenario_overrides", None)
+    kw.update(iface)
+    if over:
+        kw["scenario_overrides"] = {**kw.get("scenario_overrides", {}), **over}
     return kw, options
 
 

@@ -1,0 +1,318 @@
+"""The law's design margins, and how low the formation error of the paper's cases can go.
+
+    python baselines/margins.py sweep --out baselines/results/margins     # margin factors on training seeds
+    python baselines/margins.py bound --out baselines/results/margins     # the kinematic bound beside the laws
+
+Where does the formation error of the paper's cases (0.66-0.68 m for the best laws on the saturated
+case) come from? Two readings:
+
+**A kinematic lower bound** (`lower_bound`). At every agent step, no placement of the vessels that keeps
+the success constraints (every graph edge at most R_bar_m, no vessel inside an obstacle) is closer to that
+step's formation targets than the larger of two relaxations: the targets projected onto the edge
+constraints alone (a convex set; Dykstra's alternating projections) and onto the obstacles' exteriors alone
+(each vessel radially out of the deepest disc it is in). The targets are the episode's own (its path
+variable theta). Vessel dynamics, actuator limits and the pair constraint are left out, so no controller
+can go below the bound on that episode's targets. Alternating projections onto all three constraints (the
+pairs' R included) find a feasible placement, whose cost bounds the kinematic optimum from above.
+
+**The law's design margins** (`design_radii`). The law's potentials (`asv_envs.control.potentials`) push
+inside bands that end at the constraints: a vessel pair from R_bar = 2 m in to R = 1 m, an edge from
+R_m = 5 m out to R_bar_m = 6 m, an obstacle from its radius plus obstacle_margin = 1 m in to its radius.
+The barriers sit at the constraints; the bands' widths are design choices. Factors (f_pair, f_conn,
+f_obst) in (0, 1] shrink each band toward its barrier (1: the paper's). They are set as the scenario's
+design radii (`scenario_overrides`), which only the law reads: the success constraints (R, R_bar_m, the
+discs) are unchanged. Every suite case uses the default radii (`Radii()`), so one set of radii serves all.
+
+`sweep` runs the laws with each factor triple of GRID on every suite case and training seeds, and picks
+one triple per law by the rule fixed before it ran (baselines/results/margins/PREREGISTRATION.md): among
+the triples whose successes are, in every case, at least the unmodified law's, the lowest mean over cases
+of the mean formation RMS (t > 20 s); a tie goes to the larger factors. `bound` runs the laws (and, once
+picked, their margin variants, `MARGIN_FACTORS`) on the paper's cases with trajectories, and writes each
+one's RMS beside the bound, by phase, and a figure of the error over time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import benchmark as bm  # noqa: E402
+import suite as suite_mod  # noqa: E402
+
+from asv_envs.metrics import TIME_EPS  # noqa: E402
+from asv_envs.task.scenario import Radii  # noqa: E402
+
+# (f_pair, f_conn, f_obst), fixed before the sweep ran; (1, 1, 1) is the paper's law
+GRID = tuple((p, c, o) for p in (1.0, 0.5) for c in (1.0, 0.2) for o in (1.0, 0.5))
+SWEEP_LAWS = ("reference-paper", "reference-tuned")
+SWEEP_SEED = 700  # training seeds (below 1000)
+SWEEP_EPISODES = 10
+# the paper's scenario and its comm and fault cases (the vessel-lost case's bound would need the lost vessel's
+# edges and is left out)
+BOUND_CASES = ("saturated", "comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "current-step")
+# phases of the paper's narrative (spec section 4): the formation's own transient, connectivity, the
+# approach, the obstacle passage, the end of the manoeuvre, the static line
+PHASES = ((20.0, 45.0), (45.0, 100.0), (100.0, 130.0), (130.0, 190.0), (190.0, 210.0), (210.0, 250.0))
+TOL = 1e-12  # [m] Dykstra's stopping change
+MAX_ITER = 100_000
+
+
+def design_radii(factors, base: Radii | None = None) -> dict:
+    """The law's design radii with each band shrunk toward its barrier by (f_pair, f_conn, f_obst).
+
+    Returns the Radii fields as a dict (for `scenario_overrides`); R and R_bar_m, the constraints, are kept.
+    """
+    b = base or Radii()
+    f_pair, f_conn, f_obst = (float(f) for f in factors)
+    for name, f in (("f_pair", f_pair), ("f_conn", f_conn), ("f_obst", f_obst)):
+        if not 0.0 < f <= 1.0:
+            raise ValueError(f"margin factor {name} must be in (0, 1], got {f!r}")
+    return {"R": b.R, "R_bar": b.R + f_pair * (b.R_bar - b.R), "R_m": b.R_bar_m - f_conn * (b.R_bar_m - b.R_m),
+            "R_bar_m": b.R_bar_m, "obstacle_margin": f_obst * b.obstacle_margin, "detection": b.detection}
+
+
+def margin_controller(law: bm.Controller, factors) -> bm.Controller:
+    """`law` with its design radii shrunk by `factors` (named law-margins)."""
+    over = {"radii": design_radii(factors)}
+    return dataclasses.replace(law, name=f"{law.name}-margins", interface={**law.interface, "scenario_overrides": over},
+                               description=f"{law.description}; design margins x{tuple(factors)} (pair, connectivity, "
+                                           f"obstacle bands; margins.py)")
+
+
+def edge_projection(q, edges, length, tol=TOL, max_iter=MAX_ITER):
+    """The placement nearest to q (N, 2) with every edge (i, j) at most `length` long: Dykstra's algorithm.
+
+    Each set {p : |p_j - p_i| <= length} is convex, and its projection moves both ends toward each other by
+    half the excess, so Dykstra's alternating projections converge to the projection onto their intersection.
+    """
+    p = np.array(q, dtype=np.float64)
+    if all(math.hypot(*(p[j] - p[i])) <= length for i, j in edges):
+        return p
+    inc = np.zeros((len(edges),) + p.shape)
+    for _ in range(max_iter):
+        prev = p.copy()
+        for k, (i, j) in enumerate(edges):
+            y = p + inc[k]
+            z = y.copy()
+            d = y[j] - y[i]
+            n = math.hypot(*d)
+            if n > length:
+                s = 0.5 * (n - length) / n
+                z[i] += s * d
+                z[j] -= s * d
+            inc[k] = y - z
+            p = z
+        if np.max(np.abs(p - prev)) < tol:
+            return p
+    raise RuntimeError(f"Dykstra's projection did not converge in {max_iter} iterations")
+
+
+def obstacle_depth(q, obstacles) -> np.ndarray:
+    """Per vessel, how far q (N, 2) lies inside the deepest obstacle disc (K, 3: x, y, radius) [m]; 0 outside."""
+    q = np.asarray(q, dtype=np.float64)
+    if len(obstacles) == 0:
+        return np.zeros(len(q))
+    ob = np.asarray(obstacles, dtype=np.float64)
+    dist = np.hypot(q[:, None, 0] - ob[None, :, 0], q[:, None, 1] - ob[None, :, 1])
+    return np.max(np.maximum(0.0, ob[None, :, 2] - dist), axis=1)
+
+
+def feasible_placement(q, edges, obstacles, radii: Radii, iters=2000, slack=1e-9):
+    """A placement near q (N, 2) that keeps every constraint, by alternating projections; None if none was found."""
+    p = np.array(q, dtype=np.float64)
+    ob = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+    for _ in range(iters):
+        for i, j in edges:
+            d = p[j] - p[i]
+            n = math.hypot(*d)
+            if n > radii.R_bar_m - slack:
+                s = 0.5 * (n - (radii.R_bar_m - slack)) / n
+                p[i] += s * d
+                p[j] -= s * d
+        for i in range(len(p)):
+            for j in range(i + 1, len(p)):
+                d = p[j] - p[i]
+                n = math.hypot(*d)
+                if n < radii.R + slack:
+                    u = d / n if n > 0 else np.array([1.0, 0.0])
+                    s = 0.5 * (radii.R + slack - n)
+                    p[i] -= s * u
+                    p[j] += s * u
+        for x, y, r in ob:
+            d = p - [x, y]
+            n = np.hypot(d[:, 0], d[:, 1])
+            inside = n < r + slack
+            p[inside] = np.array([x, y]) + d[inside] / n[inside, None] * (r + slack)
+        if _feasible(p, edges, ob, radii):
+            return p
+    return None
+
+
+def _feasible(p, edges, ob, radii: Radii) -> bool:
+    if any(math.hypot(*(p[j] - p[i])) > radii.R_bar_m for i, j in edges):
+        return False
+    dd = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+    if len(p) > 1 and dd[np.triu_indices(len(p), 1)].min() < radii.R:
+        return False
+    return not np.any(obstacle_depth(p, ob) > 0.0)
+
+
+def lower_bound(traj, radii: Radii | None = None, upper=True) -> dict:
+    """Per agent step of a recorded episode, the kinematic bound on the fleet's summed squared formation error.
+
+    Args:
+        traj: `benchmark.run_episode(..., record=True)["traj"]` (t, eta_des (T, N, 3), obstacles, edges).
+        upper: also find a feasible placement per step (its summed squared error bounds the optimum from above).
+    Returns:
+        dict of (T,) arrays [m^2]: edges (the edge relaxation), obstacles (the obstacle one), lower (their
+        maximum) and, with `upper`, upper (NaN where no feasible placement was found).
+    """
+    radii = radii or Radii()
+    q_all = np.asarray(traj["eta_des"], dtype=np.float64)[:, :, :2]
+    edges = [tuple(int(v) for v in e) for e in np.asarray(traj["edges"]).reshape(-1, 2)]
+    ob = np.asarray(traj["obstacles"], dtype=np.float64).reshape(-1, 3)
+    n_t = len(q_all)
+    out = {"edges": np.zeros(n_t), "obstacles": np.zeros(n_t)}
+    if upper:
+        out["upper"] = np.zeros(n_t)
+    for k, q in enumerate(q_all):
+        p = edge_projection(q, edges, radii.R_bar_m)
+        out["edges"][k] = float(np.sum((p - q) ** 2))
+        out["obstacles"][k] = float(np.sum(obstacle_depth(q, ob) ** 2))
+        if upper:
+            f = feasible_placement(q, edges, ob, radii)
+            out["upper"][k] = math.nan if f is None else float(np.sum((f - q) ** 2))
+    out["lower"] = np.maximum(out["edges"], out["obstacles"])
+    return out
+
+
+def window_rms(t, sq_sum, n_vessels, lo, hi) -> float:
+    """RMS per vessel of a fleet's summed squared error over lo < t <= hi (as `episode_metrics` counts steps)."""
+    sel = (t > lo + TIME_EPS) & (t <= hi + TIME_EPS)
+    return float(np.sqrt(np.mean(sq_sum[sel]) / n_vessels)) if sel.any() else math.nan
+
+
+def _law(name: str, factors) -> bm.Controller:
+    """The builtin law `name` with design-margin factors (the law itself, unchanged, at (1, 1, 1))."""
+    law = {c.name: c for c in bm.builtin_controllers()}[name]
+    if tuple(float(f) for f in factors) == (1.0, 1.0, 1.0):
+        return dataclasses.replace(law, name=f"{name} x(1, 1, 1)")
+    return dataclasses.replace(margin_controller(law, factors), name=f"{name} x{_ftext(factors)}")
+
+
+def _ftext(factors) -> str:
+    return "(" + ", ".join(f"{float(f):g}" for f in factors) + ")"
+
+
+def pick(rows, cases, law: str, grid=GRID) -> tuple:
+    """The rule (module docstring): (picked factors, per-triple summary list)."""
+    base = {c: _successes(rows, c, f"{law} x(1, 1, 1)") for c in cases}
+    summary = []
+    for f in grid:
+        name = f"{law} x{_ftext(f)}"
+        per_case = {c: _mean_rms(rows, c, name) for c in cases}
+        succ = {c: _successes(rows, c, name) for c in cases}
+        fewer = [c for c in cases if succ[c] < base[c]]
+        summary.append({"factors": tuple(f), "name": name, "mean_rms": float(np.mean(list(per_case.values()))),
+                        "successes": sum(succ.values()), "fewer": fewer, "per_case": per_case, "per_case_successes": succ})
+    ok = [s for s in summary if not s["fewer"] and math.isfinite(s["mean_rms"])]
+    best = min(ok, key=lambda s: (round(s["mean_rms"], 12), -sum(s["factors"])))
+    return best["factors"], summary
+
+
+def _sel(rows, case, name):
+    return [r for r in rows if r["case"] == case and r["controller"] == name]
+
+
+def _successes(rows, case, name) -> int:
+    return sum(int(r.get("success", 0)) for r in _sel(rows, case, name))
+
+
+def _mean_rms(rows, case, name) -> float:
+    v = np.array([r.get("formation_rms", math.nan) for r in _sel(rows, case, name)], dtype=float)
+    return float(np.mean(v)) if v.size and np.all(np.isfinite(v)) else math.nan
+
+
+def sweep(args) -> int:
+    cases = suite_mod.make_suite(episodes=args.episodes, seed=args.seed, allow_training_seeds=True)
+    if args.cases:
+        cases = [c for c in cases if c.name in args.cases]
+    ctrls = [_law(law, f) for law in args.laws for f in GRID]
+    t0 = time.perf_counter()
+    rows, _ = bm.run(cases, ctrls, workers=args.workers)
+    wall = time.perf_counter() - t0
+    errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
+    if errors:
+        print(f"{len(errors)} episodes crashed, first: {errors[0]['failure']}", file=sys.stderr)
+        return 3
+    names = [c.name for c in cases]
+    lines = [f"# Design-margin sweep on training seeds {args.seed}-{args.seed + args.episodes - 1}", "",
+             f"Command: `python baselines/margins.py sweep {' '.join(args.argv)}`; {len(rows)} episodes, {wall:.0f} s.",
+             "Factors (f_pair, f_conn, f_obst) shrink the law's pair, connectivity and obstacle bands (1: the paper's).",
+             "The rule: the lowest mean over cases of the mean formation RMS among the triples with, in every case, at "
+             "least the unmodified law's successes.", ""]
+    picked = {}
+    for law in args.laws:
+        f, summary = pick(rows, names, law)
+        picked[law] = list(f)
+        lines += [f"## {law}: picked {_ftext(f)}", "",
+                  "| factors | mean RMS over cases [m] | successes | cases with fewer successes than x(1, 1, 1) |",
+                  "|---|---|---|---|"]
+        for s in summary:
+            lines.append(f"| {_ftext(s['factors'])} | {s['mean_rms']:.4f} | {s['successes']}/{len(names) * args.episodes}"
+                         f" | {', '.join(s['fewer']) or '-'} |")
+        lines += ["", "| case | " + " | ".join(_ftext(s["factors"]) for s in summary) + " |",
+                  "|---|" + "---|" * len(summary)]
+        for c in names:
+            lines.append(f"| {c} | " + " | ".join(f"{s['per_case'][c]:.3f} ({s['per_case_successes'][c]})"
+                                                 for s in summary) + " |")
+        lines += ["", "Each cell: mean formation RMS [m] (successes).", ""]
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sweep.md").write_text("\n".join(lines))
+    (out / "sweep.json").write_text(json.dumps({"picked": picked, "grid": [list(g) for g in GRID], "seed": args.seed,
+                                                "episodes": args.episodes, "wall_time_s": wall,
+                                                "rows": [{k: r.get(k) for k in ("case", "controller", "seed", "success",
+                                                                                "failure", "formation_rms")}
+                                                         for r in rows]}, indent=1))
+    print("\n".join(lines))
+    return 0
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sw = sub.add_parser("sweep", help="the margin factors of GRID on training seeds, and the rule's pick")
+    sw.add_argument("--laws", nargs="*", default=list(SWEEP_LAWS))
+    sw.add_argument("--seed", type=int, default=SWEEP_SEED)
+    sw.add_argument("--episodes", type=int, default=SWEEP_EPISODES)
+    sw.add_argument("--cases", nargs="*", default=None, help="case names (default: every suite case)")
+    sw.add_argument("--workers", type=int, default=2)
+    sw.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    args.argv = argv[1:]
+    if args.cmd == "sweep":
+        if not 0 <= args.seed < suite_mod.EVAL_SEED_BASE or args.seed + args.episodes > suite_mod.EVAL_SEED_BASE:
+            ap.error(f"sweep seeds must be training seeds (below {suite_mod.EVAL_SEED_BASE})")
+        known = {c.name for c in bm.builtin_controllers()}
+        bad = [law for law in args.laws if law not in known]
+        if bad:
+            ap.error(f"unknown law(s) {bad}; known: {sorted(known)}")
+        return sweep(args)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
