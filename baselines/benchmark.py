@@ -58,6 +58,7 @@ from asv_envs.adapters.switched_policy import SIDES, SWAY_RATIO  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.metrics import TRANSIENT, episode_metrics, stack, step_record  # noqa: E402,F401
+from asv_envs.task.scenario import Radii  # noqa: E402
 from asv_envs.tools.reproduce import nearest_existing, writable_dir  # noqa: E402
 from report import (  # noqa: E402,F401  (re-exported: the tests, tune_gains.py and select_checkpoint.py use bench.*)
     EPISODE_COLUMNS, METRICS, _f, _fmt_csv, _jsonable, _parse_csv_value, code_version, machine_info, markdown_tables,
@@ -81,6 +82,9 @@ FILTERED_GAINS = {"K1": (0.1504, 0.1504, 0.1504), "K2": (55.8104, 73.116, 5.9704
 # elsewhere) at a zero action. Factors from the schedule probe `python baselines/static_schedule.py`
 # (training seeds 0-2), with the specialists' gain range and gain filter; fixed before the held-out run.
 STILL_FACTORS = (0.7, 3.0, 1.0)
+# the paper's law with its vessel-pair band halved (R_bar 2 -> 1.5 m; `Radii.narrowed` (pair, conn, obstacle)): the
+# pick of `margins.py sweep` on training seeds 700-709 by its pre-registered rule (baselines/results/margins/)
+MARGIN_FACTORS = (0.5, 1.0, 1.0)
 SPECIALIST_GAIN_RANGE = ((0.5, 2.0), (0.25, 4.0), (0.125, 4.0))
 
 # Keywords a policy brings from its training env (the rest comes from the case).
@@ -179,6 +183,11 @@ def builtin_controllers() -> list:
                    description=f"the filter-controller with a rule-based gain schedule (still_gains): factors "
                                f"{STILL_FACTORS} on (omega, K1, K2) where a vessel's observed formation-offset rate is "
                                f"0, the law elsewhere"),
+        Controller("reference-paper-margins", "zero",
+                   {"residual": True, "scenario_overrides": {"radii": dataclasses.asdict(Radii().narrowed(*MARGIN_FACTORS))}},
+                   description=f"Peng et al. 2020 law, paper's gains, its potentials' bands narrowed by {MARGIN_FACTORS} "
+                               f"(vessel pairs, connectivity, obstacles; R_bar 2 -> 1.5 m; margins.py); the "
+                               f"constraints are unchanged"),
         Controller("zero-action", "zero", {"residual": False}, description="tau = 0 (floor)"),
         Controller("underactuated-los", "zero", {"residual": True, "reference": "los"}, cases=UNDERACTUATED_CASES,
                    description="the LOS formation law of the underactuated variant (asv_envs.control.los, "

@@ -13,8 +13,9 @@ successes among them, which need not be the better law's). Cases the controller 
 listed and left out of the means. `--comm-goal` checks the issue's other goal instead: in the
 communication and fault cases (COMM_CASES), every case at least 25 % below the *best analytic law*
 (`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction and with dead reckoning,
-the filter-controller, its rule-based schedule and `switched_laws`, the switch between the tuned and the
-paper's law on measurement quality), with no fewer successes than any of them. `--fault-cost` (with
+the filter-controller, its rule-based schedule, `switched_laws`, the switch between the tuned and the
+paper's law on measurement quality, and `reference-paper-margins`, the paper's law with a narrower pair
+band), with no fewer successes than any of them. `--fault-cost` (with
 `--comm-goal`) adds what each fault costs: every such case is the saturated case plus its fault on the same
 seeds, so the paired difference of a controller's RMS with and without the fault is the fault's cost to it,
 and where the best law pays nothing for a fault the -25 % bound lies below that law's RMS without any fault.
@@ -55,7 +56,7 @@ import numpy as np
 LAWS = ("reference-paper", "reference-tuned")
 ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive",
                  "reference-dead-reckoning", "reference-tuned-dead-reckoning", "reference-filtered",
-                 "reference-filtered-still", "switched_laws")
+                 "reference-filtered-still", "switched_laws", "reference-paper-margins")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 FAULT_BASE = "saturated"  # every COMM_CASE is this case plus its fault, on the same seeds (suite.py)
 # laws the benchmark runs only where their addition acts: on the saturated case, whose links are perfect and

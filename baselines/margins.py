@@ -26,7 +26,7 @@ discs) are unchanged. Every suite case uses the default radii (`Radii()`), so on
 `sweep` runs the laws with each factor triple of GRID on every suite case and training seeds, and picks
 one triple per law by the rule fixed before it ran (baselines/results/margins/PREREGISTRATION.md): among
 the triples whose successes are, in every case, at least the unmodified law's, the lowest mean over cases
-of the mean formation RMS (t > 20 s); a tie goes to the larger factors. `bound` runs the laws (and, once
+of the mean formation RMS (t > 20 s); a tie goes to the larger sum of factors. `bound` runs the laws (and, once
 picked, their margin variants, `MARGIN_FACTORS`) on the paper's cases with trajectories, and writes each
 one's RMS beside the bound, by phase, and a figure of the error over time.
 """
@@ -50,6 +50,7 @@ if str(HERE) not in sys.path:
 import benchmark as bm  # noqa: E402
 import suite as suite_mod  # noqa: E402
 
+from asv_envs.config import TRANSIENT  # noqa: E402
 from asv_envs.metrics import TIME_EPS  # noqa: E402
 from asv_envs.task.scenario import Radii  # noqa: E402
 
@@ -63,23 +64,15 @@ SWEEP_EPISODES = 10
 BOUND_CASES = ("saturated", "comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "current-step")
 # phases of the paper's narrative (spec section 4): the formation's own transient, connectivity, the
 # approach, the obstacle passage, the end of the manoeuvre, the static line
+BOUND_CONTROLLERS = ("reference-paper", "reference-tuned", "reference-filtered-still")
 PHASES = ((20.0, 45.0), (45.0, 100.0), (100.0, 130.0), (130.0, 190.0), (190.0, 210.0), (210.0, 250.0))
 TOL = 1e-12  # [m] Dykstra's stopping change
 MAX_ITER = 100_000
 
 
 def design_radii(factors, base: Radii | None = None) -> dict:
-    """The law's design radii with each band shrunk toward its barrier by (f_pair, f_conn, f_obst).
-
-    Returns the Radii fields as a dict (for `scenario_overrides`); R and R_bar_m, the constraints, are kept.
-    """
-    b = base or Radii()
-    f_pair, f_conn, f_obst = (float(f) for f in factors)
-    for name, f in (("f_pair", f_pair), ("f_conn", f_conn), ("f_obst", f_obst)):
-        if not 0.0 < f <= 1.0:
-            raise ValueError(f"margin factor {name} must be in (0, 1], got {f!r}")
-    return {"R": b.R, "R_bar": b.R + f_pair * (b.R_bar - b.R), "R_m": b.R_bar_m - f_conn * (b.R_bar_m - b.R_m),
-            "R_bar_m": b.R_bar_m, "obstacle_margin": f_obst * b.obstacle_margin, "detection": b.detection}
+    """`Radii.narrowed` by (f_pair, f_conn, f_obst), as the dict of fields `scenario_overrides` takes."""
+    return dataclasses.asdict((base or Radii()).narrowed(*(float(f) for f in factors)))
 
 
 def margin_controller(law: bm.Controller, factors) -> bm.Controller:
@@ -290,6 +283,99 @@ def sweep(args) -> int:
     return 0
 
 
+def bound(args) -> int:
+    cases = suite_mod.make_suite(episodes=args.episodes, seed=args.seed, cases=list(args.cases))
+    known = {c.name: c for c in bm.builtin_controllers()}
+    want = list(args.controllers)
+    pols = {}
+    if any(n not in known for n in want):
+        pols = {c.name: c for c in bm.discover_policies(args.models, log=lambda *a: None)}
+    missing = [n for n in want if n not in known and n not in pols]
+    if missing:
+        print(f"unknown controller(s) {missing}; builtin: {sorted(known)}", file=sys.stderr)
+        return 2
+    ctrls = [known.get(n) or pols[n] for n in want]
+    t0 = time.perf_counter()
+    rows, trajs = bm.run(cases, ctrls, workers=args.workers, record={(c.name, s) for c in cases for s in c.seeds})
+    errors = [r for r in rows if str(r.get("failure", "")).startswith("error")]
+    if errors:
+        print(f"{len(errors)} episodes crashed, first: {errors[0]['failure']}", file=sys.stderr)
+        return 3
+    windows = ((TRANSIENT, math.inf), *PHASES)
+    cells = {}  # (case, controller) -> list of per-episode [(rms, bound) per window]
+    for (case, name, seed), tr in trajs.items():
+        lb = lower_bound(tr, upper=False)["lower"]
+        t = np.asarray(tr["t"])
+        err = np.asarray(tr["formation_error"])
+        sq, n = np.sum(err ** 2, axis=1), err.shape[1]
+        cells.setdefault((case, name), []).append([(window_rms(t, sq, n, lo, hi), window_rms(t, lb, n, lo, hi))
+                                                   for lo, hi in windows])
+    wall = time.perf_counter() - t0
+    heads = ["t > 20 s"] + [f"{lo:g}-{hi:g} s" for lo, hi in PHASES]
+    lines = [f"# Formation error against the kinematic lower bound, seeds {args.seed}-{args.seed + args.episodes - 1}",
+             "", f"Command: `python baselines/margins.py bound {' '.join(args.argv)}`; {len(rows)} episodes, {wall:.0f} s.",
+             "Each cell: the controller's RMS / the bound on its own episodes' targets [m], means over episodes. "
+             "No placement keeping the success constraints is closer to the targets than the bound "
+             "(`margins.lower_bound`).", "",
+             "| case | controller | success | " + " | ".join(heads) + " |", "|---|---|---|" + "---|" * len(heads)]
+    for c in cases:
+        for k in ctrls:
+            eps = cells.get((c.name, k.name))
+            if not eps:
+                continue
+            ok = sum(int(r["success"]) for r in rows if r["case"] == c.name and r["controller"] == k.name)
+            a = np.array(eps)  # (episodes, windows, 2)
+            lines.append(f"| {c.name} | {k.name} | {ok}/{len(eps)} | "
+                         + " | ".join(f"{a[:, w, 0].mean():.3f} / {a[:, w, 1].mean():.3f}" for w in range(len(windows)))
+                         + " |")
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fig_case = cases[0].name
+    key = [(fig_case, k.name, args.seed) for k in ctrls if (fig_case, k.name, args.seed) in trajs]
+    if key:
+        tr = trajs[key[0]]
+        b = lower_bound(tr, upper=True)
+        n = np.asarray(tr["formation_error"]).shape[1]
+        t = np.asarray(tr["t"])
+        lo_rms, up_rms = window_rms(t, b["lower"], n, TRANSIENT, math.inf), window_rms(t, b["upper"], n, TRANSIENT, math.inf)
+        lines += ["", f"On {fig_case}, seed {args.seed}, on the targets of {key[0][1]}'s episode: the bound "
+                      f"{lo_rms:.4f} m, a feasible placement found by alternating projections {up_rms:.4f} m "
+                      f"(t > 20 s; {int(np.sum(~np.isfinite(b['upper'])))} steps without one): the kinematic optimum "
+                      f"lies between them."]
+        fig = out / f"bound_{fig_case}.png"
+        _figure(trajs, key, b, fig, fig_case, args.seed)
+        lines += ["", f"![formation error over time]({fig.name})"]
+    (out / "bound.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+def _figure(trajs, keys, b, path, case, seed):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for key in keys:
+        tr = trajs[key]
+        err = np.asarray(tr["formation_error"])
+        ax.plot(tr["t"], np.sqrt(np.mean(err ** 2, axis=1)), lw=1.0, label=key[1])
+    t = np.asarray(trajs[keys[0]]["t"])
+    n = np.asarray(trajs[keys[0]]["formation_error"]).shape[1]
+    ax.fill_between(t, np.sqrt(b["lower"] / n), np.sqrt(np.nan_to_num(b["upper"], nan=0.0) / n), color="0.6",
+                    alpha=0.5, lw=0, label="kinematic optimum (between bound and a feasible placement)")
+    ax.plot(t, np.sqrt(b["lower"] / n), color="k", lw=1.2, label="lower bound")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("RMS over vessels of the formation error [m]")
+    ax.set_title(f"{case}, seed {seed}: formation error against the kinematic lower bound")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_xlim(0, t[-1])
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -301,6 +387,14 @@ def main(argv=None) -> int:
     sw.add_argument("--cases", nargs="*", default=None, help="case names (default: every suite case)")
     sw.add_argument("--workers", type=int, default=2)
     sw.add_argument("--out", required=True)
+    bd = sub.add_parser("bound", help="the laws' formation error beside the kinematic lower bound, by phase")
+    bd.add_argument("--controllers", nargs="*", default=list(BOUND_CONTROLLERS))
+    bd.add_argument("--cases", nargs="*", default=list(BOUND_CASES))
+    bd.add_argument("--seed", type=int, default=suite_mod.EVAL_SEED_BASE)
+    bd.add_argument("--episodes", type=int, default=20)
+    bd.add_argument("--models", default=str(bm.MODELS_DIR), help="directory of policy files (for policy controllers)")
+    bd.add_argument("--workers", type=int, default=2)
+    bd.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     args.argv = argv[1:]
     if args.cmd == "sweep":
@@ -311,7 +405,10 @@ def main(argv=None) -> int:
         if bad:
             ap.error(f"unknown law(s) {bad}; known: {sorted(known)}")
         return sweep(args)
-    return 2
+    unknown = [c for c in args.cases if c not in {c.name for c in suite_mod.make_suite(episodes=1)}]
+    if unknown or not args.cases:
+        ap.error(f"unknown or no case(s) {unknown}")
+    return bound(args)
 
 
 if __name__ == "__main__":

@@ -133,6 +133,22 @@ class Radii:
     def vector(self) -> np.ndarray:
         return np.array([self.R, self.R_bar, self.R_m, self.R_bar_m, self.obstacle_margin, self.detection])
 
+    def narrowed(self, pair: float = 1.0, conn: float = 1.0, obstacle: float = 1.0) -> "Radii":
+        """These radii with the law's bands shrunk toward the constraints they guard.
+
+        The potentials push inside bands that end at barriers on the constraints: a pair from R_bar in to R,
+        an edge from R_m out to R_bar_m, an obstacle from its radius plus obstacle_margin in to its radius.
+        Each factor in (0, 1] scales one band's width (1 keeps it): R_bar = R + pair (R_bar - R),
+        R_m = R_bar_m - conn (R_bar_m - R_m), obstacle_margin = obstacle x obstacle_margin. The constraints
+        (R, R_bar_m, the obstacle discs) and the detection range are kept.
+        """
+        for name, f in (("pair", pair), ("conn", conn), ("obstacle", obstacle)):
+            if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 < f <= 1.0:
+                raise ValueError(f"Radii.narrowed: the {name} factor must be a number in (0, 1], got {f!r}")
+        return dataclasses.replace(self, R_bar=self.R + pair * (self.R_bar - self.R),
+                                   R_m=self.R_bar_m - conn * (self.R_bar_m - self.R_m),
+                                   obstacle_margin=obstacle * self.obstacle_margin)
+
 
 @dataclasses.dataclass(frozen=True)
 class Disturbance:
