@@ -12,7 +12,7 @@ step's formation targets than the larger of two relaxations: the targets project
 constraints alone (a convex set; Dykstra's alternating projections) and onto the obstacles' exteriors alone
 (each vessel radially out of the deepest disc it is in). The targets are the episode's own (its path
 variable theta). Vessel dynamics, actuator limits and the pair constraint are left out, so no controller
-can go below the bound on that episode's targets. Alternating projections onto all three constraints (the
+can go below the bound on that episode's targets (which depend on its path variable, so on the controller). Alternating projections onto all three constraints (the
 pairs' R included) find a feasible placement, whose cost bounds the kinematic optimum from above.
 
 **The law's design margins** (`design_radii`). The law's potentials (`asv_envs.control.potentials`) push
@@ -20,8 +20,9 @@ inside bands that end at the constraints: a vessel pair from R_bar = 2 m in to R
 R_m = 5 m out to R_bar_m = 6 m, an obstacle from its radius plus obstacle_margin = 1 m in to its radius.
 The barriers sit at the constraints; the bands' widths are design choices. Factors (f_pair, f_conn,
 f_obst) in (0, 1] shrink each band toward its barrier (1: the paper's). They are set as the scenario's
-design radii (`scenario_overrides`), which only the law reads: the success constraints (R, R_bar_m, the
-discs) are unchanged. Every suite case uses the default radii (`Radii()`), so one set of radii serves all.
+design radii (`scenario_overrides`), which the law reads, and the reward's band terms (proximity, stretch,
+obstacle band), which the benchmark's metrics do not: the success constraints (R, R_bar_m, the discs), the
+observations (they read the detection range only) and the random fleets' draws are unchanged. Every suite case uses the default radii (`Radii()`), so one set of radii serves all.
 
 `sweep` runs the laws with each factor triple of GRID on every suite case and training seeds, and picks
 one triple per law by the rule fixed before it ran (baselines/results/margins/PREREGISTRATION.md): among
@@ -64,7 +65,8 @@ SWEEP_EPISODES = 10
 BOUND_CASES = ("saturated", "comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "current-step")
 # phases of the paper's narrative (spec section 4): the formation's own transient, connectivity, the
 # approach, the obstacle passage, the end of the manoeuvre, the static line
-BOUND_CONTROLLERS = ("reference-paper", "reference-tuned", "reference-filtered-still")
+BOUND_CONTROLLERS = ("reference-paper", "reference-tuned", "reference-filtered-still", "reference-tuned-predictive",
+                     "reference-paper-margins", "switched_suite_v6")
 PHASES = ((20.0, 45.0), (45.0, 100.0), (100.0, 130.0), (130.0, 190.0), (190.0, 210.0), (210.0, 250.0))
 TOL = 1e-12  # [m] Dykstra's stopping change
 MAX_ITER = 100_000
@@ -77,7 +79,7 @@ def design_radii(factors, base: Radii | None = None) -> dict:
 
 def margin_controller(law: bm.Controller, factors) -> bm.Controller:
     """`law` with its design radii shrunk by `factors` (named law-margins)."""
-    over = {"radii": design_radii(factors)}
+    over = {**law.interface.get("scenario_overrides", {}), "radii": design_radii(factors)}
     return dataclasses.replace(law, name=f"{law.name}-margins", interface={**law.interface, "scenario_overrides": over},
                                description=f"{law.description}; design margins x{tuple(factors)} (pair, connectivity, "
                                            f"obstacle bands; margins.py)")
@@ -220,6 +222,8 @@ def pick(rows, cases, law: str, grid=GRID) -> tuple:
         summary.append({"factors": tuple(f), "name": name, "mean_rms": float(np.mean(list(per_case.values()))),
                         "successes": sum(succ.values()), "fewer": fewer, "per_case": per_case, "per_case_successes": succ})
     ok = [s for s in summary if not s["fewer"] and math.isfinite(s["mean_rms"])]
+    if not ok:  # e.g. an episode that ended before 20 s has no RMS: keep the law's bands
+        return (1.0, 1.0, 1.0), summary
     best = min(ok, key=lambda s: (round(s["mean_rms"], 12), -sum(s["factors"])))
     return best["factors"], summary
 
@@ -316,7 +320,7 @@ def bound(args) -> int:
              "", f"Command: `python baselines/margins.py bound {' '.join(args.argv)}`; {len(rows)} episodes, {wall:.0f} s.",
              "Each cell: the controller's RMS / the bound on its own episodes' targets [m], means over episodes. "
              "No placement keeping the success constraints is closer to the targets than the bound "
-             "(`margins.lower_bound`).", "",
+             "(`margins.lower_bound`). nan: an episode ended (a constraint broken) before that phase.", "",
              "| case | controller | success | " + " | ".join(heads) + " |", "|---|---|---|" + "---|" * len(heads)]
     for c in cases:
         for k in ctrls:
@@ -365,7 +369,7 @@ def _figure(trajs, keys, b, path, case, seed):
     n = np.asarray(trajs[keys[0]]["formation_error"]).shape[1]
     ax.fill_between(t, np.sqrt(b["lower"] / n), np.sqrt(np.nan_to_num(b["upper"], nan=0.0) / n), color="0.6",
                     alpha=0.5, lw=0, label="kinematic optimum (between bound and a feasible placement)")
-    ax.plot(t, np.sqrt(b["lower"] / n), color="k", lw=1.2, label="lower bound")
+    ax.plot(t, np.sqrt(b["lower"] / n), color="k", lw=1.2, label=f"lower bound (on {keys[0][1]}'s targets)")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("RMS over vessels of the formation error [m]")
     ax.set_title(f"{case}, seed {seed}: formation error against the kinematic lower bound")
@@ -391,7 +395,7 @@ def main(argv=None) -> int:
     bd.add_argument("--controllers", nargs="*", default=list(BOUND_CONTROLLERS))
     bd.add_argument("--cases", nargs="*", default=list(BOUND_CASES))
     bd.add_argument("--seed", type=int, default=suite_mod.EVAL_SEED_BASE)
-    bd.add_argument("--episodes", type=int, default=20)
+    bd.add_argument("--episodes", type=int, default=10)
     bd.add_argument("--models", default=str(bm.MODELS_DIR), help="directory of policy files (for policy controllers)")
     bd.add_argument("--workers", type=int, default=2)
     bd.add_argument("--out", required=True)
@@ -405,9 +409,14 @@ def main(argv=None) -> int:
         if bad:
             ap.error(f"unknown law(s) {bad}; known: {sorted(known)}")
         return sweep(args)
-    unknown = [c for c in args.cases if c not in {c.name for c in suite_mod.make_suite(episodes=1)}]
+    suite = {c.name: c for c in suite_mod.make_suite(episodes=1)}
+    unknown = [c for c in args.cases if c not in suite]
     if unknown or not args.cases:
         ap.error(f"unknown or no case(s) {unknown}")
+    lost = [c for c in args.cases if any(f.get("kind") == "vessel_lost" for f in suite[c].env_kwargs.get("faults", ()))]
+    if lost:
+        ap.error(f"case(s) {lost} lose a vessel, whose edges are cut and whose error leaves the RMS: the bound "
+                 f"does not model that")
     return bound(args)
 
 

@@ -23,7 +23,7 @@ def tables() -> dict:
     from asv_envs.task.reward import reward_table
 
     return {"observation": observation_table(), "reward": reward_table(), "kwargs": kwargs_table(),
-            "benchmark": benchmark_table(), "dead_reckoning": dead_reckoning_table()}
+            "benchmark": benchmark_table(), "dead_reckoning": dead_reckoning_table(), "bound": bound_table()}
 
 
 RESULTS = ROOT / "baselines" / "results" / "results.md"
@@ -46,6 +46,28 @@ def dead_reckoning_table() -> str:
         r = got[name]
         out.append(f"| {label} | {r['successes']}/{r['episodes']} | {float(r['formation_rms_mean']):.3f} m | "
                    f"{float(r['longest_edge_mean']):.2f} m | {float(r['closest_pair_mean']):.2f} m |")
+    return "\n".join(out)
+
+
+BOUND = ROOT / "baselines" / "results" / "margins" / "bound.md"
+BOUND_ROWS = ("reference-paper", "reference-filtered-still", "reference-paper-margins", "switched_suite_v6")
+BOUND_COLUMNS = (("t > 20 s", "t > 20 s"), ("45-100 s", "45-100 s (edges)"), ("130-190 s", "130-190 s (obstacles)"),
+                 ("190-210 s", "190-210 s"))
+
+
+def bound_table() -> str:
+    """The saturated case's rows of `margins.py bound` (baselines/results/margins/bound.md), four phases."""
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in BOUND.read_text().splitlines()
+            if line.startswith("| ")]
+    head, body = rows[0], {r[1]: r for r in rows[1:] if r[0] == "saturated"}
+    missing = [k for k in BOUND_ROWS if k not in body]
+    if missing:
+        raise SystemExit(f"{BOUND} has no saturated rows of {missing}")
+    cols = [head.index(c) for c, _ in BOUND_COLUMNS]
+    out = ["| saturated [m] (RMS / bound) | " + " | ".join(label for _, label in BOUND_COLUMNS) + " |",
+           "|---|" + "---|" * len(cols)]
+    for k in BOUND_ROWS:
+        out.append(f"| `{k}` | " + " | ".join(body[k][i] for i in cols) + " |")
     return "\n".join(out)
 
 

@@ -26,11 +26,25 @@ def test_design_radii_shrink_each_band_toward_its_barrier():
     Radii(**r)  # valid radii
     r2 = Radii(R=0.5, R_bar=1.5, R_m=4.0, R_bar_m=7.0, obstacle_margin=2.0).narrowed(0.5, 0.5, 0.5)
     assert (r2.R, r2.R_bar, r2.R_m, r2.R_bar_m, r2.obstacle_margin) == (0.5, 1.0, 5.5, 7.0, 1.0)
-    with pytest.raises(ValueError, match="pair factor"):
+    with pytest.raises(TypeError, match="pair factor"):
         Radii().narrowed(pair=True)
-    for bad in ((0, 1, 1), (1, 1.5, 1), (1, 1, -0.1)):
-        with pytest.raises(ValueError, match="factor must be a number in"):
+    with pytest.raises(TypeError, match="conn factor"):
+        Radii().narrowed(conn="0.5")
+
+
+def test_the_benchmark_law_is_the_sweeps_pick():
+    """reference-paper-margins is the committed sweep's pick for the paper's law, as design_radii builds it."""
+    import json
+
+    picked = json.loads((BASELINES / "results" / "margins" / "sweep.json").read_text())["picked"]
+    assert tuple(picked["reference-paper"]) == bm.MARGIN_FACTORS
+    law = {c.name: c for c in bm.builtin_controllers()}["reference-paper-margins"]
+    assert law.interface["scenario_overrides"] == {"radii": M.design_radii(bm.MARGIN_FACTORS)}
+    assert picked["reference-tuned"] == [1.0, 1.0, 1.0]  # the rule kept the tuned law's bands: no margin law for it
+    for bad in ((0, 1, 1), (1, 1.5, 1), (1, 1, -0.1), (1, float("nan"), 1)):
+        with pytest.raises(ValueError, match=r"factor must be a (finite )?number in"):
             M.design_radii(bad)
+    assert Radii().narrowed(np.float32(0.5)).R_bar == 1.5
 
 
 def test_edge_projection_of_a_stretched_chain():

@@ -142,9 +142,8 @@ class Radii:
         R_m = R_bar_m - conn (R_bar_m - R_m), obstacle_margin = obstacle x obstacle_margin. The constraints
         (R, R_bar_m, the obstacle discs) and the detection range are kept.
         """
-        for name, f in (("pair", pair), ("conn", conn), ("obstacle", obstacle)):
-            if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 < f <= 1.0:
-                raise ValueError(f"Radii.narrowed: the {name} factor must be a number in (0, 1], got {f!r}")
+        pair, conn, obstacle = (V.real(f"Radii.narrowed {name} factor", f, lo=0.0, hi=1.0, lo_open=True)
+                                for name, f in (("pair", pair), ("conn", conn), ("obstacle", obstacle)))
         return dataclasses.replace(self, R_bar=self.R + pair * (self.R_bar - self.R),
                                    R_m=self.R_bar_m - conn * (self.R_bar_m - self.R_m),
                                    obstacle_margin=obstacle * self.obstacle_margin)
