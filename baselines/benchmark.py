@@ -184,7 +184,8 @@ def builtin_controllers() -> list:
                                f"{STILL_FACTORS} on (omega, K1, K2) where a vessel's observed formation-offset rate is "
                                f"0, the law elsewhere"),
         Controller("reference-paper-margins", "zero",
-                   {"residual": True, "scenario_overrides": {"radii": dataclasses.asdict(Radii().narrowed(*MARGIN_FACTORS))}},
+                   {"residual": True,
+                    "scenario_overrides": {"radii": dataclasses.asdict(Radii().narrowed(*MARGIN_FACTORS))}},
                    description=f"Peng et al. 2020 law, paper's gains, its potentials' bands narrowed by {MARGIN_FACTORS} "
                                f"(vessel pairs, connectivity, obstacles; R_bar 2 -> 1.5 m; margins.py); the "
                                f"constraints are unchanged"),
@@ -327,8 +328,8 @@ def _get_policy(path):
 def episode_env_kwargs(case, seed, ctrl: Controller):
     """(env kwargs, reset options) of one episode of `case` for `ctrl`.
 
-    A controller's `scenario_overrides` (the law's design radii, `margins.design_radii`) are merged into the
-    case's (which set at least its duration) rather than replacing them.
+    A controller's `scenario_overrides` (the law's design radii, `Radii.narrowed`) are merged into the case's
+    (which set at least its duration) rather than replacing them.
     """
     kw, options = case.episode(seed)
     iface = dict(ctrl.interface)

@@ -10,26 +10,29 @@ case) come from? Two readings:
 the success constraints (every graph edge at most R_bar_m, no vessel inside an obstacle) is closer to that
 step's formation targets than the larger of two relaxations: the targets projected onto the edge
 constraints alone (a convex set; Dykstra's alternating projections) and onto the obstacles' exteriors alone
-(each vessel radially out of the deepest disc it is in). The targets are the episode's own (its path
-variable theta). Vessel dynamics, actuator limits and the pair constraint are left out, so no controller
-can go below the bound on that episode's targets (which depend on its path variable, so on the controller). Alternating projections onto all three constraints (the
-pairs' R included) find a feasible placement, whose cost bounds the kinematic optimum from above.
+(each vessel radially out of the deepest disc it is in). The targets are the episode's own: they move with
+its path variable theta, so with the controller. Vessel dynamics, actuator limits and the pair constraint are
+left out, so no controller can go below the bound on its own episode's targets. Alternating projections onto
+all three constraints (the pairs' R included) find a feasible placement, whose cost bounds the kinematic
+optimum from above.
 
-**The law's design margins** (`design_radii`). The law's potentials (`asv_envs.control.potentials`) push
-inside bands that end at the constraints: a vessel pair from R_bar = 2 m in to R = 1 m, an edge from
-R_m = 5 m out to R_bar_m = 6 m, an obstacle from its radius plus obstacle_margin = 1 m in to its radius.
-The barriers sit at the constraints; the bands' widths are design choices. Factors (f_pair, f_conn,
-f_obst) in (0, 1] shrink each band toward its barrier (1: the paper's). They are set as the scenario's
-design radii (`scenario_overrides`), which the law reads, and the reward's band terms (proximity, stretch,
-obstacle band), which the benchmark's metrics do not: the success constraints (R, R_bar_m, the discs), the
-observations (they read the detection range only) and the random fleets' draws are unchanged. Every suite case uses the default radii (`Radii()`), so one set of radii serves all.
+**The law's design margins** (`design_radii`, `Radii.narrowed`). The law's potentials
+(`asv_envs.control.potentials`) push inside bands that end at the constraints: a vessel pair from R_bar = 2 m
+in to R = 1 m, an edge from R_m = 5 m out to R_bar_m = 6 m, an obstacle from its radius plus
+obstacle_margin = 1 m in to its radius. The barriers sit at the constraints; the bands' widths are design
+choices. Factors (f_pair, f_conn, f_obst) in (0, 1] shrink each band toward its barrier (1: the paper's).
+They are set as the scenario's design radii (`scenario_overrides`). The law reads them, and so do the
+reward's band terms (proximity, stretch, obstacle band), which the benchmark's metrics do not use. The
+success constraints (R, R_bar_m, the discs), the observations (they read the detection range only) and the
+random fleets' draws are unchanged. Every suite case uses the default radii (`Radii()`; tests/test_margins.py),
+so one set of radii serves all.
 
 `sweep` runs the laws with each factor triple of GRID on every suite case and training seeds, and picks
 one triple per law by the rule fixed before it ran (baselines/results/margins/PREREGISTRATION.md): among
 the triples whose successes are, in every case, at least the unmodified law's, the lowest mean over cases
-of the mean formation RMS (t > 20 s); a tie goes to the larger sum of factors. `bound` runs the laws (and, once
-picked, their margin variants, `MARGIN_FACTORS`) on the paper's cases with trajectories, and writes each
-one's RMS beside the bound, by phase, and a figure of the error over time.
+of the mean formation RMS (t > 20 s); a tie goes to the larger sum of factors. `bound` runs
+BOUND_CONTROLLERS (the laws, `reference-paper-margins` and `switched_suite_v6`) on the paper's cases with
+trajectories, and writes each one's RMS beside the bound, by phase, and a figure of the error over time.
 """
 
 from __future__ import annotations
@@ -220,7 +223,8 @@ def pick(rows, cases, law: str, grid=GRID) -> tuple:
         succ = {c: _successes(rows, c, name) for c in cases}
         fewer = [c for c in cases if succ[c] < base[c]]
         summary.append({"factors": tuple(f), "name": name, "mean_rms": float(np.mean(list(per_case.values()))),
-                        "successes": sum(succ.values()), "fewer": fewer, "per_case": per_case, "per_case_successes": succ})
+                        "successes": sum(succ.values()), "fewer": fewer, "per_case": per_case,
+                        "per_case_successes": succ})
     ok = [s for s in summary if not s["fewer"] and math.isfinite(s["mean_rms"])]
     if not ok:  # e.g. an episode that ended before 20 s has no RMS: keep the law's bands
         return (1.0, 1.0, 1.0), summary
@@ -256,7 +260,8 @@ def sweep(args) -> int:
     names = [c.name for c in cases]
     lines = [f"# Design-margin sweep on training seeds {args.seed}-{args.seed + args.episodes - 1}", "",
              f"Command: `python baselines/margins.py sweep {' '.join(args.argv)}`; {len(rows)} episodes, {wall:.0f} s.",
-             "Factors (f_pair, f_conn, f_obst) shrink the law's pair, connectivity and obstacle bands (1: the paper's).",
+             "Factors (f_pair, f_conn, f_obst) shrink the law's pair, connectivity and obstacle bands "
+             "(1: the paper's).",
              "The rule: the lowest mean over cases of the mean formation RMS among the triples with, in every case, at "
              "least the unmodified law's successes.", ""]
     picked = {}
@@ -267,7 +272,8 @@ def sweep(args) -> int:
                   "| factors | mean RMS over cases [m] | successes | cases with fewer successes than x(1, 1, 1) |",
                   "|---|---|---|---|"]
         for s in summary:
-            lines.append(f"| {_ftext(s['factors'])} | {s['mean_rms']:.4f} | {s['successes']}/{len(names) * args.episodes}"
+            lines.append(f"| {_ftext(s['factors'])} | {s['mean_rms']:.4f} | "
+                         f"{s['successes']}/{len(names) * args.episodes}"
                          f" | {', '.join(s['fewer']) or '-'} |")
         lines += ["", "| case | " + " | ".join(_ftext(s["factors"]) for s in summary) + " |",
                   "|---|" + "---|" * len(summary)]
@@ -317,7 +323,8 @@ def bound(args) -> int:
     wall = time.perf_counter() - t0
     heads = ["t > 20 s"] + [f"{lo:g}-{hi:g} s" for lo, hi in PHASES]
     lines = [f"# Formation error against the kinematic lower bound, seeds {args.seed}-{args.seed + args.episodes - 1}",
-             "", f"Command: `python baselines/margins.py bound {' '.join(args.argv)}`; {len(rows)} episodes, {wall:.0f} s.",
+             "", f"Command: `python baselines/margins.py bound {' '.join(args.argv)}`; {len(rows)} episodes, "
+                 f"{wall:.0f} s.",
              "Each cell: the controller's RMS / the bound on its own episodes' targets [m], means over episodes. "
              "No placement keeping the success constraints is closer to the targets than the bound "
              "(`margins.lower_bound`). nan: an episode ended (a constraint broken) before that phase.", "",
@@ -341,7 +348,8 @@ def bound(args) -> int:
         b = lower_bound(tr, upper=True)
         n = np.asarray(tr["formation_error"]).shape[1]
         t = np.asarray(tr["t"])
-        lo_rms, up_rms = window_rms(t, b["lower"], n, TRANSIENT, math.inf), window_rms(t, b["upper"], n, TRANSIENT, math.inf)
+        lo_rms = window_rms(t, b["lower"], n, TRANSIENT, math.inf)
+        up_rms = window_rms(t, b["upper"], n, TRANSIENT, math.inf)
         lines += ["", f"On {fig_case}, seed {args.seed}, on the targets of {key[0][1]}'s episode: the bound "
                       f"{lo_rms:.4f} m, a feasible placement found by alternating projections {up_rms:.4f} m "
                       f"(t > 20 s; {int(np.sum(~np.isfinite(b['upper'])))} steps without one): the kinematic optimum "

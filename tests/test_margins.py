@@ -32,6 +32,19 @@ def test_design_radii_shrink_each_band_toward_its_barrier():
         Radii().narrowed(conn="0.5")
 
 
+def test_every_suite_case_uses_the_default_radii():
+    """The margins law sets absolute radii (narrowed from Radii()): right only if no case has its own."""
+    from asv_envs.task.presets import make_scenario
+    from asv_envs.task.random_scenario import random_scenario
+
+    for case in suite_mod.make_suite(episodes=1):
+        assert "radii" not in (case.env_kwargs.get("scenario_overrides") or {}), case.name
+        if case.env_kwargs["scenario"] != "random":
+            assert make_scenario(case.env_kwargs["scenario"]).radii == Radii(), case.name
+    for seed in range(5):
+        assert random_scenario(seed).radii == Radii()
+
+
 def test_the_benchmark_law_is_the_sweeps_pick():
     """reference-paper-margins is the committed sweep's pick for the paper's law, as design_radii builds it."""
     import json
