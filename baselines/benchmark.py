@@ -144,6 +144,12 @@ class Controller:
         return self.cases is None or getattr(case, "name", case) in self.cases
 
 
+def design_radii(factors) -> dict:
+    """`Radii.narrowed` by (f_pair, f_conn, f_obst) from the default radii (every suite case's), as the dict of
+    fields `scenario_overrides` takes."""
+    return dataclasses.asdict(Radii().narrowed(*factors))
+
+
 def tuned_params() -> ControlParams:
     return dataclasses.replace(ControlParams(), **{k: tuple(v) if isinstance(v, list) else v for k, v in TUNED_GAINS.items()})
 
@@ -185,7 +191,7 @@ def builtin_controllers() -> list:
                                f"0, the law elsewhere"),
         Controller("reference-paper-margins", "zero",
                    {"residual": True,
-                    "scenario_overrides": {"radii": dataclasses.asdict(Radii().narrowed(*MARGIN_FACTORS))}},
+                    "scenario_overrides": {"radii": design_radii(MARGIN_FACTORS)}},
                    description=f"Peng et al. 2020 law, paper's gains, its potentials' bands narrowed by {MARGIN_FACTORS} "
                                f"(vessel pairs, connectivity, obstacles; R_bar 2 -> 1.5 m; margins.py); the "
                                f"constraints are unchanged"),

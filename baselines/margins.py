@@ -56,6 +56,7 @@ import suite as suite_mod  # noqa: E402
 
 from asv_envs.config import TRANSIENT  # noqa: E402
 from asv_envs.metrics import TIME_EPS  # noqa: E402
+from asv_envs.task.safety import safety_figures  # noqa: E402
 from asv_envs.task.scenario import Radii  # noqa: E402
 
 # (f_pair, f_conn, f_obst), fixed before the sweep ran; (1, 1, 1) is the paper's law
@@ -75,9 +76,7 @@ TOL = 1e-12  # [m] Dykstra's stopping change
 MAX_ITER = 100_000
 
 
-def design_radii(factors, base: Radii | None = None) -> dict:
-    """`Radii.narrowed` by (f_pair, f_conn, f_obst), as the dict of fields `scenario_overrides` takes."""
-    return dataclasses.asdict((base or Radii()).narrowed(*(float(f) for f in factors)))
+design_radii = bm.design_radii  # `Radii.narrowed` by (f_pair, f_conn, f_obst), as scenario_overrides takes it
 
 
 def margin_controller(law: bm.Controller, factors) -> bm.Controller:
@@ -103,12 +102,7 @@ def edge_projection(q, edges, length, tol=TOL, max_iter=MAX_ITER):
         for k, (i, j) in enumerate(edges):
             y = p + inc[k]
             z = y.copy()
-            d = y[j] - y[i]
-            n = math.hypot(*d)
-            if n > length:
-                s = 0.5 * (n - length) / n
-                z[i] += s * d
-                z[j] -= s * d
+            _shorten(z, i, j, length)
             inc[k] = y - z
             p = z
         if np.max(np.abs(p - prev)) < tol:
@@ -116,14 +110,28 @@ def edge_projection(q, edges, length, tol=TOL, max_iter=MAX_ITER):
     raise RuntimeError(f"Dykstra's projection did not converge in {max_iter} iterations")
 
 
+def _shorten(p, i, j, length) -> None:
+    """The projection onto {|p_j - p_i| <= length}, in place: both ends move toward each other by half the excess."""
+    d = p[j] - p[i]
+    n = math.hypot(*d)
+    if n > length:
+        s = 0.5 * (n - length) / n
+        p[i] += s * d
+        p[j] -= s * d
+
+
+def _figures(q, obstacles, edges=()) -> dict:
+    """`asv_envs.task.safety.safety_figures` (the success constraints' figures) of planar positions q (N, 2)."""
+    q = np.asarray(q, dtype=np.float64)
+    adj = np.zeros((len(q), len(q)))
+    for i, j in edges:
+        adj[i, j] = adj[j, i] = 1.0
+    return safety_figures(np.column_stack([q, np.zeros(len(q))]), adj, obstacles)
+
+
 def obstacle_depth(q, obstacles) -> np.ndarray:
     """Per vessel, how far q (N, 2) lies inside the deepest obstacle disc (K, 3: x, y, radius) [m]; 0 outside."""
-    q = np.asarray(q, dtype=np.float64)
-    if len(obstacles) == 0:
-        return np.zeros(len(q))
-    ob = np.asarray(obstacles, dtype=np.float64)
-    dist = np.hypot(q[:, None, 0] - ob[None, :, 0], q[:, None, 1] - ob[None, :, 1])
-    return np.max(np.maximum(0.0, ob[None, :, 2] - dist), axis=1)
+    return np.maximum(0.0, -_figures(q, obstacles)["closest_obstacle"])
 
 
 def feasible_placement(q, edges, obstacles, radii: Radii, iters=2000, slack=1e-9):
@@ -132,12 +140,7 @@ def feasible_placement(q, edges, obstacles, radii: Radii, iters=2000, slack=1e-9
     ob = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
     for _ in range(iters):
         for i, j in edges:
-            d = p[j] - p[i]
-            n = math.hypot(*d)
-            if n > radii.R_bar_m - slack:
-                s = 0.5 * (n - (radii.R_bar_m - slack)) / n
-                p[i] += s * d
-                p[j] -= s * d
+            _shorten(p, i, j, radii.R_bar_m - slack)
         for i in range(len(p)):
             for j in range(i + 1, len(p)):
                 d = p[j] - p[i]
@@ -152,18 +155,10 @@ def feasible_placement(q, edges, obstacles, radii: Radii, iters=2000, slack=1e-9
             n = np.hypot(d[:, 0], d[:, 1])
             inside = n < r + slack
             p[inside] = np.array([x, y]) + d[inside] / n[inside, None] * (r + slack)
-        if _feasible(p, edges, ob, radii):
+        f = _figures(p, ob, edges)  # the success criteria of `asv_envs.metrics.episode_metrics`
+        if not (f["min_pair"] < radii.R or f["max_edge"] > radii.R_bar_m or f["min_clearance"] < 0.0):
             return p
     return None
-
-
-def _feasible(p, edges, ob, radii: Radii) -> bool:
-    if any(math.hypot(*(p[j] - p[i])) > radii.R_bar_m for i, j in edges):
-        return False
-    dd = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
-    if len(p) > 1 and dd[np.triu_indices(len(p), 1)].min() < radii.R:
-        return False
-    return not np.any(obstacle_depth(p, ob) > 0.0)
 
 
 def lower_bound(traj, radii: Radii | None = None, upper=True) -> dict:

@@ -130,6 +130,17 @@ def test_lower_bound_is_the_larger_relaxation_and_below_a_feasible_placement():
     np.testing.assert_allclose(b["lower"], [2.0, 60.5, 0.0], atol=1e-9)
     assert np.all(b["upper"] >= b["lower"] - 1e-9)
     assert b["upper"][2] == 0.0
+    # the placement behind `upper` keeps every constraint, checked here directly
+    f = M.feasible_placement(np.array(q[1]), edges, np.array(ob), Radii())
+    assert math.hypot(*(f[1] - f[0])) <= 6.0
+    assert math.hypot(*(f[1] - [20.0, 0.0])) >= 6.0 and math.hypot(*(f[0] - [20.0, 0.0])) >= 6.0
+    assert math.hypot(*(f[1] - f[0])) >= 1.0
+    # both vessels inside one disc, pushed apart by it and pulled together by their edge: the projections alternate
+    # until all hold
+    disc = np.array([[3.0, 0.5, 6.0]])
+    f = M.feasible_placement(np.array([[0.0, 0.0], [5.9, 0.0]]), edges, disc, Radii())
+    assert math.hypot(*(f[1] - f[0])) <= 6.0
+    assert min(math.hypot(*(v - disc[0, :2])) for v in f) >= 6.0
 
 
 def test_a_successful_episode_never_beats_the_bound():
