@@ -404,6 +404,8 @@ def main(argv=None) -> int:
     bd.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     args.argv = argv[1:]
+    if args.episodes < 1:
+        ap.error(f"--episodes must be at least 1, got {args.episodes}")
     if args.cmd == "sweep":
         if not 0 <= args.seed < suite_mod.EVAL_SEED_BASE or args.seed + args.episodes > suite_mod.EVAL_SEED_BASE:
             ap.error(f"sweep seeds must be training seeds (below {suite_mod.EVAL_SEED_BASE})")
