@@ -245,6 +245,8 @@ def _policy_interface(policy) -> dict:
         out["control_params"] = ControlParams(**{k: tuple(v) if isinstance(v, list) else v
                                                  for k, v in out["control_params"].items()})
     out["residual"] = bool(kw.get("residual", env_id in RESIDUAL_IDS))
+    if kw.get("scenario_overrides"):  # a switch's design margins (its law's radii), merged into each case's
+        out["scenario_overrides"] = kw["scenario_overrides"]
     if env_id == "ASVFormationGainScheduled-v0":
         out["residual_mode"] = "gains"
     if env_id == "ASVFormationUnderactuatedResidual-v0":

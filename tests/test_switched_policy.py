@@ -1,5 +1,6 @@
 """SwitchedGainsPolicy: the roughness statistic, the base conversion, the latch, the spec file."""
 
+import copy
 import dataclasses
 import json
 import math
@@ -772,3 +773,68 @@ def test_an_expert_recording_the_default_residual_scale_shares_a_host_that_recor
         else:
             with pytest.raises(ValueError, match="residual_scale=0.3"):
                 _check_compatible(e, {"residual_mode": "gains"})
+
+
+def _laws_spec(**extra):
+    return {"format": "asv-envs-switched-gains", "version": 1, "gate_time": 2.0, "threshold": 1e9,
+            "rough": {"law": {}}, "clean": {"law": {}}, **extra}
+
+
+def test_a_specs_margins_narrow_the_host_laws_bands_and_keep_the_constraints(tmp_path):
+    """The margins reach the law's radii table (what the law's potentials read) and nothing else of the radii; a
+    task's own scenario_overrides are merged with them; the trajectory equals the gains env run directly on the
+    narrowed radii, and differs from the switch without margins (the pair band acts: vessels 0 and 1 start 1.7 m apart)."""
+    from asv_envs.task.scenario import Radii
+
+    p = tmp_path / "m.switch.json"
+    p.write_text(json.dumps(_laws_spec(margins=[0.5, 1, 0.5])))
+    sw = load_switched(p)
+    assert sw.margins == (0.5, 1.0, 0.5) and "margins=(0.5, 1.0, 0.5)" in repr(sw)
+    want = Radii(R_bar=1.5, obstacle_margin=0.5)  # R + 0.5 (R_bar - R); 0.5 x the obstacle margin
+    env = sw.make_env(scenario="peng2020-saturated", scenario_overrides={"duration": 30.0})
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u.scenario.radii == want and u.scenario.duration == 30.0
+    assert np.array_equal(u.sim.task.radii[0], [1.0, 1.5, 5.0, 6.0, 0.5, 10.0])
+
+    def run(make, steps=60):
+        e = make()
+        obs, _ = e.reset(seed=3)
+        sw.reset()
+        out = []
+        for _ in range(steps):
+            obs, *_ = e.step(np.zeros(3 * e.unwrapped.n_vessels))
+            out.append(e.unwrapped.sim.state.eta[0].copy())
+        return np.array(out)
+
+    close = {"initial_eta": [[2.0, 2.5, 0.0], [2.0, 0.8, 0.0], [5.0, 0.0, 0.0], [-1.0, 5.0, 0.0], [7.0, -2.0, 0.0]]}
+    ref = dict(sw.env_kwargs, scenario="peng2020-saturated")
+    narrowed = run(lambda: sw.make_env(scenario="peng2020-saturated", scenario_overrides=close))
+    direct = run(lambda: __import__("gymnasium").make(sw.env_id, **{**ref, "scenario_overrides": {
+        **close, "radii": dataclasses.asdict(want)}}))
+    plain = load_switched(_write(tmp_path / "p.switch.json", _laws_spec()))
+    wide = run(lambda: plain.make_env(scenario="peng2020-saturated", scenario_overrides=close))
+    assert np.array_equal(narrowed, direct)
+    assert np.abs(narrowed - wide).max() > 1e-3
+
+
+def _write(path, spec):
+    path.write_text(json.dumps(spec))
+    return path
+
+
+@pytest.mark.parametrize("margins, match", [("0.5", "three factors"), ([0.5, 1], "three factors"),
+                                             ({"pair": 0.5}, "three factors"), ([0.0, 1, 1], "pair factor"),
+                                             ([0.5, 1.5, 1], "conn factor"), ([0.5, 1, float("nan")], "obstacle factor"),
+                                             ([0.5, True, 1], "conn factor")])
+def test_bad_margins_are_refused_by_name(tmp_path, margins, match):
+    with pytest.raises(PolicyFileError, match=match):
+        load_switched(_write(tmp_path / "b.switch.json", _laws_spec(margins=margins)))
+
+
+def test_a_task_cannot_override_the_radii_the_margins_set(tmp_path):
+    sw = load_switched(_write(tmp_path / "m.switch.json", _laws_spec(margins=[0.5, 1, 1])))
+    before = copy.deepcopy(sw.env_kwargs)
+    with pytest.raises(ValueError, match="margins"):
+        sw.make_env(scenario_overrides={"radii": {"R_bar": 1.8}})
+    assert sw.env_kwargs == before

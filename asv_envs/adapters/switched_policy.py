@@ -44,6 +44,9 @@ directory, no paths), so loading one runs nothing from it:
                               "floor", its own side's factors, each raised to at least the host's (1))
      "guard_sides": ["rough", "mid"],   (optional: the guard acts only on vessels of these sides; before the gate
                                         every vessel is on the rough side; default every side)
+     "margins": [0.5, 1, 1],   (optional: the host law's design bands, `Radii.narrowed(pair, conn, obstacle)` of
+                               the default radii, which every built-in scenario uses; carried in the host env's
+                               scenario_overrides, so the constraints R, R_bar_m and the obstacle discs are kept)
      "fit": {...how the thresholds were fitted, recorded, not read...}}
 
 An expert may instead be ``{"law": {control_params fields}}`` (for instance the paper's gains, ``{}``).
@@ -74,6 +77,7 @@ from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
 from .. import _validate as V
 from ..config import EnvConfig, effective_residual_scale
 from ..core.dynamics import CYBERSHIP2_LIMITS
+from ..task.scenario import Radii
 from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
                                 observation_layout, observation_size)
 from .policy_file import PolicyFileError, _env_objects, load_policy, numeric_observation, open_regular
@@ -83,7 +87,7 @@ SPEC_VERSION = 1
 GAINS_ENV_ID = "ASVFormationGainScheduled-v0"
 MAX_SPEC_BYTES = 1 << 16
 SPEC_KEYS = ("format", "version", "gate_time", "threshold", "period_threshold", "mismatch_threshold", "rough", "clean",
-             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "guard_gains", "guard_sides", "fit")
+             "unswayed", "mid", "rough_threshold", "gain_filter", "force", "stretch", "guard", "guard_gains", "guard_sides", "margins", "fit")
 # the guard's gains: the paper's; the host's base (the rough expert's law); or the side's own, none below the host's
 GUARD_GAINS = ("paper", "host", "floor")
 STRETCH_KEYS = ("lower", "upper", "fix_hold", "not_expanding")
@@ -412,6 +416,8 @@ class SwitchedGainsPolicy:
             with guard_gains="host" the host's base gains (every factor 1), with "floor" its side's factors raised
             to at least 1 (no gain below the host's base); guard_sides: None (every side) or the `SIDES` whose
             vessels it acts on (a vessel before its latch is on the rough side).
+        margins: None, or (pair, conn, obstacle) factors in (0, 1]: the host law runs on `Radii().narrowed(*margins)`
+            (the host env's scenario_overrides "radii"; the success constraints are kept).
     Attributes:
         env_id, env_kwargs: the host env (``gym.make(env_id, **env_kwargs, **task)``).
         obs_dim: None (it reads the whole per-vessel observation, the "sensor" block last).
@@ -425,7 +431,13 @@ class SwitchedGainsPolicy:
                  period_threshold: float = math.inf, host_kwargs: dict | None = None, gain_filter: float = 1.0,
                  source=None, mismatch_threshold: float = math.inf, unswayed: Expert | None = None, force=None,
                  mid: Expert | None = None, rough_threshold: float | None = None, stretch: StretchRule | None = None,
-                 guard: float | None = None, guard_gains: str = "paper", guard_sides=None):
+                 guard: float | None = None, guard_gains: str = "paper", guard_sides=None, margins=None):
+        if margins is not None:
+            if isinstance(margins, (str, bytes, dict)) or not hasattr(margins, "__len__") or len(margins) != 3:
+                raise TypeError(f"margins must be None or three factors (pair, conn, obstacle), got {margins!r}")
+            radii = Radii().narrowed(*margins)  # checks each factor, by name
+            margins = tuple(float(m) for m in margins)
+        self.margins = margins
         self.threshold = V.real("threshold [m/s]", threshold, lo=0.0)
         self.guard = None if guard is None else V.real("guard clearance [m]", guard, positive=True)
         self.guard_gains = V.choice("guard_gains", guard_gains, GUARD_GAINS)
@@ -463,6 +475,11 @@ class SwitchedGainsPolicy:
         if len({e.name for e in experts}) != len(experts):
             raise ValueError(f"the experts need different names, got {[e.name for e in experts]}")
         host = dict(host_kwargs if host_kwargs is not None else getattr(rough.policy, "env_kwargs", {}) or {})
+        if margins is not None:
+            over = dict(host.get("scenario_overrides") or {})
+            if "radii" in over:
+                raise ValueError("margins set the host's radii; the host env's scenario_overrides already give radii")
+            host["scenario_overrides"] = {**over, "radii": dataclasses.asdict(radii)}
         if host_kwargs is None and rough.policy is not None:  # the rough policy's own filter (EnvConfig's default if unset)
             host["gain_filter"] = _effective(host, "gain_filter")
         host.setdefault("gain_filter", V.real("gain_filter", gain_filter, nonneg=True))
@@ -521,7 +538,8 @@ class SwitchedGainsPolicy:
                 + ("" if self.stretch is None else f", stretch={self.stretch.spec()}"
                    + (" (fleet oracle)" if self.stretch.fleet else ""))
                 + ("" if self.guard is None else f", guard={self.guard:g} m on the {self.guard_gains} gains"
-                   + ("" if self.guard_sides is None else f" for the {'/'.join(self.guard_sides)} sides")) + ")")
+                   + ("" if self.guard_sides is None else f" for the {'/'.join(self.guard_sides)} sides"))
+                + ("" if self.margins is None else f", margins={self.margins}") + ")")
 
     def reset(self) -> None:
         """Forget the episode: the next `predict` is its first step."""
@@ -597,7 +615,14 @@ class SwitchedGainsPolicy:
         fixed = sorted(set(overrides) & set(INTERFACE))
         if fixed:
             raise ValueError(f"{fixed} are the host env's interface, which the switch and its experts were built for")
-        return gym.make(self.env_id, **{**self.env_kwargs, **overrides})
+        kw = {**self.env_kwargs, **overrides}
+        if self.margins is not None and "scenario_overrides" in overrides:  # merged: the margins' radii are the law's
+            user = dict(overrides["scenario_overrides"] or {})
+            if "radii" in user:
+                raise ValueError(f"scenario_overrides give radii, but this switch's margins {self.margins} set the "
+                                 "host law's radii")
+            kw["scenario_overrides"] = {**user, **self.env_kwargs["scenario_overrides"]}
+        return gym.make(self.env_id, **kw)
 
 
 def _expert(spec, side: str, folder: pathlib.Path) -> Expert:
@@ -673,7 +698,8 @@ def load_switched(path) -> SwitchedGainsPolicy:
                                    mismatch_threshold=limit("mismatch_threshold"), unswayed=third,
                                    force=spec.get("force"), mid=mid, rough_threshold=spec.get("rough_threshold"),
                                    stretch=stretch, guard=spec.get("guard"),
-                                   guard_gains=spec.get("guard_gains", "paper"), guard_sides=spec.get("guard_sides"))
+                                   guard_gains=spec.get("guard_gains", "paper"), guard_sides=spec.get("guard_sides"),
+                                   margins=spec.get("margins"))
     except PolicyFileError as err:
         raise PolicyFileError(f"{p}: {err}") from err.__cause__
     except (ValueError, TypeError, KeyError, OverflowError, json.JSONDecodeError, UnicodeDecodeError, OSError,
