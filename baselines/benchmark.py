@@ -150,6 +150,20 @@ def design_radii(factors) -> dict:
     return dataclasses.asdict(Radii().narrowed(*factors))
 
 
+def with_margins(law: Controller, factors) -> Controller:
+    """`law` with its design radii shrunk by `factors` (`design_radii`), named law-margins; its own
+    scenario_overrides are kept."""
+    over = {**law.interface.get("scenario_overrides", {}), "radii": design_radii(factors)}
+    return dataclasses.replace(law, name=f"{law.name}-margins", interface={**law.interface, "scenario_overrides": over},
+                               description=f"{law.description}; design margins x{tuple(factors)} (pair, connectivity, "
+                                           f"obstacle bands; margins.py)")
+
+
+# laws run also with MARGIN_FACTORS (the paper family's pick, applied to the filter family unswept; the tuned
+# family has none: no narrowing of the tuned law kept its successes), as `with_margins`
+MARGIN_LAWS = ("reference-predictive", "reference-dead-reckoning", "reference-filtered", "reference-filtered-still")
+
+
 def tuned_params() -> ControlParams:
     return dataclasses.replace(ControlParams(), **{k: tuple(v) if isinstance(v, list) else v for k, v in TUNED_GAINS.items()})
 
@@ -159,6 +173,13 @@ def filtered_params() -> ControlParams:
 
 
 def builtin_controllers() -> list:
+    laws = _builtin_laws()
+    by_name = {c.name: c for c in laws}
+    at = [c.name for c in laws].index("reference-paper-margins") + 1  # the margin laws together
+    return laws[:at] + [with_margins(by_name[n], MARGIN_FACTORS) for n in MARGIN_LAWS] + laws[at:]
+
+
+def _builtin_laws() -> list:
     return [
         Controller("reference-paper", "zero", {"residual": True}, description="Peng et al. 2020 law, paper's gains"),
         Controller("reference-tuned", "zero", {"residual": True, "control_params": tuned_params()},

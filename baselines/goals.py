@@ -15,7 +15,9 @@ communication and fault cases (COMM_CASES), every case at least 25 % below the *
 (`ANALYTIC_LAWS`: the paper's and the tuned law, each also with link prediction and with dead reckoning,
 the filter-controller, its rule-based schedule, `switched_laws`, the switch between the tuned and the
 paper's law on measurement quality, and `reference-paper-margins`, the paper's law with a narrower pair
-band), with no fewer successes than any of them. `--fault-cost` (with
+band), with no fewer successes than any of them; `--all-laws` takes the same laws in every case.
+`--margin-laws` (with either) adds `MARGIN_LAWS`: the predictive, dead-reckoning and filter laws on the same
+narrowed bands (`benchmark.MARGIN_LAWS`), a stronger set. `--fault-cost` (with
 `--comm-goal`) adds what each fault costs: every such case is the saturated case plus its fault on the same
 seeds, so the paired difference of a controller's RMS with and without the fault is the fault's cost to it,
 and where the best law pays nothing for a fault the -25 % bound lies below that law's RMS without any fault.
@@ -57,12 +59,17 @@ LAWS = ("reference-paper", "reference-tuned")
 ANALYTIC_LAWS = ("reference-paper", "reference-tuned", "reference-predictive", "reference-tuned-predictive",
                  "reference-dead-reckoning", "reference-tuned-dead-reckoning", "reference-filtered",
                  "reference-filtered-still", "switched_laws", "reference-paper-margins")
+# --margin-laws: the other law families on the margins too (benchmark.MARGIN_LAWS), a stronger comparator set
+MARGIN_LAWS = ("reference-predictive-margins", "reference-dead-reckoning-margins", "reference-filtered-margins",
+               "reference-filtered-still-margins")
 COMM_CASES = ("comm-loss", "comm-burst", "gnss-outage", "thrust-loss", "vessel-lost", "current-step")
 FAULT_BASE = "saturated"  # every COMM_CASE is this case plus its fault, on the same seeds (suite.py)
 # laws the benchmark runs only where their addition acts: on the saturated case, whose links are perfect and
 # whose fixes all arrive, each is the law named here (tests/test_benchmark_reuse.py checks it on one episode)
 SAME_WITHOUT_FAULT = {"reference-predictive": "reference-paper", "reference-tuned-predictive": "reference-tuned",
-                      "reference-dead-reckoning": "reference-paper", "reference-tuned-dead-reckoning": "reference-tuned"}
+                      "reference-dead-reckoning": "reference-paper", "reference-tuned-dead-reckoning": "reference-tuned",
+                      "reference-predictive-margins": "reference-paper-margins",
+                      "reference-dead-reckoning-margins": "reference-paper-margins"}
 OTHER_FLEET = ("vessel-lost",)  # its formation RMS leaves the lost vessel out (asv_envs.metrics): not FAULT_BASE's fleet
 CI_LEVEL, CI_RESAMPLES, CI_SEED = 0.95, 10_000, 0  # --ci: a 95 % interval from 10,000 resamples, a fixed RNG seed
 
@@ -156,12 +163,21 @@ def add_intervals(res: dict, controller: str, episode_rows) -> dict:
     return res
 
 
-def add_fault_cost(res: dict, controller: str, episode_rows, base: str = FAULT_BASE) -> dict:
+def comparators(comm_goal=False, all_laws=False, margin_laws=False) -> tuple:
+    """The laws a reading compares with: `LAWS`; every analytic law (`ANALYTIC_LAWS`) with comm_goal or all_laws;
+    and with margin_laws `MARGIN_LAWS` as well (which needs one of the two)."""
+    if margin_laws and not (comm_goal or all_laws):
+        raise ValueError("margin_laws widens the comparison with every analytic law: give comm_goal or all_laws")
+    return (ANALYTIC_LAWS + (MARGIN_LAWS if margin_laws else ())) if comm_goal or all_laws else LAWS
+
+
+def add_fault_cost(res: dict, controller: str, episode_rows, base: str = FAULT_BASE, laws=ANALYTIC_LAWS) -> dict:
     """`res` (from `compare` on COMM_CASES) with each case's cost of its fault: for the case's best law and for
     the controller, the mean RMS without the fault (the `base` case's episodes on the seeds both ran and
     finished; a law of SAME_WITHOUT_FAULT not run there takes that law's), its "cost" (the mean of the paired
     differences with minus without) and the seeds used. "best_base": the analytic law with the lowest mean
-    RMS on `base` and that RMS (the floor the -25 % goal is set against once a law pays nothing for the fault)."""
+    RMS on `base` and that RMS (the floor the -25 % goal is set against once a law pays nothing for the fault),
+    among `laws`."""
     eps = per_seed(episode_rows)
 
     def cost(case, who):
@@ -178,8 +194,8 @@ def add_fault_cost(res: dict, controller: str, episode_rows, base: str = FAULT_B
             r["law_fault"], r["fault"] = cost(r["case"], r["law"]), cost(r["case"], controller)
     means = {k: float(np.mean(v)) for (c, k), d in eps.items() if c == base
              for v in [[x for x in d.values() if math.isfinite(x)]] if v}
-    laws = [(m, k) for k, m in means.items() if k in ANALYTIC_LAWS]
-    res["best_base"] = min(laws)[::-1] if laws else None
+    found = [(m, k) for k, m in means.items() if k in laws]
+    res["best_base"] = min(found)[::-1] if found else None
     res["base"] = means.get(controller, math.nan)
     return res
 
@@ -347,7 +363,7 @@ def _read(path: pathlib.Path) -> list:
 
 
 def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False, ci=False, fault_cost=False,
-             clearances=False) -> dict:
+             clearances=False, margin_laws=False) -> dict:
     """`compare` (and, with ci, `add_intervals`; with fault_cost, `add_fault_cost`; with clearances, `clearance`
     of the paper's and the tuned law as "clearance") of one benchmark run directory; SystemExit naming the problem."""
     try:
@@ -365,7 +381,7 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
                              f"({type(err).__name__}: {err})") from None
 
     return _analyse(rows, episodes, f"{run}/summary.csv", f"{run}/episodes.csv", controller, comm_goal, all_laws, ci,
-                    fault_cost, clearances)
+                    fault_cost, clearances, margin_laws)
 
 
 def _episode_flags(ci, fault_cost, clearances) -> str:
@@ -373,7 +389,7 @@ def _episode_flags(ci, fault_cost, clearances) -> str:
 
 
 def _analyse(rows, episodes, summary_name, episodes_name, controller, comm_goal, all_laws, ci, fault_cost,
-             clearances) -> dict:
+             clearances, margin_laws=False) -> dict:
     """`evaluate` on summary rows and a callable giving the episode rows (read only if a flag needs them)."""
     need = {"case", "controller", "formation_rms_mean", "successes"}
     if not rows or not need <= set(rows[0]):
@@ -382,7 +398,7 @@ def _analyse(rows, episodes, summary_name, episodes_name, controller, comm_goal,
         raise SystemExit(f"{controller!r} is not in {summary_name}; controllers: "
                          f"{sorted({r['controller'] for r in rows})}")
     try:
-        res = compare(rows, controller, laws=ANALYTIC_LAWS if comm_goal or all_laws else LAWS,
+        res = compare(rows, controller, laws=comparators(comm_goal, all_laws, margin_laws),
                       cases=COMM_CASES if comm_goal else None)
     except ValueError as err:
         raise SystemExit(f"{summary_name}: {err}") from None
@@ -395,7 +411,7 @@ def _analyse(rows, episodes, summary_name, episodes_name, controller, comm_goal,
             if ci:
                 res = add_intervals(res, controller, eps)
             if fault_cost:
-                res = add_fault_cost(res, controller, eps)
+                res = add_fault_cost(res, controller, eps, laws=comparators(comm_goal, all_laws, margin_laws))
             if clearances:
                 res["clearance"] = clearance(eps, controller)
         except (ValueError, TypeError) as err:
@@ -496,11 +512,11 @@ def pool(runs, names, renames=()) -> tuple:
 
 
 def evaluate_pooled(runs, controller: str, renames=(), comm_goal=False, all_laws=False, ci=False, fault_cost=False,
-                    clearances=False) -> dict:
+                    clearances=False, margin_laws=False) -> dict:
     """`evaluate` on the pooled sample of `runs` (`pool`); "pooled": the runs and the renames."""
-    rows, eps = pool(runs, (controller, *(ANALYTIC_LAWS if comm_goal or all_laws else LAWS)), renames)
+    rows, eps = pool(runs, (controller, *comparators(comm_goal, all_laws, margin_laws)), renames)
     res = _analyse(rows, lambda: eps, "the pooled summary", "the pooled episodes", controller, comm_goal, all_laws,
-                   ci, fault_cost, clearances)
+                   ci, fault_cost, clearances, margin_laws)
     res["pooled"] = {"runs": [str(r) for r in runs], "renames": [f"{a}={b}" for a, b in renames]}
     return res
 
@@ -588,6 +604,9 @@ def main(argv=None):
     ap.add_argument("--all-laws", action="store_true",
                     help="every case against the best of every analytic law (ANALYTIC_LAWS), not only the paper's "
                          "and the tuned law")
+    ap.add_argument("--margin-laws", action="store_true",
+                    help="with --all-laws or --comm-goal: also the laws of MARGIN_LAWS (the predictive, dead-reckoning "
+                         "and filter laws on the narrowed bands)")
     ap.add_argument("--fault-cost", action="store_true",
                     help=f"with --comm-goal: each case's cost of its fault to the best law and to the controller, "
                          f"against the case without it ({FAULT_BASE}, same seeds), from the run's episodes.csv")
@@ -609,6 +628,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.comm_goal and args.all_laws:
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
+    if args.margin_laws and not (args.all_laws or args.comm_goal):
+        raise SystemExit("--margin-laws widens the comparison with every analytic law: give --all-laws or --comm-goal")
     if args.fault_cost and not args.comm_goal:
         raise SystemExit("--fault-cost is of the communication and fault cases: give --comm-goal as well")
     if args.rename and not args.pool:
@@ -625,12 +646,13 @@ def main(argv=None):
     results = {}
     if args.pool:
         res = evaluate_pooled(args.runs, args.controller, args.rename, args.comm_goal, args.all_laws, args.ci,
-                              args.fault_cost, args.clearance)
+                              args.fault_cost, args.clearance, args.margin_laws)
         results[f"pooled: {len(args.runs)} runs"] = res
         print(f"Pooled: {', '.join(res['pooled']['runs'])}"
               + (f"; renamed: {', '.join(res['pooled']['renames'])}" if args.rename else "") + ".\n")
     for run in () if args.pool else args.runs:
-        res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci, args.fault_cost, args.clearance)
+        res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci, args.fault_cost, args.clearance,
+                       args.margin_laws)
         seeds = res.get("seeds")
         results[f"{run}" + (f" (seeds {seeds[0]}-{seeds[1]})" if seeds else "")] = res
     for label, res in results.items():

@@ -79,12 +79,7 @@ MAX_ITER = 100_000
 design_radii = bm.design_radii  # `Radii.narrowed` by (f_pair, f_conn, f_obst), as scenario_overrides takes it
 
 
-def margin_controller(law: bm.Controller, factors) -> bm.Controller:
-    """`law` with its design radii shrunk by `factors` (named law-margins)."""
-    over = {**law.interface.get("scenario_overrides", {}), "radii": design_radii(factors)}
-    return dataclasses.replace(law, name=f"{law.name}-margins", interface={**law.interface, "scenario_overrides": over},
-                               description=f"{law.description}; design margins x{tuple(factors)} (pair, connectivity, "
-                                           f"obstacle bands; margins.py)")
+margin_controller = bm.with_margins  # `law` with its design radii shrunk by `factors` (law-margins)
 
 
 def edge_projection(q, edges, length, tol=TOL, max_iter=MAX_ITER):

@@ -465,3 +465,48 @@ def test_goals_clearance_is_each_controllers_least_quantile_and_median(tmp_path,
     text = goals.clearance_markdown(got, "x")
     assert "| a | 0.500 / 0.520 / 0.700 | 0.600 / 0.600 / 0.600 | 0.100 / 0.130 / 0.400 | x |" in text
     assert text.endswith("below every law's: a")  # not c, where x keeps more than the paper's law
+
+
+def test_goals_margin_laws_widen_the_all_laws_comparison_only_when_asked(tmp_path, capsys):
+    import csv
+
+    import goals
+
+    rows = [{"case": c, "controller": k, "formation_rms_mean": str(v), "successes": str(s), "episodes": "10"}
+            for c, k, v, s in [("noise", "reference-tuned", 0.7, 10), ("noise", "reference-filtered-still", 0.65, 10),
+                               ("noise", "reference-filtered-still-margins", 0.5, 10), ("noise", "x", 0.6, 10),
+                               ("comm-loss", "reference-paper-margins", 0.55, 10),
+                               ("comm-loss", "reference-predictive-margins", 0.4, 9), ("comm-loss", "x", 0.5, 10)]]
+    with open(tmp_path / "summary.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    goals.main([str(tmp_path), "x", "--all-laws"])  # the pre-registered set: no margin law but the paper's
+    out = capsys.readouterr().out
+    assert "| noise | reference-filtered-still | 0.650, 10/10 | 0.600, 10/10 | -7.7 % |" in out
+    assert "| comm-loss | reference-paper-margins | 0.550, 10/10 | 0.500, 10/10 | -9.1 % |" in out
+    goals.main([str(tmp_path), "x", "--all-laws", "--margin-laws"])
+    out = capsys.readouterr().out
+    assert "| noise | reference-filtered-still-margins | 0.500, 10/10 | 0.600, 10/10 | +20.0 % |" in out
+    assert ("| comm-loss | reference-predictive-margins | 0.400, 9/10 (reference-paper-margins: 10/10) | 0.500, 10/10 "
+            "| +25.0 % |") in out
+    with pytest.raises(SystemExit, match="give --all-laws or --comm-goal"):
+        goals.main([str(tmp_path), "x", "--margin-laws"])
+    assert goals.comparators() == goals.LAWS and goals.comparators(all_laws=True) == goals.ANALYTIC_LAWS
+    assert goals.comparators(comm_goal=True, margin_laws=True) == goals.ANALYTIC_LAWS + goals.MARGIN_LAWS
+
+
+def test_the_margin_laws_are_their_laws_on_the_narrowed_radii_and_goals_names_each():
+    import benchmark as bm
+    import goals
+
+    ks = {c.name: c for c in bm.builtin_controllers()}
+    assert tuple(f"{n}-margins" for n in bm.MARGIN_LAWS) == goals.MARGIN_LAWS
+    for n in bm.MARGIN_LAWS:
+        law, m = ks[n], ks[f"{n}-margins"]
+        assert m.interface == {**law.interface, "scenario_overrides": {"radii": bm.design_radii(bm.MARGIN_FACTORS)}}
+        assert m.cases == law.cases and m.kind == law.kind
+    assert ks["reference-paper-margins"].interface["scenario_overrides"] == ks["reference-filtered-margins"].interface[
+        "scenario_overrides"]
+    for k, v in goals.SAME_WITHOUT_FAULT.items():  # each law there is its base law plus an addition (or margins too)
+        assert ks[k].interface.get("scenario_overrides") == ks[v].interface.get("scenario_overrides")
