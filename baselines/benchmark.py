@@ -266,8 +266,9 @@ def _policy_interface(policy) -> dict:
         out["control_params"] = ControlParams(**{k: tuple(v) if isinstance(v, list) else v
                                                  for k, v in out["control_params"].items()})
     out["residual"] = bool(kw.get("residual", env_id in RESIDUAL_IDS))
-    if kw.get("scenario_overrides"):  # a switch's design margins (its law's radii), merged into each case's
-        out["scenario_overrides"] = kw["scenario_overrides"]
+    radii = (kw.get("scenario_overrides") or {}).get("radii")
+    if radii is not None:  # a switch's design margins (its law's radii), merged into each case's; nothing else
+        out["scenario_overrides"] = {"radii": radii}  # of a policy's scenario reaches the benchmark's cases
     if env_id == "ASVFormationGainScheduled-v0":
         out["residual_mode"] = "gains"
     if env_id == "ASVFormationUnderactuatedResidual-v0":

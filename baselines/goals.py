@@ -397,6 +397,8 @@ def _analyse(rows, episodes, summary_name, episodes_name, controller, comm_goal,
     if not any(r["controller"] == controller for r in rows):
         raise SystemExit(f"{controller!r} is not in {summary_name}; controllers: "
                          f"{sorted({r['controller'] for r in rows})}")
+    if margin_laws and not any(r["controller"] in MARGIN_LAWS for r in rows):
+        raise SystemExit(f"--margin-laws: none of the margin laws {list(MARGIN_LAWS)} is in {summary_name}")
     try:
         res = compare(rows, controller, laws=comparators(comm_goal, all_laws, margin_laws),
                       cases=COMM_CASES if comm_goal else None)

@@ -510,3 +510,25 @@ def test_the_margin_laws_are_their_laws_on_the_narrowed_radii_and_goals_names_ea
         "scenario_overrides"]
     for k, v in goals.SAME_WITHOUT_FAULT.items():  # each law there is its base law plus an addition (or margins too)
         assert ks[k].interface.get("scenario_overrides") == ks[v].interface.get("scenario_overrides")
+
+
+def test_goals_margin_laws_refuses_a_run_without_them_and_the_fault_floor_is_of_the_compared_laws(tmp_path):
+    import csv
+
+    import goals
+
+    rows = [{"case": "noise", "controller": k, "formation_rms_mean": str(v), "successes": "10", "episodes": "10"}
+            for k, v in (("reference-tuned", 0.7), ("x", 0.6))]
+    with open(tmp_path / "summary.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    with pytest.raises(SystemExit, match="none of the margin laws"):
+        goals.main([str(tmp_path), "x", "--all-laws", "--margin-laws"])
+    eps = [{"case": "saturated", "controller": k, "seed": str(s), "formation_rms": str(v), "success": "1"}
+           for k, v in (("reference-paper-margins", 0.55), ("reference-filtered-margins", 0.5), ("x", 0.52))
+           for s in (1, 2)]
+    res = {"rows": []}
+    assert goals.add_fault_cost(dict(res), "x", eps)["best_base"] == ("reference-paper-margins", pytest.approx(0.55))
+    wide = goals.add_fault_cost(dict(res), "x", eps, laws=goals.comparators(comm_goal=True, margin_laws=True))
+    assert wide["best_base"] == ("reference-filtered-margins", pytest.approx(0.5)) and wide["base"] == pytest.approx(0.52)

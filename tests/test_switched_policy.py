@@ -838,3 +838,20 @@ def test_a_task_cannot_override_the_radii_the_margins_set(tmp_path):
     with pytest.raises(ValueError, match="margins"):
         sw.make_env(scenario_overrides={"radii": {"R_bar": 1.8}})
     assert sw.env_kwargs == before
+
+
+def test_the_margins_force_only_the_radii_and_refuse_a_scenario_with_other_radii(tmp_path):
+    """A task's scenario_overrides win over the host's own other keys (only the radii are the margins'); a Scenario
+    object whose radii are not the defaults is refused, as the margins narrow the default radii."""
+    from asv_envs.task.scenario import Radii
+
+    sw = load_switched(_write(tmp_path / "m.switch.json", _laws_spec(margins=[0.5, 1, 1])))
+    sw.env_kwargs["scenario_overrides"] = {**sw.env_kwargs["scenario_overrides"], "duration": 12.0}
+    env = sw.make_env(scenario="peng2020-saturated", scenario_overrides={"duration": 30.0})
+    env.reset(seed=0)
+    assert env.unwrapped.scenario.duration == 30.0 and env.unwrapped.scenario.radii.R_bar == 1.5
+    base = env.unwrapped.scenario
+    other = dataclasses.replace(base, radii=Radii(R=0.5, R_bar_m=8.0))
+    with pytest.raises(ValueError, match="default radii"):
+        sw.make_env(scenario=other)
+    sw.make_env(scenario=dataclasses.replace(base, radii=Radii()))  # the defaults: accepted

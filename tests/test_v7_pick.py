@@ -62,3 +62,17 @@ def test_the_shipped_v7_is_the_committed_pick_and_the_record_recomputes():
     v6 = np.mean([np.mean([r["formation_rms"] for r in rec["rows"] if r["controller"] == "switched_suite_v6"
                            and r["case"] == c]) for c in cases])
     assert scores[chosen][1] < v6  # the pick was lower than v6 on its training seeds (0.667 against 0.719 m)
+
+
+def test_the_benchmark_runs_v7_on_the_narrowed_radii_merged_with_each_cases_keywords():
+    import suite as suite_mod
+
+    ks = {c.name: c for c in bm.discover_policies(log=lambda *a: None)}
+    v7, v6 = ks["switched_suite_v7"], ks["switched_suite_v6"]
+    assert v7.interface["scenario_overrides"] == {"radii": bm.design_radii(bm.MARGIN_FACTORS)}
+    assert "scenario_overrides" not in v6.interface
+    case = suite_mod.make_suite(episodes=1, cases=["saturated"])[0]
+    own, _ = case.episode(case.seeds[0])
+    kw, _ = bm.episode_env_kwargs(case, case.seeds[0], v7)
+    assert kw["scenario_overrides"] == {**own.get("scenario_overrides", {}), "radii": bm.design_radii(bm.MARGIN_FACTORS)}
+    assert own["scenario_overrides"]["duration"] == kw["scenario_overrides"]["duration"]  # the case's kept

@@ -77,7 +77,7 @@ from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
 from .. import _validate as V
 from ..config import EnvConfig, effective_residual_scale
 from ..core.dynamics import CYBERSHIP2_LIMITS
-from ..task.scenario import Radii
+from ..task.scenario import Radii, Scenario
 from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
                                 observation_layout, observation_size)
 from .policy_file import PolicyFileError, _env_objects, load_policy, numeric_observation, open_regular
@@ -616,12 +616,18 @@ class SwitchedGainsPolicy:
         if fixed:
             raise ValueError(f"{fixed} are the host env's interface, which the switch and its experts were built for")
         kw = {**self.env_kwargs, **overrides}
-        if self.margins is not None and "scenario_overrides" in overrides:  # merged: the margins' radii are the law's
-            user = dict(overrides["scenario_overrides"] or {})
+        if self.margins is not None:  # merged: the task's overrides, and the margins' radii, which are the law's
+            user = dict(overrides.get("scenario_overrides") or {})
             if "radii" in user:
                 raise ValueError(f"scenario_overrides give radii, but this switch's margins {self.margins} set the "
                                  "host law's radii")
-            kw["scenario_overrides"] = {**user, **self.env_kwargs["scenario_overrides"]}
+            sc = overrides.get("scenario")
+            own = sc.radii if isinstance(sc, Scenario) else None
+            if own is not None and own != Radii():
+                raise ValueError(f"the scenario's radii {own} are not the default radii, which this switch's margins "
+                                 f"{self.margins} narrow: give it the default radii")
+            host = self.env_kwargs["scenario_overrides"]
+            kw["scenario_overrides"] = {**host, **user, "radii": host["radii"]}
         return gym.make(self.env_id, **kw)
 
 
