@@ -253,7 +253,9 @@ def _switch_text(pol, fname: str, sha: str) -> str:
             + ("" if pol.stretch is None else f"; the stretch rule {pol.stretch.spec()} on the clean side")
             + ("" if pol.guard is None else f"; within {pol.guard:g} m of an observed obstacle, "
                + GUARD_TEXT[pol.guard_gains]
-               + ("" if pol.guard_sides is None else f", on the {' and '.join(pol.guard_sides)} sides")))
+               + ("" if pol.guard_sides is None else f", on the {' and '.join(pol.guard_sides)} sides"))
+            + ("" if getattr(pol, "margins", None) is None else f"; its host law's design margins x{pol.margins} "
+               f"(pair, connectivity, obstacle bands; R_bar {design_radii(pol.margins)['R_bar']:g} m)"))
 
 
 def _policy_interface(policy) -> dict:

@@ -71,6 +71,7 @@ def test_the_benchmark_runs_v7_on_the_narrowed_radii_merged_with_each_cases_keyw
     v7, v6 = ks["switched_suite_v7"], ks["switched_suite_v6"]
     assert v7.interface["scenario_overrides"] == {"radii": bm.design_radii(bm.MARGIN_FACTORS)}
     assert "scenario_overrides" not in v6.interface
+    assert "design margins x(0.5, 1.0, 1.0)" in v7.description and "margins" not in v6.description
     case = suite_mod.make_suite(episodes=1, cases=["saturated"])[0]
     own, _ = case.episode(case.seeds[0])
     kw, _ = bm.episode_env_kwargs(case, case.seeds[0], v7)
