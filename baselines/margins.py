@@ -205,12 +205,12 @@ def _ftext(factors) -> str:
 
 def pick(rows, cases, law: str, grid=GRID) -> tuple:
     """The rule (module docstring): (picked factors, per-triple summary list)."""
-    base = {c: _successes(rows, c, f"{law} x(1, 1, 1)") for c in cases}
+    base = {c: successes(rows, c, f"{law} x(1, 1, 1)") for c in cases}
     summary = []
     for f in grid:
         name = f"{law} x{_ftext(f)}"
         per_case = {c: _mean_rms(rows, c, name) for c in cases}
-        succ = {c: _successes(rows, c, name) for c in cases}
+        succ = {c: successes(rows, c, name) for c in cases}
         fewer = [c for c in cases if succ[c] < base[c]]
         summary.append({"factors": tuple(f), "name": name, "mean_rms": float(np.mean(list(per_case.values()))),
                         "successes": sum(succ.values()), "fewer": fewer, "per_case": per_case,
@@ -222,16 +222,28 @@ def pick(rows, cases, law: str, grid=GRID) -> tuple:
     return best["factors"], summary
 
 
-def _sel(rows, case, name):
-    return [r for r in rows if r["case"] == case and r["controller"] == name]
+def case_rows(rows, case, name, seeds=None, episodes=None) -> list:
+    """The episode rows of controller `name` on `case` (only those of `seeds`, if given); with `episodes`, a
+    ValueError naming them unless there are that many."""
+    out = [r for r in rows if r["case"] == case and r["controller"] == name
+           and (seeds is None or int(r["seed"]) in seeds)]
+    if episodes is not None and len(out) != episodes:
+        raise ValueError(f"{name} has {len(out)} episodes of {case}"
+                         + ("" if seeds is None else f" on seeds {sorted(seeds)}"))
+    return out
 
 
-def _successes(rows, case, name) -> int:
-    return sum(int(r.get("success", 0)) for r in _sel(rows, case, name))
+def successes(rows, case, name) -> int:
+    return sum(int(r.get("success", 0)) for r in case_rows(rows, case, name))
+
+
+def cell(rows) -> str:
+    """A table cell of episode rows: "mean formation RMS (successes/episodes)"."""
+    return f"{np.mean([x['formation_rms'] for x in rows]):.3f} ({sum(int(x['success']) for x in rows)}/{len(rows)})"
 
 
 def _mean_rms(rows, case, name) -> float:
-    v = np.array([r.get("formation_rms", math.nan) for r in _sel(rows, case, name)], dtype=float)
+    v = np.array([r.get("formation_rms", math.nan) for r in case_rows(rows, case, name)], dtype=float)
     return float(np.mean(v)) if v.size and np.all(np.isfinite(v)) else math.nan
 
 

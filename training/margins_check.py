@@ -17,7 +17,6 @@ import pathlib
 import sys
 import time
 
-import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "baselines"))
@@ -55,15 +54,13 @@ def main(argv=None) -> int:
              f"{len(rows)} episodes, {wall:.0f} s (the laws' columns from `sweep.json`). Each cell: mean formation "
              f"RMS [m] (successes).", "", "| case | " + " | ".join(f"`{n}`" for n, _ in cols) + " |",
              "|---|" + "---|" * len(cols)]
-    for c in cases:
-        cells = []
-        for name, src in cols:
-            r = [x for x in src if x["case"] == c.name and x["controller"] == name and int(x["seed"]) in seeds]
-            if len(r) != EPISODES:
-                print(f"{name} has {len(r)} episodes of {c.name} on seeds {sorted(seeds)}", file=sys.stderr)
-                return 3
-            cells.append(f"{np.mean([x['formation_rms'] for x in r]):.3f} ({sum(int(x['success']) for x in r)}/{len(r)})")
-        lines.append(f"| {c.name} | " + " | ".join(cells) + " |")
+    try:
+        for c in cases:
+            lines.append(f"| {c.name} | " + " | ".join(M.cell(M.case_rows(src, c.name, name, seeds, EPISODES))
+                                                       for name, src in cols) + " |")
+    except ValueError as err:
+        print(err, file=sys.stderr)
+        return 3
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

@@ -15,6 +15,7 @@ spec `switched_suite_v7.switch.json` in --out (copied to baselines/models/ by ha
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import pathlib
 import shutil
@@ -42,20 +43,17 @@ FROM = ("switched_suite_v6.switch.json with \"margins\" (benchmark.MARGIN_FACTOR
 
 def candidate_specs(base: dict) -> dict:
     """{"A": v6's spec with the margins, "B": A with the clean expert the law at factor 1}."""
-    a = {**json.loads(json.dumps(base)), "margins": list(bm.MARGIN_FACTORS)}
-    b = {**json.loads(json.dumps(a)), "clean": {"law": {}}}
+    a = {**copy.deepcopy(base), "margins": list(bm.MARGIN_FACTORS)}
+    b = {**copy.deepcopy(a), "clean": {"law": {}}}
     return {"A": a, "B": b}
 
 
 def pick(rows: list, cases: list, names=("A", "B"), base: str = BASE) -> tuple:
     """(the picked name or None, {name: (passes, mean RMS over cases)}) by the pre-registered rule."""
-    def of(name, case):
-        return [r for r in rows if r["controller"] == name and r["case"] == case]
-
     scores = {}
     for n in names:
-        ok = all(sum(int(r["success"]) for r in of(n, c)) >= sum(int(r["success"]) for r in of(base, c)) for c in cases)
-        scores[n] = (ok, float(np.mean([np.mean([r["formation_rms"] for r in of(n, c)]) for c in cases])))
+        ok = all(M.successes(rows, c, n) >= M.successes(rows, c, base) for c in cases)
+        scores[n] = (ok, float(np.mean([np.mean([r["formation_rms"] for r in M.case_rows(rows, c, n)]) for c in cases])))
     passed = [n for n in names if scores[n][0]]
     return (min(passed, key=lambda n: (scores[n][1], names.index(n))) if passed else None), scores
 
@@ -96,17 +94,14 @@ def main(argv=None) -> int:
              f"the margins {tuple(bm.MARGIN_FACTORS)}; B: A with the clean expert the law at factor 1. Each cell: "
              "mean formation RMS [m] (successes).", "",
              "| case | " + " | ".join(f"`{n}`" for n, _ in cols) + " |", "|---|" + "---|" * len(cols)]
+    try:
+        got = {(c, n): M.case_rows(src, c, n, seeds, EPISODES) for c in names for n, src in cols}
+    except ValueError as err:
+        print(err, file=sys.stderr)
+        return 3
     for c in names:
-        cells = []
-        for n, src in cols:
-            r = [x for x in src if x["case"] == c and x["controller"] == n and int(x["seed"]) in seeds]
-            if len(r) != EPISODES:
-                print(f"{n} has {len(r)} episodes of {c} on seeds {sorted(seeds)}", file=sys.stderr)
-                return 3
-            cells.append(f"{np.mean([x['formation_rms'] for x in r]):.3f} ({sum(int(x['success']) for x in r)}/{len(r)})")
-        lines.append(f"| {c} | " + " | ".join(cells) + " |")
-    means = {n: np.mean([np.mean([x["formation_rms"] for x in src if x["case"] == c and x["controller"] == n
-                                  and int(x["seed"]) in seeds]) for c in names]) for n, src in cols}
+        lines.append(f"| {c} | " + " | ".join(M.cell(got[(c, n)]) for n, _ in cols) + " |")
+    means = {n: np.mean([np.mean([x["formation_rms"] for x in got[(c, n)]]) for c in names]) for n, _ in cols}
     lines.append("| **mean over cases** | " + " | ".join(f"{means[n]:.3f}" for n, _ in cols) + " |")
     lines += ["", "The rule (pre-registered): among A and B, those with in every case at least as many successes as "
               "v6; of them the lowest mean over cases; a tie goes to A."]
