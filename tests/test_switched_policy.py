@@ -855,3 +855,18 @@ def test_the_margins_force_only_the_radii_and_refuse_a_scenario_with_other_radii
     with pytest.raises(ValueError, match="default radii"):
         sw.make_env(scenario=other)
     sw.make_env(scenario=dataclasses.replace(base, radii=Radii()))  # the defaults: accepted
+
+
+def test_margins_agree_with_a_host_that_already_runs_on_their_radii_and_refuse_other_radii():
+    """A rough expert trained with `train.py --margins` records the narrowed radii in its env: a switch with the
+    same margins takes them (the host's radii unchanged); radii other than the margins' are refused, naming both."""
+    from asv_envs.task.scenario import Radii
+
+    same = {"scenario_overrides": {"radii": dataclasses.asdict(Radii().narrowed(0.5, 1, 1)), "duration": 50.0}}
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                             host_kwargs=copy.deepcopy(same), margins=[0.5, 1, 1])
+    assert sw.env_kwargs["scenario_overrides"] == same["scenario_overrides"]
+    other = {"scenario_overrides": {"radii": dataclasses.asdict(Radii().narrowed(0.75, 1, 1))}}
+    with pytest.raises(ValueError, match=r"margins \(0.5, 1.0, 1.0\).*other radii.*'R_bar': 1.75"):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                            host_kwargs=other, margins=[0.5, 1, 1])

@@ -210,3 +210,55 @@ def test_pick_safe_counts_clean_episodes_then_takes_the_lower_rms(tmp_path, caps
         pick_safe.main([str(files[0]), str(other)])
     bare = _val_json(tmp_path / "f.val.json", None, None, [ok, ok, ok, ok], 1.0)  # no metadata, no _stepN
     assert pick_safe.main([str(files[0]), str(bare)]) == 0 and "| None | **?** | **4/4**" in capsys.readouterr().out
+
+
+def test_suite_draws_with_radii_carry_them_and_draw_the_same_cases():
+    """`SuiteDistribution(radii=...)` changes only the drawn scenarios' radii (the same generator calls, so the
+    same cases), and the fleets' law reads those radii; anything but a Radii is refused."""
+    from asv_envs.task.scenario import Radii
+
+    narrow = Radii().narrowed(0.5, 1, 1)
+    fn = dist.SuiteDistribution(radii=narrow)
+    v = FleetVecEnv(n_fleets=3, residual=True, residual_mode="gains", scenario="peng2020-saturated",
+                    comm=dist.LINKS_COMM, seed=11, scenario_fn=fn)
+    v.reset()
+    for b in range(3):
+        expect, _ = dist.draw_scenario(seeding.np_random(11 + b)[0])
+        got = v.sim.scenarios[b]
+        assert got.radii == narrow and got.radii != expect.radii
+        assert got.replace(radii=expect.radii).to_dict() == expect.to_dict()
+    assert np.allclose(v.sim.task.radii[:, 1], 1.5)  # R_bar, the pair band's outer edge, of every fleet
+    with pytest.raises(TypeError, match="radii must be None or a Radii"):
+        dist.SuiteDistribution(radii={"R_bar": 1.5})
+
+
+@pytest.mark.parametrize("suite", [False, True])
+def test_training_with_margins_narrows_the_training_and_the_saved_env(tmp_path, suite):
+    """`--margins` narrows the law's bands in the training fleets (the suite's draws or the one scenario) and in
+    the saved env (what the benchmark and a switch read); the radii are `Radii().narrowed` of the defaults."""
+    out = tmp_path / "m.zip"
+    args = ["--residual", "--residual-mode", "gains", "--margins", "0.5,1,0.25", "--n-fleets", "2", "--n-steps", "32",
+            "--batch-size", "320", "--n-epochs", "1", "--total-timesteps", "320", "--quiet", "--out", str(out)]
+    cfg = train_script.resolve(args + (["--distribution", "suite"] if suite else ["--train-duration", "40"]))
+    venv, base = train_script.make_training_env(cfg)
+    venv.reset()
+    want = {"R": 1.0, "R_bar": 1.5, "R_m": 5.0, "R_bar_m": 6.0, "obstacle_margin": 0.25, "detection": 10.0}
+    for sc in base.sim.scenarios:
+        assert sc.radii.R_bar == 1.5 and sc.radii.obstacle_margin == 0.25
+        assert suite or sc.duration == 40.0
+    venv.close()
+    train_script.train(cfg, command="test")
+    p = load_policy(out)
+    assert p.env_kwargs["scenario_overrides"] == {"radii": want}  # the training duration is the training env's only
+    assert p.metadata["settings"]["margins"] == [0.5, 1.0, 0.25]
+
+
+@pytest.mark.parametrize("margins, match", [("0.5,1", "three factors"), ("0.5,1,x", "PAIR,CONN,OBST"),
+                                             ("0,1,1", "pair factor"), ("0.5,1.5,1", "conn factor")])
+def test_bad_training_margins_are_refused_by_name_before_anything_is_written(tmp_path, margins, match, capsys):
+    out = tmp_path / "never.zip"
+    with pytest.raises(SystemExit) as err:
+        train_script.resolve(["--residual", "--residual-mode", "gains", "--margins", margins, "--out", str(out)])
+    said = capsys.readouterr().err + str(err.value.code)  # argparse's type errors on stderr, the settings' in the exit
+    assert "margins" in said and match in said
+    assert not out.exists()

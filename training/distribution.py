@@ -43,7 +43,7 @@ import suite as suite_mod  # noqa: E402
 from asv_envs.core.comm import Comm  # noqa: E402
 from asv_envs.task.presets import make_scenario  # noqa: E402
 from asv_envs.task.random_scenario import random_scenario  # noqa: E402
-from asv_envs.task.scenario import Disturbance, Mismatch, Sensor  # noqa: E402
+from asv_envs.task.scenario import Disturbance, Mismatch, Radii, Sensor  # noqa: E402
 
 KINDS = ("nominal", "saturated", "noise", "mismatch", "currents", "low-rate", "random", "comm", "gnss-outage",
          "thrust-loss", "vessel-lost", "current-step")
@@ -127,16 +127,21 @@ def weighted_kinds(weights=None) -> tuple:
 
 
 class SuiteDistribution:
-    """Callable rng -> Scenario for `FleetVecEnv(scenario_fn=...)`; counts the kinds it drew."""
+    """Callable rng -> Scenario for `FleetVecEnv(scenario_fn=...)`; counts the kinds it drew. With `radii` (a
+    `Radii`, e.g. `Radii().narrowed(...)`: the law's design bands) every draw carries those radii; the draws
+    themselves are unchanged (the same generator calls)."""
 
-    def __init__(self, kinds=KINDS):
+    def __init__(self, kinds=KINDS, radii=None):
         bad = sorted(set(kinds) - set(KNOWN_KINDS))
         if bad:
             raise ValueError(f"unknown training kind(s) {bad}; known: {list(KNOWN_KINDS)}")
+        if radii is not None and not isinstance(radii, Radii):
+            raise TypeError(f"radii must be None or a Radii, got {type(radii).__name__}")
         self.kinds = tuple(kinds)
+        self.radii = radii
         self.counts = dict.fromkeys(self.kinds, 0)
 
     def __call__(self, rng):
         sc, kind = draw_scenario(rng, self.kinds)
         self.counts[kind] += 1
-        return sc
+        return sc if self.radii is None else sc.replace(radii=self.radii)

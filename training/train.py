@@ -51,6 +51,7 @@ DEFAULTS = {
     "dt": 0.1,
     "control_dt": 0.005,
     "control_params": None,  # dict of ControlParams fields for the internal reference law (residual mode)
+    "margins": None,  # (pair, conn, obstacle) factors of Radii.narrowed: the law's design bands, training and saved env
     "reward_weights": None,  # dict of RewardWeights fields for the training env only (e.g. {"collision": 500})
     "train_duration": None,  # [s] shorter training episodes; evaluation env keeps the scenario's
     "total_timesteps": 1_000_000,
@@ -110,6 +111,27 @@ def _limits(text):
     return vals
 
 
+def _factors(text):
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected PAIR,CONN,OBST like 0.5,1,1, got {text!r}") from None
+    if len(vals) != 3:
+        raise argparse.ArgumentTypeError(f"expected three factors PAIR,CONN,OBST, got {text!r}")
+    return vals
+
+
+def margin_radii(margins) -> dict:
+    """The JSON radii of `--margins` (`Radii().narrowed(pair, conn, obstacle)`); ValueError/TypeError if bad."""
+    import dataclasses
+
+    from asv_envs.task.scenario import Radii
+
+    if isinstance(margins, (str, bytes, dict)) or not hasattr(margins, "__len__") or len(margins) != 3:
+        raise TypeError(f"margins must be three factors (pair, conn, obstacle), got {margins!r}")
+    return dataclasses.asdict(Radii().narrowed(*margins))
+
+
 def _ints(text):
     return [int(x) for x in text.split(",") if x]
 
@@ -151,6 +173,9 @@ def build_parser(description=None, preset=None) -> argparse.ArgumentParser:
            'opt-in kinds, e.g. "waves", 0; 0 leaves a kind out)')
     a("--control-params", type=_json_arg, default=S, metavar="JSON",
       help='gains of the internal reference law as JSON, e.g. \'{"omega": 5, "K2": [20, 20, 2]}\' (default: the paper\'s)')
+    a("--margins", type=_factors, default=S, metavar="PAIR,CONN,OBST",
+      help="the law's design bands narrowed by these factors in (0, 1] (`Radii.narrowed` of the default radii) in "
+           "training and in the saved env, e.g. 0.5,1,1 (default: the scenario's radii)")
     a("--reward-weights", type=_json_arg, default=S, metavar="JSON",
       help="training-env reward weights as JSON, e.g. '{\"collision\": 500, \"obstacle\": 500}' (default: the env's)")
     a("--dt", type=float, default=S, help=f"agent step [s] (default {d['dt']})")
@@ -219,6 +244,11 @@ def _check_settings(cfg: dict) -> None:
     for key in ("control_params", "reward_weights", "kind_weights", "actuator_mix"):
         if cfg[key] is not None and not isinstance(cfg[key], dict):
             raise SystemExit(f"--{key.replace('_', '-')} must be a JSON object, got {cfg[key]!r}")
+    if cfg["margins"] is not None:
+        try:
+            margin_radii(cfg["margins"])
+        except (TypeError, ValueError) as err:
+            raise SystemExit(f"--margins: {err}") from None
     arch = cfg["net_arch"]
     if not isinstance(arch, (list, tuple)) or not arch or not all(isinstance(w, int) and w > 0 for w in arch):
         raise SystemExit(f"--net-arch must be positive layer widths, got {arch!r}")
@@ -291,8 +321,13 @@ def env_kwargs_for(cfg: dict, training: bool) -> dict:
             kw[key] = cfg[key]
     if cfg["control_params"]:
         kw["control_params"] = dict(cfg["control_params"])
+    over = {}
+    if cfg.get("margins") is not None:  # (absent from settings recorded before it existed)
+        over["radii"] = margin_radii(cfg["margins"])
     if training and cfg["train_duration"] is not None:
-        kw["scenario_overrides"] = {"duration": float(cfg["train_duration"])}
+        over["duration"] = float(cfg["train_duration"])
+    if over:
+        kw["scenario_overrides"] = over
     if training and cfg["reward_weights"]:
         kw["reward_weights"] = dict(cfg["reward_weights"])
     return kw
@@ -392,9 +427,13 @@ def make_training_env(cfg):
 
             if cfg["scenario"] == "random" or (cfg["n_vessels"] not in (None, N_VESSELS)):
                 raise SystemExit(f"--distribution suite draws fleets of {N_VESSELS}; use a peng2020 --scenario")
+            from asv_envs.task.scenario import Radii
+
+            radii = (kw.get("scenario_overrides") or {}).get("radii")  # the draws carry --margins' radii themselves
             kw.update(comm=LINKS_COMM, scenario_overrides=None)
             kw = {k: v for k, v in kw.items() if v is not None}
-            venv = fleet_vec_env(cfg, kw, scenario_fn=SuiteDistribution(weighted_kinds(cfg["kind_weights"])))
+            dist = SuiteDistribution(weighted_kinds(cfg["kind_weights"]), radii=None if radii is None else Radii(**radii))
+            venv = fleet_vec_env(cfg, kw, scenario_fn=dist)
             base = venv
             venv = prefix_obs(venv, observation_size(base.sim.max_vessels, base.sim.max_obstacles, cfg["residual"],
                                                      gains=cfg["residual"] and cfg["residual_mode"] == "gains"))

@@ -477,8 +477,9 @@ class SwitchedGainsPolicy:
         host = dict(host_kwargs if host_kwargs is not None else getattr(rough.policy, "env_kwargs", {}) or {})
         if margins is not None:
             over = dict(host.get("scenario_overrides") or {})
-            if "radii" in over:
-                raise ValueError("margins set the host's radii; the host env's scenario_overrides already give radii")
+            if "radii" in over and over["radii"] != dataclasses.asdict(radii):  # a rough expert trained on them agrees
+                raise ValueError(f"margins {margins} set the host's radii {dataclasses.asdict(radii)}; the host env's "
+                                 f"scenario_overrides give other radii {over['radii']}")
             host["scenario_overrides"] = {**over, "radii": dataclasses.asdict(radii)}
         if host_kwargs is None and rough.policy is not None:  # the rough policy's own filter (EnvConfig's default if unset)
             host["gain_filter"] = _effective(host, "gain_filter")
