@@ -58,51 +58,74 @@ def pick(rows: list, cases: list, names=("A", "B"), base: str = BASE) -> tuple:
     return (min(passed, key=lambda n: (scores[n][1], names.index(n))) if passed else None), scores
 
 
+def run_specs(base_name: str, specs: dict, extra=(), workers: int = 2) -> tuple:
+    """(rows, wall s): `base_name`'s switch and each of `specs` ({name: spec}) on every suite case, seeds
+    SEED..SEED+EPISODES-1, from a temporary folder holding the base's experts, the files `extra` and the specs (a
+    spec names no paths). Each row keeps case, controller, seed, success, failure and formation_rms."""
+    models = bm.MODELS_DIR
+    base = json.loads((models / f"{base_name}.switch.json").read_text())
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = pathlib.Path(tmp)
+        for side in ("rough", "clean", "mid", "unswayed"):
+            if "policy" in (base.get(side) or {}):
+                shutil.copy(models / base[side]["policy"], folder)
+        for src in extra:
+            shutil.copy(src, folder)
+        shutil.copy(models / f"{base_name}.switch.json", folder)
+        for n, s in specs.items():
+            (folder / f"{n}.switch.json").write_text(json.dumps(s, indent=1) + "\n")
+        pols = {c.name: c for c in bm.discover_policies(folder, log=lambda *a: None)}
+        ctrls = [pols[n] for n in (base_name, *specs)]
+        cases = suite_mod.make_suite(episodes=EPISODES, seed=SEED, allow_training_seeds=True)
+        t0 = time.perf_counter()
+        rows, _ = bm.run(cases, ctrls, workers=workers)
+        wall = time.perf_counter() - t0
+    return [{k: r[k] for k in ("case", "controller", "seed", "success", "failure", "formation_rms")} for r in rows], wall
+
+
+def suite_cases() -> list:
+    """The suite's case names, in its order."""
+    return [c.name for c in suite_mod.make_suite(episodes=EPISODES, seed=SEED, allow_training_seeds=True)]
+
+
+def table(rows: list, names: list, columns: list) -> list:
+    """Markdown lines: per case, each column's mean formation RMS (successes), then the mean over cases; `columns`
+    are controller names in `rows`, then the sweep's law columns (`LAW_COLUMNS`, the same seeds). Raises
+    ValueError if a column lacks a case's episodes."""
+    sweep = json.loads(SWEEP.read_text())["rows"]
+    seeds = set(range(SEED, SEED + EPISODES))
+    cols = [(n, rows) for n in columns] + [(n, sweep) for n in LAW_COLUMNS]
+    got = {(c, n): M.case_rows(src, c, n, seeds, EPISODES) for c in names for n, src in cols}
+    lines = ["| case | " + " | ".join(f"`{n}`" for n, _ in cols) + " |", "|---|" + "---|" * len(cols)]
+    for c in names:
+        lines.append(f"| {c} | " + " | ".join(M.cell(got[(c, n)]) for n, _ in cols) + " |")
+    means = {n: np.mean([np.mean([x["formation_rms"] for x in got[(c, n)]]) for c in names]) for n, _ in cols}
+    lines.append("| **mean over cases** | " + " | ".join(f"{means[n]:.3f}" for n, _ in cols) + " |")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
-    models = bm.MODELS_DIR
-    base = json.loads((models / f"{BASE}.switch.json").read_text())
+    base = json.loads((bm.MODELS_DIR / f"{BASE}.switch.json").read_text())
     specs = candidate_specs(base)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:  # the candidates beside copies of v6's experts (a spec names no paths)
-        folder = pathlib.Path(tmp)
-        for side in ("rough", "clean", "mid", "unswayed"):
-            if "policy" in (base.get(side) or {}):
-                shutil.copy(models / base[side]["policy"], folder)
-        shutil.copy(models / f"{BASE}.switch.json", folder)
-        for n, s in specs.items():
-            (folder / f"{n}.switch.json").write_text(json.dumps(s, indent=1) + "\n")
-        pols = {c.name: c for c in bm.discover_policies(folder, log=lambda *a: None)}
-        ctrls = [pols[n] for n in (BASE, *specs)]
-        cases = suite_mod.make_suite(episodes=EPISODES, seed=SEED, allow_training_seeds=True)
-        t0 = time.perf_counter()
-        rows, _ = bm.run(cases, ctrls, workers=args.workers)
-        wall = time.perf_counter() - t0
-    rows = [{k: r[k] for k in ("case", "controller", "seed", "success", "failure", "formation_rms")} for r in rows]
-    names = [c.name for c in cases]
+    rows, wall = run_specs(BASE, specs, workers=args.workers)
+    names = suite_cases()
     chosen, scores = pick(rows, names)
-    sweep = json.loads(SWEEP.read_text())["rows"]
-    seeds = set(range(SEED, SEED + EPISODES))
-    cols = [(n, rows) for n in (BASE, *specs)] + [(n, sweep) for n in LAW_COLUMNS]
     lines = [f"# The pick of switched_suite_v7, training seeds {SEED}-{SEED + EPISODES - 1}", "",
              f"Command: `python training/v7_pick.py {' '.join(sys.argv[1:] if argv is None else argv)}`; {len(rows)} "
              f"episodes, {wall:.0f} s (the laws' columns from `{SWEEP.relative_to(ROOT)}`, the same seeds). A: v6 on "
              f"the margins {tuple(bm.MARGIN_FACTORS)}; B: A with the clean expert the law at factor 1. Each cell: "
-             "mean formation RMS [m] (successes).", "",
-             "| case | " + " | ".join(f"`{n}`" for n, _ in cols) + " |", "|---|" + "---|" * len(cols)]
+             "mean formation RMS [m] (successes).", ""]
     try:
-        got = {(c, n): M.case_rows(src, c, n, seeds, EPISODES) for c in names for n, src in cols}
+        lines += table(rows, names, [BASE, *specs])
     except ValueError as err:
         print(err, file=sys.stderr)
         return 3
-    for c in names:
-        lines.append(f"| {c} | " + " | ".join(M.cell(got[(c, n)]) for n, _ in cols) + " |")
-    means = {n: np.mean([np.mean([x["formation_rms"] for x in got[(c, n)]]) for c in names]) for n, _ in cols}
-    lines.append("| **mean over cases** | " + " | ".join(f"{means[n]:.3f}" for n, _ in cols) + " |")
     lines += ["", "The rule (pre-registered): among A and B, those with in every case at least as many successes as "
               "v6; of them the lowest mean over cases; a tie goes to A."]
     for n, (ok, m) in scores.items():

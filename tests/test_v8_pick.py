@@ -1,0 +1,51 @@
+"""The pick of switched_suite_v8 (training/v8_pick.py): its rule, its candidates and the check against v7's record."""
+
+import json
+import pathlib
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "baselines"))
+sys.path.insert(0, str(ROOT / "training"))
+
+import benchmark as bm  # noqa: E402
+import v8_pick as P  # noqa: E402
+
+
+def _rows(name, case, rms, successes, n=4):
+    return [{"controller": name, "case": case, "seed": 700 + k, "success": int(k < successes), "failure": "",
+             "formation_rms": r} for k, r in enumerate([rms] * n)]
+
+
+def test_the_rule_keeps_v7s_successes_then_the_lowest_mean_and_ships_only_below_v7():
+    v7 = _rows("v7", "x", 1.0, 4) + _rows("v7", "y", 0.6, 3)  # v7's mean over cases 0.8
+    rows = v7 + (_rows("C0", "x", 0.7, 4) + _rows("C0", "y", 0.7, 3)      # 0.7, passes
+                 + _rows("C1", "x", 0.2, 4) + _rows("C1", "y", 0.2, 2)    # lowest, one success fewer in y
+                 + _rows("C2", "x", 0.9, 4) + _rows("C2", "y", 0.5, 4))   # 0.7, passes: a tie with C0
+    chosen, scores, base = P.pick(rows, ["x", "y"], ["C0", "C1", "C2"], base="v7")
+    assert base == pytest.approx(0.8) and chosen == "C0"  # the tie goes to the lower seed
+    assert scores["C1"] == (False, pytest.approx(0.2)) and scores["C2"] == (True, pytest.approx(0.7))
+    worse = v7 + _rows("C0", "x", 0.9, 4) + _rows("C0", "y", 0.8, 4)  # passes the successes test, mean 0.85 > 0.8
+    assert P.pick(worse, ["x", "y"], ["C0"], base="v7")[0] is None
+    equal = v7 + _rows("C0", "x", 0.8, 4) + _rows("C0", "y", 0.8, 4)  # not below v7's mean: no v8
+    assert P.pick(equal, ["x", "y"], ["C0"], base="v7")[0] is None
+
+
+def test_the_candidates_are_v7_with_only_the_rough_expert_replaced():
+    base = json.loads((bm.MODELS_DIR / "switched_suite_v7.switch.json").read_text())
+    c = P.candidate_specs(base, [0, 1, 2])
+    assert list(c) == ["C0", "C1", "C2"]
+    for k, spec in enumerate(c.values()):
+        assert spec["rough"] == {"policy": f"gains_suite_v11_seed{k}.zip"} != base["rough"]
+        assert {n: v for n, v in spec.items() if n != "rough"} == {n: v for n, v in base.items() if n != "rough"}
+
+
+def test_v7s_episodes_are_checked_against_its_record_episode_by_episode():
+    rec = _rows("A", "x", 1.0, 4)
+    assert P.same_as_record(_rows("v7", "x", 1.0, 4), rec, "v7") == []
+    changed = _rows("v7", "x", 1.0, 4)
+    changed[2]["formation_rms"] = 1.0 + 1e-12
+    assert P.same_as_record(changed, rec, "v7") == [("x", 702)]
+    assert P.same_as_record(changed[:3], rec, "v7") == [("x", 702), ("x", 703)]  # a missing episode counts
