@@ -326,9 +326,13 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
             if key in zero_defs:
                 continue
             zero_defs.add(key)
+            radii = (c.interface.get("scenario_overrides") or {}).get("radii")
             found.append(Controller(f"zero-residual:{c.name}", "zero", dict(c.interface), cases=c.cases,
                                     description=f"the reference law with the gains `{c.name}` was trained on "
-                                                f"({_gains_text(cp)}), zero residual"))
+                                                f"({_gains_text(cp)}), zero residual"
+                                                + ("" if radii is None else f", on its design radii (R_bar "
+                                                                            f"{radii['R_bar']:g} m, R_m {radii['R_m']:g} m, "
+                                                                            f"obstacle margin {radii['obstacle_margin']:g} m)")))
     names = [c.name.lower() for c in found if c.kind == "policy"]
     for what, keys in EXPECTED_POLICIES.items():
         hit = [n for n in names if all(k in n for k in keys) or (keys[0] == "pure" and "residual" not in n
