@@ -163,9 +163,14 @@ def add_intervals(res: dict, controller: str, episode_rows) -> dict:
     return res
 
 
-def comparators(comm_goal=False, all_laws=False, margin_laws=False) -> tuple:
+def comparators(comm_goal=False, all_laws=False, margin_laws=False, against=None) -> tuple:
     """The laws a reading compares with: `LAWS`; every analytic law (`ANALYTIC_LAWS`) with comm_goal or all_laws;
-    and with margin_laws `MARGIN_LAWS` as well (which needs one of the two)."""
+    and with margin_laws `MARGIN_LAWS` as well (which needs one of the two); with `against`, that one controller
+    alone (e.g. a learned controller's previous version), which takes none of the others."""
+    if against is not None:
+        if comm_goal or all_laws or margin_laws:
+            raise ValueError("against compares with one named controller: give none of comm_goal, all_laws, margin_laws")
+        return (against,)
     if margin_laws and not (comm_goal or all_laws):
         raise ValueError("margin_laws widens the comparison with every analytic law: give comm_goal or all_laws")
     return (ANALYTIC_LAWS + (MARGIN_LAWS if margin_laws else ())) if comm_goal or all_laws else LAWS
@@ -313,9 +318,10 @@ def _interval(ci, k=None, n=None) -> str:
     return text + (f" ({k} of {n} seeds)" if k is not None and k < n else "")
 
 
-def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
+def markdown(res: dict, controller: str, comm_goal: bool = False, against: str | None = None) -> str:
+    """The table, the means and the issue's goals (none with `against`: a comparison of two controllers)."""
     ci = "mean_ci" in res  # add_intervals ran
-    lines = [f"| case | better law | its RMS [m], successes | {controller} RMS [m], successes | change |"
+    lines = [f"| case | {'against' if against else 'better law'} | its RMS [m], successes | {controller} RMS [m], successes | change |"
              + (f" {100 * CI_LEVEL:g} % interval |" if ci else ""), "|---|---|---|---|---|" + ("---|" if ci else "")]
     for r in res["rows"]:
         if not r["ran"]:
@@ -332,6 +338,8 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
     if comm_goal:
         goals = [("every case at least 25 % lower than the best analytic law", res["worst_change"] <= -0.25 and done),
                  ("no case with fewer successes", not res["fewer_successes"])]
+    if against:
+        goals = []
     lines.append("")
     lines.append(f"Mean over cases: {res['mean']:.3f} m against {res['mean_law']:.3f} m ({100 * res['mean_change']:+.1f} %); "
                  f"worst case {100 * res['worst_change']:+.1f} %; fewer successes in: "
@@ -341,7 +349,7 @@ def markdown(res: dict, controller: str, comm_goal: bool = False) -> str:
     lines += [f"- {'met' if ok else 'NOT met'}: {g}" for g, ok in goals]
     if ci:
         ran = [r for r in res["rows"] if r["ran"] and r["ci"] is not None]
-        bound = -0.25 if comm_goal else 0.05
+        bound = -0.25 if comm_goal else 0.0 if against else 0.05
         lines += ["", f"Paired bootstrap over the seeds ({CI_RESAMPLES} resamples): the mean over cases "
                       f"{_interval(res['mean_ci'])}" + (f" (on the {res['mean_ci_seeds']} seeds finite in every case)"
                                                          if res["mean_ci"] is not None else
@@ -363,7 +371,7 @@ def _read(path: pathlib.Path) -> list:
 
 
 def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False, ci=False, fault_cost=False,
-             clearances=False, margin_laws=False) -> dict:
+             clearances=False, margin_laws=False, against=None) -> dict:
     """`compare` (and, with ci, `add_intervals`; with fault_cost, `add_fault_cost`; with clearances, `clearance`
     of the paper's and the tuned law as "clearance") of one benchmark run directory; SystemExit naming the problem."""
     try:
@@ -381,7 +389,7 @@ def evaluate(run: pathlib.Path, controller: str, comm_goal=False, all_laws=False
                              f"({type(err).__name__}: {err})") from None
 
     return _analyse(rows, episodes, f"{run}/summary.csv", f"{run}/episodes.csv", controller, comm_goal, all_laws, ci,
-                    fault_cost, clearances, margin_laws)
+                    fault_cost, clearances, margin_laws, against)
 
 
 def _episode_flags(ci, fault_cost, clearances) -> str:
@@ -389,7 +397,7 @@ def _episode_flags(ci, fault_cost, clearances) -> str:
 
 
 def _analyse(rows, episodes, summary_name, episodes_name, controller, comm_goal, all_laws, ci, fault_cost,
-             clearances, margin_laws=False) -> dict:
+             clearances, margin_laws=False, against=None) -> dict:
     """`evaluate` on summary rows and a callable giving the episode rows (read only if a flag needs them)."""
     need = {"case", "controller", "formation_rms_mean", "successes"}
     if not rows or not need <= set(rows[0]):
@@ -397,10 +405,13 @@ def _analyse(rows, episodes, summary_name, episodes_name, controller, comm_goal,
     if not any(r["controller"] == controller for r in rows):
         raise SystemExit(f"{controller!r} is not in {summary_name}; controllers: "
                          f"{sorted({r['controller'] for r in rows})}")
+    if against is not None and (against == controller or not any(r["controller"] == against for r in rows)):
+        raise SystemExit(f"--against {against!r}: " + ("the controller itself" if against == controller else
+                                                       f"not in {summary_name}"))
     if margin_laws and not any(r["controller"] in MARGIN_LAWS for r in rows):
         raise SystemExit(f"--margin-laws: none of the margin laws {list(MARGIN_LAWS)} is in {summary_name}")
     try:
-        res = compare(rows, controller, laws=comparators(comm_goal, all_laws, margin_laws),
+        res = compare(rows, controller, laws=comparators(comm_goal, all_laws, margin_laws, against),
                       cases=COMM_CASES if comm_goal else None)
     except ValueError as err:
         raise SystemExit(f"{summary_name}: {err}") from None
@@ -514,11 +525,11 @@ def pool(runs, names, renames=()) -> tuple:
 
 
 def evaluate_pooled(runs, controller: str, renames=(), comm_goal=False, all_laws=False, ci=False, fault_cost=False,
-                    clearances=False, margin_laws=False) -> dict:
+                    clearances=False, margin_laws=False, against=None) -> dict:
     """`evaluate` on the pooled sample of `runs` (`pool`); "pooled": the runs and the renames."""
-    rows, eps = pool(runs, (controller, *comparators(comm_goal, all_laws, margin_laws)), renames)
+    rows, eps = pool(runs, (controller, *comparators(comm_goal, all_laws, margin_laws, against)), renames)
     res = _analyse(rows, lambda: eps, "the pooled summary", "the pooled episodes", controller, comm_goal, all_laws,
-                   ci, fault_cost, clearances, margin_laws)
+                   ci, fault_cost, clearances, margin_laws, against)
     res["pooled"] = {"runs": [str(r) for r in runs], "renames": [f"{a}={b}" for a, b in renames]}
     return res
 
@@ -609,6 +620,9 @@ def main(argv=None):
     ap.add_argument("--margin-laws", action="store_true",
                     help="with --all-laws or --comm-goal: also the laws of MARGIN_LAWS (the predictive, dead-reckoning "
                          "and filter laws on the narrowed bands)")
+    ap.add_argument("--against", default=None, metavar="CONTROLLER",
+                    help="compare with this one controller of the run instead of the laws (e.g. a previous version; "
+                         "no goals are read, intervals against 0 %%)")
     ap.add_argument("--fault-cost", action="store_true",
                     help=f"with --comm-goal: each case's cost of its fault to the best law and to the controller, "
                          f"against the case without it ({FAULT_BASE}, same seeds), from the run's episodes.csv")
@@ -632,6 +646,8 @@ def main(argv=None):
         raise SystemExit("--comm-goal already compares against every analytic law; give one of the two")
     if args.margin_laws and not (args.all_laws or args.comm_goal):
         raise SystemExit("--margin-laws widens the comparison with every analytic law: give --all-laws or --comm-goal")
+    if args.against is not None and (args.comm_goal or args.all_laws or args.margin_laws):
+        raise SystemExit("--against compares with one controller: give none of --comm-goal, --all-laws, --margin-laws")
     if args.fault_cost and not args.comm_goal:
         raise SystemExit("--fault-cost is of the communication and fault cases: give --comm-goal as well")
     if args.rename and not args.pool:
@@ -648,19 +664,19 @@ def main(argv=None):
     results = {}
     if args.pool:
         res = evaluate_pooled(args.runs, args.controller, args.rename, args.comm_goal, args.all_laws, args.ci,
-                              args.fault_cost, args.clearance, args.margin_laws)
+                              args.fault_cost, args.clearance, args.margin_laws, args.against)
         results[f"pooled: {len(args.runs)} runs"] = res
         print(f"Pooled: {', '.join(res['pooled']['runs'])}"
               + (f"; renamed: {', '.join(res['pooled']['renames'])}" if args.rename else "") + ".\n")
     for run in () if args.pool else args.runs:
         res = evaluate(run, args.controller, args.comm_goal, args.all_laws, args.ci, args.fault_cost, args.clearance,
-                       args.margin_laws)
+                       args.margin_laws, args.against)
         seeds = res.get("seeds")
         results[f"{run}" + (f" (seeds {seeds[0]}-{seeds[1]})" if seeds else "")] = res
     for label, res in results.items():
         if len(results) > 1:
             print(f"## {label}\n")
-        print(markdown(res, args.controller, comm_goal=args.comm_goal))
+        print(markdown(res, args.controller, comm_goal=args.comm_goal, against=args.against))
         if args.fault_cost:
             print("\n" + fault_markdown(res, args.controller))
         if args.clearance:

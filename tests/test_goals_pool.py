@@ -177,3 +177,38 @@ def test_pool_refuses_what_would_not_be_one_paired_sample(tmp_path, what):
         (two / "run.json").write_text(json.dumps(info))
     with pytest.raises(SystemExit, match=match):
         goals.main(["--pool", str(one), str(two), "x"])
+
+
+def test_against_compares_with_one_named_controller_with_paired_intervals_and_no_goals(tmp_path, capsys):
+    """--against v: every case against v alone (not the laws, even where a law is lower), the change and the mean
+    of hand-computed figures, intervals read against 0 %, no goal lines; bad combinations and names refused."""
+    rng = np.random.default_rng(5)
+    v = {s: float(rng.uniform(0.5, 1.5)) for s in range(30, 34)}
+    d = _run(tmp_path / "r", {("a", "v"): v, ("a", "x"): {s: 0.9 * v[s] for s in v},
+                              ("a", "reference-tuned"): {s: 0.1 for s in v},
+                              ("b", "v"): {s: 1.0 for s in v}, ("b", "x"): {s: 1.2 for s in v}},
+             failed={("b", "x", 31)})
+    with open(d / "episodes.csv", newline="") as f:  # the run's summary.csv, as the benchmark writes it
+        eps = list(csv.DictReader(f))
+    with open(d / "summary.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["case", "controller", "formation_rms_mean", "successes", "episodes"])
+        for c, k in dict.fromkeys((r["case"], r["controller"]) for r in eps):
+            mine = [r for r in eps if (r["case"], r["controller"]) == (c, k)]
+            w.writerow([c, k, repr(float(np.mean([float(r["formation_rms"]) for r in mine]))),
+                        sum(int(r["success"]) for r in mine), len(mine)])
+    goals.main([str(d), "x", "--against", "v", "--ci"])
+    out = capsys.readouterr().out
+    mean_v = np.mean(list(v.values()))
+    assert f"| a | v | {mean_v:.3f}, 4/4 | {0.9 * mean_v:.3f}, 4/4 | -10.0 % | -10.0 % to -10.0 % |" in out
+    assert "| b | v | 1.000, 4/4 | 1.200, 3/4 | +20.0 % |" in out
+    both = (0.9 * mean_v + 1.2) / 2
+    assert f"Mean over cases: {both:.3f} m against {(mean_v + 1.0) / 2:.3f} m" in out and "fewer successes in: b" in out
+    assert "wholly above +0 %: b" in out and "met" not in out.replace("Mean", "")
+    for bad, match in ((["--against", "v", "--all-laws"], "one controller"), (["--against", "w"], "not in"),
+                       (["--against", "x"], "the controller itself")):
+        with pytest.raises(SystemExit, match=match):
+            goals.main([str(d), "x", *bad])
+    with pytest.raises(ValueError, match="one named controller"):
+        goals.comparators(comm_goal=True, against="v")
+    assert goals.comparators(against="v") == ("v",)

@@ -49,3 +49,47 @@ def test_v7s_episodes_are_checked_against_its_record_episode_by_episode():
     changed[2]["formation_rms"] = 1.0 + 1e-12
     assert P.same_as_record(changed, rec, "v7") == [("x", 702)]
     assert P.same_as_record(changed[:3], rec, "v7") == [("x", 702), ("x", 703)]  # a missing episode counts
+
+
+RECORD = ROOT / "baselines" / "results" / "v8" / "pick.json"
+SEEDS = ROOT / "baselines" / "generalist_seeds_v11"
+
+
+def test_the_shipped_v8_and_v11_are_the_committed_picks_and_the_records_recompute():
+    """switched_suite_v8 is the record's pick with its rough expert the shipped generalist; the generalist is the
+    seed pick that `select_checkpoint.pick_candidate` takes from the three seeds' validation files."""
+    import hashlib
+
+    import select_checkpoint as sel
+
+    rec = json.loads(RECORD.read_text())
+    cases = list(dict.fromkeys(r["case"] for r in rec["rows"]))
+    assert len(cases) == 18 and len(rec["rows"]) == 18 * 4 * rec["episodes"] and rec["v7_differs_from_record"] == []
+    names = [f"C{k}" for k in range(len(rec["picks"]))]
+    chosen, scores, v7 = P.pick(rec["rows"], cases, names)
+    assert chosen == rec["picked"] == "C0" and v7 == pytest.approx(rec["v7_mean"])
+    assert {k: list(v) for k, v in scores.items()} == rec["scores"] and scores[chosen][1] < v7
+    base = json.loads((bm.MODELS_DIR / "switched_suite_v7.switch.json").read_text())
+    shipped = json.loads((bm.MODELS_DIR / "switched_suite_v8.switch.json").read_text())
+    want = {**P.candidate_specs(base, [0])["C0"], "rough": {"policy": "gains_suite_v11.zip"}}
+    assert {k: v for k, v in shipped.items() if k != "fit"} == {k: v for k, v in want.items() if k != "fit"}
+
+    vals = [json.loads((SEEDS / f"gains_suite_v11_seed{k}.validation.json").read_text()) for k in range(3)]
+    picks = [next(c for c in v["candidates"] if c["path"] == v["pick"]) for v in vals]
+    best = sel.pick_candidate(picks)
+    k = picks.index(best)
+    assert k == rec["generalist"] == 0
+
+    def digest(p):
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+
+    assert digest(bm.MODELS_DIR / "gains_suite_v11.zip") == digest(SEEDS / f"gains_suite_v11_seed{k}.zip")
+
+
+def test_v11_and_v8_run_on_the_narrowed_radii_in_the_benchmark():
+    ks = {c.name: c for c in bm.discover_policies(log=lambda *a: None)}
+    narrowed = {"radii": bm.design_radii(bm.MARGIN_FACTORS)}
+    for name in ("gains_suite_v11", "zero-residual:gains_suite_v11", "switched_suite_v8"):
+        assert ks[name].interface["scenario_overrides"] == narrowed, name
+    assert "scenario_overrides" not in ks["gains_suite_v9"].interface
+    assert "R_bar 1.5 m" in ks["zero-residual:gains_suite_v11"].description
