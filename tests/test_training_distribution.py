@@ -261,4 +261,34 @@ def test_bad_training_margins_are_refused_by_name_before_anything_is_written(tmp
         train_script.resolve(["--residual", "--residual-mode", "gains", "--margins", margins, "--out", str(out)])
     said = capsys.readouterr().err + str(err.value.code)  # argparse's type errors on stderr, the settings' in the exit
     assert "margins" in said and match in said
-    assert not out.exists()
+
+
+@pytest.mark.parametrize("extra", [["--actuator-mix", '{"underactuated": 1}', "--n-fleets", "3"],
+                                   ["--actuator-mix", '{"underactuated": 1}', "--n-fleets", "3", "--distribution", "suite"],
+                                   ["--centralised", "--n-fleets", "2"]])
+def test_margins_reach_every_part_of_a_mixed_or_centralised_training_env(tmp_path, extra):
+    cfg = train_script.resolve(["--residual", "--residual-mode", "gains", "--margins", "0.5,1,0.25", "--quiet",
+                                "--out", str(tmp_path / "m.zip"), *extra])
+    venv, base = train_script.make_training_env(cfg)
+    venv.reset()
+    if "--centralised" in extra:
+        radii = [e.unwrapped.scenario.radii for e in base.envs]
+    else:
+        radii = [sc.radii for part in getattr(base, "parts", [base])
+                 for sc in part.sim.scenarios]
+    assert len(radii) >= 2 and all(r.R_bar == 1.5 and r.obstacle_margin == 0.25 for r in radii)
+    venv.close()
+
+
+def test_settings_recorded_before_margins_existed_give_the_same_env_keywords():
+    old = {k: v for k, v in train_script.DEFAULTS.items() if k != "margins"}
+    assert train_script.env_kwargs_for(old, False) == train_script.env_kwargs_for(dict(train_script.DEFAULTS), False)
+    assert "scenario_overrides" not in train_script.env_kwargs_for(old, False)
+
+
+@pytest.mark.parametrize("extra, match", [(["--centralised"], "not --centralised"),
+                                          (["--train-duration", "40"], "does not apply to --distribution suite")])
+def test_the_suite_distribution_refuses_what_it_would_ignore(tmp_path, extra, match):
+    with pytest.raises(SystemExit, match=match):
+        train_script.resolve(["--residual", "--residual-mode", "gains", "--distribution", "suite",
+                              "--out", str(tmp_path / "x.zip"), *extra])

@@ -31,6 +31,9 @@ def test_the_rule_keeps_v7s_successes_then_the_lowest_mean_and_ships_only_below_
     assert P.pick(worse, ["x", "y"], ["C0"], base="v7")[0] is None
     equal = v7 + _rows("C0", "x", 0.8, 4) + _rows("C0", "y", 0.8, 4)  # not below v7's mean: no v8
     assert P.pick(equal, ["x", "y"], ["C0"], base="v7")[0] is None
+    traded = v7 + _rows("C0", "x", 0.1, 3) + _rows("C0", "y", 0.1, 4)  # as many successes in all, one fewer in x
+    chosen, scores, _ = P.pick(traded, ["x", "y"], ["C0"], base="v7")
+    assert chosen is None and scores["C0"][0] is False
 
 
 def test_the_candidates_are_v7_with_only_the_rough_expert_replaced():
@@ -49,6 +52,12 @@ def test_v7s_episodes_are_checked_against_its_record_episode_by_episode():
     changed[2]["formation_rms"] = 1.0 + 1e-12
     assert P.same_as_record(changed, rec, "v7") == [("x", 702)]
     assert P.same_as_record(changed[:3], rec, "v7") == [("x", 702), ("x", 703)]  # a missing episode counts
+    for field, value in (("success", 0), ("failure", "collision")):
+        other = _rows("v7", "x", 1.0, 4)
+        other[1][field] = value
+        assert P.same_as_record(other, rec, "v7") == [("x", 701)], field
+    nan = _rows("v7", "x", float("nan"), 4)
+    assert P.same_as_record(nan, _rows("A", "x", float("nan"), 4), "v7") == []  # NaN equals NaN here
 
 
 RECORD = ROOT / "baselines" / "results" / "v8" / "pick.json"
@@ -65,6 +74,7 @@ def test_the_shipped_v8_and_v11_are_the_committed_picks_and_the_records_recomput
     rec = json.loads(RECORD.read_text())
     cases = list(dict.fromkeys(r["case"] for r in rec["rows"]))
     assert len(cases) == 18 and len(rec["rows"]) == 18 * 4 * rec["episodes"] and rec["v7_differs_from_record"] == []
+    assert P.same_as_record(rec["rows"], json.loads(P.V7_RECORD.read_text())["rows"]) == []
     names = [f"C{k}" for k in range(len(rec["picks"]))]
     chosen, scores, v7 = P.pick(rec["rows"], cases, names)
     assert chosen == rec["picked"] == "C0" and v7 == pytest.approx(rec["v7_mean"])
@@ -93,3 +103,13 @@ def test_v11_and_v8_run_on_the_narrowed_radii_in_the_benchmark():
         assert ks[name].interface["scenario_overrides"] == narrowed, name
     assert "scenario_overrides" not in ks["gains_suite_v9"].interface
     assert "R_bar 1.5 m" in ks["zero-residual:gains_suite_v11"].description
+
+
+@pytest.mark.parametrize("version, columns", [("v7", ["switched_suite_v6", "A", "B"]),
+                                              ("v8", ["switched_suite_v7", "C0", "C1", "C2"])])
+def test_each_pick_md_table_is_its_pick_json_rows(version, columns):
+    import v7_pick as V7
+
+    rec = json.loads((ROOT / "baselines" / "results" / version / "pick.json").read_text())
+    md = (ROOT / "baselines" / "results" / version / "pick.md").read_text()
+    assert "\n".join(V7.table(rec["rows"], V7.suite_cases(), columns)) in md

@@ -252,6 +252,11 @@ def _check_settings(cfg: dict) -> None:
     arch = cfg["net_arch"]
     if not isinstance(arch, (list, tuple)) or not arch or not all(isinstance(w, int) and w > 0 for w in arch):
         raise SystemExit(f"--net-arch must be positive layer widths, got {arch!r}")
+    if cfg["distribution"] is not None and cfg["centralised"]:
+        raise SystemExit("--distribution suite draws per-fleet scenarios for parameter sharing (FleetVecEnv), "
+                         "not --centralised")
+    if cfg["distribution"] is not None and cfg["train_duration"] is not None:
+        raise SystemExit("--train-duration does not apply to --distribution suite: its draws set their own durations")
     if cfg["n_vessels"] is not None and cfg["scenario"] != "random" and cfg["distribution"] is None:
         raise SystemExit("--n-vessels applies only to --scenario random")
     out = pathlib.Path(cfg["out"])

@@ -62,11 +62,13 @@ def pick(rows: list, cases: list, names: list, base: str = BASE) -> tuple:
 
 def same_as_record(rows: list, record: list, controller: str = BASE, recorded_as: str = "A") -> list:
     """The (case, seed) keys where `rows`' episodes of `controller` differ from `record`'s of `recorded_as`
-    (success, failure or formation RMS), or are missing from either."""
-    mine = {(r["case"], r["seed"]): (r["success"], r["failure"], r["formation_rms"]) for r in rows
-            if r["controller"] == controller}
-    theirs = {(r["case"], r["seed"]): (r["success"], r["failure"], r["formation_rms"]) for r in record
-              if r["controller"] == recorded_as}
+    (success, failure or formation RMS; two NaN RMS are the same), or are missing from either."""
+    def key(r):
+        x = r["formation_rms"]
+        return r["success"], r["failure"], "nan" if x != x else x
+
+    mine = {(r["case"], r["seed"]): key(r) for r in rows if r["controller"] == controller}
+    theirs = {(r["case"], r["seed"]): key(r) for r in record if r["controller"] == recorded_as}
     return sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
 
 
@@ -94,6 +96,8 @@ def main(argv=None) -> int:
     names = V7.suite_cases()
     differ = same_as_record(rows, json.loads(V7_RECORD.read_text())["rows"])
     chosen, scores, base_mean = pick(rows, names, list(specs))
+    if differ:
+        chosen = None
     lines = [f"# The pick of switched_suite_v8, training seeds {V7.SEED}-{V7.SEED + V7.EPISODES - 1}", "",
              f"Command: `python training/v8_pick.py {' '.join(sys.argv[1:] if argv is None else argv)}`; {len(rows)} "
              f"episodes, {wall:.0f} s (the laws' columns from `{V7.SWEEP.relative_to(ROOT)}`, the same seeds). Ck: v7 "
@@ -111,16 +115,19 @@ def main(argv=None) -> int:
               f"({base_mean:.4f} m)."]
     for n, (ok, m) in scores.items():
         lines.append(f"- {n}: {'passes' if ok else 'fails'} the successes test; mean {m:.4f} m")
-    lines.append(f"- **Picked: {chosen or 'none (no v8)'}**")
+    lines.append(f"- **Picked: {chosen or 'none (no v8)'}**" + (" (v7 did not reproduce its record)" if differ else ""))
     (args.out / "pick.md").write_text("\n".join(lines) + "\n")
     (args.out / "pick.json").write_text(json.dumps({
         "picked": chosen, "scores": scores, "v7_mean": base_mean, "v7_differs_from_record": differ,
         "picks": [str(p) for p in args.picks], "generalist": args.generalist, "seed": V7.SEED,
         "episodes": V7.EPISODES, "wall_time_s": wall, "rows": rows}, indent=0) + "\n")
-    if chosen:
+    if chosen and not differ:  # v7 must reproduce its record: otherwise nothing is picked for shipping
         k = int(chosen[1:])
         spec = specs[chosen]
         if k == args.generalist:
+            shipped = bm.MODELS_DIR / "gains_suite_v11.zip"
+            if shipped.is_file() and shipped.read_bytes() != args.picks[k].read_bytes():
+                raise SystemExit(f"--generalist {k}: {args.picks[k]} is not the shipped {shipped}")
             spec["rough"] = {"policy": "gains_suite_v11.zip"}
         spec["fit"] = {"from": FROM, "candidate": chosen, "version7": base.get("fit")}
         (args.out / "switched_suite_v8.switch.json").write_text(json.dumps(spec, indent=1) + "\n")
