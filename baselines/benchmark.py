@@ -58,7 +58,7 @@ from asv_envs.adapters.switched_policy import SIDES, SWAY_RATIO  # noqa: E402
 from asv_envs.control import ControlParams  # noqa: E402
 from asv_envs.adapters.envs import ASVFormationEnv  # noqa: E402
 from asv_envs.metrics import TRANSIENT, episode_metrics, stack, step_record  # noqa: E402,F401
-from asv_envs.task.scenario import Radii  # noqa: E402
+from asv_envs.task.scenario import Radii, margin_radii  # noqa: E402
 from asv_envs.tools.reproduce import nearest_existing, writable_dir  # noqa: E402
 from report import (  # noqa: E402,F401  (re-exported: the tests, tune_gains.py and select_checkpoint.py use bench.*)
     EPISODE_COLUMNS, METRICS, _f, _fmt_csv, _jsonable, _parse_csv_value, code_version, machine_info, markdown_tables,
@@ -147,7 +147,7 @@ class Controller:
 def design_radii(factors) -> dict:
     """`Radii.narrowed` by (f_pair, f_conn, f_obst) from the default radii (every suite case's), as the dict of
     fields `scenario_overrides` takes."""
-    return dataclasses.asdict(Radii().narrowed(*factors))
+    return dataclasses.asdict(margin_radii(factors))
 
 
 def with_margins(law: Controller, factors) -> Controller:
@@ -327,12 +327,13 @@ def discover_policies(models_dir=MODELS_DIR, log=print) -> list:
                 continue
             zero_defs.add(key)
             radii = (c.interface.get("scenario_overrides") or {}).get("radii")
+            radii = Radii(**radii) if isinstance(radii, dict) else radii  # (some fields, or all)
             found.append(Controller(f"zero-residual:{c.name}", "zero", dict(c.interface), cases=c.cases,
                                     description=f"the reference law with the gains `{c.name}` was trained on "
                                                 f"({_gains_text(cp)}), zero residual"
                                                 + ("" if radii is None else f", on its design radii (R_bar "
-                                                                            f"{radii['R_bar']:g} m, R_m {radii['R_m']:g} m, "
-                                                                            f"obstacle margin {radii['obstacle_margin']:g} m)")))
+                                                                            f"{radii.R_bar:g} m, R_m {radii.R_m:g} m, "
+                                                                            f"obstacle margin {radii.obstacle_margin:g} m)")))
     names = [c.name.lower() for c in found if c.kind == "policy"]
     for what, keys in EXPECTED_POLICIES.items():
         hit = [n for n in names if all(k in n for k in keys) or (keys[0] == "pure" and "residual" not in n

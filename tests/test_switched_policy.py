@@ -870,3 +870,28 @@ def test_margins_agree_with_a_host_that_already_runs_on_their_radii_and_refuse_o
     with pytest.raises(ValueError, match=r"margins \(0.5, 1.0, 1.0\).*other radii.*'R_bar': 1.75"):
         SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
                             host_kwargs=other, margins=[0.5, 1, 1])
+
+
+def test_margins_accept_the_same_radii_in_any_form_the_env_takes():
+    from asv_envs.task.scenario import Radii
+
+    for form in ({"R_bar": 1.5}, Radii(R_bar=1.5)):  # some fields of a dict, or a Radii
+        sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                                 host_kwargs={"scenario_overrides": {"radii": form}}, margins=[0.5, 1, 1])
+        assert sw.margins == (0.5, 1.0, 1.0)
+
+
+def test_a_switch_without_margins_keeps_its_hosts_radii_when_a_task_gives_scenario_overrides():
+    """A host trained on narrowed radii (its rough expert's env) keeps them: a task's scenario_overrides are merged
+    into the host's, the task's keys winning."""
+    from asv_envs.task.scenario import Radii
+
+    narrow = dataclasses.asdict(Radii().narrowed(0.5, 1, 1))
+    sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                             host_kwargs={"residual_mode": "gains", "scenario_overrides": {"radii": narrow}})
+    env = sw.make_env(scenario="peng2020-saturated", scenario_overrides={"duration": 30.0})
+    env.reset(seed=0)
+    assert env.unwrapped.scenario.radii.R_bar == 1.5 and env.unwrapped.scenario.duration == 30.0
+    env = sw.make_env(scenario="peng2020-saturated", scenario_overrides={"radii": {"R_bar": 1.8}})
+    env.reset(seed=0)
+    assert env.unwrapped.scenario.radii.R_bar == 1.8  # without margins a task may set its own radii

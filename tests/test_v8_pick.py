@@ -113,3 +113,16 @@ def test_each_pick_md_table_is_its_pick_json_rows(version, columns):
     rec = json.loads((ROOT / "baselines" / "results" / version / "pick.json").read_text())
     md = (ROOT / "baselines" / "results" / version / "pick.md").read_text()
     assert "\n".join(V7.table(rec["rows"], V7.suite_cases(), columns)) in md
+
+
+def test_the_shipped_v11_keeps_its_narrowed_radii_in_make_env_unless_the_overrides_name_radii():
+    from asv_envs.rl import load_policy
+
+    p = load_policy(bm.MODELS_DIR / "gains_suite_v11.zip")
+    env = p.make_env(scenario_overrides={"duration": 30.0})
+    env.reset(seed=0)
+    assert env.unwrapped.scenario.radii.R_bar == 1.5 and env.unwrapped.scenario.duration == 30.0
+    env = p.make_env(scenario_overrides={"radii": {"R_bar": 2.0}})
+    env.reset(seed=0)
+    assert env.unwrapped.scenario.radii.R_bar == 2.0
+    assert p.env_kwargs["scenario_overrides"] == {"radii": bm.design_radii(bm.MARGIN_FACTORS)}  # the file unchanged

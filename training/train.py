@@ -122,14 +122,12 @@ def _factors(text):
 
 
 def margin_radii(margins) -> dict:
-    """The JSON radii of `--margins` (`Radii().narrowed(pair, conn, obstacle)`); ValueError/TypeError if bad."""
+    """The JSON radii of `--margins` (`asv_envs.task.scenario.margin_radii`); ValueError/TypeError if bad."""
     import dataclasses
 
-    from asv_envs.task.scenario import Radii
+    from asv_envs.task.scenario import margin_radii as radii
 
-    if isinstance(margins, (str, bytes, dict)) or not hasattr(margins, "__len__") or len(margins) != 3:
-        raise TypeError(f"margins must be three factors (pair, conn, obstacle), got {margins!r}")
-    return dataclasses.asdict(Radii().narrowed(*margins))
+    return dataclasses.asdict(radii(margins))
 
 
 def _ints(text):

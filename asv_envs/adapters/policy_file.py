@@ -357,12 +357,18 @@ class Policy:
     __call__ = predict
 
     def make_env(self, **overrides):
-        """``gym.make(self.env_id, **self.env_kwargs, **overrides)``."""
+        """``gym.make(self.env_id, **self.env_kwargs, **overrides)``; a given ``scenario_overrides`` is merged into
+        the file's (its keys win), so a policy trained on narrowed radii (`train.py --margins`) keeps them unless
+        the overrides name ``radii`` themselves."""
         import gymnasium as gym
 
         if self.env_id not in registered_env_ids():  # checked at load; again in case it was reassigned
             raise ValueError(f"env_id {self.env_id!r} is not an asv_envs env id")
-        return gym.make(self.env_id, **{**self.env_kwargs, **overrides})
+        kw = {**self.env_kwargs, **overrides}
+        mine, given = self.env_kwargs.get("scenario_overrides") or {}, overrides.get("scenario_overrides") or {}
+        if mine and given:
+            kw["scenario_overrides"] = {**mine, **given}
+        return gym.make(self.env_id, **kw)
 
     def vec_normalize(self, venv):
         """SB3 ``VecNormalize(venv)`` with this policy's observation statistics, frozen (needs SB3).

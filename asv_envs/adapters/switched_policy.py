@@ -77,7 +77,7 @@ from ..sim.fleet_sim import check_gain_range, gain_action, gain_factors
 from .. import _validate as V
 from ..config import EnvConfig, effective_residual_scale
 from ..core.dynamics import CYBERSHIP2_LIMITS
-from ..task.scenario import Radii, Scenario
+from ..task.scenario import Radii, Scenario, margin_radii
 from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
                                 observation_layout, observation_size)
 from .policy_file import PolicyFileError, _env_objects, load_policy, numeric_observation, open_regular
@@ -433,9 +433,7 @@ class SwitchedGainsPolicy:
                  mid: Expert | None = None, rough_threshold: float | None = None, stretch: StretchRule | None = None,
                  guard: float | None = None, guard_gains: str = "paper", guard_sides=None, margins=None):
         if margins is not None:
-            if isinstance(margins, (str, bytes, dict)) or not hasattr(margins, "__len__") or len(margins) != 3:
-                raise TypeError(f"margins must be None or three factors (pair, conn, obstacle), got {margins!r}")
-            radii = Radii().narrowed(*margins)  # checks each factor, by name
+            radii = margin_radii(margins)  # three factors, each checked by name
             margins = tuple(float(m) for m in margins)
         self.margins = margins
         self.threshold = V.real("threshold [m/s]", threshold, lo=0.0)
@@ -477,7 +475,9 @@ class SwitchedGainsPolicy:
         host = dict(host_kwargs if host_kwargs is not None else getattr(rough.policy, "env_kwargs", {}) or {})
         if margins is not None:
             over = dict(host.get("scenario_overrides") or {})
-            if "radii" in over and over["radii"] != dataclasses.asdict(radii):  # a rough expert trained on them agrees
+            have = over.get("radii")
+            have = Radii(**have) if isinstance(have, dict) else have  # a dict of fields (or some of them), or a Radii
+            if have is not None and have != radii:  # a rough expert trained on these radii agrees
                 raise ValueError(f"margins {margins} set the host's radii {dataclasses.asdict(radii)}; the host env's "
                                  f"scenario_overrides give other radii {over['radii']}")
             host["scenario_overrides"] = {**over, "radii": dataclasses.asdict(radii)}
@@ -610,13 +610,17 @@ class SwitchedGainsPolicy:
 
     def make_env(self, **overrides):
         """``gym.make(env_id, **env_kwargs, **overrides)``, the host env; the overrides are task keywords
-        (scenario, sensor_noise, ...): the interface ones the switch was built for are refused."""
+        (scenario, sensor_noise, ...): the interface ones the switch was built for are refused. A task's
+        scenario_overrides are merged into the host's (its keys win), but with margins the radii are the margins'."""
         import gymnasium as gym
 
         fixed = sorted(set(overrides) & set(INTERFACE))
         if fixed:
             raise ValueError(f"{fixed} are the host env's interface, which the switch and its experts were built for")
         kw = {**self.env_kwargs, **overrides}
+        host, task = self.env_kwargs.get("scenario_overrides") or {}, overrides.get("scenario_overrides") or {}
+        if host and task:  # merged, the task's keys winning (the host's radii, e.g. its rough expert's, kept)
+            kw["scenario_overrides"] = {**host, **task}
         if self.margins is not None:  # merged: the task's overrides, and the margins' radii, which are the law's
             user = dict(overrides.get("scenario_overrides") or {})
             if "radii" in user:
