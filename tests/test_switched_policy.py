@@ -878,7 +878,16 @@ def test_margins_accept_the_same_radii_in_any_form_the_env_takes():
     for form in ({"R_bar": 1.5}, Radii(R_bar=1.5)):  # some fields of a dict, or a Radii
         sw = SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
                                  host_kwargs={"scenario_overrides": {"radii": form}}, margins=[0.5, 1, 1])
-        assert sw.margins == (0.5, 1.0, 1.0)
+        assert sw.env_kwargs["scenario_overrides"]["radii"] == dataclasses.asdict(Radii().narrowed(0.5, 1, 1))  # in full
+    with pytest.raises(ValueError, match="other radii"):  # the same R_bar, but these margins also narrow R_m
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                            host_kwargs={"scenario_overrides": {"radii": {"R_bar": 1.5}}}, margins=[0.5, 0.5, 1])
+    with pytest.raises(ValueError, match="host env's scenario_overrides radii .* are not radii"):
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                            host_kwargs={"scenario_overrides": {"radii": {"foo": 1.5}}}, margins=[0.5, 1, 1])
+    with pytest.raises(TypeError, match="three factors"):  # unordered: the factors could land on the wrong band
+        SwitchedGainsPolicy(Expert("tuned", TUNED), Expert("paper", ControlParams()), threshold=0.1,
+                            margins={0.5, 1.0, 0.25})
 
 
 def test_a_switch_without_margins_keeps_its_hosts_radii_when_a_task_gives_scenario_overrides():
@@ -895,3 +904,17 @@ def test_a_switch_without_margins_keeps_its_hosts_radii_when_a_task_gives_scenar
     env = sw.make_env(scenario="peng2020-saturated", scenario_overrides={"radii": {"R_bar": 1.8}})
     env.reset(seed=0)
     assert env.unwrapped.scenario.radii.R_bar == 1.8  # without margins a task may set its own radii
+    for empty in (None, {}):
+        env = sw.make_env(scenario="peng2020-saturated", scenario_overrides=empty)
+        env.reset(seed=0)
+        assert env.unwrapped.scenario.radii.R_bar == 1.5
+
+
+def test_margins_refuse_a_scenario_dict_with_other_radii(tmp_path):
+    sw = load_switched(_write(tmp_path / "m.switch.json", _laws_spec(margins=[0.5, 1, 1])))
+    env = sw.make_env(scenario="peng2020-saturated")
+    env.reset(seed=0)
+    own = env.unwrapped.scenario.to_dict()
+    own["radii"] = {**own["radii"], "R_bar": 1.8}
+    with pytest.raises(ValueError, match="not the default radii"):
+        sw.make_env(scenario=own)

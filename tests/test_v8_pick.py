@@ -122,6 +122,10 @@ def test_the_shipped_v11_keeps_its_narrowed_radii_in_make_env_unless_the_overrid
     env = p.make_env(scenario_overrides={"duration": 30.0})
     env.reset(seed=0)
     assert env.unwrapped.scenario.radii.R_bar == 1.5 and env.unwrapped.scenario.duration == 30.0
+    for empty in (None, {}):  # an empty override keeps the file's
+        env = p.make_env(scenario_overrides=empty)
+        env.reset(seed=0)
+        assert env.unwrapped.scenario.radii.R_bar == 1.5
     env = p.make_env(scenario_overrides={"radii": {"R_bar": 2.0}})
     env.reset(seed=0)
     assert env.unwrapped.scenario.radii.R_bar == 2.0

@@ -87,6 +87,17 @@ SB3_MEMBERS = ("data", "policy.pth", "pytorch_variables.pth", "_stable_baselines
 OWN_MEMBERS = ("metadata.json", "actor.npz")
 
 
+def merged_kwargs(own: dict, overrides: dict) -> dict:
+    """``{**own, **overrides}``, but a ``scenario_overrides`` dict in both is merged (the overrides' keys win), and
+    an overriding None or {} keeps `own`'s; anything else given there is passed on for the env to check."""
+    kw = {**own, **overrides}
+    if "scenario_overrides" in overrides:
+        mine, given = own.get("scenario_overrides"), overrides["scenario_overrides"]
+        if isinstance(mine, dict) and (given is None or isinstance(given, dict)):
+            kw["scenario_overrides"] = {**mine, **(given or {})} or None
+    return kw
+
+
 class PolicyFileError(ValueError):
     """A policy file that cannot be loaded: not a zip, a member missing, too large or too
     compressed, malformed JSON/UTF-8, an unknown env_id/algo/activation, or malformed arrays
@@ -358,17 +369,14 @@ class Policy:
 
     def make_env(self, **overrides):
         """``gym.make(self.env_id, **self.env_kwargs, **overrides)``; a given ``scenario_overrides`` is merged into
-        the file's (its keys win), so a policy trained on narrowed radii (`train.py --margins`) keeps them unless
-        the overrides name ``radii`` themselves."""
+        the file's (`merged_kwargs`: its keys win, None or {} keeps the file's), so a policy trained on narrowed
+        radii (`train.py --margins`) keeps them unless the overrides name ``radii`` themselves. The file's
+        scenario_overrides apply to any ``scenario`` given, as every env's do."""
         import gymnasium as gym
 
         if self.env_id not in registered_env_ids():  # checked at load; again in case it was reassigned
             raise ValueError(f"env_id {self.env_id!r} is not an asv_envs env id")
-        kw = {**self.env_kwargs, **overrides}
-        mine, given = self.env_kwargs.get("scenario_overrides") or {}, overrides.get("scenario_overrides") or {}
-        if mine and given:
-            kw["scenario_overrides"] = {**mine, **given}
-        return gym.make(self.env_id, **kw)
+        return gym.make(self.env_id, **merged_kwargs(self.env_kwargs, overrides))
 
     def vec_normalize(self, venv):
         """SB3 ``VecNormalize(venv)`` with this policy's observation statistics, frozen (needs SB3).

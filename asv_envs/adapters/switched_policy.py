@@ -80,7 +80,7 @@ from ..core.dynamics import CYBERSHIP2_LIMITS
 from ..task.scenario import Radii, Scenario, margin_radii
 from ..task.observation import (AGE_SCALE, GAIN_LOG_SCALE, OBS_CLIP, POS_SCALE, RATE_SCALE, SENSOR_FEATURES,
                                 observation_layout, observation_size)
-from .policy_file import PolicyFileError, _env_objects, load_policy, numeric_observation, open_regular
+from .policy_file import PolicyFileError, _env_objects, merged_kwargs, load_policy, numeric_observation, open_regular
 
 SPEC_FORMAT = "asv-envs-switched-gains"
 SPEC_VERSION = 1
@@ -476,7 +476,11 @@ class SwitchedGainsPolicy:
         if margins is not None:
             over = dict(host.get("scenario_overrides") or {})
             have = over.get("radii")
-            have = Radii(**have) if isinstance(have, dict) else have  # a dict of fields (or some of them), or a Radii
+            if isinstance(have, dict):  # a dict of fields (or some of them), or a Radii
+                try:
+                    have = Radii(**have)
+                except (TypeError, ValueError) as err:
+                    raise ValueError(f"the host env's scenario_overrides radii {have!r} are not radii: {err}") from None
             if have is not None and have != radii:  # a rough expert trained on these radii agrees
                 raise ValueError(f"margins {margins} set the host's radii {dataclasses.asdict(radii)}; the host env's "
                                  f"scenario_overrides give other radii {over['radii']}")
@@ -617,16 +621,15 @@ class SwitchedGainsPolicy:
         fixed = sorted(set(overrides) & set(INTERFACE))
         if fixed:
             raise ValueError(f"{fixed} are the host env's interface, which the switch and its experts were built for")
-        kw = {**self.env_kwargs, **overrides}
-        host, task = self.env_kwargs.get("scenario_overrides") or {}, overrides.get("scenario_overrides") or {}
-        if host and task:  # merged, the task's keys winning (the host's radii, e.g. its rough expert's, kept)
-            kw["scenario_overrides"] = {**host, **task}
+        kw = merged_kwargs(self.env_kwargs, overrides)  # the host's radii (e.g. its rough expert's) kept
         if self.margins is not None:  # merged: the task's overrides, and the margins' radii, which are the law's
             user = dict(overrides.get("scenario_overrides") or {})
             if "radii" in user:
                 raise ValueError(f"scenario_overrides give radii, but this switch's margins {self.margins} set the "
                                  "host law's radii")
             sc = overrides.get("scenario")
+            if isinstance(sc, dict):  # a scenario as its dict, as the env takes it
+                sc = Scenario.from_dict(sc)
             own = sc.radii if isinstance(sc, Scenario) else None
             if own is not None and own != Radii():
                 raise ValueError(f"the scenario's radii {own} are not the default radii, which this switch's margins "

@@ -153,7 +153,7 @@ def margin_radii(margins) -> Radii:
     """`Radii().narrowed(pair, conn, obstacle)`: the default radii with the law's bands narrowed by three margin
     factors in (0, 1] (a switch spec's "margins", `train.py --margins`, the benchmark's margin laws). TypeError
     unless three factors; ValueError naming a bad one."""
-    if isinstance(margins, (str, bytes, dict)) or not hasattr(margins, "__len__") or len(margins) != 3:
+    if not isinstance(margins, (list, tuple, np.ndarray)) or len(margins) != 3:  # ordered: pair, conn, obstacle
         raise TypeError(f"margins must be three factors (pair, conn, obstacle), got {margins!r}")
     return Radii().narrowed(*margins)
 
