@@ -430,12 +430,12 @@ def make_training_env(cfg):
 
             if cfg["scenario"] == "random" or (cfg["n_vessels"] not in (None, N_VESSELS)):
                 raise SystemExit(f"--distribution suite draws fleets of {N_VESSELS}; use a peng2020 --scenario")
-            from asv_envs.task.scenario import Radii
+            from asv_envs.task.scenario import margin_radii as radii
 
-            radii = (kw.get("scenario_overrides") or {}).get("radii")  # the draws carry --margins' radii themselves
-            kw.update(comm=LINKS_COMM, scenario_overrides=None)
+            kw.update(comm=LINKS_COMM, scenario_overrides=None)  # the draws carry --margins' radii themselves
             kw = {k: v for k, v in kw.items() if v is not None}
-            dist = SuiteDistribution(weighted_kinds(cfg["kind_weights"]), radii=None if radii is None else Radii(**radii))
+            dist = SuiteDistribution(weighted_kinds(cfg["kind_weights"]),
+                                     radii=None if cfg.get("margins") is None else radii(cfg["margins"]))
             venv = fleet_vec_env(cfg, kw, scenario_fn=dist)
             base = venv
             venv = prefix_obs(venv, observation_size(base.sim.max_vessels, base.sim.max_obstacles, cfg["residual"],

@@ -48,12 +48,17 @@ def candidate_specs(base: dict) -> dict:
     return {"A": a, "B": b}
 
 
+def suite_mean(rows: list, cases: list, name: str) -> float:
+    """The mean over `cases` of `name`'s mean formation RMS: the rule's score."""
+    return float(np.mean([np.mean([r["formation_rms"] for r in M.case_rows(rows, c, name)]) for c in cases]))
+
+
 def pick(rows: list, cases: list, names=("A", "B"), base: str = BASE) -> tuple:
     """(the picked name or None, {name: (passes, mean RMS over cases)}) by the pre-registered rule."""
     scores = {}
     for n in names:
         ok = all(M.successes(rows, c, n) >= M.successes(rows, c, base) for c in cases)
-        scores[n] = (ok, float(np.mean([np.mean([r["formation_rms"] for r in M.case_rows(rows, c, n)]) for c in cases])))
+        scores[n] = (ok, suite_mean(rows, cases, n))
     passed = [n for n in names if scores[n][0]]
     return (min(passed, key=lambda n: (scores[n][1], names.index(n))) if passed else None), scores
 

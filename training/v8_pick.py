@@ -24,8 +24,6 @@ import shutil
 import sys
 import tempfile
 
-import numpy as np
-
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "baselines"))
 sys.path.insert(0, str(ROOT / "training"))
@@ -53,8 +51,7 @@ def pick(rows: list, cases: list, names: list, base: str = BASE) -> tuple:
     """(the picked name or None, {name: (passes the successes test, mean RMS)}, the base's mean RMS): v7's rule
     (`v7_pick.pick`, a tie to the earlier name), then the pick only if its mean is below the base's."""
     chosen, scores = V7.pick(rows, cases, names=tuple(names), base=base)
-    base_mean = float(np.mean([np.mean([r["formation_rms"] for r in rows if r["controller"] == base and r["case"] == c])
-                               for c in cases]))
+    base_mean = V7.suite_mean(rows, cases, base)
     if chosen is not None and not scores[chosen][1] < base_mean:
         chosen = None
     return chosen, scores, base_mean
