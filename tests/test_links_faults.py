@@ -108,6 +108,26 @@ def test_actuator_loss_scales_the_force_the_plant_receives():
     np.testing.assert_array_equal(st.tau_plant[0, [0, 1, 3, 4]], st.tau[0, [0, 1, 3, 4]])
 
 
+def test_info_reports_the_force_the_plant_got_after_each_actuator_fault():
+    """info["tau_plant"]: a scaled DOF is effectiveness x tau, a stuck actuator its value, a lost vessel zero, a
+    healthy vessel tau itself (info["tau"] stays the actuators' force before the fault)."""
+    ev = [{"kind": "actuator", "vessel": 1, "start": 0.0, "effectiveness": [0.5, 0.25, 0.0]},
+          {"kind": "actuator_stuck", "vessel": 2, "start": 0.0, "value": [0.5, -0.25, 0.125]},
+          {"kind": "vessel_lost", "vessel": 3, "start": 0.0}]
+    env, got = run(6, scenario="peng2020-saturated", faults=ev)
+    for _, info in got[1:]:
+        tau, plant = info["tau"], info["tau_plant"]
+        np.testing.assert_array_equal(plant[1], tau[1] * np.array([0.5, 0.25, 0.0]))
+        np.testing.assert_array_equal(plant[2], [0.5, -0.25, 0.125])
+        np.testing.assert_array_equal(plant[3], 0.0)
+        np.testing.assert_array_equal(plant[[0, 4]], tau[[0, 4]])
+        assert np.abs(tau[1]).min() > 0 and np.abs(tau[2] - [0.5, -0.25, 0.125]).min() > 0  # the faults changed it
+    pz = asv_envs.parallel_env(scenario="peng2020-saturated", residual=True, faults=ev[:2])
+    pz.reset(seed=0)
+    _, _, _, _, infos = pz.step({a: np.zeros(3, np.float32) for a in pz.agents})
+    np.testing.assert_array_equal(infos[pz.possible_agents[1]]["tau_plant"], infos[pz.possible_agents[1]]["tau"] * [0.5, 0.25, 0.0])
+
+
 def test_a_lost_vessel_drifts_with_the_disturbance_and_stays_an_obstacle():
     """From its loss on, the vessel is the plant with tau = 0 under w: an independent RK4 agrees."""
     bias = (0.3, -0.2, 0.05)

@@ -14,7 +14,8 @@ from .episodes import EpisodeEndedError, FleetEpisodes, check_options_type, new_
 from .gymnasium_env import check_action_array
 
 INFO_ARRAYS = ("eta", "nu", "tau", "eta_meas", "eta_des")
-ACTUATOR_INFO = ("tau_cmd", "tau_unproduced", "actuator_commands", "actuator_state")
+# present with an actuator layer (the first four) or with links or faults (tau_plant)
+OPTIONAL_INFO = ("tau_cmd", "tau_unproduced", "actuator_commands", "actuator_state", "tau_plant")
 INFO_SCALARS = ("formation_error", "min_pair_step", "min_obstacle_clearance_step", "max_edge_step", "saturation")
 
 
@@ -43,7 +44,8 @@ class ASVFormationParallelEnv(ParallelEnv):
 
     t, theta, diverged; the agent's own eta, nu, tau (applied), eta_meas, eta_des (3,);
     with an actuator layer also tau_cmd, tau_unproduced (3,) and (cybership2)
-    actuator_commands, actuator_state (5,);
+    actuator_commands, actuator_state (5,); with links or faults also tau_plant (3,), the
+    force the plant got (after an actuator fault's effectiveness or stuck value; zero when lost);
     formation_error, closest_vessel (its nearest), closest_obstacle, longest_edge
     (its longest incident edge), per-step extrema, saturation; reward_<term> for
     every reward term.
@@ -137,7 +139,7 @@ class ASVFormationParallelEnv(ParallelEnv):
             info = {"t": fi["t"], "theta": fi["theta"], "diverged": fi["diverged"]}
             for k in INFO_ARRAYS:
                 info[k] = fi[k][i].copy()
-            for k in ACTUATOR_INFO:  # present with actuators other than "force"
+            for k in OPTIONAL_INFO:
                 if k in fi:
                     info[k] = fi[k][i].copy()
             for k in INFO_SCALARS:

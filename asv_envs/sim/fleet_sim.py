@@ -813,6 +813,7 @@ class FleetSim:
             "lost": fs.lost[b].copy(),
             "sensor_dropout": fs.sensor_dropout[b].copy(),
             "actuator_effectiveness": fs.eff[b].copy(),
+            "tau_plant": self.state.tau_plant[b].copy(),  # what the plant got: after effectiveness, a stuck value, loss
             "link_age": np.where(links.topo[b], links.age[b], 0.0),
             "delivered_ratio": float(ratio["total"]) if np.isfinite(ratio["total"]) else 1.0,
         }
