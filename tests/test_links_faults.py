@@ -122,10 +122,17 @@ def test_info_reports_the_force_the_plant_got_after_each_actuator_fault():
         np.testing.assert_array_equal(plant[3], 0.0)
         np.testing.assert_array_equal(plant[[0, 4]], tau[[0, 4]])
         assert np.abs(tau[1]).min() > 0 and np.abs(tau[2] - [0.5, -0.25, 0.125]).min() > 0  # the faults changed it
-    pz = asv_envs.parallel_env(scenario="peng2020-saturated", residual=True, faults=ev[:2])
+    _, info = env.reset(seed=1)  # a new episode starts with no force, as info["tau"]
+    np.testing.assert_array_equal(info["tau_plant"], 0.0)
+    np.testing.assert_array_equal(info["tau"], 0.0)
+    pz = asv_envs.parallel_env(scenario="peng2020-saturated", residual=True, faults=ev)
     pz.reset(seed=0)
     _, _, _, _, infos = pz.step({a: np.zeros(3, np.float32) for a in pz.agents})
-    np.testing.assert_array_equal(infos[pz.possible_agents[1]]["tau_plant"], infos[pz.possible_agents[1]]["tau"] * [0.5, 0.25, 0.0])
+    a = pz.possible_agents
+    np.testing.assert_array_equal(infos[a[1]]["tau_plant"], infos[a[1]]["tau"] * [0.5, 0.25, 0.0])
+    np.testing.assert_array_equal(infos[a[2]]["tau_plant"], [0.5, -0.25, 0.125])
+    np.testing.assert_array_equal(infos[a[0]]["tau_plant"], infos[a[0]]["tau"])
+    assert np.abs(infos[a[1]]["tau"]).min() > 0 and np.abs(infos[a[0]]["tau"]).max() > 0
 
 
 def test_a_lost_vessel_drifts_with_the_disturbance_and_stays_an_obstacle():

@@ -527,6 +527,7 @@ class FleetSim:
         st.tau[fleets] = 0.0
         st.tau_ref[fleets] = 0.0
         st.tau_cmd[fleets] = 0.0
+        st.tau_plant[fleets] = 0.0
         st.act_x[fleets] = 0.0  # shafts at rest, rudders amidships
         st.act_cmd[fleets] = 0.0
         st.diverged[fleets] = False
