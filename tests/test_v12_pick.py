@@ -1,0 +1,69 @@
+"""The shipped gains_suite_v12 (recipe v12, baselines/results/v12/PREREGISTRATION.md): the committed pick of its
+seeds' validation records, its narrowed bands in the file and the benchmark, and its seed table in the models README."""
+
+import hashlib
+import json
+import pathlib
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "baselines"))
+sys.path.insert(0, str(ROOT / "training"))
+
+import benchmark as bm  # noqa: E402
+
+SEEDS = ROOT / "baselines" / "generalist_seeds_v12"
+FACTORS = (0.5, 0.2, 0.5)  # the pre-registered --margins
+
+
+def _validations():
+    return [json.loads((SEEDS / f"gains_suite_v12_seed{k}.validation.json").read_text()) for k in range(3)]
+
+
+def test_the_shipped_v12_is_the_seed_pick_the_rule_takes_from_the_validation_records():
+    import select_checkpoint as sel
+
+    vals = _validations()
+    picks = [next(c for c in v["candidates"] if c["path"] == v["pick"]) for v in vals]
+    for v, p in zip(vals, picks):  # each seed's pick is the rule's over that seed's checkpoints
+        assert p == sel.pick_candidate(v["candidates"])
+    best = sel.pick_candidate(picks)
+    k = picks.index(best)
+    assert k == 0 and best["missing_successes"] == 0  # the only checkpoint of the twelve with none missing
+    assert sum(c["missing_successes"] == 0 for v in vals for c in v["candidates"]) == 1
+
+    def digest(p):
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+
+    assert digest(bm.MODELS_DIR / "gains_suite_v12.zip") == digest(SEEDS / f"gains_suite_v12_seed{k}.zip")
+    assert json.loads((bm.MODELS_DIR / "gains_suite_v12.validation.json").read_text()) == vals[k]
+
+
+def test_v12_and_its_base_law_run_on_every_band_narrowed():
+    from asv_envs.rl import load_policy
+
+    want = {"radii": bm.design_radii(FACTORS)}
+    r = want["radii"]
+    assert (r["R_bar"], r["R_m"], r["obstacle_margin"]) == (1.5, 5.8, 0.5)  # 1 + 0.5 (2 - 1), 6 - 0.2 (6 - 5), 0.5 x 1
+    assert (r["R"], r["R_bar_m"]) == (1.0, 6.0)  # the constraints unchanged
+    ks = {c.name: c for c in bm.discover_policies(log=lambda *a: None)}
+    for name in ("gains_suite_v12", "zero-residual:gains_suite_v12"):
+        assert ks[name].interface["scenario_overrides"] == want, name
+    p = load_policy(bm.MODELS_DIR / "gains_suite_v12.zip")
+    assert p.env_kwargs["scenario_overrides"] == want
+    env = p.make_env()
+    env.reset(seed=0)
+    sc = env.unwrapped.scenario.radii
+    assert (sc.R_bar, sc.R_m, sc.obstacle_margin) == (1.5, 5.8, 0.5)
+
+
+def test_the_models_readme_seed_table_is_the_validation_records():
+    import seed_table
+
+    rows = []
+    for k in range(3):
+        rows += seed_table.rows(str(SEEDS / f"gains_suite_v12_seed{k}.validation.json"))
+    text = (ROOT / "baselines" / "models" / "README.md").read_text()
+    section = text[text.index("## The generalist, recipe v12"):]
+    assert "\n".join(rows) in section
+    assert sum("**yes**" in r for r in rows) == 3
