@@ -71,10 +71,13 @@ class ASVFormationVectorEnv(VectorEnv):
     False and its reset info, exactly as `SyncVectorEnv`. `reset(options={"reset_mask": m})`
     resets only the sub-envs where the (K,) bool array m is True.
 
-    Infos: the single env's info of every sub-env in Gymnasium's vector convention, each
-    key a batched array (K, ...) with a bool mask "_key" saying which sub-envs carry it
-    (all of them after a step; the reset ones after a masked reset); "reward_terms" is a
-    nested dict of (K, N) arrays with its own masks.
+    Infos: the single env's base info of every sub-env (t, theta, eta, nu, tau, eta_meas,
+    eta_des, formation_error, the safety figures, saturation, diverged) in Gymnasium's vector
+    convention, each key a batched array (K, ...) with a bool mask "_key" saying which
+    sub-envs carry it (all of them after a step; the reset ones after a masked reset);
+    "reward_terms" is a nested dict of (K, N) arrays with its own masks. The link and fault,
+    actuator-layer and wave keys are not batched here: `env.sim.fleet_info(k)` gives sub-env
+    k's single-env info with them (reward_terms aside).
 
     Seeding: reset(seed=s) seeds sub-env k with s + k (a list of K seeds, entries None
     allowed, is used as given), so with the same actions sub-env k equals
