@@ -4,7 +4,9 @@ seeds' validation records, its narrowed bands in the file and the benchmark, and
 import hashlib
 import json
 import pathlib
+import re
 import sys
+import zipfile
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "baselines"))
@@ -37,6 +39,21 @@ def test_the_shipped_v12_is_the_seed_pick_the_rule_takes_from_the_validation_rec
 
     assert digest(bm.MODELS_DIR / "gains_suite_v12.zip") == digest(SEEDS / f"gains_suite_v12_seed{k}.zip")
     assert json.loads((bm.MODELS_DIR / "gains_suite_v12.validation.json").read_text()) == vals[k]
+    # each committed seed file is the checkpoint its record picked: that seed, that step, the recipe's margins
+    for s, v in enumerate(vals):
+        meta = json.loads(zipfile.ZipFile(SEEDS / f"gains_suite_v12_seed{s}.zip").read("metadata.json"))
+        step = int(re.search(r"step(\d+)", v["pick"]).group(1))
+        assert (meta["seed"], meta["checkpoint"]) == (s, True) and abs(meta["total_timesteps"] - step) < 20_000
+        assert f"--seed {s} " in meta["command"] and "--margins 0.5,0.2,0.5" in meta["command"]
+
+
+def test_the_recorded_runs_ran_v12_and_its_base_law_on_the_narrowed_band():
+    want = {"radii": bm.design_radii(FACTORS)}
+    for run in (ROOT / "baselines" / "results" / "fresh_80020" / "run.json",
+                ROOT / "baselines" / "results" / "runs" / "run_bm_v28.json"):
+        ctrls = {c["name"]: c for c in json.loads(run.read_text())["controllers"]}
+        for name in ("gains_suite_v12", "zero-residual:gains_suite_v12"):
+            assert ctrls[name]["interface"]["scenario_overrides"] == want, (run.name, name)
 
 
 def test_v12_and_its_base_law_run_on_every_band_narrowed():
@@ -64,6 +81,7 @@ def test_the_models_readme_seed_table_is_the_validation_records():
     for k in range(3):
         rows += seed_table.rows(str(SEEDS / f"gains_suite_v12_seed{k}.validation.json"))
     text = (ROOT / "baselines" / "models" / "README.md").read_text()
-    section = text[text.index("## The generalist, recipe v12"):]
+    start = text.index("## The generalist, recipe v12")
+    section = text[start:text.index("\n## ", start + 1)]
     assert "\n".join(rows) in section
     assert sum("**yes**" in r for r in rows) == 3
