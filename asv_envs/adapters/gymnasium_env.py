@@ -72,7 +72,7 @@ class ASVFormationEnv(gym.Env):
     t, theta (floats); eta, nu, tau (applied by the actuators, before an actuator fault),
     eta_meas, eta_des (N, 3); with links or faults also faults_active, lost, sensor_dropout,
     actuator_effectiveness, link_age, delivered_ratio and tau_plant (N, 3), the force the plant
-    got (actuator_effectiveness x tau, a stuck DOF's value, zero when lost);
+    got (actuator_effectiveness x tau, a stuck actuator's value, zero when lost);
     with `actuators` other than "force" also tau_cmd (commanded) and tau_unproduced
     (tau_cmd - tau) (N, 3), and with the cybership2 actuators actuator_commands and
     actuator_state (N, 5) (n1, n2, n3 [rps], delta1, delta2 [rad]);
