@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     names = V7.suite_cases()
     differ = same_as_record(rows, json.loads(V7_RECORD.read_text())["rows"])
     chosen, scores, base_mean = pick(rows, names, list(specs))
-    if differ:
+    if differ:  # v7 must reproduce its record: otherwise nothing is picked for shipping
         chosen = None
     lines = [f"# The pick of switched_suite_v8, training seeds {V7.SEED}-{V7.SEED + V7.EPISODES - 1}", "",
              f"Command: `python training/v8_pick.py {' '.join(sys.argv[1:] if argv is None else argv)}`; {len(rows)} "
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
         "picked": chosen, "scores": scores, "v7_mean": base_mean, "v7_differs_from_record": differ,
         "picks": [str(p) for p in args.picks], "generalist": args.generalist, "seed": V7.SEED,
         "episodes": V7.EPISODES, "wall_time_s": wall, "rows": rows}, indent=0) + "\n")
-    if chosen and not differ:  # v7 must reproduce its record: otherwise nothing is picked for shipping
+    if chosen:
         k = int(chosen[1:])
         spec = specs[chosen]
         if k == args.generalist:
